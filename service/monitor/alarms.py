@@ -19,6 +19,10 @@ them hold 80 s of data, and one window near ζ2 = 0.45 is noisy (NOTES §3). The
 The gap between the raise and clear thresholds is the hysteresis; with the streaks it keeps
 an estimate wandering around a threshold from flapping. The initial state is injectable
 (restored from the store after a restart), so no alarm is raised twice and no clear lost.
+A restored kind also carries the time of the event that set it: windows ending at or before
+it were judged by the run that stored it (a restart resumes on data from before its last
+window), so for that kind they count toward no streak and decide nothing. Without this, a
+restart re-reading the worn minutes just before a stored clear would raise the alarm again.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from service.config import AlarmConfig
-from service.monitor.records import AlarmEvent, AlarmKind, WindowResult
+from service.monitor.records import AlarmEvent, AlarmKind, RestoredAlarm, WindowResult
 
 KINDS: tuple[AlarmKind, ...] = ("low_damping", "high_damping", "sensor_fault")
 
@@ -44,14 +48,17 @@ class AlarmMachine:
     """Alarm state of one damper position."""
 
     def __init__(
-        self, position: str, cfg: AlarmConfig, *, active: Mapping[str, bool] | None = None
+        self, position: str, cfg: AlarmConfig, *, active: Mapping[str, bool | RestoredAlarm] | None = None
     ) -> None:
         unknown = set(active or {}) - set(KINDS)
         if unknown:
             raise ValueError(f"unknown alarm kinds in restored state: {sorted(unknown)}")
         self.position = position
         self.cfg = cfg
-        self._active: dict[AlarmKind, bool] = {k: bool((active or {}).get(k, False)) for k in KINDS}
+        restored = {k: v if isinstance(v, RestoredAlarm) else RestoredAlarm(bool(v))
+                    for k, v in (active or {}).items()}
+        self._active: dict[AlarmKind, bool] = {k: restored.get(k, RestoredAlarm(False)).active for k in KINDS}
+        self._since: dict[AlarmKind, float] = {k: restored.get(k, RestoredAlarm(False)).since for k in KINDS}
         self._streak: dict[AlarmKind, _Streak] = {k: _Streak() for k in KINDS}
 
     @property
@@ -78,7 +85,13 @@ class AlarmMachine:
             reasons=reasons,
         )
 
+    def _judged(self, kind: AlarmKind, w: WindowResult) -> bool:
+        """True if the run that stored this kind's state already judged window ``w``."""
+        return w.window_end <= self._since[kind]
+
     def _sensor(self, w: WindowResult) -> list[AlarmEvent]:
+        if self._judged("sensor_fault", w):
+            return []
         s = self._streak["sensor_fault"]
         faulty = bool(w.faults)
         s.to_raise = s.to_raise + 1 if faulty else 0
@@ -100,6 +113,8 @@ class AlarmMachine:
             ("high_damping", z > c.zeta2_high, z_lo > c.zeta2_high, z < c.zeta2_high - c.hysteresis),
         )
         for kind, beyond, interval_beyond, back_inside in checks:
+            if self._judged(kind, w):
+                continue
             s = self._streak[kind]
             s.to_raise = s.to_raise + 1 if beyond else 0
             s.to_clear = s.to_clear + 1 if back_inside else 0

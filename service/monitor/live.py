@@ -23,6 +23,7 @@ import numpy as np
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
 from service.monitor.pipeline import Pipeline
+from service.monitor.records import RestoredAlarm
 from service.sinks.base import Sink
 
 
@@ -106,7 +107,7 @@ def run_live(
     stop: threading.Event,
     *,
     source: FrameSource | None = None,
-    alarm_state: Mapping[str, Mapping[str, bool]] | None = None,
+    alarm_state: Mapping[str, Mapping[str, bool | RestoredAlarm]] | None = None,
     stats: InputStats | None = None,
     poll_s: float = 0.1,
     health_every_s: float = 10.0,

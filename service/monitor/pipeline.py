@@ -29,7 +29,7 @@ from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config, PositionConfig
 from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
-from service.monitor.records import WindowResult
+from service.monitor.records import RestoredAlarm, WindowResult
 from service.monitor.ring import ChannelRing, ring_capacity
 from service.sinks.base import Sink
 
@@ -103,7 +103,7 @@ class Pipeline:
         *,
         decoder: DecoderLike | None = None,
         clock: Callable[[str], NodeClockLike] | None = None,
-        alarm_state: Mapping[str, Mapping[str, bool]] | None = None,
+        alarm_state: Mapping[str, Mapping[str, bool | RestoredAlarm]] | None = None,
         stats: InputStats | None = None,
     ) -> None:
         self.config = config

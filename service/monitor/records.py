@@ -54,6 +54,18 @@ class WindowResult:
 
 
 @dataclass(frozen=True)
+class RestoredAlarm:
+    """One alarm kind's state as the store last saved it, for the state machine to resume from.
+
+    ``since`` (epoch s, the deciding window's end) matters when a restart re-reads data the
+    store has already judged: those windows must not decide the alarm a second time.
+    """
+
+    active: bool
+    since: float = float("-inf")
+
+
+@dataclass(frozen=True)
 class AlarmEvent:
     position: str
     state: AlarmState

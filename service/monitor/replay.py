@@ -20,6 +20,7 @@ from service.canio.logs import iter_log
 from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
+from service.monitor.records import RestoredAlarm
 from service.sinks.base import Sink
 
 PACE_SLICE_S = 0.05  # realtime pacing granularity
@@ -65,7 +66,7 @@ def replay(
     *,
     realtime: bool = False,
     strict: bool = False,
-    alarm_state: Mapping[str, Mapping[str, bool]] | None = None,
+    alarm_state: Mapping[str, Mapping[str, bool | RestoredAlarm]] | None = None,
     pipeline: Pipeline | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,

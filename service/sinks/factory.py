@@ -17,7 +17,7 @@ from service.config import Config
 from service.errors import ConfigError
 from service.sinks.base import FanOut, Sink
 from service.sinks.jsonlines import JsonLinesSink
-from service.monitor.records import AlarmEvent, WindowResult
+from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.store import StoreSink
 
 if TYPE_CHECKING:
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
 class OpenedSinks:
     fanout: FanOut
     store: StoreSink | None = None
-    initial_alarm_state: dict[str, dict[str, bool]] = field(default_factory=dict)
+    initial_alarm_state: dict[str, dict[str, RestoredAlarm]] = field(default_factory=dict)
 
     def close(self) -> None:
         self.fanout.close()
@@ -53,7 +53,8 @@ def open_sinks(config: Config, *, store_path: Path | str | None = None,
             store = StoreSink.from_config(config.store, target, uplink=uplink, uplink_qos=config.mqtt.qos)
             opened.append(store)
             sinks.append(store)
-        state = store.alarm_state() if store is not None else {}
+        restored = store.restored_alarms() if store is not None else {}
+        state = {p: {k: r.active for k, r in kinds.items()} for p, kinds in restored.items()}
         sinks.append(JsonLinesSink(stream, health=json_health))
         if config.mqtt.enabled:
             from service.sinks.mqtt import MqttSink
@@ -78,7 +79,7 @@ def open_sinks(config: Config, *, store_path: Path | str | None = None,
         for s in reversed(opened):
             s.close()
         raise
-    return OpenedSinks(FanOut(sinks), store, state)
+    return OpenedSinks(FanOut(sinks), store, restored)
 
 
 class _OwningSink:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from service.errors import StoreError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.health import NodeHealth
 from service.sinks.store_schema import connect
 
@@ -221,6 +221,13 @@ class StoreReader:
         out: dict[str, dict[str, bool]] = {}
         for s in self.alarm_state_rows():
             out.setdefault(s.position, {})[s.kind] = s.active
+        return out
+
+    def restored_alarms(self) -> dict[str, dict[str, RestoredAlarm]]:
+        """position -> kind -> state and the time it was set: a restart's starting point."""
+        out: dict[str, dict[str, RestoredAlarm]] = {}
+        for s in self.alarm_state_rows():
+            out.setdefault(s.position, {})[s.kind] = RestoredAlarm(s.active, s.since)
         return out
 
     def alarm_state_rows(self) -> list[AlarmStateRow]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from service.config import AlarmConfig
 from service.monitor.alarms import AlarmMachine
-from service.monitor.records import WindowResult
+from service.monitor.records import RestoredAlarm, WindowResult
 
 CFG = AlarmConfig()  # 0.20 / 0.45, hysteresis 0.02, 3 windows to raise and clear, 2 for faults
 
@@ -73,6 +73,18 @@ def test_restored_state_is_not_raised_again_and_clear_not_lost() -> None:
     assert _run(m, [_w(10.0 * k, 0.12) for k in range(10)]) == []
     m2 = AlarmMachine("1", CFG, active={"low_damping": True})
     assert _run(m2, [_w(10.0 * k, 0.3) for k in range(3)]) == [(20.0, "low_damping", "cleared")]
+
+
+def test_windows_the_stored_run_already_judged_decide_nothing() -> None:
+    # The store says: low_damping cleared at t=200. A restart resumes on data from before
+    # that (still worn): those windows must not raise it again, later ones count afresh.
+    m = AlarmMachine("1", CFG, active={"low_damping": RestoredAlarm(False, 200.0)})
+    worn = [_w(150.0 + 10.0 * k, 0.12) for k in range(6)]  # ends 150..200
+    assert _run(m, worn) == []
+    assert _run(m, [_w(210.0, 0.12), _w(220.0, 0.12)]) == []  # streak restarted after 200
+    assert _run(m, [_w(230.0, 0.12)]) == [(230.0, "low_damping", "raised")]
+    raised = AlarmMachine("1", CFG, active={"low_damping": RestoredAlarm(True, 200.0)})
+    assert _run(raised, [_w(170.0 + 10.0 * k, 0.3) for k in range(8)]) == [(230.0, "low_damping", "cleared")]
 
 
 def test_unknown_restored_kind_rejected() -> None:

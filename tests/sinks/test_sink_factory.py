@@ -10,7 +10,7 @@ import pytest
 
 from service.config import Config
 from service.errors import ConfigError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.factory import open_sinks
 from service.sinks.jsonlines import JsonLinesSink
 from service.sinks.metrics import MetricsSink
@@ -64,7 +64,7 @@ def test_alarm_state_handed_to_the_pipeline_after_restart(tmp_path: Path) -> Non
     s.close()
     opened = open_sinks(Config(), store_path=path, stream=io.StringIO())
     try:
-        assert opened.initial_alarm_state == {"2": {"high_damping": True}}
+        assert opened.initial_alarm_state == {"2": {"high_damping": RestoredAlarm(True, 50.0)}}
     finally:
         opened.close()
 

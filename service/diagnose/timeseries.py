@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.diagnose.candidates.spec import ModelSpec, state_space
-from service.dsp.bandpass import bandpass_sos, zero_phase
+from service.dsp.bandpass import bandpass_zero_phase
 from service.physics.lti import simulate_lti
 
 
@@ -51,12 +51,11 @@ def time_series_fit(
     *, band: tuple[float, float] = (0.5, 20.0), settle_s: float = 10.0,
 ) -> TimeSeriesFit:
     b_sim, c_sim = simulate_outputs(axle, fs, spec)
-    sos = bandpass_sos(band[0], band[1], fs, order=4)
     k = min(int(settle_s * fs), max(np.asarray(axle).size // 4, 0))
 
     def rel(meas: np.ndarray, sim: np.ndarray) -> float:
-        m = zero_phase(np.asarray(meas, dtype=float), sos)[k:]
-        s = zero_phase(sim, sos)[k:]
+        m = bandpass_zero_phase(np.asarray(meas, dtype=float), fs, band)[k:]
+        s = bandpass_zero_phase(sim, fs, band)[k:]
         return float(np.sqrt(np.mean((m - s) ** 2)) / max(np.sqrt(np.mean(m**2)), np.finfo(float).tiny))
 
     return TimeSeriesFit(rel(bogie, b_sim), rel(body, c_sim), b_sim, c_sim)

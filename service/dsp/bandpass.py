@@ -1,45 +1,162 @@
-"""Butterworth band-pass as second-order sections, applied forward-backward (zero phase).
+"""Zero-phase Butterworth band-pass: |H_bp|² applied in the frequency domain.
 
-Eq. 17 compares the *phase* of bogie and body, so the band-pass must not add any: both
-channels go through the same ``sosfiltfilt``, whose magnitude is |H_bp|² and phase zero.
-``order`` follows scipy's convention: ``butter(order, band)`` has 2·order poles, and the
-forward-backward pass doubles the attenuation again.
+Eq. 17 compares the *phase* of bogie and body, so the band-pass must not add any. A
+forward-backward pass of a Butterworth band-pass (scipy ``sosfiltfilt``) has magnitude
+|H_bp|² and zero phase; :func:`bandpass_zero_phase` applies exactly that magnitude as one
+real FFT multiply instead of a recursive filter run twice. Two reasons: the monitor pays
+per window (one batched FFT of both channels is ~10x cheaper than two ``sosfiltfilt``
+calls), and the service then never imports ``scipy.signal`` (≈ 0.4–1 s and ~50 MB at
+start-up, for four functions).
+
+|H_bp|² has a closed form. scipy's ``butter(order, (low, high), "bandpass", fs=fs)``
+prewarps the edges to Ω = 2·fs·tan(π f/fs), maps the order-N analogue Butterworth low-pass
+with s → (s² + Ω0²)/(s·B) (Ω0² = Ωl·Ωh, B = Ωh − Ωl) and goes back by the bilinear
+transform, which maps |H| along the frequency axis exactly, so on the digital axis
+
+    |H_bp(f)|² = 1 / (1 + ((Ω² − Ω0²) / (Ω·B))^(2N)),   Ω = 2·fs·tan(π f / fs).
+
+``order`` follows scipy's convention (2·order poles). Edges: the signal is extended by odd
+reflection over the filter's settling length before the (zero-padded, hence linear)
+convolution, as ``sosfiltfilt`` pads by odd extension; what is left of an edge transient
+lies within :func:`settling_samples`, which callers mask. ``bandpass_sos`` and
+``sosfiltfilt_zero_phase`` remain for code that wants scipy's recursive filter itself
+(reproduction of the paper, diagnose); scipy.signal is imported only when they are called.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
-import scipy.signal
 
 from service.errors import EstimationError
 
 
-def bandpass_sos(low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
-    """Second-order sections of a Butterworth band-pass ``low_hz``..``high_hz`` at ``fs``."""
+def check_band(low_hz: float, high_hz: float, fs: float, order: int) -> None:
+    """Refuse a band-pass that cannot be designed, naming the bad value."""
     if not (np.isfinite(fs) and fs > 0):
         raise EstimationError(f"sampling rate must be positive, got {fs}")
     if not (0 < low_hz < high_hz < fs / 2):
         raise EstimationError(f"band-pass needs 0 < low < high < fs/2, got {low_hz}..{high_hz} Hz at fs={fs}")
     if int(order) != order or order < 1:
         raise EstimationError(f"filter order must be a positive integer, got {order}")
-    return scipy.signal.butter(int(order), [low_hz, high_hz], btype="bandpass", fs=fs, output="sos")
 
 
-def zero_phase(x: np.ndarray, sos: np.ndarray) -> np.ndarray:
-    """Forward-backward filtering of the last axis (scipy ``sosfiltfilt``, odd padding)."""
+def bandpass_gain2(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
+    """|H_bp(f)|² of scipy's digital Butterworth band-pass design (closed form, see above)."""
+    check_band(low_hz, high_hz, fs, order)
+    f = np.abs(np.asarray(f_hz, dtype=float))
+
+    def warp(x: np.ndarray | float) -> np.ndarray:
+        return 2.0 * fs * np.tan(np.pi * np.minimum(x, fs / 2) / fs)
+
+    wl, wh = warp(low_hz), warp(high_hz)
+    w = warp(f)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ratio = (w * w - wl * wh) / (w * (wh - wl))
+        g = 1.0 / (1.0 + ratio ** (2 * int(order)))
+    return np.where(np.isfinite(w) & (w > 0) & np.isfinite(g), g, 0.0)
+
+
+def power_response(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
+    """|H_bp(f)|⁴: the weight the zero-phase band-pass gives to a power spectrum at ``f_hz``."""
+    return bandpass_gain2(f_hz, low_hz, high_hz, fs, order) ** 2
+
+
+def fast_len(n: int) -> int:
+    """Smallest 2^a·3^b·5^c >= n (pocketfft is fastest on such lengths)."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p5 = 1
+    while p5 < best:
+        p35 = p5
+        while p35 < best:
+            m = p35
+            while m < n:
+                m *= 2
+            best = min(best, m)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
+@lru_cache(maxsize=32)
+def _spectral_gain(nfft: int, low_hz: float, high_hz: float, fs: float, order: int) -> np.ndarray:
+    g = bandpass_gain2(np.fft.rfftfreq(nfft, 1.0 / fs), low_hz, high_hz, fs, order)
+    g.setflags(write=False)  # shared through the cache
+    return g
+
+
+@lru_cache(maxsize=32)
+def settling_samples(low_hz: float, high_hz: float, fs: float, order: int = 4, *, tol: float = 1e-3,
+                     max_s: float = 10.0) -> int:
+    """Half-width (samples) of the zero-phase impulse response holding 1 − tol of its energy.
+
+    The zero-phase response to an impulse is the inverse transform of |H_bp|² (the
+    autocorrelation of the forward filter's impulse response); a disturbance at sample j
+    reaches the output within ± this many samples.
+    """
+    n = int(max_s * fs)
+    r = np.fft.irfft(_spectral_gain(4 * n, low_hz, high_hz, fs, order), 4 * n)[:n]  # lags 0..n-1
+    e = r**2
+    tail = np.cumsum(e[::-1])[::-1]  # energy from lag k on
+    total = e[0] + 2.0 * e[1:].sum()
+    over = np.nonzero(2.0 * tail > tol * total)[0]
+    return int(over[-1]) + 1 if over.size else 1
+
+
+def bandpass_zero_phase(x: np.ndarray, fs: float, band: tuple[float, float], order: int = 4) -> np.ndarray:
+    """Zero-phase band-pass of the last axis: magnitude |H_bp|², no phase, like ``sosfiltfilt``.
+
+    Several channels (rows) are filtered in one batched FFT.
+    """
+    low, high = float(band[0]), float(band[1])
+    check_band(low, high, fs, order)
     arr = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise EstimationError("signal contains NaN or inf; fill gaps before filtering")
+    n = arr.shape[-1]
+    pad = min(settling_samples(low, high, float(fs), int(order)), n - 1)
+    if n < 8 or pad < 1:
+        raise EstimationError(f"cannot band-pass a signal of shape {arr.shape}: too short (need >= 8 samples)")
+    # odd extension (as sosfiltfilt's padding): continues the signal's level and slope
+    left = 2.0 * arr[..., :1] - arr[..., pad:0:-1]
+    right = 2.0 * arr[..., -1:] - arr[..., -2:-pad - 2:-1]
+    ext = np.concatenate([left, arr, right], axis=-1)
+    m = ext.shape[-1]
+    nfft = fast_len(m + pad)  # zero-padded: the convolution does not wrap around
+    g = _spectral_gain(nfft, low, high, float(fs), int(order))
+    y = np.fft.irfft(np.fft.rfft(ext, nfft, axis=-1) * g, nfft, axis=-1)
+    return y[..., pad:pad + n]
+
+
+def bandpass_sos(low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
+    """Second-order sections of scipy's Butterworth band-pass (for recursive filtering)."""
+    check_band(low_hz, high_hz, fs, order)
+    import scipy.signal  # only for callers that want the recursive filter
+
+    return scipy.signal.butter(int(order), [low_hz, high_hz], btype="bandpass", fs=fs, output="sos")
+
+
+def sosfiltfilt_zero_phase(x: np.ndarray, sos: np.ndarray) -> np.ndarray:
+    """Forward-backward recursive filtering of the last axis (scipy ``sosfiltfilt``, odd padding)."""
+    arr = np.asarray(x, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise EstimationError("signal contains NaN or inf; fill gaps before filtering")
+    import scipy.signal
+
     try:
         return scipy.signal.sosfiltfilt(sos, arr, axis=-1)
     except ValueError as exc:  # too short for the padding, malformed sos
         raise EstimationError(f"cannot band-pass a signal of shape {arr.shape}: {exc}") from exc
 
 
-def power_response(sos: np.ndarray, f_hz: np.ndarray, fs: float) -> np.ndarray:
-    """|H_bp(f)|⁴: the weight the zero-phase filter gives to a power spectrum at ``f_hz``."""
-    _, h = scipy.signal.sosfreqz(sos, worN=np.asarray(f_hz, dtype=float), fs=fs)
-    return np.abs(h) ** 4
-
-
-__all__ = ["bandpass_sos", "power_response", "zero_phase"]
+__all__ = [
+    "bandpass_gain2",
+    "bandpass_sos",
+    "bandpass_zero_phase",
+    "check_band",
+    "fast_len",
+    "power_response",
+    "settling_samples",
+    "sosfiltfilt_zero_phase",
+]

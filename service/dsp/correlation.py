@@ -38,11 +38,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-import scipy.signal
-import scipy.special
+from statistics import NormalDist
 
-from service.dsp.bandpass import bandpass_sos, zero_phase
+import numpy as np
+
+from service.dsp.bandpass import bandpass_zero_phase, fast_len
 from service.errors import EstimationError
 
 _MIN_SAMPLES = 16
@@ -79,23 +79,30 @@ def default_max_lag(fs: float, band: tuple[float, float]) -> int:
     return max(4, int(math.ceil(24.0 * fs / (band[1] - band[0]))))
 
 
+def _lagged_sums(rows: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: int) -> np.ndarray:
+    """c[j, k] = Σ_t p[t] q[t+k] for each (p, q) row pair, k = -max_lag..max_lag.
+
+    One batched real FFT of the rows, zero-padded so that lags up to ``max_lag`` do not
+    wrap around, then one batched inverse transform of the pair products.
+    """
+    n = rows.shape[-1]
+    nfft = fast_len(n + max_lag)
+    spec = np.fft.rfft(rows, nfft, axis=-1)
+    prod = np.stack([np.conj(spec[i]) * spec[j] for i, j in pairs])
+    full = np.fft.irfft(prod, nfft, axis=-1)
+    return np.concatenate([full[:, nfft - max_lag:], full[:, :max_lag + 1]], axis=-1)
+
+
 def correlation_stderr(
     x1: np.ndarray, x2: np.ndarray, rho: float, valid: np.ndarray, max_lag: int
 ) -> float:
     """Bartlett standard error of ρ̂ for filtered signals x1, x2 (zero where invalid)."""
     m = valid.astype(float)
-    a, b = x1 * m, x2 * m
     n = int(valid.sum())
-    mid = a.size - 1
-    sl = slice(mid - max_lag, mid + max_lag + 1)
-
-    def xcorr(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        # c[k] = Σ_t p[t] q[t+k] for k = -max_lag..max_lag
-        return scipy.signal.correlate(q, p, mode="full", method="fft")[sl]
-
-    pairs = np.maximum(np.rint(xcorr(m, m)), 1.0)
-    s11, s22 = xcorr(a, a) / pairs, xcorr(b, b) / pairs
-    s12 = xcorr(a, b) / pairs  # E[x1(t) x2(t+k)]
+    c = _lagged_sums(np.stack([m, x1 * m, x2 * m]), ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
+    pairs = np.maximum(np.rint(c[0]), 1.0)
+    s11, s22 = c[1] / pairs, c[2] / pairs
+    s12 = c[3] / pairs  # E[x1(t) x2(t+k)]
     r11, r22 = s11 / s11[max_lag], s22 / s22[max_lag]
     norm = math.sqrt(s11[max_lag] * s22[max_lag])
     r12, r21 = s12 / norm, s12[::-1] / norm  # r21[k] = r12[-k]
@@ -111,6 +118,15 @@ def correlation_stderr(
     return math.sqrt(max(var, 1e-12 * (1.0 - rho**2) ** 2 / n))
 
 
+def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
+    """Sum over a box of ``width`` samples around each sample (zeros outside): [i - w//2, i + (w-1)//2]."""
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    i = np.arange(x.shape[0])
+    hi = np.minimum(i + (width - 1) // 2 + 1, x.shape[0])
+    lo = np.maximum(i - width // 2, 0)
+    return c[hi] - c[lo]
+
+
 def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: int) -> float:
     """Variance inflation n·Σp²/(Σp)² for a slowly modulated excitation (≥ 1).
 
@@ -122,9 +138,9 @@ def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: i
     m = valid.astype(float)
     n = float(m.sum())
     power = (x1**2 / (np.sum(m * x1**2) / n) + x2**2 / (np.sum(m * x2**2) / n)) * m
-    box = np.ones(max(1, smooth))
-    local = scipy.signal.fftconvolve(power, box, mode="same")
-    count = scipy.signal.fftconvolve(m, box, mode="same")
+    box = max(1, smooth)
+    local = _centred_sum(power, box)
+    count = _centred_sum(m, box)
     p = np.where(valid & (count > 0.5), local / np.maximum(count, 1.0), 0.0)
     return max(1.0, float(n * np.sum(p**2) / np.sum(p) ** 2))
 
@@ -158,9 +174,7 @@ def band_correlation(
     n = int(mask.sum())
     if n < _MIN_SAMPLES:
         raise EstimationError(f"only {n} valid samples; need at least {_MIN_SAMPLES}")
-    sos = bandpass_sos(band[0], band[1], fs, order)
-    f1 = zero_phase(_clean(x1, mask, "bogie"), sos)
-    f2 = zero_phase(_clean(x2, mask, "body"), sos)
+    f1, f2 = bandpass_zero_phase(np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")]), fs, band, order)
     s11 = float(np.sum(f1[mask] ** 2))
     s22 = float(np.sum(f2[mask] ** 2))
     if s11 <= 0 or s22 <= 0:
@@ -189,7 +203,7 @@ def rho_interval(rho: float, stderr: float, confidence: float = 0.90) -> Interva
     if not (math.isfinite(rho) and math.isfinite(stderr)) or stderr < 0:
         raise EstimationError(f"need finite rho and stderr >= 0, got {rho}, {stderr}")
     r = min(max(rho, -1 + 1e-12), 1 - 1e-12)
-    q = float(scipy.special.ndtri(0.5 + confidence / 2))
+    q = NormalDist().inv_cdf(0.5 + confidence / 2)
     z = math.atanh(r)
     dz = q * stderr / (1.0 - r * r)
     return Interval(low=math.tanh(z - dz), high=math.tanh(z + dz))

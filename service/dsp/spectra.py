@@ -8,6 +8,12 @@ the output y.  Its random error (Bendat & Piersol, Random Data, eq. 9.90/9.52):
 with γ² the ordinary coherence and n_d the number of independent averages.  Overlapped
 segments are not independent: n_d here is the *equivalent* number, from the window's
 overlap correlation (Welch 1967), e.g. 0.95·K for a Hann window at 50 % overlap.
+
+The spectra follow scipy's ``welch``/``csd`` conventions exactly (periodic window, constant
+detrend per segment, density scaling, one-sided doubling, mean over segments; the tests
+compare to scipy) but are computed from one batched FFT of both signals' segments:
+scipy transforms segment by segment through ``ShortTimeFFT``, which cost 3.6 ms of a
+window's 11 ms in the monitor (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -15,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal
 
 from service.errors import EstimationError
 
@@ -49,9 +54,36 @@ def _check(x: np.ndarray, y: np.ndarray, fs: float, nperseg: int) -> tuple[np.nd
     return a, b
 
 
+def segment_window(window: str, nperseg: int) -> np.ndarray:
+    """The periodic ("DFT-even") window scipy's Welch uses; Hann without importing scipy.signal."""
+    if window == "hann":
+        return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nperseg) / nperseg)
+    import scipy.signal  # any other window name scipy knows
+
+    return scipy.signal.get_window(window, nperseg)
+
+
+def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, noverlap: int,
+                  window: str = "hann") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """f, Gxx, Gyy, Gxy (= scipy ``welch(x)``, ``welch(y)``, ``csd(x, y)``) and the segment count."""
+    step = nperseg - noverlap
+    segs = np.lib.stride_tricks.sliding_window_view(np.stack([x, y]), nperseg, axis=-1)[:, ::step]
+    w = segment_window(window, nperseg)
+    spec = np.fft.rfft((segs - segs.mean(axis=-1, keepdims=True)) * w, axis=-1)
+    sx, sy = spec[0], spec[1]
+    scale = np.full(nperseg // 2 + 1, 2.0 / (fs * float(np.sum(w * w))))
+    scale[0] /= 2.0
+    if nperseg % 2 == 0:
+        scale[-1] /= 2.0  # DC and Nyquist are not doubled
+    gxx = np.mean(sx.real**2 + sx.imag**2, axis=0) * scale
+    gyy = np.mean(sy.real**2 + sy.imag**2, axis=0) * scale
+    gxy = np.mean(np.conj(sx) * sy, axis=0) * scale
+    return np.fft.rfftfreq(nperseg, 1.0 / fs), gxx, gyy, gxy, int(segs.shape[1])
+
+
 def equivalent_averages(n_segments: int, nperseg: int, noverlap: int, window: str) -> float:
     """Independent-equivalent number of Welch averages given the window overlap correlation."""
-    w = scipy.signal.get_window(window, nperseg)
+    w = segment_window(window, nperseg)
     step = nperseg - noverlap
     denom = float(np.sum(w**2)) ** 2
     total = 1.0
@@ -72,11 +104,7 @@ def frf_h1(
     nov = nperseg // 2 if noverlap is None else int(noverlap)
     if not 0 <= nov < nperseg:
         raise EstimationError(f"noverlap={nov} must satisfy 0 <= noverlap < nperseg={nperseg}")
-    kw = dict(fs=fs, window=window, nperseg=nperseg, noverlap=nov)
-    f, gxx = scipy.signal.welch(a, **kw)
-    _, gyy = scipy.signal.welch(b, **kw)
-    _, gxy = scipy.signal.csd(a, b, **kw)
-    n_seg = 1 + (a.size - nperseg) // (nperseg - nov)
+    f, gxx, gyy, gxy, n_seg = welch_spectra(a, b, fs, nperseg=nperseg, noverlap=nov, window=window)
     n_eff = equivalent_averages(n_seg, nperseg, nov, window)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = gxy / gxx
@@ -98,4 +126,4 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
     return float(np.mean(np.where(np.isfinite(coh), coh, 0.0)))
 
 
-__all__ = ["FrfEstimate", "band_coherence", "equivalent_averages", "frf_h1"]
+__all__ = ["FrfEstimate", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra"]

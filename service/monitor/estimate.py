@@ -71,9 +71,10 @@ class BandTransfer:
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
 
 
-def excitation_weight(f: np.ndarray, gxx: np.ndarray, sos: np.ndarray, fs: float) -> np.ndarray:
+def excitation_weight(f: np.ndarray, gxx: np.ndarray, band: tuple[float, float], fs: float,
+                      order: int = 4) -> np.ndarray:
     """What eq. 17 weights each frequency with: bogie PSD × |H_bp|⁴ of the zero-phase filter."""
-    w = np.where(np.isfinite(gxx), gxx, 0.0) * power_response(sos, f, fs)
+    w = np.where(np.isfinite(gxx), gxx, 0.0) * power_response(f, band[0], band[1], fs, order)
     return np.maximum(w, 0.0)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from service.config import Config, PositionConfig
-from service.dsp.bandpass import bandpass_sos
+from service.dsp.bandpass import settling_samples
 from service.errors import DbcError, EstimationError
 from service.monitor import quality
 from service.monitor.estimate import (
@@ -29,7 +29,7 @@ from service.monitor.estimate import (
 )
 from service.monitor.records import WindowResult
 from service.monitor.ring import RingSlice
-from service.monitor.window import align_window, settling_samples
+from service.monitor.window import align_window
 
 MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estimate at all
 
@@ -63,8 +63,7 @@ class WindowEvaluator:
         self.fs = config.can.sample_rate_hz
         b = config.band
         self.band = (b.low_hz, b.high_hz)
-        self.sos = bandpass_sos(b.low_hz, b.high_hz, self.fs, order=b.order)
-        self.settle = settling_samples(self.sos, self.fs)
+        self.settle = settling_samples(b.low_hz, b.high_hz, self.fs, b.order)
         self.mapping = mapping_from_config(config)
         self.omega2 = config.vehicle.omega2_rad_s
         self.nperseg = int(2 ** math.ceil(math.log2(self.fs)))
@@ -144,7 +143,7 @@ class WindowEvaluator:
 
     def _readings(self, est: DampingEstimate, tr: BandTransfer) -> tuple[float, float, float, float | None]:
         """Point ζ2, interval and the weighted-model reading (estimate.py explains why both)."""
-        weight = excitation_weight(tr.f, tr.gxx, self.sos, self.fs)
+        weight = excitation_weight(tr.f, tr.gxx, self.band, self.fs, self.config.band.order)
         zw = weighted_zeta2(np.array([est.rho, est.rho_low, est.rho_high]), self.omega2, tr.f, weight)
         have_w = bool(np.all(np.isfinite(zw)))
         mode = self.config.estimate

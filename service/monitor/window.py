@@ -12,8 +12,8 @@ Catmull-Rom cubic, for the record, has exactly linear's phase error).
 Grid points that the samples do not cover (a gap of more than ``max_gap`` sample steps,
 a numbering discontinuity, outside the data) are invalid. The band-pass filter smears
 whatever fills a gap over its settling time, so the invalid mask is dilated by that time
-before the correlation sums (``band_correlation(valid=...)``) see it; window edges are
-treated as gaps for the same reason.
+before the correlation sums (``band_correlation(valid=...)``) see it (``dsp.bandpass.settling_samples``);
+window edges are treated as gaps for the same reason.
 """
 
 from __future__ import annotations
@@ -22,8 +22,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.signal import sosfilt
-
 from service.monitor.ring import RingSlice
 
 Interpolation = Literal["linear", "cubic"]
@@ -135,24 +133,6 @@ def fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
         return np.zeros_like(values)
     k = np.arange(values.shape[0])
     return np.where(covered, values, np.interp(k, k[covered], values[covered]))
-
-
-def settling_samples(sos: np.ndarray, fs: float, *, tol: float = 1e-3, max_s: float = 10.0) -> int:
-    """Half-width (samples) of the zero-phase filter's impulse response holding 1 − tol of its energy.
-
-    ``sosfiltfilt``'s response to an impulse is the autocorrelation of the forward impulse
-    response; a disturbance at sample j reaches the output within ±this many samples.
-    """
-    n = int(max_s * fs)
-    x = np.zeros(n)
-    x[0] = 1.0
-    h = sosfilt(sos, x)
-    r = np.correlate(h, h, "full")[n - 1 :]  # one side of the symmetric autocorrelation
-    e = r**2
-    tail = np.cumsum(e[::-1])[::-1]  # energy from lag k on
-    total = e[0] + 2.0 * e[1:].sum()
-    over = np.nonzero(2.0 * tail > tol * total)[0]
-    return int(over[-1]) + 1 if over.size else 1
 
 
 def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:

@@ -20,7 +20,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 
 from service.errors import EstimationError
 from service.physics.twodof import PAPER_OMEGA2, frf_secondary
@@ -71,6 +70,8 @@ def fit_eq18(zeta2: np.ndarray, id: np.ndarray) -> Eq18:
         return a + b * np.exp(-xx / r)
 
     try:
+        import scipy.optimize  # only when fitting; the monitor only evaluates eq. 18
+
         (a, b, r), _ = scipy.optimize.curve_fit(model, x, z, p0=(0.03, 0.46, 0.3), maxfev=20_000)
     except (RuntimeError, ValueError) as exc:
         raise EstimationError(f"eq. 18 fit did not converge: {exc}") from exc

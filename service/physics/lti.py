@@ -39,8 +39,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
 from service.errors import EstimationError
 
@@ -173,6 +171,8 @@ def frf(ss: StateSpace, omega: np.ndarray) -> np.ndarray:
 
 def discretise(ss: StateSpace, fs: float, *, method: str = "foh_eq") -> DiscreteSystem:
     """Sample ``ss`` at ``fs`` with a first-order hold (``"foh"``) or FOH + equaliser (``"foh_eq"``)."""
+    import scipy.linalg  # imported here: the monitor imports this module but never simulates
+
     if not np.isfinite(fs) or fs <= 0:
         raise EstimationError(f"sampling rate must be positive, got {fs}")
     if method not in METHODS:
@@ -233,6 +233,8 @@ def _check_state(state: LtiState, dsys: DiscreteSystem) -> None:
 
 def simulate_discrete(dsys: DiscreteSystem, u: np.ndarray, *, state: LtiState | None = None) -> LtiResult:
     """Run the sampled model over input ``u`` (n,) or (n, n_in), starting from ``state``."""
+    import scipy.signal  # imported here: the monitor imports this module but never simulates
+
     uu = _as_input(u, dsys.n_in)
     taps = np.asarray(dsys.equaliser)
     n_taps = taps.size

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from service.dsp.bandpass import bandpass_sos, zero_phase
+from service.dsp.bandpass import bandpass_zero_phase
 from service.dsp.correlation import band_correlation
 from service.physics.calibration import FIT_ZETA2, PAPER_EQ18, Eq18, SignedMapping, fit_eq18
 from service.physics.efficiency import PAPER_OMEGA_GRID, id_frf
@@ -148,8 +148,7 @@ def filtered_sample(x0dd: np.ndarray, fs: float, zeta2: float, start_s: float = 
                     length_s: float = 2.0) -> FilteredSample:
     """Band-passed bogie/body (5-12 Hz, zero phase) of one run, and its eq.-17 ρ."""
     sim = simulate(TwoDof.paper(zeta1=0.1, zeta2=zeta2), x0dd, fs)
-    sos = bandpass_sos(*BAND_HZ, fs)
-    x1f, x2f = zero_phase(sim.x1dd, sos), zero_phase(sim.x2dd, sos)
+    x1f, x2f = bandpass_zero_phase(np.stack([sim.x1dd, sim.x2dd]), fs, BAND_HZ)
     a = min(int(start_s * fs), x0dd.size - int(length_s * fs))
     sl = slice(a, a + int(length_s * fs))
     rho = float(np.sum(x1f * x2f) / np.sqrt(np.sum(x1f**2) * np.sum(x2f**2)))

@@ -23,7 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import scipy.signal  # noqa: E402
 
-from service.dsp.bandpass import bandpass_sos, power_response  # noqa: E402
+from service.dsp.bandpass import power_response  # noqa: E402
 from service.dsp.correlation import band_correlation, rho_interval  # noqa: E402
 from service.physics.efficiency import rho_weighted  # noqa: E402
 from service.physics.lti import discrete_frf, discretise, frf, simulate_lti  # noqa: E402
@@ -85,7 +85,7 @@ def table_speed(hours: float) -> None:
 
 def _truth(p: TwoDof, fs: float, psd_in: np.ndarray, f: np.ndarray, noise_psd: float) -> float:
     """Expected ρ from the spectra: axle PSD through the 2DOF, white sensor noise on both channels."""
-    w_bp = power_response(bandpass_sos(5.0, 12.0, fs), f, fs)
+    w_bp = power_response(f, 5.0, 12.0, fs)
     g = psd_in * np.abs(frf_x1x0(p, 2 * np.pi * f)) ** 2
     h = frf_x2x1(p, 2 * np.pi * f)
     if noise_psd == 0.0:

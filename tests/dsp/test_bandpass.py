@@ -1,4 +1,5 @@
-"""Zero-phase Butterworth band-pass: response, zero phase, refusals."""
+"""Zero-phase Butterworth band-pass: the closed-form |H|², the FFT filter against scipy's
+``sosfiltfilt`` and against an edge-free reference, settling time, refusals."""
 
 from __future__ import annotations
 
@@ -6,39 +7,105 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from service.dsp.bandpass import bandpass_sos, power_response, zero_phase
+from service.dsp.bandpass import (
+    bandpass_gain2,
+    bandpass_sos,
+    bandpass_zero_phase,
+    fast_len,
+    power_response,
+    settling_samples,
+    sosfiltfilt_zero_phase,
+)
 from service.errors import EstimationError
 
+FS = 200.0
 
-def test_band_edges_and_zero_phase() -> None:
-    fs = 200.0
-    sos = bandpass_sos(5.0, 12.0, fs, order=4)
-    assert sos.shape == (4, 6)  # scipy convention: 2·order poles
-    _, h = scipy.signal.sosfreqz(sos, worN=np.array([5.0, 8.0, 12.0]), fs=fs)
-    np.testing.assert_allclose(np.abs(h), [2**-0.5, 1.0, 2**-0.5], atol=0.02)
-    t = np.arange(0, 20, 1 / fs)
+
+@pytest.mark.parametrize("low, high, order", [(5.0, 12.0, 4), (0.5, 30.0, 2), (5.0, 12.0, 6), (1.0, 90.0, 3)])
+def test_closed_form_gain_equals_scipy_design(low: float, high: float, order: int) -> None:
+    f = np.linspace(0.0, FS / 2, 2001)
+    _, h = scipy.signal.sosfreqz(bandpass_sos(low, high, FS, order), worN=f, fs=FS)
+    np.testing.assert_allclose(bandpass_gain2(f, low, high, FS, order), np.abs(h) ** 2, atol=1e-11)
+    np.testing.assert_allclose(power_response(f, low, high, FS, order), np.abs(h) ** 4, atol=1e-11)
+
+
+def test_fft_filter_is_zero_phase_with_gain_h2() -> None:
+    t = np.arange(0, 20, 1 / FS)
     x = np.sin(2 * np.pi * 8.0 * t + 0.3)
-    y = zero_phase(x, sos)
+    y = bandpass_zero_phase(x, FS, (5.0, 12.0))
     mid = slice(1000, 3000)
-    # zero phase: the filtered sine lines up with the input (no lag), gain |H|² ≈ 1 at 8 Hz
-    assert np.max(np.abs(y[mid] - x[mid])) < 0.01
+    g2 = float(bandpass_gain2(np.array([8.0]), 5.0, 12.0, FS)[0])
+    # zero phase: the filtered sine lines up with the input (no lag), scaled by |H|²
+    assert np.max(np.abs(y[mid] - g2 * x[mid])) < 1e-9
 
 
-def test_power_response_is_fourth_power() -> None:
-    sos = bandpass_sos(5.0, 12.0, 200.0)
-    _, h = scipy.signal.sosfreqz(sos, worN=np.array([3.0, 7.0]), fs=200.0)
-    np.testing.assert_allclose(power_response(sos, np.array([3.0, 7.0]), 200.0), np.abs(h) ** 4)
+@pytest.mark.parametrize("seed", range(6))
+def test_fft_filter_matches_sosfiltfilt_inside_and_edges_alike(seed: int) -> None:
+    """Away from the edges both equal the infinitely long zero-phase filter. Within one
+    settling length of an edge both err by the same order (measured RMS ratio ours/scipy
+    0.5-1.3 over these seeds); one settling length further in, both are below 3 %."""
+    rng = np.random.default_rng(seed)
+    long = scipy.signal.sosfilt(scipy.signal.butter(2, 20.0, fs=FS, output="sos"), rng.standard_normal(40_000))
+    x = long[14_000:26_000]
+    truth = sosfiltfilt_zero_phase(long, bandpass_sos(5.0, 12.0, FS))[14_000:26_000]
+    ours = bandpass_zero_phase(x, FS, (5.0, 12.0))
+    scipys = sosfiltfilt_zero_phase(x, bandpass_sos(5.0, 12.0, FS))
+    s = np.std(truth)
+    inner = slice(400, -400)
+    assert np.max(np.abs(ours[inner] - truth[inner])) / s < 1e-4
+    assert np.max(np.abs(ours[inner] - scipys[inner])) / s < 1e-4
+
+    def rms(y: np.ndarray, sel: np.ndarray) -> float:
+        return float(np.sqrt(np.mean((y[sel] - truth[sel]) ** 2)) / s)
+
+    st = settling_samples(5.0, 12.0, FS)
+    edge = np.r_[0:st, x.size - st:x.size]
+    assert rms(ours, edge) <= 1.5 * rms(scipys, edge)
+    next_in = np.r_[st:2 * st, x.size - 2 * st:x.size - st]
+    assert rms(ours, next_in) < 0.03 and rms(scipys, next_in) < 0.03
+
+
+def test_rows_are_filtered_independently() -> None:
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal((2, 3000))
+    both = bandpass_zero_phase(x, FS, (5.0, 12.0))
+    np.testing.assert_allclose(both[1], bandpass_zero_phase(x[1], FS, (5.0, 12.0)), atol=1e-12)
+
+
+def test_settling_time_of_the_5_12_hz_bandpass() -> None:
+    m = settling_samples(5.0, 12.0, FS, 4)
+    assert 20 < m < 200  # a few periods of 5 Hz: measured value printed on failure
+    assert settling_samples(5.0, 12.0, FS, 4, tol=1e-2) < m
+    # the same as from scipy's recursive filter: the autocorrelation of its impulse response
+    h = scipy.signal.sosfilt(bandpass_sos(5.0, 12.0, FS), np.r_[1.0, np.zeros(1999)])
+    e = np.correlate(h, h, "full")[1999:] ** 2
+    tail = np.cumsum(e[::-1])[::-1]
+    assert m == int(np.nonzero(2.0 * tail > 1e-3 * (e[0] + 2.0 * e[1:].sum()))[0][-1]) + 1
+
+
+def test_fast_len_is_a_small_5_smooth_number() -> None:
+    for n in (1, 7, 97, 12_686, 65_537):
+        m = fast_len(n)
+        assert m >= n and m < 1.25 * n + 2
+        k = m
+        for p in (2, 3, 5):
+            while k % p == 0:
+                k //= p
+        assert k == 1
 
 
 @pytest.mark.parametrize("low, high, fs", [(0.0, 12.0, 200.0), (12.0, 5.0, 200.0), (5.0, 120.0, 200.0), (5.0, 12.0, -1.0)])
 def test_bad_band_is_refused(low: float, high: float, fs: float) -> None:
     with pytest.raises(EstimationError):
         bandpass_sos(low, high, fs)
+    with pytest.raises(EstimationError):
+        bandpass_zero_phase(np.ones(100), fs, (low, high))
 
 
 def test_short_or_nan_signal_is_refused() -> None:
-    sos = bandpass_sos(5.0, 12.0, 200.0)
-    with pytest.raises(EstimationError, match="short|shape"):
-        zero_phase(np.ones(10), sos)
+    with pytest.raises(EstimationError, match="short"):
+        bandpass_zero_phase(np.ones(5), FS, (5.0, 12.0))
     with pytest.raises(EstimationError, match="NaN"):
-        zero_phase(np.array([1.0, np.nan] * 100), sos)
+        bandpass_zero_phase(np.array([1.0, np.nan] * 100), FS, (5.0, 12.0))
+    with pytest.raises(EstimationError, match="short|shape"):
+        sosfiltfilt_zero_phase(np.ones(10), bandpass_sos(5.0, 12.0, FS))

@@ -27,7 +27,7 @@ def _expected_rho(p: TwoDof, body_noise_psd: float = 0.0, bogie_noise_psd: float
     f = np.linspace(0.01, FS / 2 - 0.01, 40_000)
     _, h_in = scipy.signal.sosfreqz(
         scipy.signal.butter(6, INPUT_BAND, btype="bandpass", fs=FS, output="sos"), worN=f, fs=FS)
-    w_bp = power_response(bandpass_sos(5.0, 12.0, FS), f, FS)
+    w_bp = power_response(f, 5.0, 12.0, FS)
     g_bogie = np.abs(h_in) ** 2 * np.abs(frf_x1x0(p, 2 * np.pi * f)) ** 2
     h = frf_x2x1(p, 2 * np.pi * f)
     if body_noise_psd == 0.0 and bogie_noise_psd == 0.0:

@@ -7,7 +7,6 @@ import pytest
 from scipy.signal import butter, sosfiltfilt
 
 from service.config import load_config
-from service.dsp.bandpass import bandpass_sos
 from service.monitor.estimate import (
     band_transfer,
     damping_status,
@@ -55,8 +54,7 @@ def test_known_answer_2dof_white_noise(zeta2: float) -> None:
     assert abs(est.zeta2 - zeta2) < 0.02
     assert est.zeta2_low <= est.zeta2 <= est.zeta2_high
     tr = band_transfer(bogie, body, FS, band=(5.0, 12.0), nperseg=256)
-    sos = bandpass_sos(5.0, 12.0, FS, 4)
-    zw = weighted_zeta2(np.array([est.rho]), 8.2, tr.f, excitation_weight(tr.f, tr.gxx, sos, FS))[0]
+    zw = weighted_zeta2(np.array([est.rho]), 8.2, tr.f, excitation_weight(tr.f, tr.gxx, (5.0, 12.0), FS))[0]
     assert abs(zw - zeta2) < 0.005
     assert tr.coherence > 0.95 and tr.gain < 1.0 and tr.phase_lead < 0
 
@@ -80,13 +78,14 @@ def test_swapped_channels_keep_rho_but_show_gain_and_lead() -> None:
 
 def test_garbage_in_a_dilated_gap_does_not_reach_the_estimate() -> None:
     """A gap filled with garbage, masked and dilated by the settling time: same answer."""
-    from service.monitor.window import dilate_invalid, settling_samples
+    from service.dsp.bandpass import settling_samples
+    from service.monitor.window import dilate_invalid
 
     bogie, body = _response(0.25, seed=3)
     clean = estimate_damping(bogie, body, FS, np.ones(bogie.shape, bool), mapping=MAPPING)
     covered = np.ones(bogie.shape, bool)
     covered[3000:3400] = False
-    valid = dilate_invalid(covered, settling_samples(bandpass_sos(5.0, 12.0, FS, 4), FS))
+    valid = dilate_invalid(covered, settling_samples(5.0, 12.0, FS, 4))
     dirty = bogie.copy()
     dirty[3000:3400] = 50.0
     est = estimate_damping(dirty, body, FS, valid, mapping=MAPPING)

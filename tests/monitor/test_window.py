@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.signal import butter
 
 from service.monitor.ring import RingSlice
 from service.monitor.window import (
     align_channel,
     align_window,
     dilate_invalid,
-    settling_samples,
     window_grid,
 )
 
@@ -76,14 +74,6 @@ def test_outside_data_not_covered() -> None:
     idx = np.arange(100, 200)
     a = align_channel(_slice(idx, idx / FS, np.zeros(100)), window_grid(0.0, 1.5, FS))
     assert not a.covered[:100].any() and a.covered[100:199].all() and not a.covered[199:].any()
-
-
-def test_settling_time_of_the_5_12_hz_bandpass() -> None:
-    sos = butter(4, [5.0, 12.0], btype="band", fs=FS, output="sos")
-    m = settling_samples(sos, FS)
-    assert 20 < m < 200  # a few periods of 5 Hz: measured value printed on failure
-    loose = settling_samples(sos, FS, tol=1e-2)
-    assert loose < m
 
 
 def test_dilation_shrinks_valid_around_gaps_and_edges() -> None:

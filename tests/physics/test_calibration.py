@@ -105,7 +105,7 @@ def test_weighted_mapping_undoes_the_excitation_shape_bias() -> None:
     spectrum (here the exact one) returns ζ2 itself."""
     import scipy.signal
 
-    from service.dsp.bandpass import bandpass_sos, power_response
+    from service.dsp.bandpass import power_response
     from service.physics.efficiency import rho_weighted
     from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1
 
@@ -113,7 +113,7 @@ def test_weighted_mapping_undoes_the_excitation_shape_bias() -> None:
     f = np.linspace(0.05, 40.0, 1600)
     _, h_in = scipy.signal.sosfreqz(scipy.signal.butter(6, (0.5, 30.0), btype="bandpass", fs=fs, output="sos"),
                                     worN=f, fs=fs)
-    w_bp = power_response(bandpass_sos(5.0, 12.0, fs), f, fs)
+    w_bp = power_response(f, 5.0, 12.0, fs)
     uniform = SignedMapping.for_vehicle(8.2)
     for zeta2 in (0.15, 0.20, 0.30):
         p = TwoDof.paper(zeta1=0.1, zeta2=zeta2)

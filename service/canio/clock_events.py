@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
 
 from service.canio.clock_fit import nearest_congruent
 
@@ -167,12 +166,20 @@ def change_point(residual: np.ndarray, *, sign: int, size_s: float, top_s: float
     return int(np.argmin(cost))
 
 
+def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
+    """min(x[i - window + 1 .. i]) per i, the first value repeated before the start."""
+    if x.shape[0] == 0:
+        return x.copy()
+    padded = np.concatenate([np.full(window - 1, x[0]), x])
+    return np.lib.stride_tricks.sliding_window_view(padded, window).min(axis=1)
+
+
 def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, window: int,
                    lifted_s: float) -> np.ndarray:
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lowest = minimum_filter1d(residual, window, origin=(window - 1) // 2, mode="nearest")[history:]
+    lowest = trailing_min(residual, window)[history:]
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     i = np.arange(history, n)
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]

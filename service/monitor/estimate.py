@@ -34,7 +34,7 @@ import numpy as np
 from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
-from service.dsp.spectra import frf_h1
+from service.dsp.spectra import FrfEstimate, frf_h1
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
 
@@ -66,6 +66,7 @@ class BandTransfer:
     phase_lead_sigma: float  # standard error of phase_lead
     f: np.ndarray  # Hz, Welch grid
     gxx: np.ndarray  # bogie power spectral density on f
+    frf: FrfEstimate | None = None  # the whole estimate (the window's spectra)
 
 
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
@@ -154,7 +155,7 @@ def band_transfer(
     sel = (f >= band[0]) & (f <= band[1])
     if not sel.any():
         nan = float("nan")
-        return BandTransfer(nan, nan, nan, nan, f, np.asarray(est.gxx))
+        return BandTransfer(nan, nan, nan, nan, f, np.asarray(est.gxx), est)
     h = np.asarray(est.h)[sel]
     coh = np.asarray(est.coherence)[sel]
     mag = np.abs(h)
@@ -163,7 +164,7 @@ def band_transfer(
     perr = np.asarray(est.phase_error_rad)[sel]
     perr = np.where(np.isfinite(perr), perr, math.pi)
     sigma = float(np.sqrt(np.sum(np.minimum(perr, 1.0) ** 2)) / perr.shape[0])
-    return BandTransfer(float(np.mean(coh)), gain, lead, sigma, f, np.asarray(est.gxx))
+    return BandTransfer(float(np.mean(coh)), gain, lead, sigma, f, np.asarray(est.gxx), est)
 
 
 def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low", "high"]:

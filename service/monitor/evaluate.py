@@ -27,7 +27,8 @@ from service.monitor.estimate import (
     mapping_from_config,
     weighted_zeta2,
 )
-from service.monitor.records import WindowResult
+from service.dsp.spectra import FrfEstimate
+from service.monitor.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra
 from service.monitor.ring import RingSlice
 from service.monitor.window import align_window
 
@@ -53,6 +54,18 @@ def dbc_value_limits(dbc: Path, messages: list[str]) -> dict[str, tuple[float, f
                 out[name] = (float(sig.minimum), float(sig.maximum))
                 break
     return out
+
+
+def window_spectra(est: FrfEstimate, max_hz: float = SPECTRA_MAX_HZ) -> WindowSpectra:
+    """The part of the H1 estimate up to ``max_hz`` the report draws, as float32 (plots only)."""
+    keep = est.f <= max_hz
+
+    def cut(x: np.ndarray) -> np.ndarray:
+        return np.asarray(x[keep], dtype=np.float32)
+
+    return WindowSpectra(f_hz=cut(est.f), psd_bogie=cut(est.gxx), psd_body=cut(est.gyy),
+                         frf_mag=cut(np.abs(est.h)), frf_phase_rad=cut(np.angle(est.h)),
+                         coherence=cut(est.coherence))
 
 
 class WindowEvaluator:
@@ -111,7 +124,7 @@ class WindowEvaluator:
         speed = float(np.median(speed_kmh)) if speed_kmh.shape[0] else None
         reasons += quality.speed_reasons(speed, q)
 
-        rho = idx = z = z_lo = z_hi = coherence = rms = z_w = n_eff = None
+        rho = idx = z = z_lo = z_hi = coherence = rms = z_w = n_eff = spectra = None
         n_valid = int(aligned.valid.sum())
         if not (silent.get("bogie") or silent.get("body")) and n_valid >= MIN_VALID_FRACTION * aligned.n:
             bogie = aligned.channels["bogie"].value
@@ -128,6 +141,7 @@ class WindowEvaluator:
             rho, idx, rms, n_eff = est.rho, est.id, est.rms_bogie, est.n_eff
             z, z_lo, z_hi, z_w = self._readings(est, tr)
             coherence = tr.coherence
+            spectra = window_spectra(tr.frf) if tr.frf is not None else None
             reasons += quality.excitation_reasons(rms, q)
             reasons += quality.coherence_reasons(coherence, q)
             reasons += quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, q)
@@ -139,7 +153,8 @@ class WindowEvaluator:
         invalid = any(quality.invalidates(r) for r in reasons) or z is None
         status = "invalid" if invalid else damping_status(z, cfg.alarms.zeta2_low, cfg.alarms.zeta2_high)
         return self._result(pos, start, end, reasons, worst_missing, speed, status=status, rho=rho, idx=idx,
-                            z=z, z_lo=z_lo, z_hi=z_hi, coherence=coherence, rms=rms, z_w=z_w, n_eff=n_eff)
+                            z=z, z_lo=z_lo, z_hi=z_hi, coherence=coherence, rms=rms, z_w=z_w, n_eff=n_eff,
+                            spectra=spectra)
 
     def _readings(self, est: DampingEstimate, tr: BandTransfer) -> tuple[float, float, float, float | None]:
         """Point ζ2, interval and the weighted-model reading (estimate.py explains why both)."""
@@ -162,7 +177,8 @@ class WindowEvaluator:
                 speed: float | None, *, status: str = "invalid", rho: float | None = None,
                 idx: float | None = None, z: float | None = None, z_lo: float | None = None,
                 z_hi: float | None = None, coherence: float | None = None, rms: float | None = None,
-                z_w: float | None = None, n_eff: float | None = None) -> WindowResult:
+                z_w: float | None = None, n_eff: float | None = None,
+                spectra: WindowSpectra | None = None) -> WindowResult:
         return WindowResult(
             position=pos.name,
             window_start=start,
@@ -181,4 +197,5 @@ class WindowEvaluator:
             faults=quality.faults_of(reasons),
             zeta2_weighted=z_w,
             n_eff=n_eff,
+            spectra=spectra,
         )

@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
-from typing import Literal
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Literal
+
+if TYPE_CHECKING:
+    import numpy as np
 
 WindowStatus = Literal["ok", "low", "high", "invalid"]
 AlarmKind = Literal["low_damping", "high_damping", "sensor_fault"]
@@ -21,6 +24,25 @@ def _finite_or_none(x: float | None) -> float | None:
     if x is None or not math.isfinite(x):
         return None
     return float(x)
+
+
+@dataclass(frozen=True, eq=False)  # holds arrays
+class WindowSpectra:
+    """One window's Welch spectra up to ``SPECTRA_MAX_HZ``: what the report draws for the
+    newest window (the store keeps only the newest per position; JSON lines never carry it)."""
+
+    f_hz: np.ndarray
+    psd_bogie: np.ndarray  # (m/s²)²/Hz
+    psd_body: np.ndarray
+    frf_mag: np.ndarray  # |H1| body/bogie
+    frf_phase_rad: np.ndarray
+    coherence: np.ndarray
+
+    def as_payload(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+SPECTRA_MAX_HZ = 40.0  # body and bogie modes, the band, and what lies just above it
 
 
 @dataclass(frozen=True)
@@ -42,9 +64,10 @@ class WindowResult:
     faults: tuple[str, ...] = ()  # sensor-fault reasons only (subset of reasons)
     zeta2_weighted: float | None = None  # cross-check: 2DOF model under this window's excitation
     n_eff: float | None = None  # equivalent independent samples behind rho
+    spectra: WindowSpectra | None = field(default=None, compare=False, repr=False)
 
     def to_json_dict(self) -> dict[str, object]:
-        d = asdict(self)
+        d: dict[str, object] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "spectra"}
         for k in ("rho", "id", "zeta2", "zeta2_low", "zeta2_high", "coherence", "bogie_band_rms",
                   "missing_fraction", "speed_kmh", "zeta2_weighted", "n_eff"):
             d[k] = _finite_or_none(d[k])

@@ -1,8 +1,10 @@
 """``dampwatch report``: PNG files and one self-contained ``index.html`` from a store.
 
 The page embeds every image as base64, so it opens from a USB stick or an e-mail without
-a server. Spectra are drawn only when the store holds the optional ``spectra`` payload of
-a window (see ``StoreSink``); otherwise the page says so instead of drawing nothing.
+a server. Spectra are those of the newest window that had an estimate (the monitor attaches
+them to such windows, the store keeps the newest per position); a position without any
+(every window invalid before the estimate, or a store written by another program) gets a
+note instead of an empty plot.
 """
 
 from __future__ import annotations
@@ -77,9 +79,9 @@ def build_report(store: StoreReader, out_dir: Path, *, limits: tuple[float, floa
                                    title=_trend_title(s)))
         spec = store.spectra(s.position)
         if spec is None:
-            note = (f"Position {s.position}: the store holds no spectra. The monitor stores them only "
-                    "when a window carries the optional spectra payload; trends are drawn from what "
-                    "the store has.")
+            note = (f"Position {s.position}: the store holds no spectra. They come with windows that "
+                    "reached an estimate; none of this position's did (or another program wrote the "
+                    "store). Trends are drawn from what the store has.")
             notes.append(note)
             spectra_html = f'<p class="note">{html.escape(note)}</p>'
         else:

@@ -23,7 +23,7 @@ from pathlib import Path
 from service import __version__
 from service.config import StoreConfig
 from service.errors import StoreError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.monitor.records import AlarmEvent, WindowResult, WindowSpectra
 from service.sinks.health import HealthSnapshot, parse_health
 from service.sinks.store_reader import WINDOW_COLUMNS, StoreReader, load_alarm_state
 from service.sinks.store_schema import Synchronous, connect
@@ -65,6 +65,8 @@ def _spectra_payload(result: WindowResult) -> str | None:
     spectra = getattr(result, "spectra", None)
     if spectra is None:
         return None
+    if isinstance(spectra, WindowSpectra):
+        spectra = spectra.as_payload()
     if not isinstance(spectra, Mapping) or "f_hz" not in spectra:
         raise StoreError(f"window {result.position}@{result.window_end}: spectra must be a mapping with 'f_hz'")
     out: dict[str, list[float | None]] = {}

@@ -60,6 +60,33 @@ def test_replay_into_store_twice_does_not_raise_twice(worn_log: Path, tmp_path: 
         s.close()
 
 
+def test_replayed_store_holds_the_newest_spectra_and_the_report_draws_them(
+        worn_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    store = tmp_path / "dw.db"
+    assert main(["replay", str(worn_log), "--store", str(store)]) == 0
+    out = _lines(capsys.readouterr().out)
+    last = max(x["window_end"] for x in out if x["type"] == "window" and x["status"] != "invalid")
+    assert not any("spectra" in x for x in out)  # never in the JSON lines
+    from service.sinks.store_reader import StoreReader
+
+    r = StoreReader(store)
+    try:
+        got = r.spectra("1")
+    finally:
+        r.close()
+    assert got is not None
+    end, payload = got
+    assert end == last
+    f = payload["f_hz"]
+    assert f[0] == 0.0 and 39.0 < f[-1] <= 40.0
+    assert set(payload) == {"f_hz", "psd_bogie", "psd_body", "frf_mag", "frf_phase_rad", "coherence"}
+    band = [c for fv, c in zip(f, payload["coherence"]) if 5.0 <= fv <= 12.0]
+    assert min(band) > 0.9  # a healthy simulated bogie/body path is coherent in band
+    assert main(["report", "--store", str(store), "--out", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "spectra_1.png").stat().st_size > 10_000
+    assert "holds no spectra" not in (tmp_path / "rep" / "index.html").read_text()
+
+
 def test_bad_inputs_exit_2_naming_them(tmp_path: Path, worn_log: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay", str(tmp_path / "missing.log")]) == 2
     assert "missing.log" in capsys.readouterr().err

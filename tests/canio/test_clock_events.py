@@ -1,0 +1,28 @@
+"""Event helpers of the node clock: the trailing minimum behind the "envelope moved" flag."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.ndimage import minimum_filter1d
+
+from service.canio.clock_events import envelope_moved, trailing_min
+
+
+@pytest.mark.parametrize("n", [0, 1, 5, 39, 40, 41, 500])
+@pytest.mark.parametrize("window", [1, 2, 40, 77])
+def test_trailing_min_equals_scipys_shifted_minimum_filter(n: int, window: int) -> None:
+    x = np.random.default_rng(n * 100 + window).standard_normal(n)
+    want = minimum_filter1d(x, window, origin=(window - 1) // 2, mode="nearest") if n else x
+    np.testing.assert_array_equal(trailing_min(x, window), want)
+
+
+def test_envelope_moved_needs_a_whole_window_lifted_or_one_early_frame() -> None:
+    r = np.zeros(100)
+    r[60:] = 1.0  # the lower envelope lifts by 1 s at frame 60
+    early = np.zeros(100, bool)
+    moved = envelope_moved(r, early, history=0, window=10, lifted_s=0.5)
+    assert not moved[:69].any() and moved[69:].all()
+    early[20] = True
+    moved = envelope_moved(r, early, history=0, window=10, lifted_s=0.5)
+    assert moved[20:30].all() and not moved[30:69].any()

@@ -87,37 +87,37 @@ def align_channel(
     m = grid_t.shape[0]
     if n < 2:
         return AlignedChannel(np.zeros(m), np.zeros(m, bool))
+    if method not in ("linear", "cubic"):
+        raise ValueError(f"unknown interpolation method {method!r}")
     t, v, idx, seg = samples.t, samples.value, samples.index, samples.segment
+    # What may be interpolated is decided once per sample pair (j, j+1), then gathered per
+    # grid point: far fewer gathers than testing every grid point's neighbours.
+    step = np.diff(idx)
+    same = seg[1:] == seg[:-1]
+    pair_ok = same & (step >= 1) & (step <= max_gap)
+    if samples.usable is not None:
+        pair_ok &= samples.usable[:-1] & samples.usable[1:]
     i = np.searchsorted(t, grid_t, "right") - 1
     inside = (i >= 0) & (i <= n - 2)
     ic = np.clip(i, 0, n - 2)
-    step = idx[ic + 1] - idx[ic]
-    same = seg[ic + 1] == seg[ic]
-    covered = inside & same & (step >= 1) & (step <= max_gap)
-    if samples.usable is not None:
-        covered &= samples.usable[ic] & samples.usable[ic + 1]
-    dt = t[ic + 1] - t[ic]
-    u = np.where(dt > 0, (grid_t - t[ic]) / np.where(dt > 0, dt, 1.0), 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    out = v[ic] + u * (v[ic + 1] - v[ic])
+    covered = inside & pair_ok[ic]
+    t0, v0 = t[ic], v[ic]
+    dt = t[ic + 1] - t0
+    dv = v[ic + 1] - v0
+    u = np.where(dt > 0, (grid_t - t0) / np.where(dt > 0, dt, 1.0), 0.0)
+    np.clip(u, 0.0, 1.0, out=u)
+    out = v0 + u * dv
     if method == "cubic" and n >= 4:
-        im = np.clip(ic - 1, 0, n - 1)
-        ip = np.clip(ic + 2, 0, n - 1)
-        cubic_ok = (
-            covered
-            & (step == 1)
-            & (ic >= 1)
-            & (ic + 2 <= n - 1)
-            & (idx[ic] - idx[im] == 1)
-            & (idx[ip] - idx[ic + 1] == 1)
-            & (seg[im] == seg[ic])
-            & (seg[ip] == seg[ic])
-        )
+        # pair j takes the cubic if samples j-1 .. j+2 are contiguous in one segment
+        unit = same & (step == 1)
+        cubic_pair = np.zeros(n - 1, bool)
+        cubic_pair[1:-1] = pair_ok[1:-1] & unit[1:-1] & unit[:-2] & unit[2:]
+        cubic_ok = covered & cubic_pair[ic]
         if cubic_ok.any():
-            c = _lagrange4(v[im], v[ic], v[ic + 1], v[ip], u)
+            im = np.maximum(ic - 1, 0)
+            ip = np.minimum(ic + 2, n - 1)
+            c = _lagrange4(v[im], v0, v0 + dv, v[ip], u)
             out = np.where(cubic_ok, c, out)
-    elif method not in ("linear", "cubic"):
-        raise ValueError(f"unknown interpolation method {method!r}")
     return AlignedChannel(fill_uncovered(out, covered), covered)
 
 

@@ -32,8 +32,39 @@ PAPER_OMEGA1 = 38.0
 PAPER_OMEGA2 = 8.2
 
 
+class SuspensionRates:
+    """Stiffnesses (N/m) and damping coefficients (N·s/m) from masses, ω and ζ.
+
+    Shared by every class that describes the 2DOF core (``TwoDof`` here, the diagnosis's
+    ``ModelSpec``); they only need attributes m1, m2, omega1, omega2, zeta1, zeta2.
+    """
+
+    m1: float
+    m2: float
+    omega1: float
+    omega2: float
+    zeta1: float
+    zeta2: float
+
+    @property
+    def k1(self) -> float:
+        return self.m1 * self.omega1**2
+
+    @property
+    def c1(self) -> float:
+        return 2.0 * self.zeta1 * self.m1 * self.omega1
+
+    @property
+    def k2(self) -> float:
+        return self.m2 * self.omega2**2
+
+    @property
+    def c2(self) -> float:
+        return 2.0 * self.zeta2 * self.m2 * self.omega2
+
+
 @dataclass(frozen=True)
-class TwoDof:
+class TwoDof(SuspensionRates):
     """2DOF parameters per wheelset share; frequencies in rad/s, masses in kg."""
 
     m1: float
@@ -73,21 +104,6 @@ class TwoDof:
     def mu(self) -> float:
         return self.m2 / self.m1
 
-    @property
-    def k1(self) -> float:
-        return self.m1 * self.omega1**2
-
-    @property
-    def c1(self) -> float:
-        return 2.0 * self.zeta1 * self.m1 * self.omega1
-
-    @property
-    def k2(self) -> float:
-        return self.m2 * self.omega2**2
-
-    @property
-    def c2(self) -> float:
-        return 2.0 * self.zeta2 * self.m2 * self.omega2
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly

@@ -18,6 +18,7 @@ import numpy as np
 
 from service.diagnose.candidates.mechanics import Link, Maxwell, network_state_space, point
 from service.physics.lti import StateSpace, frf
+from service.physics.twodof import SuspensionRates
 
 
 @dataclass(frozen=True)
@@ -44,7 +45,7 @@ class Wheelbase:
 
 
 @dataclass(frozen=True)
-class ModelSpec:
+class ModelSpec(SuspensionRates):
     """2DOF per wheelset share (paper eq. 1) with optional augmentations (None = absent)."""
 
     m1: float
@@ -63,22 +64,6 @@ class ModelSpec:
     @property
     def m2(self) -> float:
         return self.mu * self.m1
-
-    @property
-    def k1(self) -> float:
-        return self.m1 * self.omega1**2
-
-    @property
-    def c1(self) -> float:
-        return 2.0 * self.zeta1 * self.m1 * self.omega1
-
-    @property
-    def k2(self) -> float:
-        return self.m2 * self.omega2**2
-
-    @property
-    def c2(self) -> float:
-        return 2.0 * self.zeta2 * self.m2 * self.omega2
 
     def replace(self, **changes: object) -> ModelSpec:
         return replace(self, **changes)

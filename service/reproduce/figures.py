@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib import cm
 from matplotlib.colors import Normalize
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from service.physics.calibration import PAPER_EQ18, SignedMapping
@@ -51,6 +52,20 @@ def fig5(rep: Reproduction, path: Path) -> Path:
     return path
 
 
+def _finish_zeta2_plot(fig: Figure, ax: Axes, path: Path, *, ylabel: str, title: str,
+                       xlim: tuple[float, float]) -> Path:
+    """The shared frame of the figures drawn against ζ2 (6, 9, 10), then save."""
+    ax.set_xlabel("secondary damping ratio ζ2 [-]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.set_xlim(*xlim)
+    ax.set_ylim(0, None)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=9)
+    fig.savefig(path, dpi=_DPI)
+    return path
+
+
 def fig6(rep: Reproduction, path: Path) -> Path:
     c = rep.curves
     fig = Figure(figsize=(7.5, 5.0), layout="constrained")
@@ -63,15 +78,8 @@ def fig6(rep: Reproduction, path: Path) -> Path:
             label="reference table (NOTES §2)")
     bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap="plasma"), ax=ax, pad=0.01)
     bar.set_label("ω of the thin curves [rad/s]")
-    ax.set_xlabel("secondary damping ratio ζ2 [-]")
-    ax.set_ylabel("Id [-]")
-    ax.set_title("Fig. 6 — Id vs ζ2 at 20 frequencies 30…75 rad/s and their average", fontsize=10)
-    ax.set_xlim(0.09, 0.46)
-    ax.set_ylim(0, None)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
-    fig.savefig(path, dpi=_DPI)
-    return path
+    return _finish_zeta2_plot(fig, ax, path, ylabel="Id [-]",
+                              title="Fig. 6 — Id vs ζ2 at 20 frequencies 30…75 rad/s and their average", xlim=(0.09, 0.46))
 
 
 def fig7(rep: Reproduction, path: Path) -> Path:
@@ -104,15 +112,8 @@ def fig9(rep: Reproduction, path: Path) -> Path:
                     label=f"eq. 17, ζ1 = {z1:.2f}")
     ax.plot(t.zeta2, NOTES_ID_WHITE_NOISE, ls="none", marker="x", color="tab:red", ms=8,
             label="reference (NOTES §2, ζ1 = 0.1)")
-    ax.set_xlabel("secondary damping ratio ζ2 [-]")
-    ax.set_ylabel("Id = |ρ| (eq. 17, 5–12 Hz band-pass) [-]")
-    ax.set_title(f"Fig. 9 — time domain, {t.input_name}, {t.duration_s:.0f} s, 90 % error bars", fontsize=10)
-    ax.set_xlim(0.08, 0.47)
-    ax.set_ylim(0, None)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
-    fig.savefig(path, dpi=_DPI)
-    return path
+    return _finish_zeta2_plot(fig, ax, path, ylabel="Id = |ρ| (eq. 17, 5–12 Hz band-pass) [-]",
+                              title=f"Fig. 9 — time domain, {t.input_name}, {t.duration_s:.0f} s, 90 % error bars", xlim=(0.08, 0.47))
 
 
 def fig10(rep: Reproduction, path: Path) -> Path:
@@ -124,15 +125,8 @@ def fig10(rep: Reproduction, path: Path) -> Path:
     if rep.track is not None:
         ax.plot(rep.track.zeta2, np.abs(rep.track.rho).mean(axis=0), marker="s", lw=1.5,
                 label="time domain, synthetic German low track 128 km/h (Fig. 8 stand-in)")
-    ax.set_xlabel("secondary damping ratio ζ2 [-]")
-    ax.set_ylabel("Id [-] (time domain: mean over ζ1 = 0.10, 0.25, 0.45)")
-    ax.set_title("Fig. 10 — frequency- vs time-domain damping efficiency index", fontsize=10)
-    ax.set_xlim(0.08, 0.47)
-    ax.set_ylim(0, None)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=9)
-    fig.savefig(path, dpi=_DPI)
-    return path
+    return _finish_zeta2_plot(fig, ax, path, ylabel="Id [-] (time domain: mean over ζ1 = 0.10, 0.25, 0.45)",
+                              title="Fig. 10 — frequency- vs time-domain damping efficiency index", xlim=(0.08, 0.47))
 
 
 def fig11(rep: Reproduction, path: Path) -> Path:

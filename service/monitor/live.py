@@ -28,6 +28,12 @@ from service.sinks.base import Sink
 
 
 WINDOW_EDGE_S = 0.02  # a window is computed once every channel is a little past its end
+# ... but a node clock releases its newest samples only once later frames have arrived (its
+# reorder hold-back, adaptive, at most 0.25 s): until this long after a window end batches
+# are handed over every WINDOW_BURST_EVERY_S, so the window does not wait for a whole
+# coalescing period.
+WINDOW_BURST_S = 0.35
+WINDOW_BURST_EVERY_S = 0.02  # ... at most this often (a frame a millisecond arrives at full load)
 
 
 class _Coalescer:
@@ -39,8 +45,11 @@ class _Coalescer:
         self._parts: list[FrameBatch] = []
         self._since: float | None = None
         self._edge = -math.inf  # the next window end + edge, on the frames' time base
+        self._burst_until = -math.inf  # until then (frame time) hand batches over quickly
+        self._in_burst = False
 
     def add(self, batch: FrameBatch, now: float) -> FrameBatch | None:
+        """Queue ``batch``; return what should be fed now (or None)."""
         if len(batch):
             self._parts.append(batch)
             if self._since is None:
@@ -49,11 +58,15 @@ class _Coalescer:
             if not math.isfinite(self._edge) and math.isfinite(newest):
                 self._edge = (math.floor(newest / self._hop) + 1) * self._hop + WINDOW_EDGE_S
             if newest >= self._edge:
-                self._edge = (math.floor((newest - WINDOW_EDGE_S) / self._hop) + 1) * self._hop + WINDOW_EDGE_S
+                passed = math.floor((newest - WINDOW_EDGE_S) / self._hop) * self._hop
+                self._edge = passed + self._hop + WINDOW_EDGE_S
+                self._burst_until = passed + WINDOW_BURST_S
                 return self.take()
-        if self._since is not None and now - self._since >= self._max_wait:
-            return self.take()
-        return None
+            self._in_burst = newest < self._burst_until
+        if self._since is None:
+            return None
+        wait = WINDOW_BURST_EVERY_S if self._in_burst else self._max_wait
+        return self.take() if now - self._since >= wait else None
 
     def take(self) -> FrameBatch | None:
         if not self._parts:
@@ -119,7 +132,8 @@ def run_live(
     Frames are fed in batches of up to ``coalesce_s`` of wall time (the pipeline's cost is
     mostly per batch: a few frames per call cost 25 % of a core at four positions, 100 ms
     batches a few %), except that a batch is fed at once when its frames pass a window end
-    (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``, so window lines are not delayed.
+    (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``, and every batch is fed at once for
+    ``WINDOW_BURST_S`` after it, so window lines are not delayed.
 
     Pass ``stats`` when passing a ``source`` that counts into it (so health sees frames).
     """

@@ -171,7 +171,15 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     if x.shape[0] == 0:
         return x.copy()
     padded = np.concatenate([np.full(window - 1, x[0]), x])
-    return np.lib.stride_tricks.sliding_window_view(padded, window).min(axis=1)
+    # doubling: m[i] = min(padded[i .. i + span - 1]) with span 1, 2, 4, ... then one last
+    # overlapping step to reach ``window`` exactly (min is idempotent): O(n log window)
+    m, span = padded, 1
+    while 2 * span <= window:
+        m = np.minimum(m[:-span], m[span:])
+        span *= 2
+    if span < window:
+        m = np.minimum(m[:-(window - span)], m[window - span:])
+    return m[: x.shape[0]]
 
 
 def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, window: int,

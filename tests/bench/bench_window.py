@@ -3,9 +3,12 @@
 Usage: .venv/bin/python tests/bench/bench_window.py [--repeat 30]
 A simulated 60 s window (one position) is evaluated ``repeat`` times; the stages are timed
 separately: alignment of the three channels, eq. 17 with its standard error
-(dsp.correlation.band_correlation, the baseline: the least any implementation must do),
-the H1 transfer summary (dsp.spectra.frf_h1) behind the coherence and wiring gates and the
-weighted-model reading, and the whole ``WindowEvaluator.evaluate``. Target: <= 5 ms.
+(dsp.correlation.band_correlation), the H1 transfer summary (dsp.spectra.frf_h1) behind
+the coherence and wiring gates and the weighted-model reading, and the whole
+``WindowEvaluator.evaluate``. Baseline: the same eq. 17, Bartlett error and Welch spectra
+the straightforward scipy way (``sosfiltfilt`` per channel, four ``scipy.signal.correlate``,
+``welch`` x2 + ``csd``), which is what the monitor did before (11 ms per window).
+Target: <= 5 ms.
 """
 
 from __future__ import annotations
@@ -43,6 +46,24 @@ def timed(fn, repeat: int) -> tuple[float, float]:  # type: ignore[no-untyped-de
     return float(np.median(wall)), float(np.median(cpu))
 
 
+def scipy_reference(bogie: np.ndarray, body: np.ndarray, valid: np.ndarray, fs: float) -> float:
+    """Eq. 17 + Bartlett sums + H1 spectra with plain scipy calls (the baseline)."""
+    import scipy.signal
+
+    sos = scipy.signal.butter(4, [5.0, 12.0], btype="bandpass", fs=fs, output="sos")
+    f1, f2 = scipy.signal.sosfiltfilt(sos, bogie), scipy.signal.sosfiltfilt(sos, body)
+    m = valid.astype(float)
+    a, b = f1 * m, f2 * m
+    rho = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
+    lag = 686
+    sl = slice(a.size - 1 - lag, a.size + lag)
+    for p, q in ((m, m), (a, a), (b, b), (a, b)):
+        scipy.signal.correlate(q, p, mode="full", method="fft")[sl]
+    kw = dict(fs=fs, nperseg=256, noverlap=0)
+    scipy.signal.welch(bogie, **kw), scipy.signal.welch(body, **kw), scipy.signal.csd(bogie, body, **kw)
+    return rho
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=30)
@@ -61,21 +82,24 @@ def main() -> int:
     bogie, body = aligned.channels["bogie"].value, aligned.channels["body"].value
     speed = np.array([128.0])
     rows = [
+        ("baseline: scipy eq.17+sums+Welch", lambda: scipy_reference(bogie, body, aligned.valid, fs)),
+        ("ours: same work (dsp/)", lambda: (band_correlation(bogie, body, fs, valid=aligned.valid),
+                                            band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256))),
         ("align 3 channels (cubic)", lambda: align_window(slices, start, 60.0, fs, settle=ev.settle)),
         ("align 3 channels (linear)", lambda: align_window(slices, start, 60.0, fs, settle=ev.settle,
                                                            method="linear")),
-        ("eq.17 + stderr (baseline)", lambda: band_correlation(bogie, body, fs, valid=aligned.valid)),
+        ("eq.17 + stderr", lambda: band_correlation(bogie, body, fs, valid=aligned.valid)),
         ("H1 transfer (frf_h1)", lambda: band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256)),
         ("whole window evaluate", lambda: ev.evaluate(st.cfg, slices, start, end, speed, end + 1.0)),
     ]
     print(f"# bench_window: one position, 60 s window at {fs:.0f} Hz, {args.repeat} repeats")
-    print(f"{'stage':>28} {'wall ms':>8} {'cpu ms':>8}")
+    print(f"{'stage':>34} {'wall ms':>8} {'cpu ms':>8}")
     base = None
     for name, fn in rows:
         wall, cpu = timed(fn, args.repeat)
-        if name.startswith("eq.17"):
+        if name.startswith("baseline"):
             base = cpu
-        print(f"{name:>28} {wall:8.2f} {cpu:8.2f}" + (f"   x{cpu / base:.1f} baseline (cpu)" if base else ""))
+        print(f"{name:>34} {wall:8.2f} {cpu:8.2f}" + (f"   x{cpu / base:.1f} baseline (cpu)" if base else ""))
     return 0
 
 

@@ -18,9 +18,8 @@ transform, which maps |H| along the frequency axis exactly, so on the digital ax
 ``order`` follows scipy's convention (2·order poles). Edges: the signal is extended by odd
 reflection over the filter's settling length before the (zero-padded, hence linear)
 convolution, as ``sosfiltfilt`` pads by odd extension; what is left of an edge transient
-lies within :func:`settling_samples`, which callers mask. ``bandpass_sos`` and
-``sosfiltfilt_zero_phase`` remain for code that wants scipy's recursive filter itself
-(reproduction of the paper, diagnose); scipy.signal is imported only when they are called.
+lies within :func:`settling_samples`, which callers mask. tests/dsp/test_bandpass.py
+compares all of this with scipy's ``butter`` + ``sosfiltfilt``.
 """
 
 from __future__ import annotations
@@ -129,34 +128,11 @@ def bandpass_zero_phase(x: np.ndarray, fs: float, band: tuple[float, float], ord
     return y[..., pad:pad + n]
 
 
-def bandpass_sos(low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
-    """Second-order sections of scipy's Butterworth band-pass (for recursive filtering)."""
-    check_band(low_hz, high_hz, fs, order)
-    import scipy.signal  # only for callers that want the recursive filter
-
-    return scipy.signal.butter(int(order), [low_hz, high_hz], btype="bandpass", fs=fs, output="sos")
-
-
-def sosfiltfilt_zero_phase(x: np.ndarray, sos: np.ndarray) -> np.ndarray:
-    """Forward-backward recursive filtering of the last axis (scipy ``sosfiltfilt``, odd padding)."""
-    arr = np.asarray(x, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise EstimationError("signal contains NaN or inf; fill gaps before filtering")
-    import scipy.signal
-
-    try:
-        return scipy.signal.sosfiltfilt(sos, arr, axis=-1)
-    except ValueError as exc:  # too short for the padding, malformed sos
-        raise EstimationError(f"cannot band-pass a signal of shape {arr.shape}: {exc}") from exc
-
-
 __all__ = [
     "bandpass_gain2",
-    "bandpass_sos",
     "bandpass_zero_phase",
     "check_band",
     "fast_len",
     "power_response",
     "settling_samples",
-    "sosfiltfilt_zero_phase",
 ]

@@ -7,18 +7,19 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from service.dsp.bandpass import (
-    bandpass_gain2,
-    bandpass_sos,
-    bandpass_zero_phase,
-    fast_len,
-    power_response,
-    settling_samples,
-    sosfiltfilt_zero_phase,
-)
+from service.dsp.bandpass import bandpass_gain2, bandpass_zero_phase, fast_len, power_response, settling_samples
 from service.errors import EstimationError
 
 FS = 200.0
+
+
+def bandpass_sos(low: float, high: float, fs: float, order: int = 4) -> np.ndarray:
+    """scipy's recursive design: the reference."""
+    return scipy.signal.butter(order, [low, high], btype="bandpass", fs=fs, output="sos")
+
+
+def sosfiltfilt_zero_phase(x: np.ndarray, sos: np.ndarray) -> np.ndarray:
+    return scipy.signal.sosfiltfilt(sos, x)
 
 
 @pytest.mark.parametrize("low, high, order", [(5.0, 12.0, 4), (0.5, 30.0, 2), (5.0, 12.0, 6), (1.0, 90.0, 3)])
@@ -97,7 +98,7 @@ def test_fast_len_is_a_small_5_smooth_number() -> None:
 @pytest.mark.parametrize("low, high, fs", [(0.0, 12.0, 200.0), (12.0, 5.0, 200.0), (5.0, 120.0, 200.0), (5.0, 12.0, -1.0)])
 def test_bad_band_is_refused(low: float, high: float, fs: float) -> None:
     with pytest.raises(EstimationError):
-        bandpass_sos(low, high, fs)
+        bandpass_gain2(np.array([1.0]), low, high, fs)
     with pytest.raises(EstimationError):
         bandpass_zero_phase(np.ones(100), fs, (low, high))
 
@@ -107,5 +108,3 @@ def test_short_or_nan_signal_is_refused() -> None:
         bandpass_zero_phase(np.ones(5), FS, (5.0, 12.0))
     with pytest.raises(EstimationError, match="NaN"):
         bandpass_zero_phase(np.array([1.0, np.nan] * 100), FS, (5.0, 12.0))
-    with pytest.raises(EstimationError, match="short|shape"):
-        sosfiltfilt_zero_phase(np.ones(10), bandpass_sos(5.0, 12.0, FS))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from service.dsp.bandpass import bandpass_sos, power_response
+from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, envelope_factor, rho_interval
 from service.errors import EstimationError
 from service.physics.efficiency import rho_frf, rho_weighted
@@ -104,7 +104,7 @@ def test_valid_mask_excludes_a_garbage_gap() -> None:
 def test_envelope_factor_known_answer() -> None:
     """Stationary band noise: ≈ 1; envelope 1 + 0.8 sin: E[a⁴]/E[a²]² = 3.0736/1.7424 = 1.764."""
     rng = np.random.default_rng(8)
-    sos = bandpass_sos(5.0, 12.0, FS)
+    sos = scipy.signal.butter(4, [5.0, 12.0], btype="bandpass", fs=FS, output="sos")
     x = scipy.signal.sosfiltfilt(sos, rng.standard_normal(120_000))
     y = scipy.signal.sosfiltfilt(sos, rng.standard_normal(120_000))
     valid = np.ones(x.size, bool)

@@ -37,7 +37,7 @@ def _env() -> dict[str, str]:
 @pytest.fixture(scope="module")
 def worn_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("log") / "worn.log"
-    subprocess.run(_dampwatch("simulate", "--out", str(out), "--duration", "300", "--positions", "1,2",
+    subprocess.run(_dampwatch("simulate", "--out", str(out), "--duration", "1200", "--positions", "1,2",
                               "--zeta2", "0.12", "--seed", "11"),
                    check=True, capture_output=True, cwd=REPO, env=_env(), timeout=300)
     return out
@@ -67,7 +67,7 @@ def test_replay_killed_at_random_moments_then_completed(worn_log: Path, tmp_path
                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=REPO, env=_env())
         assert proc.stdout is not None
         first = proc.stdout.readline()  # the pipeline is producing
-        time.sleep(rng.uniform(0.0, 1.5))
+        time.sleep(rng.uniform(0.0, 1.0))  # the whole replay takes ~2.5 s after its first line
         os.kill(proc.pid, signal.SIGKILL)
         rest, _ = proc.communicate(timeout=30)
         assert proc.returncode == -signal.SIGKILL, "the replay finished before the kill: nothing tested"

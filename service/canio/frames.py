@@ -5,6 +5,7 @@ a whole log chunk moves through the pipeline without one Python object per frame
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,25 @@ class FrameBatch:
             dlc=np.empty(0, np.uint8),
             data=np.empty((0, 8), np.uint8),
         )
+
+    def take(self, sel: np.ndarray | slice) -> FrameBatch:
+        """The frames at ``sel``: a boolean mask, indices or a slice."""
+        return FrameBatch(self.timestamp[sel], self.arbitration_id[sel], self.is_extended[sel],
+                          self.dlc[sel], self.data[sel])
+
+    def with_timestamps(self, timestamp: np.ndarray) -> FrameBatch:
+        return FrameBatch(np.asarray(timestamp, np.float64), self.arbitration_id, self.is_extended,
+                          self.dlc, self.data)
+
+    @staticmethod
+    def concat(batches: Sequence[FrameBatch]) -> FrameBatch:
+        """One batch of all frames, in the order given."""
+        if not batches:
+            return FrameBatch.empty()
+        if len(batches) == 1:
+            return batches[0]
+        return FrameBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in
+                            ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
 
 
 @dataclass(frozen=True)

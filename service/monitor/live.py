@@ -18,7 +18,6 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
-import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
@@ -72,10 +71,7 @@ class _Coalescer:
         if not self._parts:
             return None
         parts, self._parts, self._since = self._parts, [], None
-        if len(parts) == 1:
-            return parts[0]
-        return FrameBatch(*(np.concatenate([getattr(p, f) for p in parts]) for f in
-                            ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
+        return FrameBatch.concat(parts)
 
 
 class FrameSource(Protocol):

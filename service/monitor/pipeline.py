@@ -152,7 +152,7 @@ class Pipeline:
         finite = np.isfinite(ts)
         if not finite.all():
             self.stats.skip("non_finite_timestamp", int((~finite).sum()))
-            batch = _take(batch, finite)
+            batch = batch.take(finite)
             ts = batch.timestamp
             n = len(batch)
             if n == 0:
@@ -164,7 +164,7 @@ class Pipeline:
             edges = [0, *(np.nonzero(np.diff(k))[0] + 1).tolist()]
         edges.append(n)
         for a, b in zip(edges[:-1], edges[1:]):
-            part = batch if (a == 0 and b == n) else _take(batch, slice(a, b))
+            part = batch if (a == 0 and b == n) else batch.take(slice(a, b))
             self._feed_slice(part)
 
     def _feed_slice(self, batch: FrameBatch) -> None:
@@ -356,13 +356,3 @@ class Pipeline:
             "compute": compute,
             "alarm_state": self.alarm_state(),
         }
-
-
-def _take(batch: FrameBatch, sel: slice | np.ndarray) -> FrameBatch:
-    return FrameBatch(
-        timestamp=batch.timestamp[sel],
-        arbitration_id=batch.arbitration_id[sel],
-        is_extended=batch.is_extended[sel],
-        dlc=batch.dlc[sel],
-        data=batch.data[sel],
-    )

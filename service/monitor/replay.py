@@ -51,12 +51,7 @@ def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
             wait = origin[1] + (float(ts[a]) - origin[0]) - clock()
             if wait > 0:
                 sleep(wait)
-            yield _slice(batch, a, b)
-
-
-def _slice(batch: FrameBatch, a: int, b: int) -> FrameBatch:
-    return FrameBatch(batch.timestamp[a:b], batch.arbitration_id[a:b], batch.is_extended[a:b],
-                      batch.dlc[a:b], batch.data[a:b])
+            yield batch.take(slice(a, b))
 
 
 def replay(

@@ -23,7 +23,6 @@ import numpy as np
 
 from service.canio.frames import FrameBatch
 from service.errors import ConfigError
-from service.sim.canpath import concat_batches, take, with_timestamps
 
 DEFAULT_FRAME_BITS = 125
 
@@ -48,11 +47,11 @@ class BusArbiter:
 
         Frames pushed later must be ready at or after ``until``.
         """
-        allb = concat_batches([self._waiting, ready])
+        allb = FrameBatch.concat([self._waiting, ready])
         if len(allb) == 0:
             return allb
         order = np.argsort(allb.timestamp, kind="stable")
-        allb = take(allb, order)
+        allb = allb.take(order)
         r = allb.timestamp
         n = r.size
         i = np.arange(n)
@@ -71,7 +70,7 @@ class BusArbiter:
         n_sent = int(np.count_nonzero(sent))  # a prefix: start is increasing
         out_idx = seq[:n_sent]
         waiting = np.setdiff1d(np.arange(n), out_idx, assume_unique=True)
-        self._waiting = take(allb, waiting)
+        self._waiting = allb.take(waiting)
         if n_sent == 0:
             return FrameBatch.empty()
         wait = start[:n_sent] - r[out_idx]
@@ -79,7 +78,7 @@ class BusArbiter:
         self.delayed += int(np.count_nonzero(wait > 1e-12))
         self.max_wait_s = max(self.max_wait_s, float(wait.max()))
         self._free_at = float(start[n_sent - 1] + tx)
-        return with_timestamps(take(allb, out_idx), start[:n_sent] + tx)
+        return allb.take(out_idx).with_timestamps(start[:n_sent] + tx)
 
     def flush(self) -> FrameBatch:
         return self.push(FrameBatch.empty(), np.inf)

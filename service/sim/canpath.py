@@ -72,28 +72,6 @@ class FrameEncoder:
         )
 
 
-def concat_batches(batches: list[FrameBatch]) -> FrameBatch:
-    if not batches:
-        return FrameBatch.empty()
-    return FrameBatch(
-        timestamp=np.concatenate([b.timestamp for b in batches]),
-        arbitration_id=np.concatenate([b.arbitration_id for b in batches]),
-        is_extended=np.concatenate([b.is_extended for b in batches]),
-        dlc=np.concatenate([b.dlc for b in batches]),
-        data=np.concatenate([b.data for b in batches]),
-    )
-
-
-def take(batch: FrameBatch, idx: np.ndarray) -> FrameBatch:
-    return FrameBatch(batch.timestamp[idx], batch.arbitration_id[idx], batch.is_extended[idx],
-                      batch.dlc[idx], batch.data[idx])
-
-
-def with_timestamps(batch: FrameBatch, timestamp: np.ndarray) -> FrameBatch:
-    return FrameBatch(np.asarray(timestamp, np.float64), batch.arbitration_id, batch.is_extended,
-                      batch.dlc, batch.data)
-
-
 class ReceptionMerger:
     """Holds frames until no later-produced frame can be received before them."""
 
@@ -102,16 +80,16 @@ class ReceptionMerger:
 
     def push(self, batches: list[FrameBatch], safe_until: float) -> FrameBatch:
         """Add frames; release, in reception order, those received before ``safe_until``."""
-        allb = concat_batches([self._pending, *batches])
+        allb = FrameBatch.concat([self._pending, *batches])
         order = np.argsort(allb.timestamp, kind="stable")
         ts = allb.timestamp[order]
         cut = int(np.searchsorted(ts, safe_until, side="left"))
-        self._pending = take(allb, order[cut:])
-        return take(allb, order[:cut])
+        self._pending = allb.take(order[cut:])
+        return allb.take(order[:cut])
 
     def flush(self) -> FrameBatch:
         out = self.push([], np.inf)
         return out
 
 
-__all__ = ["FrameEncoder", "MessageInfo", "ReceptionMerger", "concat_batches", "take", "with_timestamps"]
+__all__ = ["FrameEncoder", "MessageInfo", "ReceptionMerger"]

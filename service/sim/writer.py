@@ -18,7 +18,7 @@ from service.canio.frames import FrameBatch
 from service.config import DEFAULT_DBC_PATH
 from service.errors import ConfigError
 from service.sim.arbitration import BusArbiter
-from service.sim.canpath import FrameEncoder, ReceptionMerger, concat_batches, with_timestamps
+from service.sim.canpath import FrameEncoder, ReceptionMerger
 from service.sim.response import VehicleResponse
 from service.sim.scenario import DEFAULT_START_EPOCH
 from service.sim.schedule import Schedule
@@ -157,11 +157,11 @@ class RecordingWriter:
             node.frames += len(fr)
             node.saturated += int(np.count_nonzero(fr.status & 1))
             enc = self._encoder.encode(message, fr.value, fr.counter, fr.status)
-            batches.append(with_timestamps(enc, fr.timestamp))
+            batches.append(enc.with_timestamps(fr.timestamp))
         if self.speed_kmh is not None and t_to > t_from:
             batches.append(self._speed_frames(t_from, t_to))
         if self._bus is not None:
-            return self._offset(self._bus.push(concat_batches(batches), safe_until))
+            return self._offset(self._bus.push(FrameBatch.concat(batches), safe_until))
         return self._offset(self._merger.push(batches, safe_until))
 
     def _speed_frames(self, t_from: float, t_to: float) -> FrameBatch:
@@ -175,10 +175,10 @@ class RecordingWriter:
         kmh = np.clip(speed.value(t), 0.0, None)
         stamp = t + timing.latency_s + rng.uniform(0.0, timing.jitter_s, t.size)
         enc = self._encoder.encode(SPEED_MESSAGE, kmh, inst.counter[keep], np.zeros(t.size, np.uint8))
-        return with_timestamps(enc, stamp)
+        return enc.with_timestamps(stamp)
 
     def _offset(self, batch: FrameBatch) -> FrameBatch:
-        return with_timestamps(batch, batch.timestamp + self.start_epoch)
+        return batch.with_timestamps(batch.timestamp + self.start_epoch)
 
     def node_truth(self) -> dict[str, NodeTruth]:
         return {

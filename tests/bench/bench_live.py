@@ -47,8 +47,7 @@ CHUNK_S = 0.005  # sender pacing granularity
 
 def frames_of(n_positions: int, duration_s: float) -> FrameBatch:
     bs = list(simulated_batches(n_positions, duration_s, seed=21))
-    return FrameBatch(*(np.concatenate([getattr(b, f) for b in bs]) for f in
-                        ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
+    return FrameBatch.concat(bs)
 
 
 class TimedLines(io.TextIOBase):

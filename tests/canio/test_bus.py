@@ -42,8 +42,7 @@ def _collect(src: BusSource, n: int, timeout_s: float = 10.0) -> list[FrameBatch
 def _cat(batches: list[FrameBatch]) -> FrameBatch:
     if not batches:
         return FrameBatch.empty()
-    return FrameBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in
-                        ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
+    return FrameBatch.concat(batches)
 
 
 def _wait(cond, timeout_s: float = 5.0) -> bool:  # type: ignore[no-untyped-def]

@@ -21,9 +21,7 @@ def _read(path: Path, **kw) -> tuple[FrameBatch, InputStats]:  # type: ignore[no
     batches = list(iter_candump(path, st, **kw))
     if not batches:
         return FrameBatch.empty(), st
-    cat = [np.concatenate([getattr(b, f) for b in batches]) for f in
-           ("timestamp", "arbitration_id", "is_extended", "dlc", "data")]
-    return FrameBatch(*cat), st
+    return FrameBatch.concat(batches), st
 
 
 def _random_batch(rng: np.random.Generator, n: int, *, mixed: bool = True) -> FrameBatch:

@@ -10,7 +10,6 @@ import numpy as np
 from service.canio.frames import FrameBatch
 from service.config import Config, load_config
 from service.monitor.pipeline import Pipeline
-from service.sim.canpath import concat_batches
 from service.sim.recording import RecordingRun, Scenario
 from service.sinks.base import MemorySink
 
@@ -26,16 +25,11 @@ def simulated(zeta2: float = 0.3, duration_s: float = 180.0, seed: int = 3, posi
     return concat(list(RecordingRun(sc).batches())), sc.start_epoch
 
 
-concat = concat_batches
-
-
-def take(batch: FrameBatch, sel: np.ndarray | slice) -> FrameBatch:
-    return FrameBatch(batch.timestamp[sel], batch.arbitration_id[sel], batch.is_extended[sel],
-                      batch.dlc[sel], batch.data[sel])
+concat = FrameBatch.concat
 
 
 def split(batch: FrameBatch, n: int) -> list[FrameBatch]:
-    return [take(batch, slice(a, a + n)) for a in range(0, len(batch), n)]
+    return [batch.take(slice(a, a + n)) for a in range(0, len(batch), n)]
 
 
 def modified(batch: FrameBatch, *, data: np.ndarray | None = None, aid: np.ndarray | None = None) -> FrameBatch:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import IDS, assert_same_windows, concat, modified, raw_value, set_raw_value, simulated, split, take
+from monitor_frames import IDS, assert_same_windows, concat, modified, raw_value, set_raw_value, simulated, split
 from service.config import load_config
 from service.monitor.pipeline import Pipeline
 from service.sinks.base import MemorySink
@@ -125,7 +125,7 @@ def test_axle_fault_alone_keeps_the_estimate_valid() -> None:
 def test_silent_body_node_flagged_after_it_stops() -> None:
     frames, t0 = simulated(0.3, 180.0)
     keep = ~((frames.arbitration_id == IDS["body"]) & (frames.timestamp > t0 + 100.0))
-    sink, _ = _run(split(take(frames, keep), 10000))
+    sink, _ = _run(split(frames.take(keep), 10000))
     late = [w for w in sink.windows if w.window_end >= t0 + 120.0]
     early = [w for w in sink.windows if w.window_end <= t0 + 100.0]
     assert late and all("silent:body" in w.faults for w in late)
@@ -137,7 +137,7 @@ def test_silent_body_node_flagged_after_it_stops() -> None:
 def test_whole_bus_gap_skips_windows_and_resumes() -> None:
     frames, t0 = simulated(0.3, 360.0, seed=4)
     keep = ~((frames.timestamp > t0 + 100.0) & (frames.timestamp < t0 + 250.0))
-    sink, pipe = _run(split(take(frames, keep), 10000))
+    sink, pipe = _run(split(frames.take(keep), 10000))
     assert pipe.health()["windows_skipped"] >= 1
     ends = [w.window_end - t0 for w in sink.windows]
     assert any(e <= 100 for e in ends) and any(e >= 310 for e in ends)
@@ -164,7 +164,7 @@ def test_two_positions_emitted_in_time_order() -> None:
 def test_garbage_frames_are_ignored_and_counted() -> None:
     frames, _ = simulated(0.3, 90.0)
     n = 500
-    junk = modified(take(frames, slice(0, n)), aid=np.full(n, 0x7AB, np.uint32))
+    junk = modified(frames.take(slice(0, n)), aid=np.full(n, 0x7AB, np.uint32))
     sink, pipe = _run([concat([junk, frames])])
     assert pipe.health()["unknown_ids"] == n
     assert sink.windows

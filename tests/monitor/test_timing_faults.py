@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import IDS, concat, replay_batches, split, take
+from monitor_frames import IDS, concat, replay_batches, split
 from service.config import load_config
 from service.sim.recording import RecordingRun, Scenario
 from service.sim.sensors import NodeReset
@@ -51,7 +51,7 @@ def test_timestamps_jumping_backwards() -> None:
     ts = frames.timestamp.copy()
     k = np.flatnonzero(frames.arbitration_id == IDS["bogie"])[20000:20010]
     ts[k] -= 3.0  # ten bogie frames stamped 3 s in the past
-    jumped = take(frames, slice(None))
+    jumped = frames.take(slice(None))
     jumped = type(frames)(ts, jumped.arbitration_id, jumped.is_extended, jumped.dlc, jumped.data)
     _check(_replay(split(jumped, 5000)), 0.3, min_valid=10)
 

@@ -59,9 +59,7 @@ def worn_then_repaired(tmp: Path, minutes: float, seed: int = 8) -> Recording:
                 paths.append(tmp / f"seg{len(paths):04d}.log")
                 write_candump(paths[-1], FrameBatch.empty())
             sel = k == seg if seg > 0 else k <= 0
-            write_candump(paths[seg], FrameBatch(batch.timestamp[sel], batch.arbitration_id[sel],
-                                                 batch.is_extended[sel], batch.dlc[sel], batch.data[sel]),
-                          append=True)
+            write_candump(paths[seg], batch.take(sel), append=True)
     return Recording(paths, sc.start_epoch, sc)
 
 

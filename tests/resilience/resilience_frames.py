@@ -24,13 +24,7 @@ WINDOW_TOL = 0.06
 
 
 def frames(sc: Scenario) -> FrameBatch:
-    bs = list(RecordingRun(sc).batches())
-    return FrameBatch(*(np.concatenate([getattr(b, f) for b in bs]) for f in
-                        ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
-
-
-def take(b: FrameBatch, sel: np.ndarray | slice) -> FrameBatch:
-    return FrameBatch(b.timestamp[sel], b.arbitration_id[sel], b.is_extended[sel], b.dlc[sel], b.data[sel])
+    return FrameBatch.concat(list(RecordingRun(sc).batches()))
 
 
 def with_columns(b: FrameBatch, **cols: np.ndarray) -> FrameBatch:
@@ -42,7 +36,7 @@ def run(batch: FrameBatch, config: Config = CONFIG, chunk: int = 4000) -> tuple[
     sink = MemorySink()
     pipe = Pipeline(config, sink)
     for a in range(0, len(batch), chunk):
-        pipe.feed(take(batch, slice(a, a + chunk)))
+        pipe.feed(batch.take(slice(a, a + chunk)))
     pipe.flush()
     return sink, pipe
 

@@ -13,7 +13,6 @@ from resilience_frames import (
     raw_value,
     run,
     set_raw_value,
-    take,
     with_columns,
 )
 from service.sim.recording import Scenario
@@ -58,7 +57,7 @@ def test_saturated_bogie_without_status_bit_detected_from_dbc_range() -> None:
 
 def test_dead_body_node_never_sends() -> None:
     b = _base()
-    sink, pipe = run(take(b, b.arbitration_id != IDS["body"]))
+    sink, pipe = run(b.take(b.arbitration_id != IDS["body"]))
     assert sink.windows, "windows are still computed and flagged, not silently skipped"
     assert all(w.status == "invalid" and any(f.endswith(":body") for f in w.faults) for w in sink.windows)
     assert {a.kind for a in sink.alarms} == {"sensor_fault"}
@@ -79,7 +78,7 @@ def test_body_disconnected_mid_window_then_reconnected() -> None:
     sensor_fault alarm is raised and cleared after reconnection, no damping alarm."""
     b = _base()
     gap = (b.arbitration_id == IDS["body"]) & (b.timestamp >= T0 + 100.0) & (b.timestamp < T0 + 130.0)
-    sink, _ = run(take(b, ~gap))
+    sink, _ = run(b.take(~gap))
     touching = [w for w in sink.windows if w.window_start < T0 + 130.0 and w.window_end > T0 + 100.0]
     assert touching and all(w.status == "invalid" for w in touching), [w.reasons for w in touching]
     after = [w for w in sink.windows if w.window_start >= T0 + 135.0]

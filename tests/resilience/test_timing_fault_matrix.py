@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from resilience_frames import IDS, assert_never_silently_wrong, frames, run, take, with_columns
+from resilience_frames import IDS, assert_never_silently_wrong, frames, run, with_columns
 from service.sim.recording import Scenario
 from service.sim.sensors import NodeReset
 
@@ -45,7 +45,7 @@ def _drop(batch, role: str | None, t_from: float, t_to: float):  # type: ignore[
     in_gap = (batch.timestamp >= t_from) & (batch.timestamp < t_to)
     if role is not None:
         in_gap &= batch.arbitration_id == IDS[role]
-    return take(batch, ~in_gap)
+    return batch.take(~in_gap)
 
 
 def test_exact_one_second_bursts_lost_on_each_channel() -> None:

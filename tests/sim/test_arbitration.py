@@ -8,7 +8,6 @@ import pytest
 from service.canio.frames import FrameBatch
 from service.errors import ConfigError
 from service.sim.arbitration import BusArbiter
-from service.sim.canpath import concat_batches
 
 
 def _frames(ready: np.ndarray, ids: np.ndarray) -> FrameBatch:
@@ -65,7 +64,7 @@ def test_random_load_obeys_the_bus_rules_and_spans_do_not_matter() -> None:
         f = FrameBatch(f.timestamp[sel], f.arbitration_id[sel], f.is_extended[sel], f.dlc[sel], f.data[sel])
         parts.append(bus.push(f, b))
     parts.append(bus.flush())
-    streamed = concat_batches(parts)
+    streamed = FrameBatch.concat(parts)
     assert np.array_equal(_tags(streamed), _tags(one))
     assert np.allclose(streamed.timestamp, one.timestamp, rtol=0, atol=1e-12)  # slot sums round differently
     assert 0.3 < bus.delayed / bus.frames < 1.0

@@ -97,3 +97,19 @@ def test_align_window_joint_mask_ignores_axle_gaps() -> None:
     assert w.n == 2000
     assert w.valid[10:-11].all()
     assert not w.channels["axle"].covered[800:1000].any()
+
+
+@pytest.mark.parametrize("method", ["linear", "cubic"])
+def test_grid_points_on_sample_instants_take_the_sample(method: str) -> None:
+    """A grid point exactly at a sample instant (irregular instants, one lost sample) takes
+    that sample's value; points before the first and at or after the last are uncovered."""
+    rng = np.random.default_rng(5)
+    idx = np.delete(np.arange(400), 200)  # one lost sample: bridged (max_gap 2)
+    t = (idx + rng.uniform(-0.3, 0.3, idx.size)) / FS
+    v = rng.standard_normal(idx.size)
+    on = t[5:-5:7]
+    grid = np.concatenate([[t[0] - 1e-3], on, [t[-1], t[-1] + 1e-3]])
+    a = align_channel(_slice(idx, t, v), grid, method=method)  # type: ignore[arg-type]
+    assert not a.covered[0] and not a.covered[-2] and not a.covered[-1]
+    assert a.covered[1:-2].all()
+    np.testing.assert_allclose(a.value[1:-2], v[5:-5:7], rtol=0, atol=1e-12)

@@ -15,6 +15,7 @@ import numpy as np
 
 from service.config import Config, PositionConfig
 from service.dsp.bandpass import settling_samples
+from service.dsp.spectra import FrfEstimate
 from service.errors import DbcError, EstimationError
 from service.monitor import quality
 from service.monitor.estimate import (
@@ -27,7 +28,6 @@ from service.monitor.estimate import (
     mapping_from_config,
     weighted_zeta2,
 )
-from service.dsp.spectra import FrfEstimate
 from service.monitor.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra
 from service.monitor.ring import RingSlice
 from service.monitor.window import align_window

@@ -18,7 +18,6 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Protocol
 
-
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
 from service.monitor.pipeline import Pipeline
@@ -128,8 +127,8 @@ def run_live(
     Frames are fed in batches of up to ``coalesce_s`` of wall time (the pipeline's cost is
     mostly per batch: a few frames per call cost 25 % of a core at four positions, 100 ms
     batches a few %), except that a batch is fed at once when its frames pass a window end
-    (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``, and every batch is fed at once for
-    ``WINDOW_BURST_S`` after it, so window lines are not delayed.
+    (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``, and for ``WINDOW_BURST_S`` after it
+    batches go every ``WINDOW_BURST_EVERY_S``, so window lines are not delayed.
 
     Pass ``stats`` when passing a ``source`` that counts into it (so health sees frames).
     """

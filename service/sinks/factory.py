@@ -54,7 +54,7 @@ def open_sinks(config: Config, *, store_path: Path | str | None = None,
             opened.append(store)
             sinks.append(store)
         restored = store.restored_alarms() if store is not None else {}
-        state = {p: {k: r.active for k, r in kinds.items()} for p, kinds in restored.items()}
+        state = store.alarm_state() if store is not None else {}
         sinks.append(JsonLinesSink(stream, health=json_health))
         if config.mqtt.enabled:
             from service.sinks.mqtt import MqttSink

@@ -217,11 +217,8 @@ class StoreReader:
     # -- alarms ----------------------------------------------------------------------
 
     def alarm_state(self) -> dict[str, dict[str, bool]]:
-        """position -> kind -> active: what the alarm state machine starts from after a restart."""
-        out: dict[str, dict[str, bool]] = {}
-        for s in self.alarm_state_rows():
-            out.setdefault(s.position, {})[s.kind] = s.active
-        return out
+        """position -> kind -> active (what a person or the metrics want to know)."""
+        return {p: {k: r.active for k, r in kinds.items()} for p, kinds in self.restored_alarms().items()}
 
     def restored_alarms(self) -> dict[str, dict[str, RestoredAlarm]]:
         """position -> kind -> state and the time it was set: a restart's starting point."""

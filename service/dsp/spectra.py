@@ -63,9 +63,20 @@ def segment_window(window: str, nperseg: int) -> np.ndarray:
     return scipy.signal.get_window(window, nperseg)
 
 
+@dataclass(frozen=True, eq=False)  # holds arrays
+class WelchSpectra:
+    """One-sided densities on ``f`` (Hz): scipy's ``welch(x)``, ``welch(y)``, ``csd(x, y)``."""
+
+    f: np.ndarray
+    gxx: np.ndarray
+    gyy: np.ndarray
+    gxy: np.ndarray
+    n_segments: int
+
+
 def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, noverlap: int,
-                  window: str = "hann") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
-    """f, Gxx, Gyy, Gxy (= scipy ``welch(x)``, ``welch(y)``, ``csd(x, y)``) and the segment count."""
+                  window: str = "hann") -> WelchSpectra:
+    """Auto and cross spectra of x and y from one batched FFT of all their segments."""
     step = nperseg - noverlap
     segs = np.lib.stride_tricks.sliding_window_view(np.stack([x, y]), nperseg, axis=-1)[:, ::step]
     w = segment_window(window, nperseg)
@@ -78,7 +89,7 @@ def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, nove
     gxx = np.mean(sx.real**2 + sx.imag**2, axis=0) * scale
     gyy = np.mean(sy.real**2 + sy.imag**2, axis=0) * scale
     gxy = np.mean(np.conj(sx) * sy, axis=0) * scale
-    return np.fft.rfftfreq(nperseg, 1.0 / fs), gxx, gyy, gxy, int(segs.shape[1])
+    return WelchSpectra(np.fft.rfftfreq(nperseg, 1.0 / fs), gxx, gyy, gxy, int(segs.shape[1]))
 
 
 def equivalent_averages(n_segments: int, nperseg: int, noverlap: int, window: str) -> float:
@@ -104,7 +115,8 @@ def frf_h1(
     nov = nperseg // 2 if noverlap is None else int(noverlap)
     if not 0 <= nov < nperseg:
         raise EstimationError(f"noverlap={nov} must satisfy 0 <= noverlap < nperseg={nperseg}")
-    f, gxx, gyy, gxy, n_seg = welch_spectra(a, b, fs, nperseg=nperseg, noverlap=nov, window=window)
+    w = welch_spectra(a, b, fs, nperseg=nperseg, noverlap=nov, window=window)
+    f, gxx, gyy, gxy, n_seg = w.f, w.gxx, w.gyy, w.gxy, w.n_segments
     n_eff = equivalent_averages(n_seg, nperseg, nov, window)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = gxy / gxx
@@ -126,4 +138,4 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
     return float(np.mean(np.where(np.isfinite(coh), coh, 0.0)))
 
 
-__all__ = ["FrfEstimate", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra"]
+__all__ = ["FrfEstimate", "band_coherence", "equivalent_averages", "frf_h1", "WelchSpectra", "segment_window", "welch_spectra"]

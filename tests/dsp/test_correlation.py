@@ -7,7 +7,7 @@ import pytest
 import scipy.signal
 
 from service.dsp.bandpass import power_response
-from service.dsp.correlation import band_correlation, envelope_factor, rho_interval
+from service.dsp.correlation import band_correlation, correlation_stderr, envelope_factor, rho_interval
 from service.errors import EstimationError
 from service.physics.efficiency import rho_frf, rho_weighted
 from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1, simulate
@@ -183,3 +183,39 @@ def test_stderr_coverage_monte_carlo(zeta2: float, noise_rms: float, bogie_noise
                                            bogie_noise_rms=bogie_noise_rms, modulation=modulation)
     assert 0.85 <= coverage <= 0.95, (coverage, spread, mean_err)
     assert 0.8 < mean_err / spread < 1.25
+
+
+def test_stderr_and_envelope_equal_their_direct_definitions() -> None:
+    """The batched-FFT lagged sums and the cumulative-sum box against np.correlate and
+    scipy's fftconvolve, on a short record with a gap (exact up to rounding)."""
+    rng = np.random.default_rng(12)
+    n, lag = 1500, 40
+    x1 = scipy.signal.sosfiltfilt(scipy.signal.butter(4, [5.0, 12.0], btype="bandpass", fs=FS, output="sos"),
+                                  rng.standard_normal(n))
+    x2 = np.convolve(x1, [0.4, 0.3, -0.2], "same") + 0.2 * rng.standard_normal(n)
+    valid = np.ones(n, bool)
+    valid[:30] = valid[-30:] = False
+    valid[700:760] = False
+    m = valid.astype(float)
+    a, b = x1 * m, x2 * m
+    rho = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
+
+    def xcorr(p: np.ndarray, q: np.ndarray) -> np.ndarray:  # Σ_t p[t] q[t+k], k = -lag..lag
+        return np.correlate(q, p, "full")[n - 1 - lag:n + lag]
+
+    pairs = np.maximum(np.rint(xcorr(m, m)), 1.0)
+    s11, s22, s12 = xcorr(a, a) / pairs, xcorr(b, b) / pairs, xcorr(a, b) / pairs
+    r11, r22 = s11 / s11[lag], s22 / s22[lag]
+    norm = np.sqrt(s11[lag] * s22[lag])
+    r12, r21 = s12 / norm, s12[::-1] / norm
+    terms = (r11 * r22 + r12 * r21 - 2 * rho * (r11 * r12 + r22 * r21)
+             + rho**2 * (0.5 * r11**2 + 0.5 * r22**2 + r12**2))
+    want = np.sqrt(np.sum(pairs / valid.sum() * terms) / valid.sum())
+    assert correlation_stderr(a, b, rho, valid, lag) == pytest.approx(want, rel=1e-10)
+    for smooth in (100, 101):
+        power = (x1**2 / (np.sum(m * x1**2) / m.sum()) + x2**2 / (np.sum(m * x2**2) / m.sum())) * m
+        local = scipy.signal.fftconvolve(power, np.ones(smooth), mode="same")
+        count = scipy.signal.fftconvolve(m, np.ones(smooth), mode="same")
+        p = np.where(valid & (count > 0.5), local / np.maximum(count, 1.0), 0.0)
+        want_env = max(1.0, m.sum() * np.sum(p**2) / np.sum(p) ** 2)
+        assert envelope_factor(x1, x2, valid, smooth) == pytest.approx(want_env, rel=1e-10)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from service.dsp.spectra import band_coherence, equivalent_averages, frf_h1
+from service.dsp.spectra import band_coherence, equivalent_averages, frf_h1, welch_spectra
 from service.errors import EstimationError
 
 FS = 200.0
@@ -71,3 +71,19 @@ def test_refusals() -> None:
         frf_h1(x, x, FS, nperseg=512)
     with pytest.raises(EstimationError):
         band_coherence(np.ones(1000), np.ones(1000), FS, (150.0, 160.0), 256)
+
+
+@pytest.mark.parametrize(("nperseg", "noverlap"), [(256, 0), (256, 128), (255, 100), (1024, 512)])
+def test_batched_welch_equals_scipys_welch_and_csd(nperseg: int, noverlap: int) -> None:
+    rng = np.random.default_rng(nperseg + noverlap)
+    x = rng.standard_normal(12_000) + 3.0  # an offset: each segment's mean is removed, as in scipy
+    y = np.convolve(x, [0.2, 0.5, -0.1], "same") + rng.standard_normal(x.size)
+    w = welch_spectra(x, y, FS, nperseg=nperseg, noverlap=noverlap)
+    kw = dict(fs=FS, nperseg=nperseg, noverlap=noverlap)
+    f, gxx = scipy.signal.welch(x, **kw)
+    _, gyy = scipy.signal.welch(y, **kw)
+    _, gxy = scipy.signal.csd(x, y, **kw)
+    np.testing.assert_array_equal(w.f, f)
+    for ours, ref in ((w.gxx, gxx), (w.gyy, gyy), (w.gxy, gxy)):
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-13 * float(np.max(np.abs(ref))))
+    assert w.n_segments == 1 + (x.size - nperseg) // (nperseg - noverlap)

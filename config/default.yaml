@@ -33,6 +33,7 @@ clock:
   max_ppm: 200.0
   max_jitter_s: 0.005
   fit_span_s: 60.0
+  settle_stderr_s: 6.0e-05
 
 window:
   length_s: 60.0

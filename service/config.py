@@ -101,6 +101,11 @@ class ClockConfig(_Section):
     max_ppm: float = Field(200.0, ge=0, le=5000, description="largest crystal error accepted")
     max_jitter_s: float = Field(0.005, ge=0, le=0.5, description="largest reception jitter")
     fit_span_s: float = Field(60.0, ge=5, le=600, description="history used for the clock fit")
+    settle_stderr_s: float = Field(
+        60e-6, gt=0, le=1e-3,
+        description="a sample instant is trusted (settled) when its standard error is at most this; "
+                    "the bogie/body pair's timing error is carried into the ζ2 interval",
+    )
 
 
 class WindowConfig(_Section):

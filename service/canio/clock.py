@@ -32,8 +32,11 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
 What the monitor gets: each sample once, in index order, ``t`` from the fit current when
 it is emitted (after ``hold_samples`` plus the rest of its batch), ``t_stderr`` from the
 scatter of the bins, and ``settled`` = the fit has >= 10 bins, ``t_stderr <=
-settle_stderr_s`` (25 µs: two such nodes differ by < 2.58·√2·25 µs = 91 µs at the 99th
-percentile, if the errors are Gaussian) and no step is suspected. Quantised stamps (q > 10
+settle_stderr_s`` (60 µs: two such nodes differ by < 2.58·√2·60 µs = 220 µs at the 99th
+percentile, if the errors are Gaussian, which moves ζ2 by < 0.01; the monitor adds the pair's
+error to the ζ2 interval. Exact-edge delay laws give 1-10 µs; 60 µs lets a law without an
+edge, such as Gaussian stamp noise of σ ≤ 1.25 ms, settle on its centre; quantised stamps
+keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected. Quantised stamps (q > 10
 µs): :mod:`service.canio.clock_quantised` (what averages the quantisation is the phase
 walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates
 instants of the current segment with the newest fit (interpolation: about half the
@@ -83,6 +86,11 @@ _SETTLE_BINS = 10  # bins a fit needs before its own standard error is believed
 _STEP_BINS = 3  # newest closed bins that must agree on an envelope step
 _STEP_FLOOR_S = 50e-6  # envelope steps smaller than this are left to the sliding fit
 _QUANTA = (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)  # timestamp resolutions recognised
+# Quantised stamps: their t_stderr rests on the crystal's phase walk dithering the quantiser,
+# and a weakly dithered 1 ms quantiser errs a few times more than it says (tests/canio/
+# test_clock.py, 0.3 ms jitter: settled skew p99 316 µs at a 60 µs threshold, within the
+# 100 µs target at 25 µs). Their threshold stays at the 25 µs it was validated with.
+_QUANTISED_SETTLE_S = 25e-6
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -140,7 +148,7 @@ class NodeClock:
     def __init__(self, fs_nominal: float, *, max_ppm: float, max_jitter_s: float, fit_span_s: float,
                  bin_s: float = 1.0, edge_fraction: float = 0.25, reset_confirm: int = 4,
                  late_confirm_s: float = 0.25, hold_samples: int | None = None,
-                 settle_stderr_s: float = 25e-6, drift_ppm: float = 2.0) -> None:
+                 settle_stderr_s: float = 60e-6, drift_ppm: float = 2.0) -> None:
         checks = {
             "fs_nominal > 0": math.isfinite(fs_nominal) and fs_nominal > 0,
             "max_ppm >= 0": math.isfinite(max_ppm) and 0 <= max_ppm < 1e5,
@@ -507,6 +515,11 @@ class NodeClock:
         if due:
             self._refit()
 
+    def _settle_threshold(self) -> float:
+        if self._quantum > 0:
+            return min(self.settle_stderr_s, _QUANTISED_SETTLE_S)
+        return self.settle_stderr_s
+
     def _step_floor(self) -> float:
         return max(_STEP_FLOOR_S, 1.5 * self._quantum)
 
@@ -573,7 +586,7 @@ class NodeClock:
             self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]
             self.stats.emitted += n
         return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=np.full(n, self._seg, np.int64),
-                            t_stderr=se, settled=(se <= self.settle_stderr_s) & ~q)
+                            t_stderr=se, settled=(se <= self._settle_threshold()) & ~q)
 
     def _pack(self, outs: list[TimedSamples]) -> TimedSamples:
         outs = [o for o in outs if len(o)] or outs[:1]

@@ -17,6 +17,14 @@ is a cross-check, and the reported interval (``estimate.interval: random+mapping
 the random interval under both readings: an interval that only knew ρ's random error would
 claim a precision the mapping does not have.
 
+Timing. The recovered sample instants of bogie and body each carry a standard error (the
+clock fit's); a relative skew τ between them moves ρ by dρ/dτ·τ, with dρ/dτ =
+−Σ 2πf·Im(Gxy)·|H_bp|⁴ / sqrt(Σ Gxx|H_bp|⁴ · Σ Gyy|H_bp|⁴) from the window's own spectra
+(:func:`rho_skew_slope`; 37-44 /s for ζ2 0.12-0.40 on the paper's vehicle, so 100 µs of
+skew moves ρ by about 0.004; tests/monitor/test_estimate.py checks it against an exact
+delay to 1 %). The pair's timing error times that slope is added in quadrature to ρ's
+random error before the interval is formed.
+
 Window status is decided on the point estimate: ``low`` below ``alarms.zeta2_low``,
 ``high`` above ``alarms.zeta2_high``. A single window is a measurement, not a verdict;
 the alarm state machine (alarms.py) asks for evidence over consecutive windows and looks
@@ -54,6 +62,7 @@ class DampingEstimate:
     rms_bogie: float  # band-passed, m/s²
     rms_body: float
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
+    rho_timing_sd: float = 0.0  # part of ρ's error due to the bogie/body timing error
 
 
 @dataclass(frozen=True)
@@ -98,6 +107,16 @@ def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.nda
     return np.interp(rho, curve, _WEIGHT_ZETA2)
 
 
+def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> float:
+    """|dρ/dτ| (1/s): how fast eq. 17's ρ moves with a skew τ between body and bogie."""
+    w = power_response(frf.f, band[0], band[1], fs, order)
+    gxy = np.where(np.isfinite(frf.gxy), frf.gxy, 0.0)
+    norm = math.sqrt(float(np.sum(np.nan_to_num(frf.gxx) * w)) * float(np.sum(np.nan_to_num(frf.gyy) * w)))
+    if not norm > 0:
+        return 0.0
+    return abs(float(np.sum(2.0 * math.pi * frf.f * gxy.imag * w)) / norm)
+
+
 def mapping_from_config(config: Config) -> SignedMapping:
     """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve."""
     est = config.estimate
@@ -119,10 +138,13 @@ def estimate_damping(
     band: tuple[float, float] = (5.0, 12.0),
     order: int = 4,
     confidence: float = 0.90,
+    rho_timing_sd: float = 0.0,
 ) -> DampingEstimate:
+    """``rho_timing_sd``: standard deviation of ρ from the timing error (``rho_skew_slope``
+    times the pair's timing standard error), added in quadrature to the random error."""
     bc = band_correlation(bogie, body, fs, band=band, order=order, valid=valid)
     rho = float(bc.rho)
-    iv = rho_interval(rho, bc.stderr, confidence)
+    iv = rho_interval(rho, math.hypot(bc.stderr, rho_timing_sd), confidence)
     z = float(mapping.zeta2(rho))
     za, zb = float(mapping.zeta2(iv.low)), float(mapping.zeta2(iv.high))
     return DampingEstimate(
@@ -139,6 +161,7 @@ def estimate_damping(
         rms_bogie=float(bc.rms_bogie),
         rms_body=float(bc.rms_body),
         rho_in_range=bool(mapping.in_range(rho)),
+        rho_timing_sd=float(rho_timing_sd),
     )
 
 

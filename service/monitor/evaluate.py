@@ -26,6 +26,7 @@ from service.monitor.estimate import (
     estimate_damping,
     excitation_weight,
     mapping_from_config,
+    rho_skew_slope,
     weighted_zeta2,
 )
 from service.monitor.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra
@@ -68,6 +69,15 @@ def window_spectra(est: FrfEstimate, max_hz: float = SPECTRA_MAX_HZ) -> WindowSp
                          coherence=cut(est.coherence))
 
 
+def _mean_square_stderr(s: RingSlice, inside: np.ndarray) -> float:
+    """Mean square standard error of the trusted sample instants of one channel in the window."""
+    if s.t_stderr is None:
+        return 0.0
+    sel = inside if s.usable is None else inside & s.usable
+    se = s.t_stderr[sel]
+    return float(np.mean(np.square(se, dtype=np.float64))) if se.size else 0.0
+
+
 class WindowEvaluator:
     """Everything fixed for a run; ``evaluate`` is a function of one window's data."""
 
@@ -102,8 +112,11 @@ class WindowEvaluator:
         reasons: list[str] = []
         worst_missing = 0.0
         silent: dict[str, bool] = {}
+        timing_var = 0.0  # variance of the bogie/body skew: the two clocks' errors add
         for role, s in slices.items():
             inside = (s.t >= start) & (s.t < end)
+            if role in ("bogie", "body"):
+                timing_var += _mean_square_stderr(s, inside)
             v, st = s.value[inside], s.status[inside]
             missing = 1.0 - float(aligned.channels[role].covered.mean())
             worst_missing = max(worst_missing, missing)
@@ -121,6 +134,7 @@ class WindowEvaluator:
                 silent=silent[role],
                 cfg=q,
             )
+        timing_se = math.sqrt(timing_var)
         speed = float(np.median(speed_kmh)) if speed_kmh.shape[0] else None
         reasons += quality.speed_reasons(speed, q)
 
@@ -130,14 +144,16 @@ class WindowEvaluator:
             bogie = aligned.channels["bogie"].value
             body = aligned.channels["body"].value
             try:
+                tr = band_transfer(bogie, body, self.fs, band=self.band, nperseg=self.nperseg)
+                slope = rho_skew_slope(tr.frf, self.band, self.fs, cfg.band.order) if tr.frf is not None else 0.0
                 est = estimate_damping(
                     bogie, body, self.fs, aligned.valid, mapping=self.mapping,
                     band=self.band, order=cfg.band.order, confidence=cfg.estimate.confidence,
+                    rho_timing_sd=slope * timing_se,
                 )
             except EstimationError:  # e.g. a channel all zero in band: no estimate
                 return self._result(pos, start, end, [*reasons, "estimation_failed"],
                                     worst_missing, speed)
-            tr = band_transfer(bogie, body, self.fs, band=self.band, nperseg=self.nperseg)
             rho, idx, rms, n_eff = est.rho, est.id, est.rms_bogie, est.n_eff
             z, z_lo, z_hi, z_w = self._readings(est, tr)
             coherence = tr.coherence
@@ -154,7 +170,7 @@ class WindowEvaluator:
         status = "invalid" if invalid else damping_status(z, cfg.alarms.zeta2_low, cfg.alarms.zeta2_high)
         return self._result(pos, start, end, reasons, worst_missing, speed, status=status, rho=rho, idx=idx,
                             z=z, z_lo=z_lo, z_hi=z_hi, coherence=coherence, rms=rms, z_w=z_w, n_eff=n_eff,
-                            spectra=spectra)
+                            spectra=spectra, timing_se=timing_se)
 
     def _readings(self, est: DampingEstimate, tr: BandTransfer) -> tuple[float, float, float, float | None]:
         """Point ζ2, interval and the weighted-model reading (estimate.py explains why both)."""
@@ -178,7 +194,7 @@ class WindowEvaluator:
                 idx: float | None = None, z: float | None = None, z_lo: float | None = None,
                 z_hi: float | None = None, coherence: float | None = None, rms: float | None = None,
                 z_w: float | None = None, n_eff: float | None = None,
-                spectra: WindowSpectra | None = None) -> WindowResult:
+                spectra: WindowSpectra | None = None, timing_se: float | None = None) -> WindowResult:
         return WindowResult(
             position=pos.name,
             window_start=start,
@@ -198,4 +214,5 @@ class WindowEvaluator:
             zeta2_weighted=z_w,
             n_eff=n_eff,
             spectra=spectra,
+            timing_stderr_s=timing_se,
         )

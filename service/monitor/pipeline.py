@@ -87,7 +87,8 @@ def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
 
     def make(_message: str) -> NodeClockLike:
         return NodeClock(
-            config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s, fit_span_s=c.fit_span_s
+            config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s, fit_span_s=c.fit_span_s,
+            settle_stderr_s=c.settle_stderr_s,
         )
 
     return make
@@ -223,9 +224,13 @@ class Pipeline:
             node.last_segment = int(seg[-1])
             resets = 0  # the per-sample segments say where; no need to guess
         settled = getattr(timed, "settled", None)
+        t_stderr = getattr(timed, "t_stderr", None)
+        if t_stderr is not None:  # inf before a fit exists: such samples are unsettled anyway
+            t_stderr = np.where(np.isfinite(t_stderr), t_stderr, 0.0)
         pos, role = where
         self._positions[pos].rings[role].append(
-            idx, timed.t, timed.value, timed.status, reset=resets > 0, breaks=breaks, usable=settled
+            idx, timed.t, timed.value, timed.status, reset=resets > 0, breaks=breaks, usable=settled,
+            t_stderr=t_stderr,
         )
 
     # -- windows -----------------------------------------------------------------------

@@ -64,12 +64,13 @@ class WindowResult:
     faults: tuple[str, ...] = ()  # sensor-fault reasons only (subset of reasons)
     zeta2_weighted: float | None = None  # cross-check: 2DOF model under this window's excitation
     n_eff: float | None = None  # equivalent independent samples behind rho
+    timing_stderr_s: float | None = None  # standard error of the bogie/body skew (clock recovery)
     spectra: WindowSpectra | None = field(default=None, compare=False, repr=False)
 
     def to_json_dict(self) -> dict[str, object]:
         d: dict[str, object] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "spectra"}
         for k in ("rho", "id", "zeta2", "zeta2_low", "zeta2_high", "coherence", "bogie_band_rms",
-                  "missing_fraction", "speed_kmh", "zeta2_weighted", "n_eff"):
+                  "missing_fraction", "speed_kmh", "zeta2_weighted", "n_eff", "timing_stderr_s"):
             d[k] = _finite_or_none(d[k])
         d["reasons"] = list(self.reasons)
         d["faults"] = list(self.faults)

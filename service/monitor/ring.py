@@ -29,6 +29,7 @@ class RingSlice:
     status: np.ndarray  # uint8
     segment: np.ndarray  # int64, changes at every numbering discontinuity
     usable: np.ndarray | None = None  # bool: instant good enough to interpolate from (None: all)
+    t_stderr: np.ndarray | None = None  # float32 standard error of t, s (None: unknown, taken as 0)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -52,6 +53,7 @@ class ChannelRing:
         self._status = np.zeros(self.capacity, np.uint8)
         self._segment = np.zeros(self.capacity, np.int64)
         self._usable = np.ones(self.capacity, bool)
+        self._t_stderr = np.zeros(self.capacity, np.float32)
         self._head = 0  # next write position
         self._size = 0
         self._last_index: int | None = None
@@ -81,12 +83,14 @@ class ChannelRing:
         reset: bool = False,
         breaks: np.ndarray | None = None,
         usable: np.ndarray | None = None,
+        t_stderr: np.ndarray | None = None,
     ) -> None:
         """Store samples (already in time order).
 
         ``reset`` starts a new segment at the first sample; ``breaks`` (bool per sample)
         starts one wherever it is true (the clock's own segment changes); ``usable``
-        (bool per sample) marks instants the clock trusts (unsettled fits are not).
+        (bool per sample) marks instants the clock trusts (unsettled fits are not);
+        ``t_stderr`` (per sample) is the clock's standard error of each instant.
         """
         index = np.asarray(index, np.int64)
         t = np.asarray(t, np.float64)
@@ -97,6 +101,7 @@ class ChannelRing:
         status = np.asarray(status, np.uint8)
         brk_in = np.zeros(n, bool) if breaks is None else np.asarray(breaks, bool)
         use = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
+        se = np.zeros(n, np.float32) if t_stderr is None else np.asarray(t_stderr, np.float32)
         # Keep only the strictly increasing-in-time part that follows what is stored.
         last = self.latest_t
         keep = np.isfinite(t)
@@ -108,7 +113,7 @@ class ChannelRing:
         if not keep.all():
             self.dropped_non_monotonic += int(n - keep.sum())
             index, t, value, status = index[keep], t[keep], value[keep], status[keep]
-            brk_in, use = brk_in[keep], use[keep]
+            brk_in, use, se = brk_in[keep], use[keep], se[keep]
             n = t.shape[0]
             if n == 0:
                 return
@@ -126,8 +131,8 @@ class ChannelRing:
             self.first_t = float(t[0])
         self.appended += n
         if n > self.capacity:
-            index, t, value, status, segment, use = (
-                a[-self.capacity :] for a in (index, t, value, status, segment, use)
+            index, t, value, status, segment, use, se = (
+                a[-self.capacity :] for a in (index, t, value, status, segment, use, se)
             )
             n = self.capacity
         pos = (self._head + np.arange(n)) % self.capacity
@@ -137,6 +142,7 @@ class ChannelRing:
         self._status[pos] = status
         self._segment[pos] = segment
         self._usable[pos] = use
+        self._t_stderr[pos] = se
         self._head = int((self._head + n) % self.capacity)
         self._size = min(self.capacity, self._size + n)
 
@@ -149,7 +155,7 @@ class ChannelRing:
         if self._size == 0:
             e = np.empty(0)
             return RingSlice(e.astype(np.int64), e, e.copy(), e.astype(np.uint8), e.astype(np.int64),
-                             np.empty(0, bool))
+                             np.empty(0, bool), np.empty(0, np.float32))
         order = self._ordered()
         t = self._t[order]
         lo = max(0, int(np.searchsorted(t, t0, "left")) - pad)
@@ -162,6 +168,7 @@ class ChannelRing:
             status=self._status[sel].copy(),
             segment=self._segment[sel].copy(),
             usable=self._usable[sel].copy(),
+            t_stderr=self._t_stderr[sel].copy(),
         )
 
     def first_t_after(self, t0: float, *, usable_only: bool = True) -> float | None:

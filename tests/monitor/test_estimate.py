@@ -99,3 +99,35 @@ def test_status_by_point_estimate() -> None:
     assert damping_status(0.19, 0.2, 0.45) == "low"
     assert damping_status(0.2, 0.2, 0.45) == "ok"
     assert damping_status(0.46, 0.2, 0.45) == "high"
+
+
+@pytest.mark.parametrize("zeta2", [0.12, 0.25, 0.4])
+def test_skew_slope_predicts_what_a_body_delay_does_to_rho(zeta2: float) -> None:
+    """Known answer: delay the body by τ (exact fractional delay in the frequency domain) and
+    compare the change of eq. 17's ρ with the slope from the window's own spectra."""
+    from service.dsp.correlation import band_correlation
+    from service.monitor.estimate import rho_skew_slope
+
+    bogie, body = _response(zeta2, seconds=120.0, seed=4)
+    n = body.size
+    f = np.fft.rfftfreq(n, 1.0 / FS)
+    tau = 200e-6
+    shifted = np.fft.irfft(np.fft.rfft(body) * np.exp(-2j * np.pi * f * tau), n)
+    valid = np.ones(n, bool)
+    valid[:200] = valid[-200:] = False  # the circular shift's wrap-around
+    rho0 = band_correlation(bogie, body, FS, valid=valid).rho
+    rho1 = band_correlation(bogie, shifted, FS, valid=valid).rho
+    tr = band_transfer(bogie, body, FS, band=(5.0, 12.0), nperseg=256)
+    slope = rho_skew_slope(tr.frf, (5.0, 12.0), FS)
+    assert 20.0 < slope < 120.0  # 1/s: 100 µs of skew moves ρ by 0.002-0.012
+    assert abs(rho1 - rho0) / tau == pytest.approx(slope, rel=0.1)
+
+
+def test_timing_error_widens_the_interval_in_quadrature() -> None:
+    bogie, body = _response(0.25, seed=2)
+    valid = np.ones(bogie.shape, bool)
+    plain = estimate_damping(bogie, body, FS, valid, mapping=MAPPING)
+    timed = estimate_damping(bogie, body, FS, valid, mapping=MAPPING, rho_timing_sd=plain.stderr)
+    assert timed.rho == plain.rho and timed.zeta2 == plain.zeta2
+    wide = (timed.rho_high - timed.rho_low) / (plain.rho_high - plain.rho_low)
+    assert wide == pytest.approx(np.sqrt(2.0), rel=0.02)  # equal parts in quadrature

@@ -99,3 +99,29 @@ def test_everything_at_once_in_one_big_batch_and_tiny_batches() -> None:
         v = assert_never_silently_wrong(sink.windows, TRUTH, min_valid=0.0)
         assert v.valid >= 1, v.flagged
         print(f"chunk {chunk}: {v.valid}/{v.windows} valid, worst error {v.worst_error}")
+
+
+@pytest.mark.parametrize(("sigma_s", "min_valid"), [(0.8e-3, 0.8), (1.25e-3, 0.8), (2.5e-3, 0.0)])
+def test_symmetric_stamp_noise_without_an_edge_is_used_and_carried_into_the_interval(
+        sigma_s: float, min_valid: float) -> None:
+    """Gaussian noise on every reception stamp (a receiver that stamps late and early alike)
+    leaves the delay law without a lower edge: the clock fits its centre, whose error is
+    tens of µs. Such windows are valid, within tolerance, and say how large the pair's
+    timing error is; it widens the interval (before the clock's threshold was 25 µs and
+    every window of these recordings was flagged ``timing_unsettled``). At σ = 2.5 ms the
+    clocks' errors approach the 60 µs threshold: windows are then valid or flagged, never wrong."""
+    clean = frames(_scenario())
+    rng = np.random.default_rng(int(sigma_s * 1e6))
+    ts = clean.timestamp + 0.004 + rng.normal(0.0, sigma_s, len(clean))
+    noisy = clean.with_timestamps(ts).take(np.argsort(ts, kind="stable"))
+    sink, _ = run(noisy)
+    v = assert_never_silently_wrong(sink.windows, TRUTH, min_valid=min_valid)
+    ref, _ = run(clean)
+    valid = [w for w in sink.windows if w.status != "invalid"]
+    pair = np.array([w.timing_stderr_s for w in valid])
+    assert np.all((pair > 10e-6) & (pair < 2 * 60e-6)), pair  # two clocks' errors within 60 µs, added
+    clean_se = np.median([w.timing_stderr_s for w in ref.windows if w.status != "invalid"])
+    assert clean_se < 10e-6
+    print(f"sigma {sigma_s * 1e3} ms: {v.valid}/{v.windows} valid, worst error {v.worst_error}, "
+          f"pair timing stderr median {np.median(pair) * 1e6 if pair.size else float('nan'):.0f} us "
+          f"(clean {clean_se * 1e6:.1f} us)")

@@ -107,8 +107,8 @@ def test_symmetric_stamp_noise_without_an_edge_is_used_and_carried_into_the_inte
     """Gaussian noise on every reception stamp (a receiver that stamps late and early alike)
     leaves the delay law without a lower edge: the clock fits its centre, whose error is
     tens of µs. Such windows are valid, within tolerance, and say how large the pair's
-    timing error is; it widens the interval (before the clock's threshold was 25 µs and
-    every window of these recordings was flagged ``timing_unsettled``). At σ = 2.5 ms the
+    timing error is; it widens the interval (with the former 25 µs threshold: 15/17, 0/17
+    and 0/18 windows valid, the rest flagged ``timing_unsettled``). At σ = 2.5 ms the
     clocks' errors approach the 60 µs threshold: windows are then valid or flagged, never wrong."""
     clean = frames(_scenario())
     rng = np.random.default_rng(int(sigma_s * 1e6))

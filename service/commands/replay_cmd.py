@@ -41,4 +41,7 @@ def main(args: argparse.Namespace) -> int:
     print(f"dampwatch replay: {summary.frames} frames, {summary.windows} windows, {summary.alarms} alarm events, "
           f"skipped {h.get('skipped')}, unknown ids {h.get('unknown_ids')} in {summary.elapsed_s:.2f} s",
           file=sys.stderr)
+    invalid = h.get("invalid_reasons") or {}
+    if invalid:  # why windows gave no estimate, so that a log that yields none says why
+        print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)
     return 0

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -138,6 +138,7 @@ class Pipeline:
         self._bus_time = -math.inf
         self._bus_gaps: deque[tuple[float, float]] = deque(maxlen=256)
         self._windows_emitted = 0
+        self._invalid_reasons: Counter[str] = Counter()  # invalid windows, by reason
         self._windows_skipped = 0
         self._alarms_emitted = 0
         self._unmapped = 0
@@ -321,6 +322,8 @@ class Pipeline:
         self.sink.window(result)
         st.windows += 1
         self._windows_emitted += 1
+        if result.status == "invalid":
+            self._invalid_reasons.update(result.reasons or ("unknown",))
         for ev in st.alarms.update(result):
             self.sink.alarm(ev)
             self._alarms_emitted += 1
@@ -354,6 +357,7 @@ class Pipeline:
             "unmapped_samples": self._unmapped,
             "nodes": nodes,
             "windows": self._windows_emitted,
+            "invalid_reasons": dict(self._invalid_reasons.most_common()),
             "windows_skipped": self._windows_skipped,
             "alarms": self._alarms_emitted,
             "bus_gaps": len(self._bus_gaps),

@@ -133,3 +133,16 @@ def test_run_stops_on_signal_with_exit_0(sig: signal.Signals, tmp_path: Path) ->
 
 def test_run_bad_interface_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--interface", "", "--channel", "x"]) == 2
+
+
+def test_replay_says_why_windows_were_invalid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    frames, _ = simulated(0.3, 150.0, seed=5)
+    no_body = frames.take(frames.arbitration_id != 274)  # the body node is silent
+    path = tmp_path / "no_body.log"
+    write_candump(path, no_body)
+    assert main(["replay", str(path)]) == 0
+    captured = capsys.readouterr()
+    windows = [x for x in _lines(captured.out) if x["type"] == "window"]
+    assert windows and all(w["status"] == "invalid" for w in windows)
+    line = [x for x in captured.err.splitlines() if "invalid windows by reason" in x]
+    assert line and "body" in line[0], captured.err

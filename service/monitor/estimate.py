@@ -73,9 +73,17 @@ class BandTransfer:
     gain: float  # geometric mean |H| in band
     phase_lead: float  # mean sin(arg H) in band; physical < 0
     phase_lead_sigma: float  # standard error of phase_lead
-    f: np.ndarray  # Hz, Welch grid
-    gxx: np.ndarray  # bogie power spectral density on f
-    frf: FrfEstimate | None = None  # the whole estimate (the window's spectra)
+    frf: FrfEstimate  # the whole estimate (the window's spectra)
+
+    @property
+    def f(self) -> np.ndarray:
+        """Hz, the Welch grid."""
+        return self.frf.f
+
+    @property
+    def gxx(self) -> np.ndarray:
+        """Bogie power spectral density on ``f``."""
+        return self.frf.gxx
 
 
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
@@ -170,15 +178,15 @@ def band_transfer(
 ) -> BandTransfer:
     """H1 body/bogie in band: coherence, gain and phase lead with its standard error.
 
-    Segments without overlap: 46 averages in 60 s are plenty for gates and weights, and
-    scipy's Welch costs per segment (half the time of the default 50 % overlap).
+    Segments without overlap: 46 averages in 60 s are plenty for gates and weights, at half
+    the cost of the usual 50 % overlap.
     """
     est = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
     f = np.asarray(est.f)
     sel = (f >= band[0]) & (f <= band[1])
     if not sel.any():
         nan = float("nan")
-        return BandTransfer(nan, nan, nan, nan, f, np.asarray(est.gxx), est)
+        return BandTransfer(nan, nan, nan, nan, est)
     h = np.asarray(est.h)[sel]
     coh = np.asarray(est.coherence)[sel]
     mag = np.abs(h)
@@ -187,7 +195,7 @@ def band_transfer(
     perr = np.asarray(est.phase_error_rad)[sel]
     perr = np.where(np.isfinite(perr), perr, math.pi)
     sigma = float(np.sqrt(np.sum(np.minimum(perr, 1.0) ** 2)) / perr.shape[0])
-    return BandTransfer(float(np.mean(coh)), gain, lead, sigma, f, np.asarray(est.gxx), est)
+    return BandTransfer(float(np.mean(coh)), gain, lead, sigma, est)
 
 
 def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low", "high"]:

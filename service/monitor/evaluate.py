@@ -145,7 +145,7 @@ class WindowEvaluator:
             body = aligned.channels["body"].value
             try:
                 tr = band_transfer(bogie, body, self.fs, band=self.band, nperseg=self.nperseg)
-                slope = rho_skew_slope(tr.frf, self.band, self.fs, cfg.band.order) if tr.frf is not None else 0.0
+                slope = rho_skew_slope(tr.frf, self.band, self.fs, cfg.band.order)
                 est = estimate_damping(
                     bogie, body, self.fs, aligned.valid, mapping=self.mapping,
                     band=self.band, order=cfg.band.order, confidence=cfg.estimate.confidence,
@@ -157,7 +157,7 @@ class WindowEvaluator:
             rho, idx, rms, n_eff = est.rho, est.id, est.rms_bogie, est.n_eff
             z, z_lo, z_hi, z_w = self._readings(est, tr)
             coherence = tr.coherence
-            spectra = window_spectra(tr.frf) if tr.frf is not None else None
+            spectra = window_spectra(tr.frf)
             reasons += quality.excitation_reasons(rms, q)
             reasons += quality.coherence_reasons(coherence, q)
             reasons += quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, q)

@@ -25,9 +25,16 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
 * **Duplicates** (same index) are dropped; **reordered** frames are put in index order:
   the newest ``hold_samples`` (adaptive: the observed p99 delay) are held back so a late
   frame still lands in place. Frames older than what was emitted are dropped (``late``).
+* **Stamps on the sampling grid** (an exact lattice of the nominal period: a generator
+  writing ``t0 + k/fs``, or a sampling timestamp) are taken as the sampling instants once
+  they have stayed on it for 20 s (``grid_stamped``), even when the lattice sits on a 1 ms
+  quantum, where they are indistinguishable from an undithered quantiser: jitter or a
+  crystal off by > 50 ppm moves a real quantiser off the lattice sooner, and if it leaves
+  the lattice later the verdict is withdrawn (errors until then: within the quantum).
 * **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
   over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
-  once per closed bin.
+  once per closed bin. After three failed refits in a row the fit is stale and nothing
+  it times is settled.
 
 What the monitor gets: each sample once, in index order, ``t`` from the fit current when
 it is emitted (after ``hold_samples`` plus the rest of its batch), ``t_stderr`` from the
@@ -84,6 +91,7 @@ _PLACEABLE_S = 0.25  # an inconsistent frame this far from the fit can still be 
 _MIN_FIT_BINS = 4  # closed bins before the incremental fit takes over from the raw fit
 _SETTLE_BINS = 10  # bins a fit needs before its own standard error is believed
 _STEP_BINS = 3  # newest closed bins that must agree on an envelope step
+_STALE_REFITS = 3  # refits failed in a row: the fit no longer follows the stamps
 _STEP_FLOOR_S = 50e-6  # envelope steps smaller than this are left to the sliding fit
 _QUANTA = (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)  # timestamp resolutions recognised
 # Quantised stamps: their t_stderr rests on the crystal's phase walk dithering the quantiser,
@@ -91,6 +99,16 @@ _QUANTA = (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)  # timestamp resolutions re
 # test_clock.py, 0.3 ms jitter: settled skew p99 316 µs at a 60 µs threshold, within the
 # 100 µs target at 25 µs). Their threshold stays at the 25 µs it was validated with.
 _QUANTISED_SETTLE_S = 25e-6
+# Stamps on an exact lattice of the nominal period (written by a generator or a sampling
+# timestamp: no reception delay at all) look like an undithered quantiser when the lattice
+# sits on the quantum. A real receiver's jitter or a crystal's ppm moves a quantised stamp
+# off the lattice within seconds (a 1 ms quantum at 50 ppm: within 20 s); stamps that stay on
+# it for 20 s are taken as the sampling instants (recorded in ``grid_stamped``), until more
+# than 2 % of frames leave it. Samples emitted before that stay unsettled.
+_GRID_HOLD_S = 20.0
+_GRID_TOL_S = 2e-6  # candump's µs rounding, epoch float64 rounding
+_GRID_OFF_FRACTION = 0.02
+_GRID_OFF_MIN = 5
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -125,6 +143,7 @@ class ClockStats:
     bad: int = 0  # dropped: non-finite timestamp or counter outside 0..255
     resets: int = 0
     refits: int = 0
+    grid_stamped: int = 0  # 1 while the stamps are taken as the sampling instants (on the grid)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -195,6 +214,8 @@ class NodeClock:
         self._restart_next = False
         self._quantum = 0.0
         self._quantum_checked = 0
+        self._grid_t0: float | None = None  # lattice origin, None before the first stamp
+        self._grid_seen = self._grid_off = 0  # frames checked against the lattice / off it
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -219,6 +240,7 @@ class NodeClock:
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         if not good.all():
             self.stats.bad += int(n - good.sum())
+        self._note_grid(ts[good])
         self._note_quantum(ts[good])
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
                          np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
@@ -227,10 +249,32 @@ class NodeClock:
             outs.extend(self._ingest(frames.part(slice(a, a + self._chunk)), final=False))
         return self._pack(outs)
 
+    def _note_grid(self, ts: np.ndarray) -> None:
+        """Are the stamps an exact lattice of the nominal period (see ``_GRID_TOL_S``)?"""
+        if self._grid_t0 is None:
+            if not ts.size:
+                return
+            self._grid_t0 = float(ts[0])
+        if self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen:
+            return  # left the lattice for good
+        r = (ts - self._grid_t0) * self.fs
+        self._grid_seen += ts.size
+        self._grid_off += int(np.count_nonzero(np.abs(r - np.rint(r)) * self.period_nominal > _GRID_TOL_S))
+        if self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen:
+            if self.stats.grid_stamped:
+                self.stats.grid_stamped = 0
+                self._quantum_checked = 0  # judge the resolution again on what follows
+        elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= _GRID_HOLD_S:
+            self.stats.grid_stamped = 1
+            self._quantum = 0.0
+
     def _note_quantum(self, ts: np.ndarray) -> None:
         """Stamps quantised to q > 10 µs hide the sampling phase within a quantum: the fit
         then bounds what the phase can still bias (``fit_clock_bins``), and the step
-        thresholds allow for the quantisation sawtooth. Judged on the first frames."""
+        thresholds allow for the quantisation sawtooth. Judged on the first frames (and
+        again after stamps taken as the sampling grid leave it)."""
+        if self.stats.grid_stamped:
+            return
         if self._quantum_checked < 200 and ts.size:
             q = timestamp_quantum(ts, _QUANTA)
             self._quantum = q if self._quantum_checked == 0 else min(self._quantum, q)
@@ -269,6 +313,7 @@ class NodeClock:
         self._warm_t = np.empty(0)
         self._last_index: int | None = None
         self._since_fit = 0
+        self._failed_refits = 0
         self._step_sign = 0  # +1/-1 when the newest bins left the fitted line
         self._step_size = 0.0
 
@@ -542,7 +587,9 @@ class NodeClock:
             else:
                 return
         except EstimationError:
+            self._failed_refits += 1
             return
+        self._failed_refits = 0
         self._fit = fit
         self._since_fit = 0
         self.stats.refits += 1
@@ -579,8 +626,8 @@ class NodeClock:
         q = self._held_q[:n]
         self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
         t, se = self._time(k), self._stderr(k)
-        if self._fit is None or self._fit.n_bins < _SETTLE_BINS:
-            se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter
+        if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
+            se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         if n:
             self._last_emitted = int(k[-1])
             self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]

@@ -336,6 +336,9 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None) -> Envelop
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
     if ok.sum() < 3:
+        if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
+            # Every delay the same (stamps on the sampling grid): minimum = median = edge.
+            return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
     d_lo, d_mid = n1[ok] * lo[ok], n1[ok] * mid[ok]
     sharpness = _median(d_lo) / max(_median(d_mid), 1e-300)

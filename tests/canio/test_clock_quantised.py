@@ -71,23 +71,56 @@ def test_quantised_stamps_recover_skew_and_settle(quantum: float, law: str, jitt
     assert np.percentile(np.abs(sk), 99) < TARGET_S, f"skew p99 {np.percentile(np.abs(sk), 99) * 1e6:.1f} us"
 
 
-@pytest.mark.parametrize("quantum", [1e-4, 1e-3])
-def test_undithered_quantisation_is_flagged(quantum: float) -> None:
-    """No jitter and a crystal exactly on the grid: every stamp has the same phase inside
-    the quantum, which no statistic can recover. The clock must say so (unsettled, a
-    t_stderr above the target) and stay within the quantum of the truth."""
+@pytest.mark.parametrize("quantum", [0.0, 1e-4, 1e-3])
+def test_stamps_on_the_sampling_grid_are_taken_as_sampling_instants(quantum: float) -> None:
+    """No jitter and a crystal exactly on the grid: every stamp sits on one lattice of the
+    nominal period, as a generator writing sample times (``t0 + k/200``) puts them, or an
+    undithered quantiser, whose phase within the quantum no statistic can recover. After
+    20 s on the lattice the stamps are taken as the sampling instants: settled, and within
+    the quantum of the truth (exact when the stamps are)."""
     rng = np.random.default_rng(5)
-    syn = _quantise(synthesise(NodeSpec(ppm=0.0, offset_s=0.00137, jitter="uniform", jitter_s=0.0), 90.0, rng=rng),
-                    quantum)
+    syn = synthesise(NodeSpec(ppm=0.0, offset_s=0.00137, latency_s=0.0, jitter="uniform", jitter_s=0.0), 90.0,
+                     rng=rng)
+    if quantum:
+        syn = _quantise(syn, quantum)
     clock = _clock()
     out = run_clock(clock, syn, 500)
-    late = _after_warmup(out, syn)
-    assert not out.settled[late].any()
-    assert np.all(out.t_stderr[late] > 25e-6)
-    q = clock.quantum_s  # the stamps may all sit on a coarser grid than the logger's
-    assert q >= quantum
+    assert clock.stats.grid_stamped == 1 and clock.quantum_s == 0.0
+    t_rel = syn.t_true[out.value.astype(np.int64)] - T_START
+    if quantum:  # before the verdict: an undithered quantiser (exact stamps never were one)
+        assert not out.settled[t_rel < 15.0].any()  # (the verdict batch releases a few s before 20)
+    late = t_rel > 25.0
+    assert out.settled[late].all()
     err = errors(out, syn)[late]
-    assert np.all(np.abs(err + q / 2) <= q / 2 + 20e-6)  # truncation: within (-q, 0] of the truth
+    assert np.all(np.abs(err + quantum / 2) <= quantum / 2 + 2e-6)  # truncation: within (-q, 0] of the truth
+
+
+def test_quantised_stamps_that_leave_the_grid_are_judged_again() -> None:
+    """A 1 ms quantiser with no jitter and a crystal 30 ppm slow: the phase walks from 0.1 ms
+    into the quantum to its top in 30 s, so the stamps sit on the lattice long enough to be
+    taken as the grid, then leave it. From there the node is a quantised one again (the
+    verdict is withdrawn, the resolution judged anew) and no settled sample is further
+    than the quantum from the truth."""
+    q = 1e-3
+    rng = np.random.default_rng(6)
+    syn = _quantise(synthesise(NodeSpec(ppm=-30.0, offset_s=0.0001, latency_s=0.0, jitter="uniform", jitter_s=0.0),
+                               120.0, rng=rng), q)
+    clock = _clock()
+    outs, verdicts = [], []
+    for a in range(0, syn.timestamp.shape[0], 200):
+        outs.append(clock.update(syn.batch(a, a + 200)))
+        verdicts.append(clock.stats.grid_stamped)
+    outs.append(clock.flush())
+    assert 1 in verdicts and clock.stats.grid_stamped == 0 and clock.quantum_s == q
+    out = TimedSamples(index=np.concatenate([o.index for o in outs]), t=np.concatenate([o.t for o in outs]),
+                       value=np.concatenate([o.value for o in outs]), status=np.concatenate([o.status for o in outs]),
+                       resets=sum(o.resets for o in outs), segment=np.concatenate([o.segment for o in outs]),
+                       t_stderr=np.concatenate([o.t_stderr for o in outs]),
+                       settled=np.concatenate([o.settled for o in outs]))
+    err = errors(out, syn)[out.settled]
+    assert np.all(np.abs(err + q / 2) <= q / 2 + 20e-6)
+    print(f"settled {out.settled.mean():.1%}, worst settled error {np.abs(err).max() * 1e6:.0f} us, "
+          f"on the grid for {sum(verdicts)} s")
 
 
 def test_phase_coverage_and_bounds() -> None:

@@ -216,6 +216,7 @@ class NodeClock:
         self._quantum_checked = 0
         self._grid_t0: float | None = None  # lattice origin, None before the first stamp
         self._grid_seen = self._grid_off = 0  # frames checked against the lattice / off it
+        self._grid_quantum = 0.0  # resolution the lattice sits on (its phase within: unknown)
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -266,6 +267,7 @@ class NodeClock:
                 self._quantum_checked = 0  # judge the resolution again on what follows
         elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= _GRID_HOLD_S:
             self.stats.grid_stamped = 1
+            self._grid_quantum = max(self._quantum, timestamp_quantum(ts, _QUANTA))
             self._quantum = 0.0
 
     def _note_quantum(self, ts: np.ndarray) -> None:
@@ -628,12 +630,17 @@ class NodeClock:
         t, se = self._time(k), self._stderr(k)
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
+        settled = (se <= self._settle_threshold()) & ~q
+        if self.stats.grid_stamped and self._grid_quantum > 0:
+            # Stamps on a lattice that sits on a quantum: where inside it the node samples
+            # is unknown (uniform), which the error says and the interval then carries.
+            se = np.maximum(se, self._grid_quantum / math.sqrt(12.0))
         if n:
             self._last_emitted = int(k[-1])
             self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]
             self.stats.emitted += n
         return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=np.full(n, self._seg, np.int64),
-                            t_stderr=se, settled=(se <= self._settle_threshold()) & ~q)
+                            t_stderr=se, settled=settled)
 
     def _pack(self, outs: list[TimedSamples]) -> TimedSamples:
         outs = [o for o in outs if len(o)] or outs[:1]

@@ -76,8 +76,9 @@ def test_stamps_on_the_sampling_grid_are_taken_as_sampling_instants(quantum: flo
     """No jitter and a crystal exactly on the grid: every stamp sits on one lattice of the
     nominal period, as a generator writing sample times (``t0 + k/200``) puts them, or an
     undithered quantiser, whose phase within the quantum no statistic can recover. After
-    20 s on the lattice the stamps are taken as the sampling instants: settled, and within
-    the quantum of the truth (exact when the stamps are)."""
+    20 s on the lattice the stamps are taken as the sampling instants: settled, within the
+    quantum of the truth (exact when the stamps are), with the quantum's q/√12 as their
+    error when the lattice sits on one."""
     rng = np.random.default_rng(5)
     syn = synthesise(NodeSpec(ppm=0.0, offset_s=0.00137, latency_s=0.0, jitter="uniform", jitter_s=0.0), 90.0,
                      rng=rng)
@@ -91,6 +92,10 @@ def test_stamps_on_the_sampling_grid_are_taken_as_sampling_instants(quantum: flo
         assert not out.settled[t_rel < 15.0].any()  # (the verdict batch releases a few s before 20)
     late = t_rel > 25.0
     assert out.settled[late].all()
+    if quantum:  # the phase inside the quantum is unknown (uniform), and said so: the interval carries it
+        assert np.allclose(out.t_stderr[late], quantum / np.sqrt(12.0), rtol=0.01)
+    else:  # (these stamps are multiples of 10 µs, the finest resolution recognised)
+        assert np.all(out.t_stderr[late] <= 1e-5 / np.sqrt(12.0) + 1e-9)
     err = errors(out, syn)[late]
     assert np.all(np.abs(err + quantum / 2) <= quantum / 2 + 2e-6)  # truncation: within (-q, 0] of the truth
 

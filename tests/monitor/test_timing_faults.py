@@ -67,14 +67,33 @@ def test_quantised_timestamps_still_give_windows() -> None:
     _check(_replay(_quantised(sc, 1e-4)), 0.3, min_valid=6)
 
 
+def test_undithered_1ms_stamps_are_taken_as_the_grid_with_their_quantum_in_the_interval() -> None:
+    """Exact crystals, no jitter, 1 ms stamps: every node's stamps sit on one lattice of
+    the period, so they are taken as its sampling instants, whose phase inside the quantum
+    is unknown. The windows are valid, each carries the two nodes' q/√12 as its timing
+    error (408 µs), and the interval that widens by it covers the truth; the readings err
+    by up to 0.026 over seeds 5-7 (the phases' real skew), within the tolerance."""
+    for zeta2 in (0.3, 0.2):
+        sc = Scenario(positions=("1",), zeta2=zeta2, duration_s=150.0, seed=6, ppm=0.0, jitter_s=0.0, loss=0.0)
+        sink = _replay(_quantised(sc, 1e-3))
+        assert len(sink.windows) >= 5
+        _check(sink, zeta2, min_valid=5)
+        for w in sink.windows:
+            assert w.timing_stderr_s == pytest.approx(1e-3 / np.sqrt(6.0), rel=0.01)
+            assert w.zeta2_low <= zeta2 <= w.zeta2_high  # type: ignore[operator]
+
+
 def test_unresolvable_timing_is_flagged_not_silent() -> None:
-    """Exact crystals, no jitter, 1 ms stamps: the sampling phase inside a quantum is
-    unknowable. The clock never settles; windows still come out, invalid, saying why,
-    and no alarm of any kind is raised (it is not a sensor fault)."""
-    sc = Scenario(positions=("1",), zeta2=0.3, duration_s=150.0, seed=5, ppm=0.0, jitter_s=0.0, loss=0.0)
+    """1 ms stamps that 0.3 ms of jitter moves off the lattice but cannot dither, crystals
+    within 3 ppm (the phase hardly walks): what the clock cannot pin is flagged
+    ``timing_unsettled`` (on seed 6, every window), and whatever it does pin is right."""
+    sc = Scenario(positions=("1",), zeta2=0.3, duration_s=150.0, seed=6, ppm=3.0, jitter_s=0.0003, loss=0.0)
     sink = _replay(_quantised(sc, 1e-3))
     assert len(sink.windows) >= 5
     for w in sink.windows:
-        assert w.status == "invalid"
-        assert "timing_unsettled:bogie" in w.reasons and "timing_unsettled:body" in w.reasons
+        if w.status == "invalid":
+            assert any(r.startswith("timing_unsettled:") for r in w.reasons)
+        else:
+            assert abs(w.zeta2 - 0.3) <= TOL  # type: ignore[operator]
+    assert sum(w.status == "invalid" for w in sink.windows) >= 5
     assert not sink.alarms

@@ -31,6 +31,10 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
   quantum, where they are indistinguishable from an undithered quantiser: jitter or a
   crystal off by > 50 ppm moves a real quantiser off the lattice sooner, and if it leaves
   the lattice later the verdict is withdrawn (errors until then: within the quantum).
+* **Shared stamps.** A receiver that stamps frames when it polls, more slowly than the
+  node samples, gives consecutive frames one stamp; the envelope then follows the poll
+  grid, not the node. While over 5 % of consecutive frames are stamped within 100 µs of
+  each other (``shared_stamps``), nothing is settled.
 * **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
   over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
   once per closed bin. After three failed refits in a row the fit is stale and nothing
@@ -109,6 +113,14 @@ _GRID_HOLD_S = 20.0
 _GRID_TOL_S = 2e-6  # candump's µs rounding, epoch float64 rounding
 _GRID_OFF_FRACTION = 0.02
 _GRID_OFF_MIN = 5
+# A receiver that stamps frames when it polls (host-stamped USB adapters) gives consecutive
+# frames of one node the same stamp once it polls more slowly than the node samples; the
+# lower envelope then follows the polling grid, not the node, and its errors grow with the
+# crystal's ppm behind a tiny scatter. Continuous jitter puts < 1 % of consecutive frames
+# within 100 µs; when over 5 % of the last ~2000 are, the node's samples are unsettled.
+_SHARED_STAMP_S = 100e-6
+_SHARED_FRACTION_MAX = 0.05
+_SHARED_MEMORY = 2000.0  # frames
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -144,6 +156,7 @@ class ClockStats:
     resets: int = 0
     refits: int = 0
     grid_stamped: int = 0  # 1 while the stamps are taken as the sampling instants (on the grid)
+    shared_stamps: int = 0  # consecutive frames stamped together (a receiver that polls: unsettled)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -217,6 +230,8 @@ class NodeClock:
         self._grid_t0: float | None = None  # lattice origin, None before the first stamp
         self._grid_seen = self._grid_off = 0  # frames checked against the lattice / off it
         self._grid_quantum = 0.0  # resolution the lattice sits on (its phase within: unknown)
+        self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
+        self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -242,6 +257,7 @@ class NodeClock:
         if not good.all():
             self.stats.bad += int(n - good.sum())
         self._note_grid(ts[good])
+        self._note_shared_stamps(ts[good], counter[good])
         self._note_quantum(ts[good])
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
                          np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
@@ -249,6 +265,23 @@ class NodeClock:
         for a in range(0, len(frames), self._chunk):
             outs.extend(self._ingest(frames.part(slice(a, a + self._chunk)), final=False))
         return self._pack(outs)
+
+    def _note_shared_stamps(self, ts: np.ndarray, counter: np.ndarray) -> None:
+        """Moving fraction of consecutive frames (distinct counters) stamped within 100 µs."""
+        if not ts.size:
+            return
+        if self._prev_frame is not None:
+            ts = np.concatenate([[self._prev_frame[0]], ts])
+            counter = np.concatenate([[self._prev_frame[1]], counter])
+        self._prev_frame = (float(ts[-1]), int(counter[-1]))
+        distinct = counter[1:] != counter[:-1]
+        n = int(np.count_nonzero(distinct))
+        if n == 0:
+            return
+        shared = int(np.count_nonzero((np.abs(np.diff(ts)) < _SHARED_STAMP_S) & distinct))
+        self.stats.shared_stamps += shared
+        a = math.exp(-n / _SHARED_MEMORY)
+        self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
 
     def _note_grid(self, ts: np.ndarray) -> None:
         """Are the stamps an exact lattice of the nominal period (see ``_GRID_TOL_S``)?"""
@@ -630,7 +663,7 @@ class NodeClock:
         t, se = self._time(k), self._stderr(k)
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
-        settled = (se <= self._settle_threshold()) & ~q
+        settled = (se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
         if self.stats.grid_stamped and self._grid_quantum > 0:
             # Stamps on a lattice that sits on a quantum: where inside it the node samples
             # is unknown (uniform), which the error says and the interval then carries.

@@ -199,3 +199,31 @@ def test_quantised_timestamps_are_flagged_not_silently_wrong(quantum: float) -> 
         assert outs[-1].resets == 0
     sk = skew(_subset(outs[0], outs[0].settled), syns[0], _subset(outs[1], outs[1].settled), syns[1])
     assert sk.size == 0 or np.percentile(np.abs(sk), 99) < TARGET_S
+
+
+@pytest.mark.parametrize("poll_s", [5e-3 * 2, 5e-3 * 4])
+def test_a_receiver_polling_slower_than_the_node_is_unsettled(poll_s: float) -> None:
+    """A host that stamps frames when it polls (every 10-20 ms: two to four frames of a node
+    per stamp) hides the node's rate: the lower envelope follows the polling grid and a
+    30 ppm crystal walks 1.8 ms a minute away from it, behind a 20 µs scatter. Before the
+    shared-stamp check such samples were settled and the windows silently wrong (an
+    independent replay read ζ2 0.33 for 0.25); now none of them is settled."""
+    rng = np.random.default_rng(8)
+    syn = synthesise(NodeSpec(ppm=30.0, offset_s=0.0021, jitter_s=0.0), 90.0, rng=rng)
+    polled = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s + T_START + 0.000377
+    syn = replace(syn, timestamp=polled + np.abs(rng.normal(0.0, 20e-6, polled.size)))
+    clock = _clock()
+    out = run_clock(clock, syn, 500)
+    assert clock.stats.shared_stamps > 0.4 * clock.stats.frames
+    assert not out.settled[syn.t_true[out.value.astype(np.int64)] - T_START > 20.0].any()
+
+
+def test_reordered_and_duplicated_frames_are_not_taken_for_polling() -> None:
+    """2 % of frames overtaken by their successor (arriving 10-200 µs after it) and 2 %
+    duplicated: some consecutive stamps within 100 µs, far below the 5 % that means polling."""
+    rng = np.random.default_rng(9)
+    syn = synthesise(NodeSpec(ppm=40.0, offset_s=0.0011, reorder=0.02, duplicate=0.02), 90.0, rng=rng)
+    clock = _clock()
+    out = run_clock(clock, syn, 500)
+    assert 0 < clock.stats.shared_stamps < 0.02 * clock.stats.frames
+    assert out.settled[syn.t_true[out.value.astype(np.int64)] - T_START > 20.0].mean() > 0.9

@@ -1,0 +1,91 @@
+"""dampwatch on logs it did not simulate: reception timing and excitation of an outside generator.
+
+Each case writes a log with ``independent_log.py`` (no service.sim code), replays it with
+``python -m service replay`` and compares the windows with the truth. Columns: windows
+valid/total, mean and worst |error| of valid windows' ζ2, how many valid intervals miss
+the truth, the weighted reading's mean, alarms, and the invalid reasons. The contract: a
+window is within tolerance or flagged, never silently wrong.
+
+Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--jobs 2] [--only NAME]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from independent_log import LogSpec, write_log  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE = LogSpec()
+CASES: dict[str, LogSpec] = {
+    "uniform 1 ms, ±50 ppm": BASE,
+    "exponential 1 ms": replace(BASE, law="exp"),
+    "gaussian σ 1 ms": replace(BASE, law="gauss"),
+    "uniform 2 ms, ±200 ppm": replace(BASE, ppm=200.0, jitter_s=2e-3),
+    "uniform 5 ms, ζ2 0.12": replace(BASE, zeta2=0.12, jitter_s=5e-3),
+    "no speed frames, 5 % loss": replace(BASE, speed=False, loss=0.05),
+    "on the grid, t0 round epoch": replace(BASE, law="grid", loss=0.0),
+    "on the grid, t0 = 0, ζ2 0.12": replace(BASE, law="grid", t0=0.0, zeta2=0.12, loss=0.0),
+    "on the grid, ζ2 0.80 (seized)": replace(BASE, law="grid", zeta2=0.8, loss=0.0),
+    "no jitter, ±50 ppm": replace(BASE, law="none"),
+    "stamps 1 ms (3 decimals)": replace(BASE, decimals=3),
+    "stamps 0.1 ms, exp 0.5 ms": replace(BASE, decimals=4, law="exp", jitter_s=5e-4),
+    "track PSD 1/f^0": replace(BASE, psd_slope=0.0),
+    "track PSD 1/f^2": replace(BASE, psd_slope=2.0),
+    "host polls every 1 ms, +0.5 ms": replace(BASE, poll_s=1e-3, jitter_s=5e-4),
+    "host polls every 5 ms": replace(BASE, poll_s=5e-3, law="none"),
+    "host polls every 10 ms": replace(BASE, poll_s=10e-3, law="none"),
+}
+
+
+def run_case(name: str, spec: LogSpec, workdir: str) -> str:
+    path = Path(workdir) / f"case{abs(hash(name)) % 10**8}.log"
+    write_log(spec, path)
+    out = subprocess.run([sys.executable, "-m", "service", "replay", str(path)], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    path.unlink()
+    lines = [json.loads(x) for x in out.splitlines()]
+    windows = [w for w in lines if w["type"] == "window"]
+    ok = [w for w in windows if w["status"] != "invalid"]
+    err = [abs(w["zeta2"] - spec.zeta2) for w in ok]
+    miss = sum(not (w["zeta2_low"] <= spec.zeta2 <= w["zeta2_high"]) for w in ok)
+    weighted = [w["zeta2_weighted"] for w in ok if w["zeta2_weighted"] is not None]
+    reasons = Counter(r for w in windows if w["status"] == "invalid" for r in w["reasons"])
+    alarms = sorted({a["kind"] for a in lines if a["type"] == "alarm" and a["state"] == "raised"})
+
+    def f(x: list[float]) -> str:
+        return f"{sum(x) / len(x):.3f}" if x else "–"
+
+    return (f"| {name} | {spec.zeta2} | {len(ok)}/{len(windows)} | {f([w['zeta2'] for w in ok])} | "
+            f"{max(err):.3f} | {miss} | {f(weighted)} | {', '.join(alarms) or '–'} | "
+            f"{', '.join(f'{k} {v}' for k, v in reasons.most_common(3)) or '–'} |" if ok else
+            f"| {name} | {spec.zeta2} | 0/{len(windows)} | – | – | – | – | {', '.join(alarms) or '–'} | "
+            f"{', '.join(f'{k} {v}' for k, v in reasons.most_common(3)) or '–'} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=200.0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--only", default=None, help="run the cases whose name contains this")
+    args = ap.parse_args()
+    cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items() if args.only is None or args.only in k}
+    print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms | invalid reasons |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
+        for row in pool.map(run_case, cases.keys(), cases.values(), [tmp] * len(cases)):
+            print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""A candump log written without service.sim: what an outside generator would produce.
+
+Eq. 1 of the paper as a 4-state ODE (scipy ``cont2discrete`` + ``dlsim`` at 1 kHz), a
+random track whose displacement PSD falls as 1/f^p, each node sampling on its own crystal
+(signals interpolated at its true instants), reception stamps from a chosen delay law,
+encoding through cantools, lines written by hand. Only the DBC is shared with dampwatch.
+Used by ``bench_independent.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cantools
+import numpy as np
+import scipy.signal as ss
+from scipy.interpolate import CubicSpline
+
+DBC = Path(__file__).resolve().parents[2] / "dbc" / "dampwatch.dbc"
+ROLES = {"axle": "AXLE_ACCEL", "bogie": "BOGIE_ACCEL", "body": "BODY_ACCEL"}
+
+
+@dataclass(frozen=True)
+class LogSpec:
+    zeta2: float = 0.25
+    duration_s: float = 200.0
+    t0: float = 1_700_000_000.0
+    ppm: float = 50.0  # each node's crystal uniform in ±ppm
+    law: str = "uniform"  # reception delay: uniform U(0, jitter), exp (mean jitter), gauss N(0, jitter), grid
+    jitter_s: float = 1e-3
+    decimals: int = 6  # stamp digits (3: 1 ms, 4: 0.1 ms)
+    poll_s: float = 0.0  # > 0: the host stamps frames when it polls, every poll_s
+    loss: float = 0.005
+    speed: bool = True
+    psd_slope: float = 4.0  # German track PSDs fall as 1/f^4 in displacement above ~0.1 Hz at speed
+    seed: int = 1
+
+
+def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]:
+    m1, m2, w1, w2, z1 = 485.0, 9000.0, 38.0, 8.2, 0.1
+    k1, c1 = m1 * w1**2, 2 * z1 * m1 * w1
+    k2, c2 = m2 * w2**2, 2 * spec.zeta2 * m2 * w2
+    a = np.array([[0, 0, 1, 0], [0, 0, 0, 1],
+                  [-(k1 + k2) / m1, k2 / m1, -(c1 + c2) / m1, c2 / m1],
+                  [k2 / m2, -k2 / m2, c2 / m2, -c2 / m2]])
+    b = np.array([[0, 0], [0, 0], [k1 / m1, c1 / m1], [0, 0]])
+    fs = 1000.0
+    n = int((spec.duration_s + 2.0) * fs)
+    f = np.fft.rfftfreq(n, 1 / fs)
+    psd = np.where((f > 0.3) & (f < 40.0), 1.0 / (np.maximum(f, 1e-9) ** spec.psd_slope + 0.5**spec.psd_slope), 0.0)
+    x0 = np.fft.irfft(np.sqrt(psd) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)), n)
+    v0 = np.gradient(x0, 1 / fs)
+    a0 = np.gradient(v0, 1 / fs)
+    scale = 1.4 / np.std(a0)  # NOTES §5: axle RMS about 1.4 m/s²
+    x0, v0, a0 = x0 * scale, v0 * scale, a0 * scale
+    d = ss.cont2discrete((a, b, a[2:4], b[2:4]), 1 / fs, method="foh")
+    _, y, _ = ss.dlsim((*d[:4], 1 / fs), np.c_[x0, v0])
+    t = np.arange(n) / fs
+    return {"axle": CubicSpline(t, a0), "bogie": CubicSpline(t, y[:, 0]), "body": CubicSpline(t, y[:, 1])}
+
+
+def _stamps(spec: LogSpec, t_true: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    n = t_true.size
+    if spec.law == "grid":
+        return spec.t0 + np.round(t_true * 200.0) / 200.0  # the sample times themselves
+    delay = {"uniform": lambda: rng.uniform(0, spec.jitter_s, n), "exp": lambda: rng.exponential(spec.jitter_s, n),
+             "gauss": lambda: rng.normal(0, spec.jitter_s, n), "none": lambda: np.zeros(n)}[spec.law]()
+    arrive = t_true + 0.0002 + delay
+    if spec.poll_s:
+        arrive = 0.000377 + np.ceil(arrive / spec.poll_s) * spec.poll_s + np.abs(rng.normal(0, 20e-6, n))
+    return spec.t0 + arrive
+
+
+def write_log(spec: LogSpec, path: Path) -> None:
+    rng = np.random.default_rng(spec.seed)
+    signals = _response(spec, rng)
+    db = cantools.database.load_file(str(DBC))
+    rows: list[tuple[float, int, bytes]] = []
+    n = int(spec.duration_s * 200)
+    for role, name in ROLES.items():
+        msg = db.get_message_by_name(name)
+        ppm = 0.0 if spec.law == "grid" else rng.uniform(-spec.ppm, spec.ppm)
+        t_true = 0.5 + (0.0 if spec.law == "grid" else rng.uniform(0, 5e-3)) + np.arange(n) / (200.0 * (1 + ppm * 1e-6))
+        values = signals[role](t_true)
+        stamps = _stamps(spec, t_true, rng)
+        c0 = int(rng.integers(0, 256))
+        for k in np.flatnonzero(rng.random(n) >= spec.loss):
+            data = msg.encode({"AccelZ": float(values[k]), "Counter": int((c0 + k) % 256), "Status": 0})
+            rows.append((float(stamps[k]), msg.frame_id, data))
+    if spec.speed:
+        sp = db.get_message_by_name("VEHICLE_SPEED")
+        rows += [(spec.t0 + 0.5 + k / 10.0, sp.frame_id, sp.encode({"Speed": 128.0})) for k in range(int(spec.duration_s * 10))]
+    rows.sort(key=lambda r: r[0])
+    with open(path, "w") as fh:
+        fh.writelines(f"({t:.{spec.decimals}f}) can0 {fid:03X}#{data.hex().upper()}\n" for t, fid, data in rows)

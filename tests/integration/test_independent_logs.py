@@ -1,0 +1,49 @@
+"""Logs from a generator that shares nothing with service.sim but the DBC (tests/bench/
+independent_log.py): the end-to-end regressions that bench_independent.py found."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+from independent_log import LogSpec, write_log  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _replay(spec: LogSpec, tmp_path: Path) -> list[dict]:
+    log = tmp_path / "independent.log"
+    write_log(spec, log)
+    out = subprocess.run([sys.executable, "-m", "service", "replay", str(log)], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    return [json.loads(line) for line in out.splitlines()]
+
+
+@pytest.mark.parametrize("t0", [0.0, 1_700_000_000.0])
+def test_stamps_written_on_the_sampling_grid_give_estimates(t0: float, tmp_path: Path) -> None:
+    """``t0 + k/200`` for every node (all three share each stamp): before session 3 every
+    window was ``timing_unsettled`` (0/24). Now all but the first 20 s are valid, within
+    0.02 of the truth, and the worn damper raises its alarm."""
+    lines = _replay(LogSpec(law="grid", t0=t0, zeta2=0.12, duration_s=120.0, loss=0.0), tmp_path)
+    windows = [w for w in lines if w["type"] == "window"]
+    ok = [w for w in windows if w["status"] != "invalid"]
+    assert len(ok) >= 5 and len(ok) >= len(windows) - 2, [w["reasons"] for w in windows]
+    assert all(abs(w["zeta2"] - 0.12) < 0.02 for w in ok), [w["zeta2"] for w in ok]
+    assert any(a["type"] == "alarm" and a["kind"] == "low_damping" for a in lines)
+
+
+def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path) -> None:
+    """Two frames of a node per stamp: before the shared-stamp check most windows were
+    'ok' and read ζ2 up to 0.34 for 0.25; now every window says its timing is unsettled."""
+    lines = _replay(LogSpec(poll_s=10e-3, law="none", duration_s=120.0), tmp_path)
+    windows = [w for w in lines if w["type"] == "window"]
+    assert len(windows) >= 5
+    for w in windows:
+        assert w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"]
+    assert not [a for a in lines if a["type"] == "alarm"]

@@ -22,7 +22,7 @@ import numpy as np
 from service.diagnose.candidates import Augmentation, FitContext, ModelSpec, library
 from service.diagnose.compare import Group, Workspace, amplitude_groups, block_rows, make_group, scaled_difference, simulate_groups
 from service.diagnose.fit import FitResult, evaluate, fit_model
-from service.diagnose.locate import MismatchBand, band_test
+from service.diagnose.locate import MismatchBand, band_test, change_test
 from service.diagnose.settings import DiagnoseSettings
 
 
@@ -139,11 +139,23 @@ def select_model(
         starts = aug.starts(core_fit.spec, ctx)
         fits.append(((aug,), fit_model(ws, groups, nominal, core_fit.spec, [aug], starts, effect=aug.effect)))
     core_bic = _bic(core_fit)
+    # Nothing to explain when the calibrated 2DOF misfits no band beyond its bounds and its
+    # residuals are within their error budget (χ² <= residuals): on noise-free records, a
+    # candidate can still gain held-out χ² by absorbing what is below the model floor (a
+    # 70 µs "time skew" of the 200 Hz simulator's own phase error, on an independent log).
+    # An FRF that changes with excitation level (a nonlinear damper) is something to explain.
+    within_budget = (core_fit.chi2 <= core_fit.n_obs and not remaining_mismatch(ws, core_fit.spec, groups)
+                     and not any(t.significant for t in change_test(ws, core_fit.spec, groups[0], groups[-1],
+                                                                   name="amplitude", alpha=st.amplitude_alpha)))
     scored: list[CandidateScore] = []
     tried = 0
     explained = False  # the best accepted candidate leaves no significant mismatch
     for augs, fr in sorted(fits, key=lambda t: _bic(t[1])):
         b = _bic(fr)
+        if within_budget:
+            scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False,
+                                         "the calibrated 2DOF fits within its error budget"))
+            continue
         if b >= core_bic:
             scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False, "criterion not better than the 2DOF"))
             continue

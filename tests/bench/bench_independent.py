@@ -6,7 +6,12 @@ valid/total, mean and worst |error| of valid windows' ζ2, how many valid interv
 the truth, the weighted reading's mean, alarms, and the invalid reasons. The contract: a
 window is within tolerance or flagged, never silently wrong.
 
-Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--jobs 2] [--only NAME]
+A second table (``--diagnose``) hides physics the 2DOF model leaves out in such logs
+(written by ``independent_log.py``'s own state-space models, 300 s each) and runs
+``dampwatch diagnose``: which effect it names, what it fitted against the truth, and the
+corrected ζ2.
+
+Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--jobs 2] [--only NAME] [--diagnose]
 """
 
 from __future__ import annotations
@@ -48,6 +53,30 @@ CASES: dict[str, LogSpec] = {
 }
 
 
+HIDDEN: dict[str, tuple[LogSpec, str]] = {  # case -> (log, the truth in words)
+    "nothing hidden": (replace(BASE, duration_s=300.0), "none"),
+    "wheelbase 2.56 m": (replace(BASE, duration_s=300.0, wheelbase_m=2.56), "lag 2.56 m / 35.56 m/s = 0.0720 s"),
+    "car-body bending 9 Hz": (replace(BASE, duration_s=300.0, flex_hz=9.0), "9 Hz, 2 % damping, coupling 4"),
+    "series stiffness 2·k2": (replace(BASE, duration_s=300.0, series_k_ratio=2.0), "corner 2·Ω2/(2π·2ζ2) = 5.22 Hz"),
+    "bending 10.5 Hz, ζ2 0.12": (replace(BASE, duration_s=300.0, flex_hz=10.5, zeta2=0.12), "10.5 Hz, 2 %, coupling 4"),
+}
+
+
+def diagnose_case(name: str, spec: LogSpec, truth: str, workdir: str) -> str:
+    path = Path(workdir) / f"diag{abs(hash(name)) % 10**8}.log"
+    out = path.with_suffix(".json")
+    write_log(spec, path)
+    subprocess.run([sys.executable, "-m", "service", "diagnose", str(path), "--json", str(out)], cwd=ROOT,
+                   capture_output=True, text=True, check=True)
+    d = json.loads(out.read_text())
+    path.unlink()
+    core = {"omega1_rad_s", "zeta1", "omega2_rad_s", "zeta2", "mu"}
+    params = ", ".join(f"{k} {v:.4g}" for k, v in d["parameters"].items() if k not in core)
+    z = d["zeta2"]
+    return (f"| {name} | {truth} | {d['effect']} | {params or '–'} | {z['baseline']:.3f} | "
+            f"{z['corrected']:.3f} (true {spec.zeta2}) |")
+
+
 def run_case(name: str, spec: LogSpec, workdir: str) -> str:
     path = Path(workdir) / f"case{abs(hash(name)) % 10**8}.log"
     write_log(spec, path)
@@ -78,6 +107,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default=None, help="run the cases whose name contains this")
+    ap.add_argument("--diagnose", action="store_true", help="also the hidden-physics table")
     args = ap.parse_args()
     cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items() if args.only is None or args.only in k}
     print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms | invalid reasons |")
@@ -85,6 +115,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
         for row in pool.map(run_case, cases.keys(), cases.values(), [tmp] * len(cases)):
             print(row, flush=True)
+        if args.diagnose:
+            print("\n| hidden | truth | diagnose names | fitted | eq. 18 reading | corrected ζ2 |")
+            print("|---|---|---|---|---|---|")
+            specs, truths = [v[0] for v in HIDDEN.values()], [v[1] for v in HIDDEN.values()]
+            for row in pool.map(diagnose_case, HIDDEN.keys(), specs, truths, [tmp] * len(HIDDEN)):
+                print(row, flush=True)
 
 
 if __name__ == "__main__":

@@ -35,16 +35,58 @@ class LogSpec:
     speed: bool = True
     psd_slope: float = 4.0  # German track PSDs fall as 1/f^4 in displacement above ~0.1 Hz at speed
     seed: int = 1
+    # physics the 2DOF model leaves out (0: absent)
+    wheelbase_m: float = 0.0  # the bogie rides on two wheelsets this far apart; the axle sensor is on the front one
+    flex_hz: float = 0.0  # car-body first bending mode seen by the body sensor (2 % damping)
+    series_k_ratio: float = 0.0  # damper end stiffness k_s = ratio * k2, in series with c2 (Maxwell)
 
 
-def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]:
+def _model(spec: LogSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """State space of eq. 1, input (x0, v0), outputs (a1, a2). With ``series_k_ratio`` the
+    damper force f obeys f' = k_s (v1 − v2 − f / c2) (a fifth state). With ``flex_hz`` the
+    body is a free-free beam whose first mode q (mass-normalised to m2: shape 2 at the end
+    over the bogie) is driven by the suspension force and moves the attachment point and
+    the body sensor by 2q (two more states)."""
     m1, m2, w1, w2, z1 = 485.0, 9000.0, 38.0, 8.2, 0.1
     k1, c1 = m1 * w1**2, 2 * z1 * m1 * w1
     k2, c2 = m2 * w2**2, 2 * spec.zeta2 * m2 * w2
-    a = np.array([[0, 0, 1, 0], [0, 0, 0, 1],
-                  [-(k1 + k2) / m1, k2 / m1, -(c1 + c2) / m1, c2 / m1],
-                  [k2 / m2, -k2 / m2, c2 / m2, -c2 / m2]])
-    b = np.array([[0, 0], [0, 0], [k1 / m1, c1 / m1], [0, 0]])
+    ks = spec.series_k_ratio * k2
+    n = 4 + (1 if ks else 0) + (2 if spec.flex_hz else 0)
+    iq = 4 + (1 if ks else 0)  # first bending-mode state, if any
+    shape = 2.0 if spec.flex_hz else 0.0
+    a, b = np.zeros((n, n)), np.zeros((n, 2))
+    a[0, 2] = a[1, 3] = 1.0
+    rel_x, rel_v = np.zeros(n), np.zeros(n)  # bogie minus body attachment point
+    rel_x[0], rel_x[1] = 1.0, -1.0
+    rel_v[2], rel_v[3] = 1.0, -1.0
+    if spec.flex_hz:
+        rel_x[iq], rel_v[iq + 1] = -shape, -shape
+    force = k2 * rel_x  # suspension force on the body (+) and on the bogie (−)
+    if ks:
+        force[4] = 1.0
+        a[4] = ks * rel_v
+        a[4, 4] -= ks / c2
+    else:
+        force = force + c2 * rel_v
+    a[2] = -force / m1
+    a[2, 0] -= k1 / m1
+    a[2, 2] -= c1 / m1
+    b[2] = [k1 / m1, c1 / m1]
+    a[3] = force / m2
+    c = a[2:4].copy()
+    d = b[2:4].copy()
+    if spec.flex_hz:
+        wf = 2 * np.pi * spec.flex_hz
+        a[iq, iq + 1] = 1.0
+        a[iq + 1] = shape * force / m2
+        a[iq + 1, iq] -= wf**2
+        a[iq + 1, iq + 1] -= 2 * 0.02 * wf
+        c[1] = c[1] + shape * a[iq + 1]  # the body sensor sits over the bogie
+    return a, b, c, d
+
+
+def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]:
+    a, b, c_out, d_out = _model(spec)
     fs = 1000.0
     n = int((spec.duration_s + 2.0) * fs)
     f = np.fft.rfftfreq(n, 1 / fs)
@@ -54,8 +96,13 @@ def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]
     a0 = np.gradient(v0, 1 / fs)
     scale = 1.4 / np.std(a0)  # NOTES §5: axle RMS about 1.4 m/s²
     x0, v0, a0 = x0 * scale, v0 * scale, a0 * scale
-    d = ss.cont2discrete((a, b, a[2:4], b[2:4]), 1 / fs, method="foh")
-    _, y, _ = ss.dlsim((*d[:4], 1 / fs), np.c_[x0, v0])
+    xin, vin = x0, v0
+    if spec.wheelbase_m:  # the rear wheelset meets the same rail 2a/V later; the bogie feels the mean
+        lag = int(round(spec.wheelbase_m / (128.0 / 3.6) * fs))
+        xin = 0.5 * (x0 + np.concatenate([np.zeros(lag), x0[:-lag]]))
+        vin = 0.5 * (v0 + np.concatenate([np.zeros(lag), v0[:-lag]]))
+    d = ss.cont2discrete((a, b, c_out, d_out), 1 / fs, method="foh")
+    _, y, _ = ss.dlsim((*d[:4], 1 / fs), np.c_[xin, vin])
     t = np.arange(n) / fs
     return {"axle": CubicSpline(t, a0), "bogie": CubicSpline(t, y[:, 0]), "body": CubicSpline(t, y[:, 1])}
 

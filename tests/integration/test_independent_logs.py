@@ -47,3 +47,32 @@ def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path
     for w in windows:
         assert w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"]
     assert not [a for a in lines if a["type"] == "alarm"]
+
+
+def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:
+    log, out = tmp_path / "hidden.log", tmp_path / "hidden.json"
+    write_log(spec, log)
+    subprocess.run([sys.executable, "-m", "service", "diagnose", str(log), "--json", str(out)], cwd=ROOT,
+                   capture_output=True, text=True, check=True)
+    return json.loads(out.read_text())
+
+
+@pytest.mark.slow
+def test_diagnose_names_nothing_on_a_noise_free_log_with_nothing_hidden(tmp_path: Path) -> None:
+    """No sensor noise: the FRFs are so precise that a 'sensor_time_skew' of 70 µs (the
+    200 Hz simulator's own phase error) used to win held-out χ² although the 2DOF misfit
+    no band. Nothing beyond the error budget: nothing named."""
+    d = _diagnose(LogSpec(duration_s=240.0), tmp_path)
+    assert d["effect"] == "none"
+    assert abs(d["zeta2"]["corrected"] - 0.25) < 0.01
+
+
+@pytest.mark.slow
+def test_diagnose_finds_physics_hidden_by_another_generator(tmp_path: Path) -> None:
+    """A car-body bending mode at 10.5 Hz (2 % damping, mode shape 2 over the bogie) from
+    this generator's own state-space model: named, fitted, ζ2 corrected (eq. 18 reads 2.0)."""
+    d = _diagnose(LogSpec(duration_s=240.0, flex_hz=10.5, zeta2=0.12), tmp_path)
+    assert d["effect"] == "carbody_flexibility"
+    p = d["parameters"]
+    assert abs(p["mode_freq_hz"] - 10.5) < 0.05 and abs(p["mode_zeta"] - 0.02) < 0.003
+    assert abs(d["zeta2"]["corrected"] - 0.12) < 0.01

@@ -85,6 +85,8 @@ class InputStats:
     short_frames: int = 0  # decoder: frame shorter than its DBC message, skipped
     decode_errors: int = 0  # decoder: cantools refused a frame on the per-frame path, skipped
     capture_drops: int = 0  # frames the capturing tool says it lost (candump DROPCOUNT lines)
+    out_of_order: int = 0  # frames stamped > 1 s before a frame read earlier (a log not in time order)
+    out_of_order_max_s: float = 0.0  # ... by up to this much
 
     def skip(self, reason: str, n: int = 1) -> None:
         self.skipped[reason] += n
@@ -101,5 +103,7 @@ class InputStats:
             "short_frames": self.short_frames,
             "decode_errors": self.decode_errors,
             "capture_drops": self.capture_drops,
+            "out_of_order": self.out_of_order,
+            "out_of_order_max_s": round(self.out_of_order_max_s, 6),
             "skipped": dict(sorted(self.skipped.items())),
         }

@@ -18,6 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--store", type=Path, default=None, help="SQLite store (overrides store.path)")
     parser.add_argument("--realtime", action="store_true", help="pace frames by their recorded timestamps")
     parser.add_argument("--strict", action="store_true", help="stop at the first malformed log line")
+    parser.add_argument("--sort", action="store_true",
+                        help="read all logs first and replay their frames in time order (logs not in time order)")
     parser.add_argument("--health", action="store_true", help="also print health lines")
 
 
@@ -34,13 +36,21 @@ def main(args: argparse.Namespace) -> int:
     opened = open_sinks(config, store_path=args.store, json_health=args.health)
     try:
         summary = replay(args.logs, config, opened.fanout, realtime=args.realtime, strict=args.strict,
-                         alarm_state=opened.initial_alarm_state)
+                         sort=args.sort, alarm_state=opened.initial_alarm_state)
     finally:
         opened.close()
     h = summary.health
     print(f"dampwatch replay: {summary.frames} frames, {summary.windows} windows, {summary.alarms} alarm events, "
           f"skipped {h.get('skipped')}, unknown ids {h.get('unknown_ids')} in {summary.elapsed_s:.2f} s",
           file=sys.stderr)
+    late = int(h.get("out_of_order") or 0)  # type: ignore[call-overload]
+    if late:
+        print(f"dampwatch replay: {late} frames were stamped more than 1 s before frames read earlier (by up to "
+              f"{h.get('out_of_order_max_s')} s): the log is not in time order and windows may be missing; "
+              f"--sort replays it in time order", file=sys.stderr)
+    if summary.windows == 0 and summary.frames:
+        print(f"dampwatch replay: no window was complete: one needs {config.window.length_s:g} s of bogie and body "
+              f"samples (window.length_s)", file=sys.stderr)
     invalid = h.get("invalid_reasons") or {}
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)

@@ -34,6 +34,7 @@ from service.monitor.ring import ChannelRing, ring_capacity
 from service.sinks.base import Sink
 
 ROLES: tuple[str, ...] = ("axle", "bogie", "body")
+OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
 START_SLACK_S = 0.5  # the first window may start this much before the first sample
 
@@ -196,6 +197,13 @@ class Pipeline:
         d = np.diff(seq)
         for i in np.nonzero(d > BUS_GAP_S)[0]:
             self._bus_gaps.append((float(seq[i]), float(seq[i + 1])))
+        # Windows are decided on the newest stamp: frames far behind it (a log written per
+        # node, or concatenated out of order) may miss theirs. Counted, so a replay says so.
+        lag = np.maximum.accumulate(seq)[:-1] - seq[1:]
+        behind = lag > OUT_OF_ORDER_S
+        if behind.any():
+            self.stats.out_of_order += int(behind.sum())
+            self.stats.out_of_order_max_s = max(self.stats.out_of_order_max_s, float(lag.max()))
         self._bus_time = max(prev, float(ts.max()))
 
     def _add_samples(self, message: str, where: tuple[str, str], sb: SampleBatch) -> None:

@@ -54,6 +54,16 @@ def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
             yield batch.take(slice(a, b))
 
 
+SORTED_BATCH = 65_536  # frames per batch when a sorted log is fed
+
+
+def _time_ordered(batches: Iterator[FrameBatch]) -> Iterator[FrameBatch]:
+    every = FrameBatch.concat(list(batches))
+    ordered = every.take(np.argsort(every.timestamp, kind="stable"))
+    for a in range(0, len(ordered), SORTED_BATCH):
+        yield ordered.take(slice(a, a + SORTED_BATCH))
+
+
 def replay(
     paths: Sequence[str | Path],
     config: Config,
@@ -61,12 +71,16 @@ def replay(
     *,
     realtime: bool = False,
     strict: bool = False,
+    sort: bool = False,
     alarm_state: Mapping[str, Mapping[str, bool | RestoredAlarm]] | None = None,
     pipeline: Pipeline | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
 ) -> ReplaySummary:
-    """Feed every log in order into one pipeline, flush at the end; the sink is not closed."""
+    """Feed every log in order into one pipeline, flush at the end; the sink is not closed.
+
+    ``sort``: read everything first and replay it in time order (stable), for logs that are
+    not (written node by node, or concatenated): memory grows with the log."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("replay needs at least one log file")
@@ -81,7 +95,8 @@ def replay(
         for p in paths:
             yield from iter_log(p, stats, strict=strict)
 
-    source = _paced(all_batches(), clock, sleep) if realtime else all_batches()
+    batches = _time_ordered(all_batches()) if sort else all_batches()
+    source = _paced(batches, clock, sleep) if realtime else batches
     for batch in source:
         pipe.feed(batch)
     pipe.flush()

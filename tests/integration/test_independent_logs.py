@@ -76,3 +76,32 @@ def test_diagnose_finds_physics_hidden_by_another_generator(tmp_path: Path) -> N
     p = d["parameters"]
     assert abs(p["mode_freq_hz"] - 10.5) < 0.05 and abs(p["mode_zeta"] - 0.02) < 0.003
     assert abs(d["zeta2"]["corrected"] - 0.12) < 0.01
+
+
+def test_a_log_not_in_time_order_is_reported_and_sort_replays_it(tmp_path: Path) -> None:
+    """A generator that writes node by node (all axle frames, then all bogie frames, ...):
+    windows are decided on the newest stamp, so most were lost without a word (3 of 9).
+    Now the summary counts the frames out of order and names ``--sort``, which gives the
+    windows of the time-ordered log."""
+    ordered = tmp_path / "ordered.log"
+    write_log(LogSpec(duration_s=150.0), ordered)
+    blocks: dict[str, list[str]] = {}
+    for line in ordered.read_text().splitlines():
+        blocks.setdefault(line.split()[2].split("#")[0], []).append(line)
+    per_node = tmp_path / "per_node.log"
+    per_node.write_text("\n".join(line for b in blocks.values() for line in b) + "\n")
+
+    def run(*args: str) -> tuple[list[str], str]:
+        r = subprocess.run([sys.executable, "-m", "service", "replay", *args], cwd=ROOT, capture_output=True,
+                           text=True, check=True)
+        return [x for x in r.stdout.splitlines() if '"window"' in x], r.stderr
+
+    want, _ = run(str(ordered))
+    lost, err = run(str(per_node))
+    assert len(lost) < len(want) and "not in time order" in err and "--sort" in err
+    got, err = run("--sort", str(per_node))
+    assert "not in time order" not in err
+    # the same windows; values within 1e-3 (batches of another size: the clocks refit elsewhere)
+    w, g = [json.loads(x) for x in want], [json.loads(x) for x in got]
+    assert [x["window_end"] for x in g] == [x["window_end"] for x in w]
+    assert max(abs(a["zeta2"] - b["zeta2"]) for a, b in zip(g, w)) < 1e-3

@@ -289,12 +289,12 @@ class NodeClock:
             if not ts.size:
                 return
             self._grid_t0 = float(ts[0])
-        if self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen:
+        if self._off_grid():
             return  # left the lattice for good
         r = (ts - self._grid_t0) * self.fs
         self._grid_seen += ts.size
         self._grid_off += int(np.count_nonzero(np.abs(r - np.rint(r)) * self.period_nominal > _GRID_TOL_S))
-        if self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen:
+        if self._off_grid():
             if self.stats.grid_stamped:
                 self.stats.grid_stamped = 0
                 self._quantum_checked = 0  # judge the resolution again on what follows
@@ -302,6 +302,9 @@ class NodeClock:
             self.stats.grid_stamped = 1
             self._grid_quantum = max(self._quantum, timestamp_quantum(ts, _QUANTA))
             self._quantum = 0.0
+
+    def _off_grid(self) -> bool:
+        return self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen
 
     def _note_quantum(self, ts: np.ndarray) -> None:
         """Stamps quantised to q > 10 µs hide the sampling phase within a quantum: the fit

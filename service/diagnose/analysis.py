@@ -122,7 +122,7 @@ def diagnose_arrays(
     bands = nominal_bands if effect == "parameter_drift" else core_bands
 
     alpha = st.amplitude_alpha
-    amp = change_test(ws, core.spec, lo, hi, name="amplitude_low_vs_high", alpha=alpha) + amp_chosen
+    amp = list(sel.core_amplitude) + amp_chosen
     first, last = drift_groups(ws)
     drift = change_test(ws, core.spec, first, last, name="first_vs_last_third", alpha=alpha)
     ctx = sel.context

@@ -22,7 +22,7 @@ import numpy as np
 from service.diagnose.candidates import Augmentation, FitContext, ModelSpec, library
 from service.diagnose.compare import Group, Workspace, amplitude_groups, block_rows, make_group, scaled_difference, simulate_groups
 from service.diagnose.fit import FitResult, evaluate, fit_model
-from service.diagnose.locate import MismatchBand, band_test, change_test
+from service.diagnose.locate import ChangeTest, MismatchBand, band_test, change_test
 from service.diagnose.settings import DiagnoseSettings
 
 
@@ -50,6 +50,7 @@ class Selection:
     drift: dict[str, float]  # relative change of calibrated Ω1, Ω2, μ from nominal
     groups: tuple[Group, ...]
     context: FitContext
+    core_amplitude: tuple[ChangeTest, ...]  # does the calibrated 2DOF's misfit change with excitation level?
 
 
 def fit_context(ws: Workspace, core: ModelSpec, speed_kmh: float | None, settings: DiagnoseSettings) -> FitContext:
@@ -144,9 +145,10 @@ def select_model(
     # candidate can still gain held-out χ² by absorbing what is below the model floor (a
     # 70 µs "time skew" of the 200 Hz simulator's own phase error, on an independent log).
     # An FRF that changes with excitation level (a nonlinear damper) is something to explain.
+    core_amplitude = change_test(ws, core_fit.spec, groups[0], groups[-1], name="amplitude_low_vs_high",
+                                 alpha=st.amplitude_alpha)
     within_budget = (core_fit.chi2 <= core_fit.n_obs and not remaining_mismatch(ws, core_fit.spec, groups)
-                     and not any(t.significant for t in change_test(ws, core_fit.spec, groups[0], groups[-1],
-                                                                   name="amplitude", alpha=st.amplitude_alpha)))
+                     and not any(t.significant for t in core_amplitude))
     scored: list[CandidateScore] = []
     tried = 0
     explained = False  # the best accepted candidate leaves no significant mismatch
@@ -210,7 +212,7 @@ def select_model(
     core_score = CandidateScore(core_label, (core_label,), core_fit, core_bic, core_ho, True, "calibrated 2DOF")
     return Selection(
         nominal=nominal, nominal_chi2=nominal_chi2, core=core_score, candidates=tuple(scored), chosen=chosen,
-        core_label=core_label, drift=drift, groups=tuple(groups), context=ctx,
+        core_label=core_label, drift=drift, groups=tuple(groups), context=ctx, core_amplitude=tuple(core_amplitude),
     )
 
 

@@ -147,6 +147,7 @@ _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 _EDGE_BELOW = 4.5  # gap ratio below this: the law has an edge (minimum)
 _NO_EDGE_ABOVE = 6.5  # above this: it has none (centre / extrapolated); between: hysteresis
+_Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE = 0.55, 0.85  # the same by the tail ratio (quantised stamps)
 _SYMMETRIC_SKEW = 0.1  # |quantile skewness| up to this: symmetric (centre); from twice: skewed
 
 
@@ -315,7 +316,15 @@ def _weight(x: float, start: float) -> float:
     return min(max((x - start) / start, 0.0), 1.0)
 
 
-def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None) -> Envelope:
+def _tail_ratio(bins: BinEdges) -> np.ndarray:
+    """(q10 − minimum) / (q50 − q10) per bin: ~0.2 for laws with an edge (uniform,
+    exponential), ~1.15 for a Gaussian of 200 samples; resolved by quantiles, not gaps."""
+    q10 = bins.median - 0.5 * bins.spread * (1.0 - bins.skew_q)
+    return np.divide(q10 - bins.minimum, bins.median - q10, out=np.full(len(bins), np.nan),
+                     where=bins.median - q10 > 0)
+
+
+def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised: bool = False) -> Envelope:
     """Envelope value of each bin, by the estimator the delay law calls for (exact stamps;
     quantised ones: :mod:`service.canio.clock_quantised`).
 
@@ -332,33 +341,47 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None) -> Envelop
     [4, 5], the previous choice is kept (hysteresis) and the difference between the two
     choices is returned as ``mode_uncertainty_s``: samples are not settled while the
     law's shape is ambiguous.
+
+    ``quantised`` (stamps of 10-250 µs resolution): the shape is judged by ``_tail_ratio``
+    instead (edge below 0.55, none above 0.85). The lowest gaps are then mostly 0 or one
+    quantum (0.1 ms stamps, U(0, 2 ms): gaps of ~10 µs), so the gap ratio flipped at random,
+    and each flip to the centre moved a settled node by 1 ms.
     """
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
-    if ok.sum() < 3:
+    if quantised:
+        shape = _tail_ratio(bins)
+        shape = shape[np.isfinite(shape)]
+        if shape.size < 3:
+            return Envelope(bins.minimum, "minimum", 0.0, 0.0)  # no spread: minimum = median = edge
+        sharpness, below, above = _median(shape), _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE
+        doubt = 1.0 / np.sqrt(shape.size)
+    elif ok.sum() < 3:
         if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
             # Every delay the same (stamps on the sampling grid): minimum = median = edge.
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
-    d_lo, d_mid = n1[ok] * lo[ok], n1[ok] * mid[ok]
-    sharpness = _median(d_lo) / max(_median(d_mid), 1e-300)
-    typical = d_lo[d_lo <= 5.0 * _median(d_lo)]  # congested bins out
-    by_minimum = bins.minimum - float(typical.mean()) / n1
+    else:
+        sharpness = _median(n1[ok] * lo[ok]) / max(_median(n1[ok] * mid[ok]), 1e-300)
+        below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
+        doubt = 1.0 / np.sqrt(ok.sum())
+    d_lo = n1[ok] * lo[ok]
+    typical = d_lo[d_lo <= 5.0 * _median(d_lo)] if d_lo.size else d_lo  # congested bins out
+    by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
     sk = bins.skew_q[np.isfinite(bins.skew_q)]
     skew = abs(_median(sk)) if sk.size >= 3 else 1.0
-    doubt = 1.0 / np.sqrt(d_lo.size)
     v = _weight(skew, _SYMMETRIC_SKEW)  # 0: symmetric
     v_alt = _weight(skew + 0.2 * doubt, _SYMMETRIC_SKEW)
     other = (1.0 - v) * bins.median + v * bins.edge
     no_edge = "centre" if v == 0.0 else "extrapolated" if v == 1.0 else "centre+extrapolated"
     unc_v = abs(v_alt - v) * _median(np.abs(bins.median - bins.edge))
-    # The ratio scatters by ~70 %/sqrt(bins): decide only when its whole band agrees.
-    if sharpness * (1.0 + doubt) < _EDGE_BELOW:
+    # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
+    if sharpness * (1.0 + doubt) < below:
         return Envelope(by_minimum, "minimum", sharpness, 0.0)
-    if sharpness / (1.0 + doubt) > _NO_EDGE_ABOVE:
+    if sharpness / (1.0 + doubt) > above:
         return Envelope(other, no_edge, sharpness, unc_v)
     unc = _median(np.abs(by_minimum - other))  # ambiguous: keep the choice, do not settle
-    keep_min = previous_mode == "minimum" if previous_mode is not None else sharpness < 0.5 * (_EDGE_BELOW + _NO_EDGE_ABOVE)
+    keep_min = previous_mode == "minimum" if previous_mode is not None else sharpness < 0.5 * (below + above)
     if keep_min:
         return Envelope(by_minimum, "minimum", sharpness, unc)
     return Envelope(other, no_edge, sharpness, max(unc, unc_v))

@@ -247,7 +247,7 @@ def fit_clock_bins(bins: BinEdges, *, period_guess: float, quantum: float, bin_s
             # No scatter to fit the means by (an undithered staircase): follow the edge,
             # and vouch for nothing finer than the quantum.
             unidentified = quantum
-    env = bin_envelope(bins, previous_mode=previous_mode)
+    env = bin_envelope(bins, previous_mode=previous_mode, quantised=quantum > QUANTUM_NEGLIGIBLE_S)
     fit = fit_bin_edges(bins, period_guess=period_guess, period_prior=period_prior, index_first=index_first,
                         index_last=index_last, envelope=env)
     if quantum > QUANTUM_NEGLIGIBLE_S:

@@ -162,3 +162,24 @@ def test_fit_quantised_means_recovers_the_line_with_honest_stderr() -> None:
     for z in (np.array(z_off), np.array(z_per)):
         assert np.mean(np.abs(z) < 2.0) >= 0.85, np.round(z, 2)
         assert 0.5 < np.std(z) < 1.5
+
+
+@pytest.mark.parametrize("seed", [1000, 1002, 1004])
+def test_quantised_uniform_2ms_keeps_the_edge_convention(seed: int) -> None:
+    """0.1 ms stamps of U(0, 2 ms) delays: ~10 µs between order statistics, so the gaps
+    that judged the law's shape are mostly 0 or one quantum. Judged by gaps, the shape
+    flipped between 'edge' and 'no edge' from one refit to the next, and each flip moved the
+    settled instants by the 1 ms between the law's minimum and its centre (a calibration
+    over seeds found it: settled skew p99 1.07 ms at a stated 11 µs; these are its draws,
+    two nodes of ±50 ppm per seed). Judged by quantiles it stays on the edge: the settled
+    errors of each node lie within one quantum of each other (the phase sawtooth's bound;
+    measured 15-47 µs)."""
+    rng = np.random.default_rng(seed)
+    for _ in range(2):
+        spec = NodeSpec(ppm=rng.uniform(-50, 50), offset_s=rng.uniform(0, 5e-3), jitter="uniform", jitter_s=2e-3,
+                        loss=0.005)
+        syn = _quantise(synthesise(spec, 150.0, rng=rng), 1e-4)
+        out = run_clock(_clock(), syn, 500)
+        err = errors(out, syn)[out.settled & _after_warmup(out, syn)]
+        assert err.size > 2_000  # (a node whose phase hardly walks settles late)
+        assert np.ptp(err) < 1e-4, f"settled errors span {np.ptp(err) * 1e6:.0f} us"

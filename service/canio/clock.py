@@ -230,6 +230,7 @@ class NodeClock:
         self._grid_t0: float | None = None  # lattice origin, None before the first stamp
         self._grid_seen = self._grid_off = 0  # frames checked against the lattice / off it
         self._grid_quantum = 0.0  # resolution the lattice sits on (its phase within: unknown)
+        self._grid_left_at: int | None = None  # newest index when the stamps left the lattice
         self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._new_segment_state(0, 0.0, 0)
@@ -298,6 +299,10 @@ class NodeClock:
             if self.stats.grid_stamped:
                 self.stats.grid_stamped = 0
                 self._quantum_checked = 0  # judge the resolution again on what follows
+                # The bins of the lattice time are in the fit span, a staircase the means of
+                # quantised stamps fit confidently wrong (400 µs at 30 µs stated): nothing is
+                # settled until they have left it.
+                self._grid_left_at = self._last_index if self._last_index is not None else 0
         elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= _GRID_HOLD_S:
             self.stats.grid_stamped = 1
             self._grid_quantum = max(self._quantum, timestamp_quantum(ts, _QUANTA))
@@ -667,6 +672,8 @@ class NodeClock:
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         settled = (se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
+        if self._grid_left_at is not None:
+            settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:
             # Stamps on a lattice that sits on a quantum: where inside it the node samples
             # is unknown (uniform), which the error says and the interval then carries.

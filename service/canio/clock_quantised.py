@@ -34,8 +34,8 @@ No jitter and a crystal on the grid: the phase is unknowable; both paths then re
 uncertainty of order q and the node stays unsettled (within q of the truth), unless the
 stamps stay on one lattice of the period long enough for the clock to take them as the
 sampling grid itself (``NodeClock``, ``grid_stamped``). When the means cannot be fitted
-(an undithered staircase has no scatter), the edge is followed with the quantum added to
-its uncertainty.
+(an undithered staircase has no scatter) the fit fails, and after three failures in a row
+``NodeClock`` settles nothing.
 """
 
 from __future__ import annotations
@@ -237,22 +237,16 @@ def fit_clock_bins(bins: BinEdges, *, period_guess: float, quantum: float, bin_s
     quantised, the ``phase_bias_bound`` in ``mode_uncertainty_s``); coarser quanta the bin
     means (``fit_quantised_means``). The choice depends on the quantum only, so nodes
     stamped by one receiver share the convention of their offsets."""
-    unidentified = 0.0
     if quantum > EDGE_QUANTUM_MAX_S:
-        try:
-            fit = fit_quantised_means(bins, period_guess=period_guess, quantum=quantum, bin_samples=bin_samples,
-                                      period_prior=period_prior, index_first=index_first, index_last=index_last)
-            return fit, Envelope(bins.mean, fit.edge_mode, float("nan"), fit.mode_uncertainty_s)
-        except EstimationError:
-            # No scatter to fit the means by (an undithered staircase): follow the edge,
-            # and vouch for nothing finer than the quantum.
-            unidentified = quantum
+        fit = fit_quantised_means(bins, period_guess=period_guess, quantum=quantum, bin_samples=bin_samples,
+                                  period_prior=period_prior, index_first=index_first, index_last=index_last)
+        return fit, Envelope(bins.mean, fit.edge_mode, float("nan"), fit.mode_uncertainty_s)
     env = bin_envelope(bins, previous_mode=previous_mode, quantised=quantum > QUANTUM_NEGLIGIBLE_S)
     fit = fit_bin_edges(bins, period_guess=period_guess, period_prior=period_prior, index_first=index_first,
                         index_last=index_last, envelope=env)
     if quantum > QUANTUM_NEGLIGIBLE_S:
         bound = phase_bias_bound(fit.period, quantum, index_last - index_first + bin_samples)
-        fit = replace(fit, mode_uncertainty_s=fit.mode_uncertainty_s + bound + unidentified)
+        fit = replace(fit, mode_uncertainty_s=fit.mode_uncertainty_s + bound)
     return fit, env
 
 

@@ -22,7 +22,10 @@ at a fixed convention below the mean that cancels between nodes with the same la
 
 Quantised rows: the same frames with reception stamps truncated to 0.1 ms and 1 ms (100 µs
 loggers, ASC/TRC exports, slow gateways); ``none`` jitter with 0 ppm is the case that
-cannot be recovered (one phase inside the quantum) and must stay unsettled (cover 0 %).
+cannot be recovered (one phase inside the quantum): unsettled, unless a node's stamps stay
+on one lattice of the period, which NodeClock then takes as its sampling grid with the
+quantum's q/√12 as its error (here node b sits on a quantum boundary, flickers between two
+cells and stays unsettled: cover 0 %).
 Before the quantisation fix (commit 2fc92cd^) every quantised row had cover 0 %: t_stderr
 carried an unaveraged q²/12 (29 µs at 0.1 ms, 289 µs at 1 ms > the 25 µs threshold).
 

@@ -87,7 +87,7 @@ from service.canio.clock_fit import (
     nearest_congruent,
     unwrap_counter,
 )
-from service.canio.clock_quantised import fit_clock_bins
+from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
 
@@ -603,6 +603,16 @@ class NodeClock:
         if due:
             self._refit()
 
+    def _phase_walks(self) -> bool:
+        """Coarse quanta: has the sampling phase walked through a whole quantum over the fit
+        span? Only then do the bin means see the quantiser's ripple to fit it (a weakly
+        dithered 1 ms node at 14 ppm settled 137 µs off at a stated 28 µs)."""
+        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
+            return True
+        per = self._fit.period
+        walk = abs(per - round(per / self._quantum) * self._quantum) * self._span
+        return walk >= self._quantum
+
     def _settle_threshold(self) -> float:
         if self._quantum > 0:
             return min(self.settle_stderr_s, _QUANTISED_SETTLE_S)
@@ -671,7 +681,8 @@ class NodeClock:
         t, se = self._time(k), self._stderr(k)
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
-        settled = (se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
+        settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
+                   & self._phase_walks())
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:

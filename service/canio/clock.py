@@ -606,13 +606,13 @@ class NodeClock:
             self._refit()
 
     def _phase_walks(self) -> bool:
-        """Coarse quanta: has the sampling phase walked through a whole quantum over the fit
-        span? Only then do the bin means see the quantiser's ripple to fit it (a weakly
+        """Coarse quanta: has the sampling phase walked through a whole quantum over the bins
+        of the fit? Only then do the bin means see the quantiser's ripple to fit it (a weakly
         dithered 1 ms node at 14 ppm settled 137 µs off at a stated 28 µs)."""
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return True
-        per = self._fit.period
-        walk = abs(per - round(per / self._quantum) * self._quantum) * self._span
+        fit = self._fit
+        walk = abs(fit.period - round(fit.period / self._quantum) * self._quantum) * (fit.index_last - fit.index_first)
         return walk >= self._quantum
 
     def _settle_threshold(self) -> float:

@@ -111,6 +111,14 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
     if not quantum > 0:
         raise EstimationError(f"fit_quantised_means: quantum must be positive, got {quantum}")
     kc, w, y = bins.centre, bins.count.astype(np.float64), bins.mean
+    if abs(period_guess / quantum - round(period_guess / quantum)) < 1e-12:
+        # A guess on the quantum grid (the nominal period, before any fit) stands every
+        # harmonic's phase still: its sin column is zeros and the solve singular, so a node
+        # whose first refit already saw 4 bins (a 1 ms log replayed in big batches) never
+        # got a fit at all. The bins' own weighted line gives the phases instead.
+        xl = np.stack([np.ones(nb), kc - kc.min()], axis=1) * np.sqrt(w)[:, None]
+        slope = float(np.linalg.lstsq(xl, y * np.sqrt(w), rcond=None)[0][1])
+        period_guess = slope if math.isfinite(slope) and slope > 0 else period_guess
     spread = bins.spread[np.isfinite(bins.spread)]
     bounds = ripple_bounds(quantum, _median(spread) if spread.size else 0.0)
     fitted = [m for m in range(1, _FIT_HARMONICS + 1)

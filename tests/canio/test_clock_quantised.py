@@ -183,3 +183,23 @@ def test_quantised_uniform_2ms_keeps_the_edge_convention(seed: int) -> None:
         err = errors(out, syn)[out.settled & _after_warmup(out, syn)]
         assert err.size > 2_000  # (a node whose phase hardly walks settles late)
         assert np.ptp(err) < 1e-4, f"settled errors span {np.ptp(err) * 1e6:.0f} us"
+
+
+def test_quantised_stamps_fed_in_big_batches_get_a_fit() -> None:
+    """1 ms stamps replayed in batches of 4000 frames (20 s): the first refit already sees
+    4 bins and goes straight to the bin-means fit with the nominal period as its phase
+    guess, which stood every ripple harmonic still (a singular solve). The node never got
+    a fit and every window of such a log was flagged; with batches of 500 it worked."""
+    q = 1e-3
+    rng = np.random.default_rng(12)
+    a = NodeSpec(ppm=42.0, offset_s=0.0041, jitter="uniform", jitter_s=1e-3, loss=0.005)
+    outs, syns = [], []
+    for spec in (a, replace(a, ppm=-30.0, offset_s=0.0012)):
+        syn = _quantise(synthesise(spec, 120.0, rng=rng), q)
+        out = run_clock(_clock(), syn, 4000)
+        late = syn.t_true[out.value.astype(np.int64)] - T_START > 40.0
+        assert out.settled[late].mean() > 0.8, f"settled {out.settled[late].mean():.1%}"
+        outs.append(_subset(out, out.settled & late))
+        syns.append(syn)
+    sk = skew(outs[0], syns[0], outs[1], syns[1])
+    assert sk.size > 5_000 and np.percentile(np.abs(sk), 99) < TARGET_S

@@ -48,7 +48,7 @@ percentile, if the errors are Gaussian, which moves ζ2 by < 0.01; the monitor a
 error to the ζ2 interval. Exact-edge delay laws give 1-10 µs; 60 µs lets a law without an
 edge, such as Gaussian stamp noise of σ ≤ 1.25 ms, settle on its centre; quantised stamps
 keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta above 0.25
-ms, also the phase has walked through a whole quantum over the fit span. Quantised stamps
+ms, also the phase has walked through a whole quantum over the fitted bins. Quantised stamps
 (q > 10 µs): :mod:`service.canio.clock_quantised` (what averages the quantisation is the
 phase walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per
 instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates

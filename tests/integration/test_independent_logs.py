@@ -61,8 +61,9 @@ def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:
 def test_diagnose_names_nothing_on_a_noise_free_log_with_nothing_hidden(tmp_path: Path) -> None:
     """No sensor noise: the FRFs are so precise that a 'sensor_time_skew' of 70 µs (the
     200 Hz simulator's own phase error) used to win held-out χ² although the 2DOF misfit
-    no band. Nothing beyond the error budget: nothing named."""
-    d = _diagnose(LogSpec(duration_s=240.0), tmp_path)
+    no band. Nothing beyond the error budget: nothing named. (300 s, where it happened:
+    at 240 s the old code named nothing either, and this test would not have caught it.)"""
+    d = _diagnose(LogSpec(duration_s=300.0), tmp_path)
     assert d["effect"] == "none"
     assert abs(d["zeta2"]["corrected"] - 0.25) < 0.01
 

@@ -11,9 +11,9 @@ from service.config import Config
 from service.diagnose.asymmetry import asymmetry_test
 from service.diagnose.candidates import ModelSpec
 from service.diagnose.compare import (
-    Workspace, amplitude_groups, make_group, prepare, scaled_difference, simulate_groups,
+    Workspace, make_group, prepare, simulate_groups,
 )
-from service.diagnose.locate import ChangeTest, MismatchBand, band_test, change_test, drift_groups, skew_tests
+from service.diagnose.locate import ChangeTest, MismatchBand, change_test, drift_groups, skew_tests
 from service.diagnose.select import CandidateScore, Selection, remaining_mismatch, select_model
 from service.diagnose.settings import DiagnoseSettings
 from service.diagnose.timeseries import time_series_fit
@@ -39,13 +39,6 @@ def eq18_reading(bogie: np.ndarray, body: np.ndarray, fs: float, config: Config)
         band=(config.band.low_hz, config.band.high_hz), order=config.band.order, confidence=config.estimate.confidence,
     )
     return est.rho, est.zeta2
-
-
-def _z(ws: Workspace, spec: ModelSpec) -> dict[str, np.ndarray]:
-    g = make_group(ws, "all", np.arange(ws.starts.size))
-    sim = simulate_groups(ws, spec, [g])
-    fl = ws.settings.model_floor
-    return {"H_x1x0": scaled_difference(g.h10, sim.h10[0], fl), "H_x2x1": scaled_difference(g.h21, sim.h21[0], fl)}
 
 
 def _excess(bands: list[MismatchBand]) -> float:
@@ -102,8 +95,8 @@ def diagnose_arrays(
     core = sel.core.fit
     chosen = sel.chosen
 
-    core_bands = band_test(ws.f, _z(ws, core.spec), width_hz=st.band_width_hz, alpha=st.band_alpha)
-    nominal_bands = band_test(ws.f, _z(ws, nominal), width_hz=st.band_width_hz, alpha=st.band_alpha)
+    core_bands = list(sel.core_bands)
+    nominal_bands = remaining_mismatch(ws, nominal, list(sel.groups))
     rem = remaining_mismatch(ws, chosen.fit.spec, list(sel.groups))
     lo, hi = sel.groups[0], sel.groups[-1]
     amp_chosen = change_test(ws, chosen.fit.spec, lo, hi, name="amplitude_low_vs_high_chosen", alpha=st.amplitude_alpha)

@@ -51,6 +51,7 @@ class Selection:
     groups: tuple[Group, ...]
     context: FitContext
     core_amplitude: tuple[ChangeTest, ...]  # does the calibrated 2DOF's misfit change with excitation level?
+    core_bands: tuple[MismatchBand, ...]  # where the calibrated 2DOF misfits beyond its bounds
 
 
 def fit_context(ws: Workspace, core: ModelSpec, speed_kmh: float | None, settings: DiagnoseSettings) -> FitContext:
@@ -147,7 +148,8 @@ def select_model(
     # An FRF that changes with excitation level (a nonlinear damper) is something to explain.
     core_amplitude = change_test(ws, core_fit.spec, groups[0], groups[-1], name="amplitude_low_vs_high",
                                  alpha=st.amplitude_alpha)
-    within_budget = (core_fit.chi2 <= core_fit.n_obs and not remaining_mismatch(ws, core_fit.spec, groups)
+    core_bands = remaining_mismatch(ws, core_fit.spec, groups)
+    within_budget = (core_fit.chi2 <= core_fit.n_obs and not core_bands
                      and not any(t.significant for t in core_amplitude))
     scored: list[CandidateScore] = []
     tried = 0
@@ -213,6 +215,7 @@ def select_model(
     return Selection(
         nominal=nominal, nominal_chi2=nominal_chi2, core=core_score, candidates=tuple(scored), chosen=chosen,
         core_label=core_label, drift=drift, groups=tuple(groups), context=ctx, core_amplitude=tuple(core_amplitude),
+        core_bands=tuple(core_bands),
     )
 
 

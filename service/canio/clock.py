@@ -89,7 +89,7 @@ from service.canio.clock_fit import (
     nearest_congruent,
     unwrap_counter,
 )
-from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins
+from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
 
@@ -612,8 +612,7 @@ class NodeClock:
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return True
         fit = self._fit
-        walk = abs(fit.period - round(fit.period / self._quantum) * self._quantum) * (fit.index_last - fit.index_first)
-        return walk >= self._quantum
+        return abs(phase_walk(fit.period, self._quantum)) * (fit.index_last - fit.index_first) >= 1.0
 
     def _settle_threshold(self) -> float:
         if self._quantum > 0:

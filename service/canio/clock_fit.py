@@ -349,6 +349,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     """
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
+    d_lo = n1[ok] * lo[ok]
     if quantised:
         shape = _tail_ratio(bins)
         shape = shape[np.isfinite(shape)]
@@ -362,10 +363,9 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
     else:
-        sharpness = _median(n1[ok] * lo[ok]) / max(_median(n1[ok] * mid[ok]), 1e-300)
+        sharpness = _median(d_lo) / max(_median(n1[ok] * mid[ok]), 1e-300)
         below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
         doubt = 1.0 / np.sqrt(ok.sum())
-    d_lo = n1[ok] * lo[ok]
     typical = d_lo[d_lo <= 5.0 * _median(d_lo)] if d_lo.size else d_lo  # congested bins out
     by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
     sk = bins.skew_q[np.isfinite(bins.skew_q)]

@@ -60,14 +60,20 @@ _MIN_DOF = 4  # bins beyond the fitted terms needed before ripple terms are fitt
 _MAX_CONDITION = 1e12  # normal matrix worse than this: the offset is not identifiable
 
 
+def phase_walk(period: float, quantum: float, harmonic: int = 1) -> float:
+    """Signed fraction of a cycle the ``harmonic`` of the sampling phase on a ``quantum``
+    grid moves per sample (0: it stands still)."""
+    w = harmonic * period / quantum
+    return w - round(w)
+
+
 def phase_coverage(period: float, quantum: float, samples: int, harmonic: int = 1) -> float:
     """|mean of exp(2πi·m·k·period/quantum)| over ``samples`` consecutive k, m = ``harmonic``:
     how unevenly a clock of ``period`` visits the phases of a ``quantum`` grid (0: evenly,
     the sampling phase walks through the grid; 1: it stays put)."""
     if not (quantum > 0 and samples > 1 and math.isfinite(period)):
         return 1.0
-    w = harmonic * period / quantum
-    w -= round(w)
+    w = phase_walk(period, quantum, harmonic)
     if abs(w) < 1e-15:
         return 1.0
     return min(1.0, abs(math.sin(math.pi * samples * w) / (samples * math.sin(math.pi * w))))
@@ -111,7 +117,7 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
     if not quantum > 0:
         raise EstimationError(f"fit_quantised_means: quantum must be positive, got {quantum}")
     kc, w, y = bins.centre, bins.count.astype(np.float64), bins.mean
-    if abs(period_guess / quantum - round(period_guess / quantum)) < 1e-12:
+    if abs(phase_walk(period_guess, quantum)) < 1e-12:
         # A guess on the quantum grid (the nominal period, before any fit) stands every
         # harmonic's phase still: its sin column is zeros and the solve singular, so a node
         # whose first refit already saw 4 bins (a 1 ms log replayed in big batches) never
@@ -127,8 +133,7 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
     k0 = float(np.floor(kc.min()))
     cols = [np.ones(nb), kc - k0]
     for m in fitted:
-        wm = m * period_guess / quantum
-        wm -= round(wm)
+        wm = phase_walk(period_guess, quantum, m)
         phase = 2.0 * math.pi * wm * (kc - k0)
         inbin = _in_bin(wm, bin_samples)
         cols += [inbin * np.cos(phase), inbin * np.sin(phase)]  # (in-bin walk averages the ripple down)
@@ -258,5 +263,5 @@ def fit_clock_bins(bins: BinEdges, *, period_guess: float, quantum: float, bin_s
     return fit, env
 
 
-__all__ = ["EDGE_QUANTUM_MAX_S", "fit_clock_bins", "QUANTUM_NEGLIGIBLE_S", "fit_quantised_means", "phase_bias_bound", "phase_coverage",
+__all__ = ["EDGE_QUANTUM_MAX_S", "fit_clock_bins", "QUANTUM_NEGLIGIBLE_S", "fit_quantised_means", "phase_bias_bound", "phase_coverage", "phase_walk",
            "ripple_bounds"]

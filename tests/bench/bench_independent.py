@@ -17,8 +17,6 @@ Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--job
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 from collections import Counter
@@ -28,9 +26,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from independent_log import LogSpec, write_log  # noqa: E402
+from independent_log import LogSpec, diagnose_json, replay_lines, write_log  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 BASE = LogSpec()
 CASES: dict[str, LogSpec] = {
     "uniform 1 ms, ±50 ppm": BASE,
@@ -64,11 +61,8 @@ HIDDEN: dict[str, tuple[LogSpec, str]] = {  # case -> (log, the truth in words)
 
 def diagnose_case(name: str, spec: LogSpec, truth: str, workdir: str) -> str:
     path = Path(workdir) / f"diag{abs(hash(name)) % 10**8}.log"
-    out = path.with_suffix(".json")
     write_log(spec, path)
-    subprocess.run([sys.executable, "-m", "service", "diagnose", str(path), "--json", str(out)], cwd=ROOT,
-                   capture_output=True, text=True, check=True)
-    d = json.loads(out.read_text())
+    d = diagnose_json(path)
     path.unlink()
     core = {"omega1_rad_s", "zeta1", "omega2_rad_s", "zeta2", "mu"}
     params = ", ".join(f"{k} {v:.4g}" for k, v in d["parameters"].items() if k not in core)
@@ -80,10 +74,8 @@ def diagnose_case(name: str, spec: LogSpec, truth: str, workdir: str) -> str:
 def run_case(name: str, spec: LogSpec, workdir: str) -> str:
     path = Path(workdir) / f"case{abs(hash(name)) % 10**8}.log"
     write_log(spec, path)
-    out = subprocess.run([sys.executable, "-m", "service", "replay", str(path)], cwd=ROOT, capture_output=True,
-                         text=True, check=True).stdout
+    lines = replay_lines(path)
     path.unlink()
-    lines = [json.loads(x) for x in out.splitlines()]
     windows = [w for w in lines if w["type"] == "window"]
     ok = [w for w in windows if w["status"] != "invalid"]
     err = [abs(w["zeta2"] - spec.zeta2) for w in ok]
@@ -95,11 +87,9 @@ def run_case(name: str, spec: LogSpec, workdir: str) -> str:
     def f(x: list[float]) -> str:
         return f"{sum(x) / len(x):.3f}" if x else "–"
 
-    return (f"| {name} | {spec.zeta2} | {len(ok)}/{len(windows)} | {f([w['zeta2'] for w in ok])} | "
-            f"{max(err):.3f} | {miss} | {f(weighted)} | {', '.join(alarms) or '–'} | "
-            f"{', '.join(f'{k} {v}' for k, v in reasons.most_common(3)) or '–'} |" if ok else
-            f"| {name} | {spec.zeta2} | 0/{len(windows)} | – | – | – | – | {', '.join(alarms) or '–'} | "
-            f"{', '.join(f'{k} {v}' for k, v in reasons.most_common(3)) or '–'} |")
+    values = f"{f([w['zeta2'] for w in ok])} | {max(err):.3f} | {miss} | {f(weighted)}" if ok else "– | – | – | –"
+    why = ", ".join(f"{k} {v}" for k, v in reasons.most_common(3)) or "–"
+    return f"| {name} | {spec.zeta2} | {len(ok)}/{len(windows)} | {values} | {', '.join(alarms) or '–'} | {why} |"
 
 
 def main() -> None:

@@ -9,6 +9,9 @@ Used by ``bench_independent.py``.
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,7 +20,8 @@ import numpy as np
 import scipy.signal as ss
 from scipy.interpolate import CubicSpline
 
-DBC = Path(__file__).resolve().parents[2] / "dbc" / "dampwatch.dbc"
+ROOT = Path(__file__).resolve().parents[2]
+DBC = ROOT / "dbc" / "dampwatch.dbc"
 ROLES = {"axle": "AXLE_ACCEL", "bogie": "BOGIE_ACCEL", "body": "BODY_ACCEL"}
 
 
@@ -141,3 +145,21 @@ def write_log(spec: LogSpec, path: Path) -> None:
     rows.sort(key=lambda r: r[0])
     with open(path, "w") as fh:
         fh.writelines(f"({t:.{spec.decimals}f}) can0 {fid:03X}#{data.hex().upper()}\n" for t, fid, data in rows)
+
+
+def run_service(*args: str) -> subprocess.CompletedProcess[str]:
+    """``python -m service ARGS`` from the repository root (the real CLI, output captured)."""
+    return subprocess.run([sys.executable, "-m", "service", *args], cwd=ROOT, capture_output=True, text=True,
+                          check=True)
+
+
+def replay_lines(path: Path, *options: str) -> list[dict]:
+    """The JSON lines of ``dampwatch replay [OPTIONS] PATH``."""
+    return [json.loads(x) for x in run_service("replay", *options, str(path)).stdout.splitlines()]
+
+
+def diagnose_json(path: Path) -> dict:
+    """``dampwatch diagnose PATH --json``, parsed."""
+    out = path.with_suffix(".json")
+    run_service("diagnose", str(path), "--json", str(out))
+    return json.loads(out.read_text())

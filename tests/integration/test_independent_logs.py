@@ -4,7 +4,6 @@ independent_log.py): the end-to-end regressions that bench_independent.py found.
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -12,17 +11,13 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
-from independent_log import LogSpec, write_log  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
+from independent_log import LogSpec, diagnose_json, replay_lines, run_service, write_log  # noqa: E402
 
 
 def _replay(spec: LogSpec, tmp_path: Path) -> list[dict]:
     log = tmp_path / "independent.log"
     write_log(spec, log)
-    out = subprocess.run([sys.executable, "-m", "service", "replay", str(log)], cwd=ROOT, capture_output=True,
-                         text=True, check=True).stdout
-    return [json.loads(line) for line in out.splitlines()]
+    return replay_lines(log)
 
 
 @pytest.mark.parametrize("t0", [0.0, 1_700_000_000.0])
@@ -50,11 +45,9 @@ def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path
 
 
 def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:
-    log, out = tmp_path / "hidden.log", tmp_path / "hidden.json"
+    log = tmp_path / "hidden.log"
     write_log(spec, log)
-    subprocess.run([sys.executable, "-m", "service", "diagnose", str(log), "--json", str(out)], cwd=ROOT,
-                   capture_output=True, text=True, check=True)
-    return json.loads(out.read_text())
+    return diagnose_json(log)
 
 
 @pytest.mark.slow
@@ -93,8 +86,7 @@ def test_a_log_not_in_time_order_is_reported_and_sort_replays_it(tmp_path: Path)
     per_node.write_text("\n".join(line for b in blocks.values() for line in b) + "\n")
 
     def run(*args: str) -> tuple[list[str], str]:
-        r = subprocess.run([sys.executable, "-m", "service", "replay", *args], cwd=ROOT, capture_output=True,
-                           text=True, check=True)
+        r = run_service("replay", *args)
         return [x for x in r.stdout.splitlines() if '"window"' in x], r.stderr
 
     want, _ = run(str(ordered))

@@ -63,7 +63,9 @@ per-node difference in it is indistinguishable from skew.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -77,6 +79,7 @@ from service.canio.clock_events import (
     envelope_step,
     first_long_gap,
     fresh_clock_start,
+    poll_slips,
     reset_candidates,
     timestamp_quantum,
 )
@@ -92,6 +95,9 @@ from service.canio.clock_fit import (
 from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
+
+if TYPE_CHECKING:
+    from service.config import Config
 
 _PLACEABLE_S = 0.25  # an inconsistent frame this far from the fit can still be numbered
 _MIN_FIT_BINS = 4  # closed bins before the incremental fit takes over from the raw fit
@@ -123,6 +129,13 @@ _GRID_OFF_MIN = 5
 _SHARED_STAMP_S = 100e-6
 _SHARED_FRACTION_MAX = 0.05
 _SHARED_MEMORY = 2000.0  # frames
+# A host polling every 1/2 to 1 sample period stamps a lattice that hides the node's phase
+# (up to the poll period) behind a tiny scatter; it shows only when the crystal has drifted
+# one poll period against the poll (at P = T every 1/(fs·Δppm): 100 s at 50 ppm) and one
+# step of the lattice is P short or long (``poll_slips``). From the first such slip,
+# nothing the receiver stamped is settled, on any node (``ReceiverEvidence``).
+_SLIP_TOL_S = 100e-6
+_SLIP_RUN = 8  # steps of one period on each side of a slip
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -159,11 +172,21 @@ class ClockStats:
     refits: int = 0
     grid_stamped: int = 0  # 1 while the stamps are taken as the sampling instants (on the grid)
     shared_stamps: int = 0  # consecutive frames stamped together (a receiver that polls: unsettled)
+    poll_slips: int = 0  # slips of a poll lattice at the sample period (from the first: unsettled)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
 
 
+
+
+@dataclass
+class ReceiverEvidence:
+    """What one node's stamps revealed about the receiver, which stamps every node's frames:
+    clocks made with the same instance share it (a poll lattice seen on one node hides the
+    phase of all of them). Mutable: the clocks count into it."""
+
+    poll_slips: int = 0
 
 
 class NodeClock:
@@ -176,13 +199,15 @@ class NodeClock:
     ``reset_confirm`` (early frames that confirm a reset), ``late_confirm_s`` (late run
     that does), ``hold_samples`` (fixed hold-back instead of the adaptive one),
     ``settle_stderr_s`` (the ``settled`` threshold), ``drift_ppm`` (rate change allowed
-    when extrapolating the fit across a gap).
+    when extrapolating the fit across a gap), ``receiver`` (evidence shared with the other
+    nodes the same receiver stamps).
     """
 
     def __init__(self, fs_nominal: float, *, max_ppm: float, max_jitter_s: float, fit_span_s: float,
                  bin_s: float = 1.0, edge_fraction: float = 0.25, reset_confirm: int = 4,
                  late_confirm_s: float = 0.25, hold_samples: int | None = None,
-                 settle_stderr_s: float = 60e-6, drift_ppm: float = 2.0) -> None:
+                 settle_stderr_s: float = 60e-6, drift_ppm: float = 2.0,
+                 receiver: ReceiverEvidence | None = None) -> None:
         checks = {
             "fs_nominal > 0": math.isfinite(fs_nominal) and fs_nominal > 0,
             "max_ppm >= 0": math.isfinite(max_ppm) and 0 <= max_ppm < 1e5,
@@ -214,6 +239,7 @@ class NodeClock:
         self._drift = float(drift_ppm) * 1e-6
         self._prior = (self.period_nominal, max(self.max_ppm, 1.0) * 1e-6 * self.period_nominal / math.sqrt(3.0))
         self.stats = ClockStats()
+        self.receiver = receiver if receiver is not None else ReceiverEvidence()
         self._seg = -1
         self._pending = EMPTY_FRAMES
         self._last_emitted: int | None = None
@@ -235,6 +261,7 @@ class NodeClock:
         self._grid_left_at: int | None = None  # newest index when the stamps left the lattice
         self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
+        self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -261,6 +288,7 @@ class NodeClock:
             self.stats.bad += int(n - good.sum())
         self._note_grid(ts[good])
         self._note_shared_stamps(ts[good], counter[good])
+        self._note_poll_slips(ts[good], counter[good])
         self._note_quantum(ts[good])
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
                          np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
@@ -285,6 +313,15 @@ class NodeClock:
         self.stats.shared_stamps += shared
         a = math.exp(-n / _SHARED_MEMORY)
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
+
+    def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray) -> None:
+        """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
+        ts = np.concatenate([self._slip_tail[0], ts])
+        counter = np.concatenate([self._slip_tail[1], counter.astype(np.int64)])
+        found = poll_slips(ts, counter, period=self.period_nominal, tol_s=_SLIP_TOL_S, run=_SLIP_RUN)
+        self.stats.poll_slips += found.slips
+        self.receiver.poll_slips += found.slips
+        self._slip_tail = (ts[found.carry_from:], counter[found.carry_from:])
 
     def _note_grid(self, ts: np.ndarray) -> None:
         """Are the stamps an exact lattice of the nominal period (see ``_GRID_TOL_S``)?"""
@@ -683,7 +720,7 @@ class NodeClock:
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
-                   & self._phase_walks())
+                   & self._phase_walks() & (self.receiver.poll_slips == 0))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:
@@ -709,12 +746,26 @@ class NodeClock:
         return TimedSamples(resets=self._calls_resets, **cat)
 
 
+def clock_factory(config: Config) -> Callable[[str], NodeClock]:
+    """Clocks for the nodes of one stream, as configured, sharing one receiver's evidence."""
+    c = config.clock
+    receiver = ReceiverEvidence()
+
+    def make(_message: str) -> NodeClock:
+        return NodeClock(config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
+                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=receiver)
+
+    return make
+
+
 __all__ = [
     "BinEdges",
     "ClockFit",
     "ClockStats",
     "NodeClock",
+    "ReceiverEvidence",
     "TimedSamples",
+    "clock_factory",
     "fit_sample_clock",
     "unwrap_counter",
 ]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.clock_fit import nearest_congruent
+from service.canio.clock_fit import COUNTER_MODULUS, nearest_congruent
 
 _NEVER = -(2**62)
 
@@ -127,6 +127,58 @@ def timestamp_quantum(timestamp: np.ndarray, candidates: tuple[float, ...]) -> f
         if np.all(np.abs(rel / q - np.rint(rel / q)) < 0.02):
             return q
     return 0.0
+
+
+@dataclass(frozen=True)
+class PollSlips:
+    """What ``poll_slips`` found, and the first frame the next call must see again."""
+
+    slips: int
+    carry_from: int
+
+
+def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: float, run: int,
+               max_stretch: int = 12_000) -> PollSlips:
+    """Slips of a coarse poll lattice: between two runs of ``run`` consecutive-sample steps
+    of one period (to within ``tol_s``), a stretch of consecutive samples whose steps are
+    each one period or 1/2 to 2 periods, and which moves the stamps by 1/2 to 1 period.
+
+    A host that stamps frames when it polls, every P with T/2 <= P <= T, writes a lattice
+    on which the node's phase within P is invisible (the stamps' lower envelope follows the
+    poll), until its crystal has drifted P against the poll: then the stamps move by P, at
+    once or flickering between two polls while the sample sits on the boundary. Stamps of
+    the sampling instants or of reception never do that: a delayed frame steps back as well
+    (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
+    Finer lattices (1 ms) are quantisers whose phase walk the clock can average. A caller
+    that passes the frames from ``carry_from`` on at the head of the next call counts each
+    slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
+    """
+    n = ts.size
+    if n < 2:
+        return PollSlips(0, 0)
+    off = np.diff(ts) - period
+    consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
+    tight = consecutive & (np.abs(off) < tol_s)
+    lattice = tight | (consecutive & (np.abs(off) > 0.5 * period - tol_s) & (np.abs(off) < period + tol_s))
+    # anchors: tight runs at least ``run`` long
+    d = np.diff(np.concatenate([[0], tight.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    long = stops - starts >= run
+    starts, stops = starts[long], stops[long]
+    slips = 0
+    for a, b in zip(stops[:-1], starts[1:]):  # the stretch of steps [a, b) between two anchors
+        if b - a <= max_stretch and lattice[a:b].all():
+            net = abs(float(ts[b] - ts[a]) - (b - a) * period)
+            slips += 0.5 * period - 2 * tol_s < net < period + 2 * tol_s
+    if stops.size and stops[-1] == off.size:  # an anchor still running at the end
+        carry = max(int(starts[-1]), off.size - run)
+    elif stops.size and off.size - stops[-1] <= max_stretch and lattice[stops[-1]:].all():
+        carry = max(int(starts[-1]), int(stops[-1]) - run)  # an open stretch: keep its anchor
+    else:  # only a tight tail can start the next anchor
+        trail = np.flatnonzero(~tight)
+        carry = int(trail[-1]) + 1 if trail.size else 0
+        carry = max(carry, off.size - run)
+    return PollSlips(int(slips), carry)
 
 
 def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from service.canio.clock import NodeClock, TimedSamples
+from service.canio.clock import NodeClock, TimedSamples, clock_factory
 from service.canio.decode import DbcDecoder
 from service.canio.frames import InputStats
 from service.canio.logs import iter_log
@@ -81,7 +81,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     if position is not None and position not in wanted:
         raise InputError(f"position {position!r} is not configured (have {sorted(wanted)})")
     messages = {getattr(p, r) for p in wanted.values() for r in ROLES}
-    c = config.clock
+    make_clock = clock_factory(config)
     clocks: dict[str, NodeClock] = {}
     timed: dict[str, list[TimedSamples]] = {}
     speed_t: list[np.ndarray] = []
@@ -92,7 +92,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
             if name not in messages:
                 continue
             if name not in clocks:
-                clocks[name] = NodeClock(config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s, fit_span_s=c.fit_span_s)
+                clocks[name] = make_clock(name)
                 timed[name] = []
             timed[name].append(clocks[name].update(sb))
         if dec.speed is not None:

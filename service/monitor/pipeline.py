@@ -82,17 +82,9 @@ def _default_decoder(config: Config) -> DecoderLike:
 
 
 def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
-    from service.canio.clock import NodeClock
+    from service.canio.clock import clock_factory
 
-    c = config.clock
-
-    def make(_message: str) -> NodeClockLike:
-        return NodeClock(
-            config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s, fit_span_s=c.fit_span_s,
-            settle_stderr_s=c.settle_stderr_s,
-        )
-
-    return make
+    return clock_factory(config)
 
 
 class Pipeline:

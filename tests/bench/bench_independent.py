@@ -45,7 +45,11 @@ CASES: dict[str, LogSpec] = {
     "track PSD 1/f^0": replace(BASE, psd_slope=0.0),
     "track PSD 1/f^2": replace(BASE, psd_slope=2.0),
     "host polls every 1 ms, +0.5 ms": replace(BASE, poll_s=1e-3, jitter_s=5e-4),
+    "uniform 20 µs (hardware stamps)": replace(BASE, jitter_s=20e-6),
+    "host polls every 1 ms, no jitter": replace(BASE, poll_s=1e-3, law="none"),
+    "host polls every 2.5 ms": replace(BASE, poll_s=2.5e-3, law="none"),
     "host polls every 5 ms": replace(BASE, poll_s=5e-3, law="none"),
+    "host polls every 5 ms, seed 2": replace(BASE, poll_s=5e-3, law="none", seed=2),
     "host polls every 10 ms": replace(BASE, poll_s=10e-3, law="none"),
 }
 

@@ -14,10 +14,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from independent_log import LogSpec, diagnose_json, replay_lines, run_service, write_log  # noqa: E402
 
 
-def _replay(spec: LogSpec, tmp_path: Path) -> list[dict]:
+def _write(spec: LogSpec, tmp_path: Path) -> Path:
     log = tmp_path / "independent.log"
     write_log(spec, log)
-    return replay_lines(log)
+    return log
+
+
+def _replay(spec: LogSpec, tmp_path: Path) -> list[dict]:
+    return replay_lines(_write(spec, tmp_path))
 
 
 @pytest.mark.parametrize("t0", [0.0, 1_700_000_000.0])
@@ -42,6 +46,22 @@ def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path
     for w in windows:
         assert w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"]
     assert not [a for a in lines if a["type"] == "alarm"]
+
+
+def test_a_host_polling_once_per_sample_period_is_flagged_from_its_first_slip(tmp_path: Path) -> None:
+    """A 5 ms poll: one stamp per sample, and the nodes' phases hidden behind a 20 µs
+    scatter. Before the slip check 8/14 windows were valid, reading up to 0.051 off with 5
+    intervals missing the truth. Now only the windows before the first slip (which no
+    check can tell from good ones) are valid, and from it on every window flags all three
+    nodes: the slip is the receiver's, so it unsettles the node that never slipped too."""
+    lines = replay_lines(_write(LogSpec(poll_s=5e-3, law="none"), tmp_path), "--health")
+    windows = [w for w in lines if w["type"] == "window"]
+    ok = [w for w in windows if w["status"] != "invalid"]
+    assert len(windows) == 14 and len(ok) <= 2, [w["reasons"] for w in windows]
+    assert windows[-1]["status"] == "invalid"
+    assert all(f"timing_unsettled:{r}" in windows[-1]["reasons"] for r in ("axle", "bogie", "body"))
+    slips = [h["nodes"][m]["clock"]["poll_slips"] for h in lines if h["type"] == "health" for m in h["nodes"]]
+    assert sum(slips) >= 1
 
 
 def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:

@@ -66,7 +66,8 @@ estimate:
                             # reading of the other mapping: eq18 <-> weighted)
   eq18: {a: 0.03167, b: 0.46062, r: 0.31583}
   confidence: 0.90
-
+  coherence_correction: true  # read zeta2 from rho / sqrt(share of the body's band power
+                              # coherent with the bogie): sensor noise reads as extra damping
 alarms:
   zeta2_low: 0.20
   zeta2_high: 0.45

@@ -159,6 +159,9 @@ class EstimateConfig(_Section):
         "random+mapping", description="random: Fisher-z of rho only; +mapping: also spans the weighted-model reading")
     eq18: Eq18Constants = Eq18Constants()
     confidence: float = Field(0.90, gt=0.5, lt=1.0)
+    coherence_correction: bool = Field(
+        True, description="read zeta2 from rho / sqrt(coherent share of the body's band power): "
+        "sensor noise otherwise reads as extra damping")
 
 
 class AlarmConfig(_Section):

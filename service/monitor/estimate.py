@@ -25,6 +25,15 @@ skew moves ρ by about 0.004; tests/monitor/test_estimate.py checks it against a
 delay to 1 %). The pair's timing error times that slope is added in quadrature to ρ's
 random error before the interval is formed.
 
+Sensor noise. Noise on the body sensor (its band signal is ~0.02 m/s² RMS on a healthy car,
+about what a consumer-grade MEMS part adds) and body motion not driven by this bogie are
+incoherent with the bogie and shrink |ρ| towards 0, i.e. towards *more* damping: a worn
+damper read as healthy. The 2DOF behind eq. 18 has no such content, so ρ is divided by
+sqrt(c), c the share of the body's eq.-17-weighted band power that is coherent with the
+bogie (:func:`coherent_share`, from the window's Welch spectra; exact for noise on the body,
+first-order for noise on the bogie). ``rho``/``id`` stay the measured eq. 17 values; ζ2,
+its interval and ``zeta2_weighted`` come from the corrected ρ.
+
 Window status is decided on the point estimate: ``low`` below ``alarms.zeta2_low``,
 ``high`` above ``alarms.zeta2_high``. A single window is a measurement, not a verdict;
 the alarm state machine (alarms.py) asks for evidence over consecutive windows and looks
@@ -63,6 +72,12 @@ class DampingEstimate:
     rms_body: float
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
     rho_timing_sd: float = 0.0  # part of ρ's error due to the bogie/body timing error
+    rho_coherent: float | None = None  # ρ / sqrt(coherent share), when corrected
+
+    @property
+    def rho_read(self) -> float:
+        """The ρ that ζ2 and its interval are read from."""
+        return self.rho if self.rho_coherent is None else self.rho_coherent
 
 
 @dataclass(frozen=True)
@@ -84,6 +99,41 @@ class BandTransfer:
     def gxx(self) -> np.ndarray:
         """Bogie power spectral density on ``f``."""
         return self.frf.gxx
+
+
+@dataclass(frozen=True)
+class CoherentShare:
+    """Share of the body's eq.-17-weighted band power that is coherent with the bogie."""
+
+    fraction: float
+    stderr: float
+
+
+def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
+    """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
+
+    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ of
+    5-10 ms in band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol
+    §9.1.4): with 1.28 s segments that alone read 1-1.5 % of the response as noise. τ comes
+    from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
+    γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
+    sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
+    """
+    w = power_response(frf.f, band[0], band[1], fs, order) * np.nan_to_num(frf.gyy)
+    total = float(np.sum(w))
+    if not total > 0 or frf.f.size < 2:
+        return CoherentShare(float("nan"), float("nan"))
+    n = max(float(frf.n_effective), 1.0)
+    g = np.nan_to_num(frf.coherence)
+    keep = (w > 1e-3 * w.max()) & np.isfinite(frf.h)
+    if np.count_nonzero(keep) >= 3:
+        om = 2.0 * math.pi * frf.f[keep]
+        slope = np.polyfit(om, np.unwrap(np.angle(frf.h[keep])), 1, w=np.sqrt(w[keep] * g[keep]) + 1e-300)[0]
+        lag = min(abs(float(slope)) * (frf.f[1] - frf.f[0]), 0.25)  # τ/T
+        g = g / (1.0 - lag) ** 2
+    g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
+    se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)
+    return CoherentShare(float(np.sum(w * g)) / total, float(np.sum(w * se)) / total)
 
 
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
@@ -147,17 +197,25 @@ def estimate_damping(
     order: int = 4,
     confidence: float = 0.90,
     rho_timing_sd: float = 0.0,
+    coherent: CoherentShare | None = None,
 ) -> DampingEstimate:
     """``rho_timing_sd``: standard deviation of ρ from the timing error (``rho_skew_slope``
-    times the pair's timing standard error), added in quadrature to the random error."""
+    times the pair's timing standard error), added in quadrature to the random error.
+    ``coherent``: the window's :func:`coherent_share`; ζ2 is then read from ρ/sqrt(c), whose
+    error adds c's own in quadrature. None reads ζ2 from the measured ρ."""
     bc = band_correlation(bogie, body, fs, band=band, order=order, valid=valid)
-    rho = float(bc.rho)
-    iv = rho_interval(rho, math.hypot(bc.stderr, rho_timing_sd), confidence)
+    rho_measured = float(bc.rho)
+    rho, sd = rho_measured, math.hypot(bc.stderr, rho_timing_sd)
+    if coherent is not None and coherent.fraction > 0:
+        scale = 1.0 / math.sqrt(coherent.fraction)
+        rho = max(-1.0, min(1.0, rho_measured * scale))
+        sd = math.hypot(sd * scale, 0.5 * abs(rho) * coherent.stderr / coherent.fraction)
+    iv = rho_interval(rho, sd, confidence)
     z = float(mapping.zeta2(rho))
     za, zb = float(mapping.zeta2(iv.low)), float(mapping.zeta2(iv.high))
     return DampingEstimate(
-        rho=rho,
-        id=abs(rho),
+        rho=rho_measured,
+        id=abs(rho_measured),
         zeta2=z,
         zeta2_low=min(za, zb),
         zeta2_high=max(za, zb),
@@ -170,6 +228,7 @@ def estimate_damping(
         rms_body=float(bc.rms_body),
         rho_in_range=bool(mapping.in_range(rho)),
         rho_timing_sd=float(rho_timing_sd),
+        rho_coherent=rho if coherent is not None else None,
     )
 
 

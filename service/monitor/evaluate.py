@@ -22,6 +22,7 @@ from service.monitor.estimate import (
     BandTransfer,
     DampingEstimate,
     band_transfer,
+    coherent_share,
     damping_status,
     estimate_damping,
     excitation_weight,
@@ -146,10 +147,12 @@ class WindowEvaluator:
             try:
                 tr = band_transfer(bogie, body, self.fs, band=self.band, nperseg=self.nperseg)
                 slope = rho_skew_slope(tr.frf, self.band, self.fs, cfg.band.order)
+                share = coherent_share(tr.frf, self.band, self.fs, cfg.band.order)
                 est = estimate_damping(
                     bogie, body, self.fs, aligned.valid, mapping=self.mapping,
                     band=self.band, order=cfg.band.order, confidence=cfg.estimate.confidence,
                     rho_timing_sd=slope * timing_se,
+                    coherent=share if cfg.estimate.coherence_correction else None,
                 )
             except EstimationError:  # e.g. a channel all zero in band: no estimate
                 return self._result(pos, start, end, [*reasons, "estimation_failed"],
@@ -175,7 +178,7 @@ class WindowEvaluator:
     def _readings(self, est: DampingEstimate, tr: BandTransfer) -> tuple[float, float, float, float | None]:
         """Point ζ2, interval and the weighted-model reading (estimate.py explains why both)."""
         weight = excitation_weight(tr.f, tr.gxx, self.band, self.fs, self.config.band.order)
-        zw = weighted_zeta2(np.array([est.rho, est.rho_low, est.rho_high]), self.omega2, tr.f, weight)
+        zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), self.omega2, tr.f, weight)
         have_w = bool(np.all(np.isfinite(zw)))
         mode = self.config.estimate
         if mode.mapping == "weighted" and have_w:

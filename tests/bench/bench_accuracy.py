@@ -12,7 +12,11 @@ through the real pipeline three ways, so each design choice is on record:
 - ``weighted``: ζ2 from the vehicle's 2DOF curve under each window's measured bogie
   spectrum (the excitation-shape correction, estimate.py);
 - ``random-ci``: like ``recovered`` but the interval from ρ's random error alone;
-- ``weighted-random``: the weighted mapping with ρ's random interval alone.
+- ``weighted-random``: the weighted mapping with ρ's random interval alone;
+- ``uncorrected``: like ``recovered`` but ζ2 read from the measured ρ, without the
+  coherent-share correction for sensor noise (``estimate.coherence_correction: false``).
+
+``--noise-floor`` adds white sensor noise of that RMS (m/s²) to every channel.
 
 Coverage is counted over windows 60 s apart (non-overlapping data).
 
@@ -76,7 +80,8 @@ def run_variant(config: Config, batches: list, variant: str) -> MemorySink:  # t
         est = {"recovered": EstimateConfig(), "model": EstimateConfig(mapping="model"),
                "weighted": EstimateConfig(mapping="weighted"),
                "random-ci": EstimateConfig(interval="random"),
-               "weighted-random": EstimateConfig(mapping="weighted", interval="random")}[variant]
+               "weighted-random": EstimateConfig(mapping="weighted", interval="random"),
+               "uncorrected": EstimateConfig(coherence_correction=False)}[variant]
         pipe = Pipeline(config.model_copy(update={"estimate": est}), sink)
     for b in batches:
         pipe.feed(b)
@@ -91,18 +96,21 @@ def main() -> int:
     # 5–12 Hz at 128 km/h; the in-band bogie spectrum is shaped by the bogie mode (ζ1)
     ap.add_argument("--tracks", nargs="+", default=["german-low", "fra-4"])
     ap.add_argument("--zeta2", nargs="+", type=float, default=list(ZETA2))
-    ap.add_argument("--variants", nargs="+", default=["recovered", "naive", "model", "weighted", "random-ci", "weighted-random"])
+    ap.add_argument("--variants", nargs="+",
+                    default=["recovered", "uncorrected", "naive", "model", "weighted", "random-ci", "weighted-random"])
+    ap.add_argument("--noise-floor", type=float, default=0.0, help="sensor noise, m/s² RMS")
     ap.add_argument("--seed", type=int, default=7)
     args = ap.parse_args()
     config = load_config()
-    print(f"# bench_accuracy: {args.duration:.0f} s per recording, 128 km/h, ±50 ppm, 1 ms jitter, 0.5 % loss")
+    print(f"# bench_accuracy: {args.duration:.0f} s per recording, 128 km/h, ±50 ppm, 1 ms jitter, 0.5 % loss, "
+          f"sensor noise {args.noise_floor} m/s²")
     print(f"{'track':>11} {'zeta2':>6} {'variant':>9} {'valid':>5} {'bias':>8} {'spread':>7} {'rmse':>7} "
           f"{'cover90':>7} {'alarms':>24}")
     t_start = time.perf_counter()
     for track in args.tracks:
         for k, z2 in enumerate(args.zeta2):
             sc = Scenario(zeta2=z2, track=track, duration_s=args.duration, ppm=50.0, jitter_s=0.001,
-                          loss=0.005, seed=args.seed + 100 * k)
+                          loss=0.005, seed=args.seed + 100 * k, noise_floor_ms2=args.noise_floor)
             batches = list(RecordingRun(sc).batches())
             for variant in args.variants:
                 sink = run_variant(config, batches, variant)

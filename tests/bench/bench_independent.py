@@ -51,6 +51,11 @@ CASES: dict[str, LogSpec] = {
     "host polls every 5 ms": replace(BASE, poll_s=5e-3, law="none"),
     "host polls every 5 ms, seed 2": replace(BASE, poll_s=5e-3, law="none", seed=2),
     "host polls every 10 ms": replace(BASE, poll_s=10e-3, law="none"),
+    "sensor noise 0.003 m/s² (ADXL355-class)": replace(BASE, noise_rms=0.003),
+    "sensor noise 0.01 m/s²": replace(BASE, noise_rms=0.01),
+    "sensor noise 0.03 m/s²": replace(BASE, noise_rms=0.03),
+    "sensor noise 0.03 m/s², ζ2 0.12": replace(BASE, noise_rms=0.03, zeta2=0.12),
+    "sensor noise 0.1 m/s²": replace(BASE, noise_rms=0.1),
 }
 
 

@@ -39,6 +39,7 @@ class LogSpec:
     speed: bool = True
     psd_slope: float = 4.0  # German track PSDs fall as 1/f^4 in displacement above ~0.1 Hz at speed
     seed: int = 1
+    noise_rms: float = 0.0  # white sensor noise per sample, m/s² RMS over 0-100 Hz, independent per node
     # physics the 2DOF model leaves out (0: absent)
     wheelbase_m: float = 0.0  # the bogie rides on two wheelsets this far apart; the axle sensor is on the front one
     flex_hz: float = 0.0  # car-body first bending mode seen by the body sensor (2 % damping)
@@ -136,6 +137,8 @@ def write_log(spec: LogSpec, path: Path) -> None:
         values = signals[role](t_true)
         stamps = _stamps(spec, t_true, rng)
         c0 = int(rng.integers(0, 256))
+        if spec.noise_rms > 0:  # drawn last: a noise-free log keeps its random stream
+            values = values + rng.normal(0.0, spec.noise_rms, n)
         for k in np.flatnonzero(rng.random(n) >= spec.loss):
             data = msg.encode({"AccelZ": float(values[k]), "Counter": int((c0 + k) % 256), "Status": 0})
             rows.append((float(stamps[k]), msg.frame_id, data))

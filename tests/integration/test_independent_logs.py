@@ -64,6 +64,18 @@ def test_a_host_polling_once_per_sample_period_is_flagged_from_its_first_slip(tm
     assert sum(slips) >= 1
 
 
+def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Path) -> None:
+    """White noise of 0.03 m/s² on every sensor (a third of the body's 5-12 Hz signal
+    power): ζ2 read from the measured ρ was 0.127 for 0.12 with 6/14 intervals missing the
+    truth; read from ρ/sqrt(coherent share) it is 0.117 (noise-free: 0.113), none missing.
+    The bound 0.006 sits between the two: the uncorrected reading is 0.014 off."""
+    windows = [w for w in _replay(LogSpec(zeta2=0.12, noise_rms=0.03), tmp_path) if w["type"] == "window"]
+    ok = [w for w in windows if w["status"] != "invalid"]
+    assert len(ok) == 14, [w["reasons"] for w in windows]
+    assert abs(sum(w["zeta2"] for w in ok) / len(ok) - 0.113) < 0.006
+    assert sum(not (w["zeta2_low"] <= 0.12 <= w["zeta2_high"]) for w in ok) <= 1
+
+
 def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:
     log = tmp_path / "hidden.log"
     write_log(spec, log)

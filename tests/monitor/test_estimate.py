@@ -9,6 +9,7 @@ from scipy.signal import butter, sosfiltfilt
 from service.config import load_config
 from service.monitor.estimate import (
     band_transfer,
+    coherent_share,
     damping_status,
     estimate_damping,
     excitation_weight,
@@ -131,3 +132,38 @@ def test_timing_error_widens_the_interval_in_quadrature() -> None:
     assert timed.rho == plain.rho and timed.zeta2 == plain.zeta2
     wide = (timed.rho_high - timed.rho_low) / (plain.rho_high - plain.rho_low)
     assert wide == pytest.approx(np.sqrt(2.0), rel=0.02)  # equal parts in quadrature
+
+
+def _noisy_body(body: np.ndarray, ratio: float, seed: int = 5) -> np.ndarray:
+    """body + white noise whose 5-12 Hz band power is ``ratio`` times the body's."""
+    sos = butter(4, [5.0, 12.0], btype="band", fs=FS, output="sos")
+    n = np.random.default_rng(seed).standard_normal(body.size)
+    return body + n * np.sqrt(ratio) * np.std(sosfiltfilt(sos, body)) / np.std(sosfiltfilt(sos, n))
+
+
+@pytest.mark.parametrize("ratio", [0.0, 1.0])
+def test_coherent_share_is_the_body_band_power_share_of_the_response(ratio: float) -> None:
+    bogie, body = _response(0.25, seed=1)
+    sh = coherent_share(band_transfer(bogie, _noisy_body(body, ratio), FS, band=(5.0, 12.0), nperseg=256).frf,
+                        (5.0, 12.0), FS)
+    truth = 1.0 / (1.0 + ratio)
+    assert abs(sh.fraction - truth) < 0.025  # measured: 0.991 for 1, 0.484 for 0.5
+    assert abs(sh.fraction - truth) < 2.0 * sh.stderr + 0.01
+
+
+@pytest.mark.parametrize("zeta2", [0.12, 0.25])
+def test_body_sensor_noise_is_not_read_as_extra_damping(zeta2: float) -> None:
+    """Noise with the body's own band power (coherence ~0.35): eq. 18 on the measured ρ reads
+    +0.05 high (a worn damper passed as healthy); on ρ/sqrt(share) it stays within 0.005 of
+    the noise-free reading and the interval holds the truth."""
+    bogie, body = _response(zeta2, seed=1)
+    valid = np.ones(bogie.shape, bool)
+    clean = estimate_damping(bogie, body, FS, valid, mapping=MAPPING)
+    noisy = _noisy_body(body, 1.0)
+    share = coherent_share(band_transfer(bogie, noisy, FS, band=(5.0, 12.0), nperseg=256).frf, (5.0, 12.0), FS)
+    raw = estimate_damping(bogie, noisy, FS, valid, mapping=MAPPING)
+    corrected = estimate_damping(bogie, noisy, FS, valid, mapping=MAPPING, coherent=share)
+    assert raw.zeta2 - clean.zeta2 > 0.04  # the trap is real
+    assert corrected.rho == raw.rho and corrected.rho_read == corrected.rho_coherent
+    assert abs(corrected.zeta2 - clean.zeta2) < 0.005
+    assert corrected.zeta2_low <= zeta2 <= corrected.zeta2_high

@@ -34,7 +34,10 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
 * **Shared stamps.** A receiver that stamps frames when it polls, more slowly than the
   node samples, gives consecutive frames one stamp; the envelope then follows the poll
   grid, not the node. While over 5 % of consecutive frames are stamped within 100 µs of
-  each other (``shared_stamps``), nothing is settled.
+  each other (``shared_stamps``), nothing is settled. Polling every 1/2 to 1 period
+  shows as a slip of the lattice (``poll_slips``), finer polling as stamp steps of whole
+  lattice spacings (``poll_lattice_us``, :mod:`service.canio.clock_lattice`); once either
+  is seen on one node, nothing that receiver stamped is settled (``ReceiverEvidence``).
 * **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
   over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
   once per closed bin. After three failed refits in a row the fit is stale and nothing
@@ -92,6 +95,7 @@ from service.canio.clock_fit import (
     nearest_congruent,
     unwrap_counter,
 )
+from service.canio.clock_lattice import LatticeWatch
 from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
@@ -133,7 +137,8 @@ _SHARED_MEMORY = 2000.0  # frames
 # (up to the poll period) behind a tiny scatter; it shows only when the crystal has drifted
 # one poll period against the poll (at P = T every 1/(fs·Δppm): 100 s at 50 ppm) and one
 # step of the lattice is P short or long (``poll_slips``). From the first such slip,
-# nothing the receiver stamped is settled, on any node (``ReceiverEvidence``).
+# nothing the receiver stamped is settled, on any node (``ReceiverEvidence``). Finer poll
+# lattices (a 1 ms USB poll) show as steps of whole lattice spacings: ``clock_lattice``.
 _SLIP_TOL_S = 100e-6
 _SLIP_RUN = 8  # steps of one period on each side of a slip
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
@@ -173,6 +178,7 @@ class ClockStats:
     grid_stamped: int = 0  # 1 while the stamps are taken as the sampling instants (on the grid)
     shared_stamps: int = 0  # consecutive frames stamped together (a receiver that polls: unsettled)
     poll_slips: int = 0  # slips of a poll lattice at the sample period (from the first: unsettled)
+    poll_lattice_us: int = 0  # spacing of a finer poll lattice in these stamps, µs (found: unsettled)
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -187,6 +193,12 @@ class ReceiverEvidence:
     phase of all of them). Mutable: the clocks count into it."""
 
     poll_slips: int = 0
+    lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
+
+    @property
+    def hides_phase(self) -> bool:
+        """The receiver stamps on a poll lattice: no node's instants can be trusted."""
+        return self.poll_slips > 0 or self.lattice_s > 0
 
 
 class NodeClock:
@@ -262,6 +274,7 @@ class NodeClock:
         self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
+        self._lattice = LatticeWatch(self.period_nominal, tol_s=_SLIP_TOL_S)
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -290,6 +303,7 @@ class NodeClock:
         self._note_shared_stamps(ts[good], counter[good])
         self._note_poll_slips(ts[good], counter[good])
         self._note_quantum(ts[good])
+        self._note_lattice(ts[good], counter[good])
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
                          np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
         outs: list[TimedSamples] = []
@@ -322,6 +336,13 @@ class NodeClock:
         self.stats.poll_slips += found.slips
         self.receiver.poll_slips += found.slips
         self._slip_tail = (ts[found.carry_from:], counter[found.carry_from:])
+
+    def _note_lattice(self, ts: np.ndarray, counter: np.ndarray) -> None:
+        """A poll lattice finer than the period (``clock_lattice``), found on this node."""
+        q = self._lattice.update(ts, counter, quantum_s=self._grid_quantum or self._quantum)
+        if q and not self.stats.poll_lattice_us:
+            self.stats.poll_lattice_us = max(1, int(round(q * 1e6)))
+            self.receiver.lattice_s = max(self.receiver.lattice_s, q)
 
     def _note_grid(self, ts: np.ndarray) -> None:
         """Are the stamps an exact lattice of the nominal period (see ``_GRID_TOL_S``)?"""
@@ -720,7 +741,7 @@ class NodeClock:
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
-                   & self._phase_walks() & (self.receiver.poll_slips == 0))
+                   & self._phase_walks() & (not self.receiver.hides_phase))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:

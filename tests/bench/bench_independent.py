@@ -47,6 +47,8 @@ CASES: dict[str, LogSpec] = {
     "host polls every 1 ms, +0.5 ms": replace(BASE, poll_s=1e-3, jitter_s=5e-4),
     "uniform 20 µs (hardware stamps)": replace(BASE, jitter_s=20e-6),
     "host polls every 1 ms, no jitter": replace(BASE, poll_s=1e-3, law="none"),
+    "host polls every 1 ms, bogie at +0.33 ppm": replace(BASE, poll_s=1e-3, jitter_s=5e-4,
+                                                      node_ppm=(-40.3, 0.33, -13.1)),
     "host polls every 2.5 ms": replace(BASE, poll_s=2.5e-3, law="none"),
     "host polls every 5 ms": replace(BASE, poll_s=5e-3, law="none"),
     "host polls every 5 ms, seed 2": replace(BASE, poll_s=5e-3, law="none", seed=2),

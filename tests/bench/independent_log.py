@@ -31,6 +31,7 @@ class LogSpec:
     duration_s: float = 200.0
     t0: float = 1_700_000_000.0
     ppm: float = 50.0  # each node's crystal uniform in ±ppm
+    node_ppm: tuple[float, float, float] | None = None  # (axle, bogie, body) crystals instead (still drawn)
     law: str = "uniform"  # reception delay: uniform U(0, jitter), exp (mean jitter), gauss N(0, jitter), grid
     jitter_s: float = 1e-3
     decimals: int = 6  # stamp digits (3: 1 ms, 4: 0.1 ms)
@@ -133,6 +134,8 @@ def write_log(spec: LogSpec, path: Path) -> None:
     for role, name in ROLES.items():
         msg = db.get_message_by_name(name)
         ppm = 0.0 if spec.law == "grid" else rng.uniform(-spec.ppm, spec.ppm)
+        if spec.node_ppm is not None:
+            ppm = spec.node_ppm[list(ROLES).index(role)]
         t_true = 0.5 + (0.0 if spec.law == "grid" else rng.uniform(0, 5e-3)) + np.arange(n) / (200.0 * (1 + ppm * 1e-6))
         values = signals[role](t_true)
         stamps = _stamps(spec, t_true, rng)

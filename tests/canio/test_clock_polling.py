@@ -9,8 +9,6 @@ clock (and every clock sharing its receiver) settles nothing.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -18,24 +16,12 @@ from service.canio.clock import NodeClock, ReceiverEvidence
 from service.canio.clock_events import poll_slips
 
 try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, run_clock, synthesise
+    from .test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise
 except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, run_clock, synthesise
+    from test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise
 
 T = 1.0 / FS
 SLIP = {"period": T, "tol_s": 100e-6, "run": 8}
-
-
-def _polled(syn: Synth, poll_s: float, rng: np.random.Generator, scatter_s: float = 20e-6) -> tuple[Synth, int]:
-    """Frames stamped at the next poll after their reception (plus a small one-sided
-    scatter of the poll itself), and the true number of slips: how many poll periods the
-    stamps have moved against the sample grid from the first frame to the last (the walk
-    is monotone; where a sample sits on a boundary its stamps flicker between two polls)."""
-    lattice = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s
-    level = lattice - syn.sample_no / FS
-    truth = int(round(abs(level[-1] - level[0]) / poll_s))
-    stamps = T_START + 0.000377 + lattice + np.abs(rng.normal(0.0, scatter_s, lattice.size))
-    return replace(syn, timestamp=stamps), truth
 
 
 def _clock(receiver: ReceiverEvidence | None = None) -> NodeClock:
@@ -49,7 +35,7 @@ def test_slips_of_a_poll_lattice_are_counted_exactly(poll_s: float, ppm: float, 
     polls for jitter / (ε·T) samples (up to 4,000 here): one slip, not many."""
     rng = np.random.default_rng(3)
     node = NodeSpec(ppm=ppm, offset_s=0.0013, jitter_s=jitter_s)
-    syn, truth = _polled(synthesise(node, 300.0, rng=rng), poll_s, rng)
+    syn, truth = polled(synthesise(node, 300.0, rng=rng), poll_s, rng)
     assert truth >= 1 and abs(truth - abs(ppm) * 1e-6 * 300.0 / poll_s) < 1  # ε·duration / P of walk
     assert poll_slips(syn.timestamp, syn.counter, **SLIP).slips == truth
     clock = _clock()  # the same count in batches of 37 frames, through the carried frames
@@ -71,11 +57,10 @@ def test_reception_stamps_never_slip(jitter: str, jitter_s: float) -> None:
     assert poll_slips(ts, syn.counter, **SLIP).slips == 0
 
 
-def test_a_1ms_poll_is_left_to_the_quantised_clock() -> None:
-    """A 1 ms lattice steps 1 ms off the period: a quantiser whose phase walk the clock can
-    average, not a slip."""
+def test_a_1ms_poll_is_not_a_slip() -> None:
+    """A 1 ms lattice steps 1 ms off the period: not a slip (``clock_lattice`` finds it)."""
     rng = np.random.default_rng(5)
-    syn, _ = _polled(synthesise(NodeSpec(ppm=40.0, offset_s=0.0013, jitter_s=0.0), 120.0, rng=rng), 1e-3, rng)
+    syn, _ = polled(synthesise(NodeSpec(ppm=40.0, offset_s=0.0013, jitter_s=0.0), 120.0, rng=rng), 1e-3, rng)
     assert poll_slips(syn.timestamp, syn.counter, **SLIP).slips == 0
 
 
@@ -85,8 +70,8 @@ def test_after_the_first_slip_nothing_the_receiver_stamped_is_settled() -> None:
     from it on, neither this node's samples nor those of a node whose crystal matches the
     poll (it never slips) settle, because they share the receiver."""
     rng = np.random.default_rng(6)
-    fast, _ = _polled(synthesise(NodeSpec(ppm=40.0, offset_s=0.0031, jitter_s=0.0), 200.0, rng=rng), T, rng)
-    still, _ = _polled(synthesise(NodeSpec(ppm=0.0, offset_s=0.0012, jitter_s=0.0), 200.0, rng=rng), T, rng)
+    fast, _ = polled(synthesise(NodeSpec(ppm=40.0, offset_s=0.0031, jitter_s=0.0), 200.0, rng=rng), T, rng)
+    still, _ = polled(synthesise(NodeSpec(ppm=0.0, offset_s=0.0012, jitter_s=0.0), 200.0, rng=rng), T, rng)
     receiver = ReceiverEvidence()
     a, b = _clock(receiver), _clock(receiver)
     outs: dict[str, list] = {"a": [], "b": []}

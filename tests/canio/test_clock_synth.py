@@ -12,7 +12,7 @@ its true sample number, so a test can look up the true instant of any emitted sa
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -122,6 +122,18 @@ def synthesise(spec: NodeSpec, duration_s: float, *, rng: np.random.Generator, f
         t_expect = np.where(t_true > T_START + at, t_expect + step, t_expect)
     return Synth(timestamp=tsk, counter=counter[sn], sample_no=sn, t_expect=t_expect, t_true=t_true,
                  segment=segment)
+
+
+def polled(syn: Synth, poll_s: float, rng: np.random.Generator, scatter_s: float = 20e-6) -> tuple[Synth, int]:
+    """Frames stamped at the next poll after their reception (plus a small one-sided
+    scatter of the poll itself), and the true number of slips: how many poll periods the
+    stamps have moved against the sample grid from the first frame to the last (the walk
+    is monotone; where a sample sits on a boundary its stamps flicker between two polls)."""
+    lattice = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s
+    level = lattice - syn.sample_no / FS
+    truth = int(round(abs(level[-1] - level[0]) / poll_s))
+    stamps = T_START + 0.000377 + lattice + np.abs(rng.normal(0.0, scatter_s, lattice.size))
+    return replace(syn, timestamp=stamps), truth
 
 
 def run_clock(clock: NodeClock, syn: Synth, batch: int) -> TimedSamples:

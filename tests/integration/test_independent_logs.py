@@ -64,6 +64,21 @@ def test_a_host_polling_once_per_sample_period_is_flagged_from_its_first_slip(tm
     assert sum(slips) >= 1
 
 
+def test_a_host_polling_every_millisecond_is_flagged_on_every_node(tmp_path: Path) -> None:
+    """A 1 ms poll (a USB adapter without hardware stamps) after 0.2-0.7 ms of reception
+    delay, with the bogie's crystal 0.33 ppm from the receiver's: its stamps sit still on
+    the lattice, up to 1 ms from its instants, behind a confident fit. Before the lattice
+    check 5/14 windows were valid, up to 0.024 off with 5 intervals missing the truth. Now
+    the walking nodes show the lattice and nothing that receiver stamped is trusted."""
+    spec = LogSpec(poll_s=1e-3, jitter_s=5e-4, node_ppm=(-40.3, 0.33, -13.1))
+    lines = replay_lines(_write(spec, tmp_path), "--health")
+    windows = [w for w in lines if w["type"] == "window"]
+    assert len(windows) == 14
+    assert all(w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"] for w in windows)
+    spacing = [h["nodes"][m]["clock"]["poll_lattice_us"] for h in lines if h["type"] == "health" for m in h["nodes"]]
+    assert 950 <= max(spacing) <= 1050
+
+
 def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Path) -> None:
     """White noise of 0.03 m/s² on every sensor (a third of the body's 5-12 Hz signal
     power): ζ2 read from the measured ρ was 0.127 for 0.12 with 6/14 intervals missing the

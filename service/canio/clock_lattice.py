@@ -1,0 +1,111 @@
+"""Poll lattices finer than the sample period: a receiver that stamps frames when it polls.
+
+A host-stamped adapter polled every P (a USB full-speed adapter: P = 1 ms) writes each
+frame's stamp on the next poll, so every stamp lies on one lattice of spacing P, with
+only the stamping latency's few µs of scatter. A node whose crystal runs within a few ppm
+of the receiver's keeps its sampling phase against that lattice for minutes: its stamps'
+lower envelope sits up to P above its true instants, a constant the clock fit cannot see,
+and a walking node's envelope is a sawtooth of amplitude P. Either hides the bogie/body
+skew behind a confident fit (an independent generator's 1 ms poll read ζ2 0.229 for 0.25,
+9 of 14 intervals missing the truth).
+
+The signature, per node: consecutive samples' stamps are one period apart, or one period
+plus or minus a whole number of lattice steps (when the sample crosses a poll, and while
+its reception delay straddles one), and never anything in between. The step is the poll
+or, where the period is no multiple of it, the remainder (a 2 ms poll of 5 ms samples
+steps 4 and 6 ms: 1 ms). Reception stamps with
+any jitter fill the in-between; hardware stamps without jitter never step at all. The
+spacing is the median jump; it must be at least ``4·tol`` (below that, continuous jitter
+lands on a "lattice" by chance) and at most the period (coarser polls share stamps, which
+``shared_stamps`` catches). A quantum the stamps are written in (1 ms stamps) is a lattice
+the quantised fit handles: spacings at or below it are not counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.canio.clock_fit import COUNTER_MODULUS
+
+
+@dataclass(frozen=True)
+class LatticeCount:
+    """One batch of steps judged against a spacing."""
+
+    on_lattice_jumps: int  # steps a whole nonzero number of spacings off one period
+    off_lattice: int  # steps between lattice points
+
+
+def step_offsets(ts: np.ndarray, counter: np.ndarray, period: float) -> np.ndarray:
+    """Stamp step minus one period, for consecutive samples (counter + 1) only."""
+    if ts.size < 2:
+        return np.empty(0)
+    consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
+    return (np.diff(ts) - period)[consecutive]
+
+
+def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> LatticeCount:
+    """How many step offsets are nonzero multiples of ``spacing`` (to ``tol_s``), how many
+    lie between multiples."""
+    r = offsets - np.rint(offsets / spacing) * spacing
+    on = np.abs(r) < tol_s
+    return LatticeCount(int(np.count_nonzero(on & (np.abs(offsets) >= tol_s))), int(np.count_nonzero(~on)))
+
+
+class LatticeWatch:
+    """One node's evidence of a poll lattice; ``spacing_s`` > 0 once it is found (for good).
+
+    Counts decay with a memory of ``memory`` steps; a lattice is found when at least
+    ``min_jumps`` lattice jumps are remembered and at most ``max_off_ratio`` times as many
+    off-lattice steps.
+    """
+
+    def __init__(self, period: float, *, tol_s: float, min_jumps: int = 6, max_off_ratio: float = 0.1,
+                 memory: float = 60_000.0, jump_memory: int = 64) -> None:
+        self.period = float(period)
+        self.tol_s = float(tol_s)
+        self.min_jumps = int(min_jumps)
+        self.max_off_ratio = float(max_off_ratio)
+        self.memory = float(memory)
+        self.spacing_s = 0.0
+        self._jumps = np.empty(0)  # |offset| of the newest jumps
+        self._jump_memory = int(jump_memory)
+        self._prev: tuple[float, int] | None = None
+        self._on = 0.0
+        self._off = 0.0
+
+    def update(self, ts: np.ndarray, counter: np.ndarray, *, quantum_s: float = 0.0) -> float:
+        """Take the next frames (reception order); returns ``spacing_s``."""
+        if self.spacing_s or not ts.size:
+            return self.spacing_s
+        if self._prev is not None:
+            ts = np.concatenate([[self._prev[0]], ts])
+            counter = np.concatenate([[self._prev[1]], counter])
+        self._prev = (float(ts[-1]), int(counter[-1]))
+        off = step_offsets(ts, np.asarray(counter, np.int64), self.period)
+        if not off.size:
+            return 0.0
+        a = math.exp(-off.size / self.memory)
+        self._on *= a
+        self._off *= a
+        size = np.abs(off)
+        jumps = size[size >= self.tol_s]
+        if not jumps.size:  # steps of one period: on any lattice, and no jump to count
+            return 0.0
+        self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
+        spacing = float(np.median(self._jumps))
+        if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
+            self._off += off.size  # no resolvable lattice: these steps count against one
+            return 0.0
+        c = count_lattice_steps(off, spacing, self.tol_s)
+        self._on += c.on_lattice_jumps
+        self._off += c.off_lattice
+        if self._on >= self.min_jumps and self._off <= self.max_off_ratio * self._on:
+            self.spacing_s = spacing
+        return self.spacing_s
+
+
+__all__ = ["LatticeCount", "LatticeWatch", "count_lattice_steps", "step_offsets"]

@@ -1,0 +1,105 @@
+"""A host that stamps frames when it polls, faster than the node samples (``clock_lattice``).
+
+Known answer: stamps ``ceil(t_rx / P)·P`` (+ 20 µs of poll scatter) of a node at any ppm
+are a lattice of spacing P, found as P; reception stamps of any jitter law, with loss,
+duplicates, reordering and congestion holds, and stamps written in a quantum the clock
+already knows, are never taken for one. Once one node shows the lattice, no clock sharing
+its receiver settles anything, including a node whose crystal matches the receiver's (the
+one whose bias no single-node check can see).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.canio.clock import NodeClock, ReceiverEvidence
+from service.canio.clock_lattice import LatticeWatch
+
+try:  # package or rootdir import mode
+    from .test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
+except ImportError:
+    from test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
+
+T = 1.0 / FS
+TOL = 100e-6
+
+
+def _watch(syn: Synth, batch: int, quantum_s: float = 0.0) -> LatticeWatch:
+    w = LatticeWatch(T, tol_s=TOL)
+    for lo in range(0, syn.timestamp.size, batch):
+        w.update(syn.timestamp[lo:lo + batch], syn.counter[lo:lo + batch], quantum_s=quantum_s)
+    return w
+
+
+@pytest.mark.parametrize(("poll_s", "step_s"), [(1e-3, 1e-3), (5e-4, 5e-4), (2e-3, 1e-3)])
+@pytest.mark.parametrize(("ppm", "jitter_s"), [(31.0, 5e-4), (-8.0, 2e-4), (0.3, 5e-4), (45.0, 0.0)])
+def test_a_poll_lattice_finer_than_the_period_is_found_with_its_step(poll_s: float, step_s: float, ppm: float,
+                                                                     jitter_s: float) -> None:
+    """Found within 300 s, the same in batches of 37 frames as in one call. The step is
+    the poll, or the remainder of the period over it (2 ms polls of 5 ms samples: 4 and 6 ms
+    steps). Without jitter a node steps once per spacing of walk (45 ppm: every 22 s)."""
+    rng = np.random.default_rng(11)
+    syn, _ = polled(synthesise(NodeSpec(ppm=ppm, offset_s=0.0017, jitter_s=jitter_s), 300.0, rng=rng), poll_s, rng)
+    one, many = _watch(syn, syn.timestamp.size), _watch(syn, 37)
+    assert many.spacing_s == pytest.approx(step_s, abs=0.05 * step_s)
+    assert one.spacing_s == pytest.approx(step_s, abs=0.05 * step_s)
+
+
+@pytest.mark.parametrize(("jitter", "jitter_s"), [
+    ("uniform", 20e-6), ("uniform", 1e-4), ("uniform", 3e-4), ("uniform", 5e-4), ("uniform", 1e-3),
+    ("uniform", 5e-3), ("exponential", 1e-3), ("gauss", 1e-3), ("bursty", 1e-3), ("uniform", 0.0)])
+def test_reception_stamps_are_never_a_lattice(jitter: str, jitter_s: float) -> None:
+    """300 s at -180 ppm with 1 % loss, duplicates and reordering, and 1 % of frames held
+    by congestion for a random 0-3 ms."""
+    rng = np.random.default_rng(12)
+    spec = NodeSpec(ppm=-180.0, offset_s=0.0007, jitter=jitter, jitter_s=jitter_s, loss=0.01, duplicate=0.01,
+                    reorder=0.01)
+    syn = synthesise(spec, 300.0, rng=rng)
+    held = rng.random(syn.timestamp.size) < 0.01
+    syn = Synth(syn.timestamp + np.where(held, rng.uniform(0, 3e-3, held.size), 0.0), syn.counter,
+                syn.sample_no, syn.t_expect, syn.t_true, syn.segment)
+    assert _watch(syn, 400).spacing_s == 0.0
+
+
+def test_stamps_written_in_a_known_quantum_are_left_to_the_quantised_fit() -> None:
+    """1 ms stamps (3 decimals) with 1 ms of jitter step by whole milliseconds: a lattice,
+    but the one the quantised fit models. With the quantum given it is not counted."""
+    rng = np.random.default_rng(13)
+    syn = synthesise(NodeSpec(ppm=40.0, offset_s=0.0013, jitter_s=1e-3), 120.0, rng=rng)
+    q = Synth(np.round(syn.timestamp, 3), syn.counter, syn.sample_no, syn.t_expect, syn.t_true, syn.segment)
+    assert _watch(q, 400).spacing_s == pytest.approx(1e-3, abs=TOL)
+    assert _watch(q, 400, quantum_s=1e-3).spacing_s == 0.0
+
+
+def _clock(receiver: ReceiverEvidence) -> NodeClock:
+    return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0, receiver=receiver)
+
+
+def _settled(ppms: tuple[float, float], poll_s: float) -> list[np.ndarray]:
+    """Settled flags of samples after 30 s of two clocks sharing one receiver."""
+    rng = np.random.default_rng(14)
+    syns = [synthesise(NodeSpec(ppm=p, offset_s=0.001 + 0.0017 * i, jitter_s=5e-4), 120.0, rng=rng)
+            for i, p in enumerate(ppms)]
+    if poll_s:
+        syns = [polled(s, poll_s, rng)[0] for s in syns]
+    receiver = ReceiverEvidence()
+    clocks = [_clock(receiver) for _ in syns]
+    out: list[list[np.ndarray]] = [[], []]
+    for lo in range(0, min(s.timestamp.size for s in syns), 400):
+        for i, (c, s) in enumerate(zip(clocks, syns)):
+            o = c.update(s.batch(lo, lo + 400))
+            out[i].append(o.settled[o.t > s.timestamp[0] + 30.0])
+    if poll_s:
+        assert receiver.lattice_s == pytest.approx(poll_s, abs=TOL)
+        assert clocks[0].stats.poll_lattice_us > 0
+    return [np.concatenate(x) for x in out]
+
+
+def test_once_one_node_shows_the_lattice_no_node_of_that_receiver_settles() -> None:
+    """A 1 ms poll, one node at +35 ppm and one at +0.2 ppm (its stamps sit still on the
+    lattice, its envelope up to 1 ms off its instants). Without the poll both settle."""
+    polled_flags = _settled((35.0, 0.2), 1e-3)
+    assert not any(f.any() for f in polled_flags)
+    hardware_flags = _settled((35.0, 0.2), 0.0)
+    assert all(f.mean() > 0.9 for f in hardware_flags)

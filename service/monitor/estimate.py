@@ -125,11 +125,14 @@ def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order
         return CoherentShare(float("nan"), float("nan"))
     n = max(float(frf.n_effective), 1.0)
     g = np.nan_to_num(frf.coherence)
-    keep = (w > 1e-3 * w.max()) & np.isfinite(frf.h)
-    if np.count_nonzero(keep) >= 3:
-        om = 2.0 * math.pi * frf.f[keep]
-        slope = np.polyfit(om, np.unwrap(np.angle(frf.h[keep])), 1, w=np.sqrt(w[keep] * g[keep]) + 1e-300)[0]
-        lag = min(abs(float(slope)) * (frf.f[1] - frf.f[0]), 0.25)  # τ/T
+    keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h))
+    if keep.size >= 3 and np.all(np.diff(keep) == 1):
+        h = frf.h[keep]
+        phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])  # unwrapped
+        x, wt = frf.f[keep], w[keep] * g[keep]
+        dx = x - np.average(x, weights=wt)
+        slope = float(np.sum(wt * dx * phase) / np.sum(wt * dx * dx))  # rad/Hz: −2π τ
+        lag = min(abs(slope) * (frf.f[1] - frf.f[0]) / (2.0 * math.pi), 0.25)  # τ/T
         g = g / (1.0 - lag) ** 2
     g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
     se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)

@@ -141,6 +141,7 @@ _SHARED_MEMORY = 2000.0  # frames
 # lattices (a 1 ms USB poll) show as steps of whole lattice spacings: ``clock_lattice``.
 _SLIP_TOL_S = 100e-6
 _SLIP_RUN = 8  # steps of one period on each side of a slip
+_DETECT_FRAMES = 1000  # frames gathered per node before the slip and lattice checks run
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -275,6 +276,8 @@ class NodeClock:
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
         self._lattice = LatticeWatch(self.period_nominal, tol_s=_SLIP_TOL_S)
+        self._detect: list[tuple[np.ndarray, np.ndarray]] = []  # frames gathered for the receiver checks
+        self._detect_n = 0
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -301,9 +304,8 @@ class NodeClock:
             self.stats.bad += int(n - good.sum())
         self._note_grid(ts[good])
         self._note_shared_stamps(ts[good], counter[good])
-        self._note_poll_slips(ts[good], counter[good])
         self._note_quantum(ts[good])
-        self._note_lattice(ts[good], counter[good])
+        self._note_receiver(ts[good], counter[good], final=False)
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
                          np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
         outs: list[TimedSamples] = []
@@ -327,6 +329,20 @@ class NodeClock:
         self.stats.shared_stamps += shared
         a = math.exp(-n / _SHARED_MEMORY)
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
+
+    def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
+        """Poll slips and lattices, on frames gathered to ``_DETECT_FRAMES``: each check
+        costs ~0.1 ms a call, which live batches (~20 frames, 10 a second per node) would
+        pay per batch (+5 % of a core with four positions)."""
+        self._detect.append((ts, np.asarray(counter, np.int64)))
+        self._detect_n += ts.size
+        if self._detect_n < _DETECT_FRAMES and not final:
+            return
+        ts = np.concatenate([t for t, _ in self._detect])
+        counter = np.concatenate([c for _, c in self._detect])
+        self._detect, self._detect_n = [], 0
+        self._note_poll_slips(ts, counter)
+        self._note_lattice(ts, counter)
 
     def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray) -> None:
         """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
@@ -391,6 +407,7 @@ class NodeClock:
     def flush(self) -> TimedSamples:
         """End of input: decide the undecided frames and emit everything held back."""
         self._calls_resets = 0
+        self._note_receiver(np.empty(0), np.empty(0, np.int64), final=True)
         return self._pack(self._ingest(EMPTY_FRAMES, final=True))
 
     def footprint(self) -> int:

@@ -149,7 +149,7 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     once or flickering between two polls while the sample sits on the boundary. Stamps of
     the sampling instants or of reception never do that: a delayed frame steps back as well
     (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
-    Finer lattices (1 ms) are quantisers whose phase walk the clock can average. A caller
+    Finer lattices (a 1 ms poll) step by whole poll periods: ``clock_lattice``. A caller
     that passes the frames from ``carry_from`` on at the head of the next call counts each
     slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
     """

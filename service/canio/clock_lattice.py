@@ -6,18 +6,18 @@ only the stamping latency's few µs of scatter. A node whose crystal runs within
 of the receiver's keeps its sampling phase against that lattice for minutes: its stamps'
 lower envelope sits up to P above its true instants, a constant the clock fit cannot see,
 and a walking node's envelope is a sawtooth of amplitude P. Either hides the bogie/body
-skew behind a confident fit (an independent generator's 1 ms poll read ζ2 0.229 for 0.25,
-9 of 14 intervals missing the truth).
+skew behind a confident fit (an independent generator's 1 ms poll with the bogie 0.33 ppm
+from the receiver: 5 of 14 windows valid, up to 0.024 off in ζ2, all 5 intervals missing
+the truth).
 
 The signature, per node: consecutive samples' stamps are one period apart, or one period
 plus or minus a whole number of lattice steps (when the sample crosses a poll, and while
 its reception delay straddles one), and never anything in between. The step is the poll
 or, where the period is no multiple of it, the remainder (a 2 ms poll of 5 ms samples
-steps 4 and 6 ms: 1 ms). Reception stamps with
-any jitter fill the in-between; hardware stamps without jitter never step at all. The
-spacing is the median jump; it must be at least ``4·tol`` (below that, continuous jitter
-lands on a "lattice" by chance) and at most the period (coarser polls share stamps, which
-``shared_stamps`` catches). A quantum the stamps are written in (1 ms stamps) is a lattice
+steps 4 and 6 ms: 1 ms). Reception stamps with any jitter fill the in-between; hardware
+stamps without jitter never step at all. The spacing is the median jump; it must be at
+least ``4·tol`` (below that, continuous jitter lands on a "lattice" by chance) and at most
+the period (coarser polls share stamps, which ``shared_stamps`` catches). A quantum the stamps are written in (1 ms stamps) is a lattice
 the quantised fit handles: spacings at or below it are not counted.
 """
 

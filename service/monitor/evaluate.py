@@ -147,12 +147,12 @@ class WindowEvaluator:
             try:
                 tr = band_transfer(bogie, body, self.fs, band=self.band, nperseg=self.nperseg)
                 slope = rho_skew_slope(tr.frf, self.band, self.fs, cfg.band.order)
-                share = coherent_share(tr.frf, self.band, self.fs, cfg.band.order)
+                share = (coherent_share(tr.frf, self.band, self.fs, cfg.band.order)
+                         if cfg.estimate.coherence_correction else None)
                 est = estimate_damping(
                     bogie, body, self.fs, aligned.valid, mapping=self.mapping,
                     band=self.band, order=cfg.band.order, confidence=cfg.estimate.confidence,
-                    rho_timing_sd=slope * timing_se,
-                    coherent=share if cfg.estimate.coherence_correction else None,
+                    rho_timing_sd=slope * timing_se, coherent=share,
                 )
             except EstimationError:  # e.g. a channel all zero in band: no estimate
                 return self._result(pos, start, end, [*reasons, "estimation_failed"],

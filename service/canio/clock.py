@@ -36,8 +36,11 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
   grid, not the node. While over 5 % of consecutive frames are stamped within 100 µs of
   each other (``shared_stamps``), nothing is settled. Polling every 1/2 to 1 period
   shows as a slip of the lattice (``poll_slips``), finer polling as stamp steps of whole
-  lattice spacings (``poll_lattice_us``, :mod:`service.canio.clock_lattice`); once either
-  is seen on one node, nothing that receiver stamped is settled (``ReceiverEvidence``).
+  lattice spacings (``poll_lattice_us``, :mod:`service.canio.clock_lattice`), and any poll
+  of up to one period in the intervals between the stamps of all frames the receiver
+  delivered (``ReceiverEvidence.note_stream``, fed by the pipeline: at once, whatever the
+  crystals do). Once any is seen, nothing that receiver stamped is settled, except stamps
+  taken as the sampling grid (``grid_stamped``: the same lattice without scatter).
 * **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
   over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
   once per closed bin. After three failed refits in a row the fit is stale and nothing
@@ -66,8 +69,7 @@ per-node difference in it is indistinguishable from skew.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -142,6 +144,7 @@ _SHARED_MEMORY = 2000.0  # frames
 _SLIP_TOL_S = 100e-6
 _SLIP_RUN = 8  # steps of one period on each side of a slip
 _DETECT_FRAMES = 1000  # frames gathered per node before the slip and lattice checks run
+_STREAM_JUMPS = 200  # lattice intervals of all stamps together before the receiver is judged polled
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 
@@ -189,17 +192,39 @@ class ClockStats:
 
 @dataclass
 class ReceiverEvidence:
-    """What one node's stamps revealed about the receiver, which stamps every node's frames:
+    """What the stamps revealed about the receiver, which stamps every node's frames:
     clocks made with the same instance share it (a poll lattice seen on one node hides the
-    phase of all of them). Mutable: the clocks count into it."""
+    phase of all of them), and ``note_stream`` watches all its stamps together. Mutable:
+    the clocks count into it."""
 
     poll_slips: int = 0
     lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
+    stream_lattice_s: float = 0.0  # spacing of a poll lattice in the intervals of all stamps
+    _stream: LatticeWatch | None = field(default=None, repr=False)
+    _quantum: float = field(default=0.0, repr=False)
+    _quantum_checked: int = field(default=0, repr=False)
 
     @property
     def hides_phase(self) -> bool:
         """The receiver stamps on a poll lattice: no node's instants can be trusted."""
-        return self.poll_slips > 0 or self.lattice_s > 0
+        return self.poll_slips > 0 or self.lattice_s > 0 or self.stream_lattice_s > 0
+
+    def note_stream(self, ts: np.ndarray, period: float) -> None:
+        """Every frame's stamp, in reception order (``LatticeWatch.update_stream``). Stamps
+        written in a quantum (1 ms stamps) are a lattice the quantised fit handles: the
+        quantum is judged on the first stamps, as each clock does (``_note_quantum``)."""
+        ts = np.asarray(ts, np.float64)
+        if self._stream is None:
+            self._stream = LatticeWatch(period, tol_s=_SLIP_TOL_S, min_jumps=_STREAM_JUMPS, spacing_quantile=0.1)
+        if self._quantum_checked < 200 and ts.size:
+            q = timestamp_quantum(ts, _QUANTA)
+            self._quantum = q if self._quantum_checked == 0 else min(self._quantum, q)
+            self._quantum_checked += ts.size
+        self.stream_lattice_s = self._stream.update_stream(ts, quantum_s=self._quantum)
+
+    def as_dict(self) -> dict[str, float]:
+        return {"poll_slips": self.poll_slips, "poll_lattice_us": round(self.lattice_s * 1e6, 1),
+                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1)}
 
 
 class NodeClock:
@@ -758,7 +783,7 @@ class NodeClock:
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
-                   & self._phase_walks() & (not self.receiver.hides_phase))
+                   & self._phase_walks() & (bool(self.stats.grid_stamped) or not self.receiver.hides_phase))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:
@@ -784,21 +809,32 @@ class NodeClock:
         return TimedSamples(resets=self._calls_resets, **cat)
 
 
-def clock_factory(config: Config) -> Callable[[str], NodeClock]:
+@dataclass
+class ClockFactory:
+    """Clocks for the nodes of one stream (one receiver), as configured, sharing its
+    evidence; ``note_stream`` takes the stamps of every frame the receiver delivered."""
+
+    config: Config
+    receiver: ReceiverEvidence = field(default_factory=ReceiverEvidence)
+
+    def __call__(self, _message: str) -> NodeClock:
+        c = self.config.clock
+        return NodeClock(self.config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
+                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=self.receiver)
+
+    def note_stream(self, ts: np.ndarray) -> None:
+        self.receiver.note_stream(ts, 1.0 / self.config.can.sample_rate_hz)
+
+
+def clock_factory(config: Config) -> ClockFactory:
     """Clocks for the nodes of one stream, as configured, sharing one receiver's evidence."""
-    c = config.clock
-    receiver = ReceiverEvidence()
-
-    def make(_message: str) -> NodeClock:
-        return NodeClock(config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
-                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=receiver)
-
-    return make
+    return ClockFactory(config)
 
 
 __all__ = [
     "BinEdges",
     "ClockFit",
+    "ClockFactory",
     "ClockStats",
     "NodeClock",
     "ReceiverEvidence",

@@ -19,6 +19,14 @@ stamps without jitter never step at all. The spacing is the median jump; it must
 least ``4·tol`` (below that, continuous jitter lands on a "lattice" by chance) and at most
 the period (coarser polls share stamps, which ``shared_stamps`` catches). A quantum the stamps are written in (1 ms stamps) is a lattice
 the quantised fit handles: spacings at or below it are not counted.
+
+The same count over the intervals between all the receiver's stamps (``update_stream``)
+sees a poll at once: under it they are whole polls, or zero within one. Independent nodes'
+stamps fill the in-between, even without jitter, unless their phases happen to sit whole
+multiples of >= 0.4 ms apart with crystals matched to the receiver for minutes (then the
+receiver is flagged: windows are lost, none is wrong). Frames stamped otherwise (another
+bus merged into the log) count against a lattice: where they make more than a tenth of the
+intervals, the stream is not judged polled (the per-node checks still apply).
 """
 
 from __future__ import annotations
@@ -56,20 +64,26 @@ def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> La
 
 
 class LatticeWatch:
-    """One node's evidence of a poll lattice; ``spacing_s`` > 0 once it is found (for good).
+    """Evidence of a poll lattice; ``spacing_s`` > 0 once it is found (for good).
 
+    ``update`` watches one node: its consecutive samples' steps minus one period.
+    ``update_stream`` watches the receiver: the intervals between consecutive stamps of
+    all frames it stamped (any ID), which under a poll are whole numbers of polls (or zero,
+    frames of one poll) from the first seconds on, whatever the nodes' crystals do; there
+    ``spacing_quantile`` 0.1 takes the poll itself, not a multiple, from polls left empty.
     Counts decay with a memory of ``memory`` steps; a lattice is found when at least
     ``min_jumps`` lattice jumps are remembered and at most ``max_off_ratio`` times as many
     off-lattice steps.
     """
 
     def __init__(self, period: float, *, tol_s: float, min_jumps: int = 6, max_off_ratio: float = 0.1,
-                 memory: float = 60_000.0, jump_memory: int = 64) -> None:
+                 memory: float = 60_000.0, jump_memory: int = 64, spacing_quantile: float = 0.5) -> None:
         self.period = float(period)
         self.tol_s = float(tol_s)
         self.min_jumps = int(min_jumps)
         self.max_off_ratio = float(max_off_ratio)
         self.memory = float(memory)
+        self.spacing_quantile = float(spacing_quantile)
         self.spacing_s = 0.0
         self._jumps = np.empty(0)  # |offset| of the newest jumps
         self._jump_memory = int(jump_memory)
@@ -78,16 +92,28 @@ class LatticeWatch:
         self._off = 0.0
 
     def update(self, ts: np.ndarray, counter: np.ndarray, *, quantum_s: float = 0.0) -> float:
-        """Take the next frames (reception order); returns ``spacing_s``."""
+        """Take one node's next frames (reception order); returns ``spacing_s``."""
         if self.spacing_s or not ts.size:
             return self.spacing_s
         if self._prev is not None:
             ts = np.concatenate([[self._prev[0]], ts])
             counter = np.concatenate([[self._prev[1]], counter])
         self._prev = (float(ts[-1]), int(counter[-1]))
-        off = step_offsets(ts, np.asarray(counter, np.int64), self.period)
-        if not off.size:
-            return 0.0
+        return self.judge(step_offsets(ts, np.asarray(counter, np.int64), self.period), quantum_s=quantum_s)
+
+    def update_stream(self, ts: np.ndarray, *, quantum_s: float = 0.0) -> float:
+        """Take the receiver's next stamps, every frame (reception order); returns ``spacing_s``."""
+        if self.spacing_s or not ts.size:
+            return self.spacing_s
+        if self._prev is not None:
+            ts = np.concatenate([[self._prev[0]], ts])
+        self._prev = (float(ts[-1]), 0)
+        return self.judge(np.diff(ts), quantum_s=quantum_s)
+
+    def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
+        """Count steps (offsets from the expected step) against the lattice they suggest."""
+        if self.spacing_s or not off.size:
+            return self.spacing_s
         a = math.exp(-off.size / self.memory)
         self._on *= a
         self._off *= a
@@ -96,7 +122,7 @@ class LatticeWatch:
         if not jumps.size:  # steps of one period: on any lattice, and no jump to count
             return 0.0
         self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
-        spacing = float(np.median(self._jumps))
+        spacing = float(np.quantile(self._jumps, self.spacing_quantile))
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += off.size  # no resolvable lattice: these steps count against one
             return 0.0

@@ -87,6 +87,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     speed_t: list[np.ndarray] = []
     speed_v: list[np.ndarray] = []
     for batch in iter_log(path, stats):
+        make_clock.note_stream(batch.timestamp)
         dec = decoder.decode(batch, stats)
         for name, sb in dec.samples.items():
             if name not in messages:

@@ -105,6 +105,8 @@ class Pipeline:
         self.stats = stats if stats is not None else InputStats()
         self.decoder = decoder if decoder is not None else _default_decoder(config)
         self._make_clock = clock if clock is not None else _default_clock_factory(config)
+        # the receiver's stamps of every frame, for a factory that watches them (ClockFactory)
+        self._note_stream: Callable[[np.ndarray], None] | None = getattr(self._make_clock, "note_stream", None)
         self.fs = config.can.sample_rate_hz
         w = config.window
         self._hold_s = 2.0 * w.hop_s + 5.0
@@ -165,6 +167,8 @@ class Pipeline:
     def _feed_slice(self, batch: FrameBatch) -> None:
         ts = batch.timestamp
         self._note_bus_time(ts)
+        if self._note_stream is not None:
+            self._note_stream(ts)
         decoded = self.decoder.decode(batch, self.stats)
         samples: Mapping[str, SampleBatch] = getattr(decoded, "samples", {})
         for message, sb in samples.items():
@@ -352,7 +356,7 @@ class Pipeline:
             for name, st in self._positions.items()
             if st.compute_ms
         }
-        return {
+        out: dict[str, object] = {
             **self.stats.as_dict(),
             "unmapped_samples": self._unmapped,
             "nodes": nodes,
@@ -365,3 +369,7 @@ class Pipeline:
             "compute": compute,
             "alarm_state": self.alarm_state(),
         }
+        receiver = getattr(self._make_clock, "receiver", None)  # ClockFactory's evidence of the receiver
+        if hasattr(receiver, "as_dict"):
+            out["receiver"] = receiver.as_dict()
+        return out

@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cantools
@@ -147,7 +147,9 @@ def write_log(spec: LogSpec, path: Path) -> None:
             rows.append((float(stamps[k]), msg.frame_id, data))
     if spec.speed:
         sp = db.get_message_by_name("VEHICLE_SPEED")
-        rows += [(spec.t0 + 0.5 + k / 10.0, sp.frame_id, sp.encode({"Speed": 128.0})) for k in range(int(spec.duration_s * 10))]
+        t_speed = 0.5 + np.arange(int(spec.duration_s * 10)) / 10.0
+        stamps = _stamps(replace(spec, law="none"), t_speed, rng) if spec.poll_s else spec.t0 + t_speed  # polled too
+        rows += [(float(t), sp.frame_id, sp.encode({"Speed": 128.0})) for t in stamps]
     rows.sort(key=lambda r: r[0])
     with open(path, "w") as fh:
         fh.writelines(f"({t:.{spec.decimals}f}) can0 {fid:03X}#{data.hex().upper()}\n" for t, fid, data in rows)

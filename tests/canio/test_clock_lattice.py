@@ -103,3 +103,51 @@ def test_once_one_node_shows_the_lattice_no_node_of_that_receiver_settles() -> N
     assert not any(f.any() for f in polled_flags)
     hardware_flags = _settled((35.0, 0.2), 0.0)
     assert all(f.mean() > 0.9 for f in hardware_flags)
+
+
+def _merged(syns: list[Synth]) -> np.ndarray:
+    """The receiver's stamps of every node's frames, in reception order."""
+    return np.sort(np.concatenate([s.timestamp for s in syns]))
+
+
+def _stream(ts: np.ndarray, batch: int = 2000, quantum_s: float = 0.0) -> LatticeWatch:
+    w = LatticeWatch(T, tol_s=TOL, min_jumps=200, spacing_quantile=0.1)
+    for lo in range(0, ts.size, batch):
+        w.update_stream(ts[lo:lo + batch], quantum_s=quantum_s)
+    return w
+
+
+@pytest.mark.parametrize("poll_s", [T, T / 2, 1e-3])
+@pytest.mark.parametrize("ppms", [(0.0, 0.3, -0.2), (40.0, -25.0, 12.0)])
+def test_the_stamps_of_all_nodes_show_a_poll_within_seconds_whatever_the_crystals(
+        poll_s: float, ppms: tuple[float, float, float]) -> None:
+    """Three nodes polled together: the intervals between the receiver's stamps are whole
+    polls from the start, also when no crystal walks against the poll (no slip, no step for
+    the per-node checks to see)."""
+    rng = np.random.default_rng(15)
+    syns = [polled(synthesise(NodeSpec(ppm=p, offset_s=0.0011 * (i + 1), jitter_s=3e-4), 10.0, rng=rng),
+                   poll_s, rng)[0] for i, p in enumerate(ppms)]
+    assert _stream(_merged(syns), batch=400).spacing_s == pytest.approx(poll_s, abs=TOL)
+
+
+@pytest.mark.parametrize(("jitter", "jitter_s"), [
+    ("uniform", 20e-6), ("uniform", 1e-3), ("exponential", 1e-3), ("gauss", 1e-3), ("uniform", 0.0)])
+@pytest.mark.parametrize("ppms", [(0.0, 0.3, -0.2), (40.0, -25.0, 12.0)])
+def test_the_stamps_of_nodes_with_their_own_timing_are_no_lattice(jitter: str, jitter_s: float,
+                                                                ppms: tuple[float, float, float]) -> None:
+    """300 s of three reception-stamped nodes at random phases (also without jitter and with
+    matched crystals: each node a lattice of its own, the three not one), with loss."""
+    rng = np.random.default_rng(16)
+    syns = [synthesise(NodeSpec(ppm=p, offset_s=rng.uniform(0, T), jitter=jitter, jitter_s=jitter_s, loss=0.01),
+                       300.0, rng=rng) for p in ppms]
+    assert _stream(_merged(syns)).spacing_s == 0.0
+
+
+def test_stamps_in_a_known_quantum_are_no_stream_lattice() -> None:
+    """1 ms stamps with 1 ms of jitter: intervals of whole milliseconds, the quantum's."""
+    rng = np.random.default_rng(17)
+    syns = [synthesise(NodeSpec(ppm=p, offset_s=0.0013 * (i + 1), jitter_s=1e-3), 120.0, rng=rng)
+            for i, p in enumerate((30.0, -10.0, 5.0))]
+    ts = np.round(_merged(syns), 3)
+    assert _stream(ts).spacing_s == pytest.approx(1e-3, abs=TOL)
+    assert _stream(ts, quantum_s=1e-3).spacing_s == 0.0

@@ -66,7 +66,8 @@ def test_a_1ms_poll_is_not_a_slip() -> None:
 
 def test_after_the_first_slip_nothing_the_receiver_stamped_is_settled() -> None:
     """A 5 ms poll and a node at +40 ppm: its first slip comes within 125 s. Before it, the
-    node's phase is hidden and its samples do settle (the limit this check cannot lift);
+    node's phase is hidden and its samples do settle (the limit this check cannot lift; the
+    receiver's stream check does, test_clock_lattice);
     from it on, neither this node's samples nor those of a node whose crystal matches the
     poll (it never slips) settle, because they share the receiver."""
     rng = np.random.default_rng(6)

@@ -48,20 +48,22 @@ def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path
     assert not [a for a in lines if a["type"] == "alarm"]
 
 
-def test_a_host_polling_once_per_sample_period_is_flagged_from_its_first_slip(tmp_path: Path) -> None:
+def test_a_host_polling_once_per_sample_period_is_flagged_from_the_start(tmp_path: Path) -> None:
     """A 5 ms poll: one stamp per sample, and the nodes' phases hidden behind a 20 µs
     scatter. Before the slip check 8/14 windows were valid, reading up to 0.051 off with 5
-    intervals missing the truth. Now only the windows before the first slip (which no
-    check can tell from good ones) are valid, and from it on every window flags all three
-    nodes: the slip is the receiver's, so it unsettles the node that never slipped too."""
+    intervals missing the truth; with it, the 2 windows before the first slip still were
+    (up to 0.026 off). The intervals between all the receiver's stamps are whole polls from
+    the first seconds on, so now every window flags all three nodes."""
     lines = replay_lines(_write(LogSpec(poll_s=5e-3, law="none"), tmp_path), "--health")
     windows = [w for w in lines if w["type"] == "window"]
-    ok = [w for w in windows if w["status"] != "invalid"]
-    assert len(windows) == 14 and len(ok) <= 2, [w["reasons"] for w in windows]
-    assert windows[-1]["status"] == "invalid"
-    assert all(f"timing_unsettled:{r}" in windows[-1]["reasons"] for r in ("axle", "bogie", "body"))
-    slips = [h["nodes"][m]["clock"]["poll_slips"] for h in lines if h["type"] == "health" for m in h["nodes"]]
-    assert sum(slips) >= 1
+    assert len(windows) == 14
+    for w in windows:
+        assert w["status"] == "invalid"
+        assert all(f"timing_unsettled:{r}" in w["reasons"] for r in ("axle", "bogie", "body"))
+    health = [h for h in lines if h["type"] == "health"]
+    assert 4900 <= health[-1]["receiver"]["stream_lattice_us"] <= 5100
+    slips = [h["nodes"][m]["clock"]["poll_slips"] for h in health for m in h["nodes"]]
+    assert sum(slips) >= 1  # the slips are still seen and counted
 
 
 def test_a_host_polling_every_millisecond_is_flagged_on_every_node(tmp_path: Path) -> None:

@@ -85,6 +85,7 @@ from service.canio.clock_events import (
     first_long_gap,
     fresh_clock_start,
     poll_slips,
+    refine_quantum,
     reset_candidates,
     timestamp_quantum,
 )
@@ -216,10 +217,7 @@ class ReceiverEvidence:
         ts = np.asarray(ts, np.float64)
         if self._stream is None:
             self._stream = LatticeWatch(period, tol_s=_SLIP_TOL_S, min_jumps=_STREAM_JUMPS, spacing_quantile=0.1)
-        if self._quantum_checked < 200 and ts.size:
-            q = timestamp_quantum(ts, _QUANTA)
-            self._quantum = q if self._quantum_checked == 0 else min(self._quantum, q)
-            self._quantum_checked += ts.size
+        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, _QUANTA)
         self.stream_lattice_s = self._stream.update_stream(ts, quantum_s=self._quantum)
 
     def as_dict(self) -> dict[str, float]:
@@ -419,10 +417,7 @@ class NodeClock:
         again after stamps taken as the sampling grid leave it)."""
         if self.stats.grid_stamped:
             return
-        if self._quantum_checked < 200 and ts.size:
-            q = timestamp_quantum(ts, _QUANTA)
-            self._quantum = q if self._quantum_checked == 0 else min(self._quantum, q)
-            self._quantum_checked += ts.size
+        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, _QUANTA)
 
     @property
     def quantum_s(self) -> float:

@@ -129,6 +129,16 @@ def timestamp_quantum(timestamp: np.ndarray, candidates: tuple[float, ...]) -> f
     return 0.0
 
 
+def refine_quantum(quantum: float, checked: int, timestamp: np.ndarray, candidates: tuple[float, ...],
+                   limit: int = 200) -> tuple[float, int]:
+    """(quantum, stamps checked) after ``timestamp``: the finest ``timestamp_quantum`` of
+    the batches seen, judged on the first ``limit`` stamps only (a resolution does not change)."""
+    if checked >= limit or not timestamp.size:
+        return quantum, checked
+    q = timestamp_quantum(timestamp, candidates)
+    return (q if checked == 0 else min(quantum, q)), checked + timestamp.size
+
+
 @dataclass(frozen=True)
 class PollSlips:
     """What ``poll_slips`` found, and the first frame the next call must see again."""

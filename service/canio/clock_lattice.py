@@ -17,8 +17,9 @@ or, where the period is no multiple of it, the remainder (a 2 ms poll of 5 ms sa
 steps 4 and 6 ms: 1 ms). Reception stamps with any jitter fill the in-between; hardware
 stamps without jitter never step at all. The spacing is the median jump; it must be at
 least ``4·tol`` (below that, continuous jitter lands on a "lattice" by chance) and at most
-the period (coarser polls share stamps, which ``shared_stamps`` catches). A quantum the stamps are written in (1 ms stamps) is a lattice
-the quantised fit handles: spacings at or below it are not counted.
+the period (coarser polls share stamps, which ``shared_stamps`` catches). A quantum the
+stamps are written in (1 ms stamps) is a lattice the quantised fit handles: spacings at or
+below it are not counted.
 
 The same count over the intervals between all the receiver's stamps (``update_stream``)
 sees a poll at once: under it they are whole polls, or zero within one. Independent nodes'

@@ -21,12 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from service.canio.candump import iter_candump
+from service.canio.candump import STRICT_REFUSED, iter_candump
 from service.canio.frames import FrameBatch, InputStats
 from service.errors import InputError, LogFormatError
 
 CANDUMP_SUFFIXES = (".log", ".log.gz")
 BATCH_FRAMES = 65536
+REFUSED = STRICT_REFUSED | {"reader_error"}  # skip reasons that say a line is not log content
 
 
 def _suffix(path: Path) -> str:

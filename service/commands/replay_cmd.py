@@ -1,7 +1,9 @@
 """`dampwatch replay LOG... [--config FILE] [--store PATH] [--realtime]`: the monitor over logs.
 
 Prints one JSON line per window and alarm (after the store, if any, has committed it) and
-exits 0 after the last window. A one-line summary goes to stderr.
+exits 0 after the last window. A one-line summary goes to stderr. A log that held lines
+but not one frame (the wrong format) is named and the exit status is 2, after the other
+logs were replayed.
 """
 
 from __future__ import annotations
@@ -54,4 +56,9 @@ def main(args: argparse.Namespace) -> int:
     invalid = h.get("invalid_reasons") or {}
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)
-    return 0
+    for path, lines, skipped in summary.frameless:  # refused after the others were replayed in full
+        print(f"dampwatch replay: error: {path}: not one CAN data frame in {lines} lines (skipped {skipped}); "
+              f"candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
+              f"formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line",
+              file=sys.stderr)
+    return 2 if summary.frameless else 0

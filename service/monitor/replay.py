@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats
-from service.canio.logs import iter_log
+from service.canio.logs import REFUSED, iter_log
 from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
@@ -33,6 +33,10 @@ class ReplaySummary:
     alarms: int
     elapsed_s: float
     health: dict[str, object]
+    # logs with lines that are not log content and not one frame (another format, candump
+    # without -l, ...): (path, lines read, lines skipped by reason); the CLI refuses them
+    # by name. Logs of only comments or error frames are not in it.
+    frameless: tuple[tuple[str, int, dict[str, int]], ...] = ()
 
 
 def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
@@ -90,10 +94,15 @@ def replay(
     stats = pipeline.stats if pipeline is not None else InputStats()
     pipe = pipeline or Pipeline(config, sink, alarm_state=alarm_state, stats=stats)
     t0 = time.perf_counter()
+    frameless: list[tuple[str, int, dict[str, int]]] = []
 
     def all_batches() -> Iterator[FrameBatch]:
         for p in paths:
+            lines, frames, skipped = stats.lines, stats.frames, stats.skipped.copy()
             yield from iter_log(p, stats, strict=strict)
+            new = stats.skipped - skipped
+            if stats.frames == frames and REFUSED & new.keys():
+                frameless.append((str(p), stats.lines - lines, dict(new)))
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
     source = _paced(batches, clock, sleep) if realtime else batches
@@ -107,4 +116,5 @@ def replay(
         alarms=int(h["alarms"]),  # type: ignore[arg-type]
         elapsed_s=time.perf_counter() - t0,
         health=h,
+        frameless=tuple(frameless),
     )

@@ -37,3 +37,22 @@ def test_bad_config_exits_2(capsys: pytest.CaptureFixture[str], tmp_path) -> Non
     code = main(["config", "--check", str(f)])
     assert code == 2
     assert "alarms" in capsys.readouterr().err
+
+
+def test_log_of_another_format_is_refused_by_name_after_the_others(capsys: pytest.CaptureFixture[str],
+                                                                   tmp_path) -> None:
+    """``candump -ta`` output saved as .log holds lines but not one ``-l`` frame: exit 2
+    naming it, while a log of only comments is an empty log, not an error."""
+    good = tmp_path / "good.log"
+    good.write_text("(1700000000.000000) can0 200#3200000000000000\n")
+    human = tmp_path / "human.log"
+    human.write_text(" (1700000000.000000)  can0  200   [8]  32 00 00 00 00 00 00 00\n" * 3)
+    quiet = tmp_path / "quiet.log"
+    quiet.write_text("# nothing recorded\n")
+    assert main(["replay", str(good), str(quiet)]) == 0
+    capsys.readouterr()
+    assert main(["replay", str(good), str(human), str(quiet)]) == 2
+    err = capsys.readouterr().err
+    assert "human.log: not one CAN data frame in 3 lines" in err and "'malformed': 3" in err
+    assert "good.log" not in err.split("error:")[1] and "quiet.log" not in err
+    assert "1 frames" in err  # the good log was still replayed

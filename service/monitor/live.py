@@ -32,6 +32,9 @@ WINDOW_EDGE_S = 0.02  # a window is computed once every channel is a little past
 # coalescing period.
 WINDOW_BURST_S = 0.35
 WINDOW_BURST_EVERY_S = 0.02  # ... at most this often (a frame a millisecond arrives at full load)
+# What has gathered is also handed over this long before a window end, so that the batch
+# crossing it is small (a whole coalescing period of frames costs ~10 ms at four positions).
+WINDOW_PREFEED_S = 0.1
 
 
 class _Coalescer:
@@ -44,7 +47,9 @@ class _Coalescer:
         self._since: float | None = None
         self._edge = -math.inf  # the next window end + edge, on the frames' time base
         self._burst_until = -math.inf  # until then (frame time) hand batches over quickly
+        self._burst_end = -math.inf  # ... for the windows ending here
         self._in_burst = False
+        self._prefed = -math.inf  # the edge whose pre-feed was handed over
 
     def add(self, batch: FrameBatch, now: float) -> FrameBatch | None:
         """Queue ``batch``; return what should be fed now (or None)."""
@@ -59,12 +64,26 @@ class _Coalescer:
                 passed = math.floor((newest - WINDOW_EDGE_S) / self._hop) * self._hop
                 self._edge = passed + self._hop + WINDOW_EDGE_S
                 self._burst_until = passed + WINDOW_BURST_S
+                self._burst_end = passed
+                return self.take()
+            if newest >= self._edge - WINDOW_PREFEED_S and self._prefed != self._edge:
+                self._prefed = self._edge
                 return self.take()
             self._in_burst = newest < self._burst_until
         if self._since is None:
             return None
         wait = WINDOW_BURST_EVERY_S if self._in_burst else self._max_wait
         return self.take() if now - self._since >= wait else None
+
+    @property
+    def burst_for(self) -> float | None:
+        """The window end the current burst serves (None outside a burst)."""
+        return self._burst_end if math.isfinite(self._burst_end) else None
+
+    def end_burst(self) -> None:
+        """The windows the burst waited for are out: back to coalescing."""
+        self._burst_until = self._burst_end = -math.inf
+        self._in_burst = False
 
     def take(self) -> FrameBatch | None:
         if not self._parts:
@@ -119,16 +138,17 @@ def run_live(
     stats: InputStats | None = None,
     poll_s: float = 0.1,
     health_every_s: float = 10.0,
-    coalesce_s: float = 0.1,
+    coalesce_s: float = 0.5,
     on_ready: Callable[[], None] | None = None,
 ) -> LiveSummary:
     """Run until ``stop`` is set; the source is closed, the sink is not.
 
     Frames are fed in batches of up to ``coalesce_s`` of wall time (the pipeline's cost is
-    mostly per batch: a few frames per call cost 25 % of a core at four positions, 100 ms
-    batches a few %), except that a batch is fed at once when its frames pass a window end
-    (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``, and for ``WINDOW_BURST_S`` after it
-    batches go every ``WINDOW_BURST_EVERY_S``, so window lines are not delayed.
+    mostly per batch, at four positions: a few frames per call 25 % of a core, 100 ms
+    batches 6 %, 500 ms 2 %; tests/bench/BENCHMARKS.md), except that a batch is fed at once
+    when its frames pass a window end (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``
+    (and ``WINDOW_PREFEED_S`` before, so that batch is small), and after it batches go every ``WINDOW_BURST_EVERY_S`` until the windows ending there
+    are out (at most ``WINDOW_BURST_S``), so window lines are not delayed.
 
     Pass ``stats`` when passing a ``source`` that counts into it (so health sees frames).
     """
@@ -146,6 +166,9 @@ def run_live(
             ready = pending.add(batch, now)
             if ready is not None:
                 pipe.feed(ready)
+                burst = pending.burst_for
+                if burst is not None and not pipe.window_pending(burst):
+                    pending.end_burst()
             if now >= next_health:
                 sink.health({**pipe.health(), "bus": src.health()})
                 next_health = now + health_every_s

@@ -264,6 +264,11 @@ class Pipeline:
         t0 = max(present) - min(START_SLACK_S, 0.02 * length)
         return math.ceil((t0 + length) / hop - 1e-9) * hop
 
+    def window_pending(self, end: float) -> bool:
+        """Whether a window ending at or before ``end`` is still to be computed (the live
+        loop hands batches over quickly until it is not)."""
+        return any(st.next_end is not None and st.next_end <= end + 1e-9 for st in self._positions.values())
+
     def _ready(self, st: _PositionState, end: float, final: bool) -> bool:
         guard = 2.0 / self.fs
         latest = [r.latest_t for r in st.rings.values()]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.canio.frames import FrameBatch
-from service.monitor.live import WINDOW_BURST_EVERY_S, WINDOW_BURST_S, WINDOW_EDGE_S, _Coalescer
+from service.monitor.live import WINDOW_BURST_EVERY_S, WINDOW_BURST_S, WINDOW_EDGE_S, WINDOW_PREFEED_S, _Coalescer
 
 
 def _batch(t: float) -> FrameBatch:
@@ -37,3 +37,29 @@ def test_window_end_hands_over_at_once_and_keeps_doing_so_for_the_burst() -> Non
     # after the burst, back to coalescing for up to coalesce_s
     assert c.add(_batch(10.0 + WINDOW_BURST_S + 0.01), now=now + 0.001) is None
     assert c.add(_batch(10.0 + WINDOW_BURST_S + 0.02), now=now + 0.05) is None
+
+
+def test_burst_ends_when_told_the_windows_are_out() -> None:
+    c = _Coalescer(hop_s=10.0, coalesce_s=0.5)
+    assert c.burst_for is None
+    assert c.add(_batch(19.9), now=0.01) is None  # sets the first edge at 20.02
+    assert c.add(_batch(20.0 + WINDOW_EDGE_S), now=0.02) is not None  # passes 20.02: a burst for 20
+    assert c.burst_for == 20.0
+    assert c.add(_batch(20.03), now=0.05) is None
+    assert c.add(_batch(20.04), now=0.08) is not None  # in the burst: every 20 ms
+    c.end_burst()
+    assert c.burst_for is None
+    assert c.add(_batch(20.05), now=0.08) is None  # coalescing again, up to 0.5 s
+    assert c.add(_batch(20.06), now=0.3) is None
+    out = c.add(_batch(20.07), now=0.6)
+    assert out is not None and len(out) == 3
+
+
+def test_what_gathered_is_handed_over_just_before_a_window_end() -> None:
+    c = _Coalescer(hop_s=10.0, coalesce_s=0.5)
+    assert c.add(_batch(9.5), now=0.0) is None  # edge at 10.02
+    out = c.add(_batch(10.02 - WINDOW_PREFEED_S), now=0.1)
+    assert out is not None and len(out) == 2  # so the batch crossing the end is small
+    assert c.add(_batch(9.95), now=0.15) is None  # once per edge
+    out = c.add(_batch(10.0 + WINDOW_EDGE_S), now=0.2)
+    assert out is not None and len(out) == 2

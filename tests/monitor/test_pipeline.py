@@ -56,6 +56,22 @@ def test_one_huge_batch_gives_the_same_windows_as_small_batches() -> None:
     assert_same_windows(a.windows, b.windows)
 
 
+def test_window_pending_until_the_window_is_out() -> None:
+    """What the live loop's burst waits for: a window due at ``end`` and not yet emitted."""
+    frames, t0 = simulated(0.3, 90.0, positions=("1", "2"))
+    sink = MemorySink()
+    pipe = Pipeline(CONFIG, sink)
+    first = None
+    for b in split(frames, 2000):
+        pipe.feed(b)
+        if first is None and pipe._positions["1"].next_end is not None:
+            first = pipe._positions["1"].next_end
+            assert pipe.window_pending(first) and not pipe.window_pending(first - CONFIG.window.hop_s)
+    assert first is not None
+    assert {w.window_end for w in sink.windows} >= {first}
+    assert not pipe.window_pending(first)
+
+
 def _fault_run(edit) -> MemorySink:  # type: ignore[no-untyped-def]
     frames, _ = simulated(0.3, 180.0)
     sink, _ = _run(split(edit(frames), 10000))

@@ -27,11 +27,13 @@ from service.sinks.base import Sink
 
 WINDOW_EDGE_S = 0.02  # a window is computed once every channel is a little past its end
 # ... but a node clock releases its newest samples only once later frames have arrived (its
-# reorder hold-back, adaptive, at most 0.25 s): until this long after a window end batches
-# are handed over every WINDOW_BURST_EVERY_S, so the window does not wait for a whole
-# coalescing period.
+# reorder hold-back, adaptive, at most 0.25 s): until the windows ending there are out, at
+# most this long after the end, batches are handed over every WINDOW_BURST_EVERY_S, so a
+# window does not wait for a whole coalescing period. The burst ends with the windows, so
+# its spacing costs little: 5 ms has the data 37 ms past the end when they come out, 20 ms
+# 45 ms (tests/bench/bench_live_batching.py).
 WINDOW_BURST_S = 0.35
-WINDOW_BURST_EVERY_S = 0.02  # ... at most this often (a frame a millisecond arrives at full load)
+WINDOW_BURST_EVERY_S = 0.005
 # What has gathered is also handed over this long before a window end, so that the batch
 # crossing it is small (a whole coalescing period of frames costs ~10 ms at four positions).
 WINDOW_PREFEED_S = 0.1

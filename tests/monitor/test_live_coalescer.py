@@ -32,7 +32,8 @@ def test_window_end_hands_over_at_once_and_keeps_doing_so_for_the_burst() -> Non
         now += 0.001
         fed += c.add(_batch(float(t)), now=now) is not None
     n = len(np.arange(10.03, 10.0 + WINDOW_BURST_S - 0.01, 0.001))
-    assert abs(fed - n * 0.001 / WINDOW_BURST_EVERY_S) <= 2
+    # the wait starts at the first frame after a hand-over: one frame period more
+    assert abs(fed - n * 0.001 / (WINDOW_BURST_EVERY_S + 0.001)) <= 2
     c.take()
     # after the burst, back to coalescing for up to coalesce_s
     assert c.add(_batch(10.0 + WINDOW_BURST_S + 0.01), now=now + 0.001) is None

@@ -56,8 +56,9 @@ def main(args: argparse.Namespace) -> int:
     invalid = h.get("invalid_reasons") or {}
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)
-    for path, lines, skipped in summary.frameless:  # refused after the others were replayed in full
-        print(f"dampwatch replay: error: {path}: not one CAN data frame in {lines} lines (skipped {skipped}); "
+    for bad in summary.frameless:  # refused after the others were replayed in full
+        print(f"dampwatch replay: error: {bad.path}: not one CAN data frame in {bad.lines} lines "
+              f"(skipped {bad.skipped}); "
               f"candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
               f"formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line",
               file=sys.stderr)

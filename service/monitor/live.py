@@ -79,7 +79,7 @@ class _Coalescer:
 
     @property
     def burst_for(self) -> float | None:
-        """The window end the current burst serves (None outside a burst)."""
+        """The window end of the latest burst, until ``end_burst`` (None before any)."""
         return self._burst_end if math.isfinite(self._burst_end) else None
 
     def end_burst(self) -> None:
@@ -147,10 +147,11 @@ def run_live(
 
     Frames are fed in batches of up to ``coalesce_s`` of wall time (the pipeline's cost is
     mostly per batch, at four positions: a few frames per call 25 % of a core, 100 ms
-    batches 6 %, 500 ms 2 %; tests/bench/BENCHMARKS.md), except that a batch is fed at once
-    when its frames pass a window end (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S``
-    (and ``WINDOW_PREFEED_S`` before, so that batch is small), and after it batches go every ``WINDOW_BURST_EVERY_S`` until the windows ending there
-    are out (at most ``WINDOW_BURST_S``), so window lines are not delayed.
+    batches 6 %, 500 ms 2 %; BENCHMARKS.md), except that a batch is fed at once when its
+    frames pass a window end (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S`` (and
+    ``WINDOW_PREFEED_S`` before, so that batch is small), and after it batches go every
+    ``WINDOW_BURST_EVERY_S`` until the windows ending there are out (at most
+    ``WINDOW_BURST_S``), so window lines are not delayed.
 
     Pass ``stats`` when passing a ``source`` that counts into it (so health sees frames).
     """

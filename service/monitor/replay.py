@@ -27,16 +27,24 @@ PACE_SLICE_S = 0.05  # realtime pacing granularity
 
 
 @dataclass(frozen=True)
+class FramelessLog:
+    """A log with lines that are not log content and not one frame (another format,
+    candump without ``-l``, ...): the CLI refuses it by name. Logs of only comments or
+    error frames are not such logs."""
+
+    path: str
+    lines: int
+    skipped: dict[str, int]  # its lines by skip reason
+
+
+@dataclass(frozen=True)
 class ReplaySummary:
     frames: int
     windows: int
     alarms: int
     elapsed_s: float
     health: dict[str, object]
-    # logs with lines that are not log content and not one frame (another format, candump
-    # without -l, ...): (path, lines read, lines skipped by reason); the CLI refuses them
-    # by name. Logs of only comments or error frames are not in it.
-    frameless: tuple[tuple[str, int, dict[str, int]], ...] = ()
+    frameless: tuple[FramelessLog, ...] = ()
 
 
 def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
@@ -94,7 +102,7 @@ def replay(
     stats = pipeline.stats if pipeline is not None else InputStats()
     pipe = pipeline or Pipeline(config, sink, alarm_state=alarm_state, stats=stats)
     t0 = time.perf_counter()
-    frameless: list[tuple[str, int, dict[str, int]]] = []
+    frameless: list[FramelessLog] = []
 
     def all_batches() -> Iterator[FrameBatch]:
         for p in paths:
@@ -102,7 +110,7 @@ def replay(
             yield from iter_log(p, stats, strict=strict)
             new = stats.skipped - skipped
             if stats.frames == frames and REFUSED & new.keys():
-                frameless.append((str(p), stats.lines - lines, dict(new)))
+                frameless.append(FramelessLog(str(p), stats.lines - lines, dict(new)))
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
     source = _paced(batches, clock, sleep) if realtime else batches

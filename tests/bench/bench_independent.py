@@ -29,6 +29,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from independent_log import LogSpec, diagnose_json, replay_lines, write_log  # noqa: E402
 
 BASE = LogSpec()
+# 200 s: standing, accelerating to 160 km/h, braking to a stop, on again to 128 km/h
+STOP_AND_GO = ((0.0, 0.0), (10.0, 0.0), (40.0, 160.0), (90.0, 160.0), (120.0, 0.0), (135.0, 0.0), (160.0, 128.0),
+               (200.0, 128.0))
 CASES: dict[str, LogSpec] = {
     "uniform 1 ms, ±50 ppm": BASE,
     "exponential 1 ms": replace(BASE, law="exp"),
@@ -58,6 +61,7 @@ CASES: dict[str, LogSpec] = {
     "sensor noise 0.03 m/s²": replace(BASE, noise_rms=0.03),
     "sensor noise 0.03 m/s², ζ2 0.12": replace(BASE, noise_rms=0.03, zeta2=0.12),
     "sensor noise 0.1 m/s²": replace(BASE, noise_rms=0.1),
+    "speed 0 -> 160, stop, -> 128 km/h, ζ2 0.12": replace(BASE, zeta2=0.12, speed_kmh=STOP_AND_GO),
 }
 
 

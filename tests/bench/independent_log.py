@@ -41,6 +41,9 @@ class LogSpec:
     psd_slope: float = 4.0  # German track PSDs fall as 1/f^4 in displacement above ~0.1 Hz at speed
     seed: int = 1
     noise_rms: float = 0.0  # white sensor noise per sample, m/s² RMS over 0-100 Hz, independent per node
+    # (t s, km/h) knots, linear between them (None: 128 km/h throughout): the track is then a
+    # profile in space, PSD 1/n^p over wavelengths 1-120 m, run over at the changing speed
+    speed_kmh: tuple[tuple[float, float], ...] | None = None
     # physics the 2DOF model leaves out (0: absent)
     wheelbase_m: float = 0.0  # the bogie rides on two wheelsets this far apart; the axle sensor is on the front one
     flex_hz: float = 0.0  # car-body first bending mode seen by the body sensor (2 % damping)
@@ -95,12 +98,19 @@ def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]
     a, b, c_out, d_out = _model(spec)
     fs = 1000.0
     n = int((spec.duration_s + 2.0) * fs)
-    f = np.fft.rfftfreq(n, 1 / fs)
-    psd = np.where((f > 0.3) & (f < 40.0), 1.0 / (np.maximum(f, 1e-9) ** spec.psd_slope + 0.5**spec.psd_slope), 0.0)
-    x0 = np.fft.irfft(np.sqrt(psd) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)), n)
+    t = np.arange(n) / fs
+    if spec.speed_kmh is not None and spec.wheelbase_m:
+        raise ValueError("wheelbase_m is modelled at a constant 128 km/h only")
+    if spec.speed_kmh is None:
+        f = np.fft.rfftfreq(n, 1 / fs)
+        psd = np.where((f > 0.3) & (f < 40.0), 1.0 / (np.maximum(f, 1e-9) ** spec.psd_slope + 0.5**spec.psd_slope), 0.0)
+        x0 = np.fft.irfft(np.sqrt(psd) * (rng.standard_normal(f.size) + 1j * rng.standard_normal(f.size)), n)
+        moving = np.ones(n, bool)
+    else:
+        x0, moving = _run_over_profile(spec, t - 0.5, rng)  # sample k = 0 is at t = 0.5 s
     v0 = np.gradient(x0, 1 / fs)
     a0 = np.gradient(v0, 1 / fs)
-    scale = 1.4 / np.std(a0)  # NOTES §5: axle RMS about 1.4 m/s²
+    scale = 1.4 / np.std(a0[moving])  # NOTES §5: axle RMS about 1.4 m/s² (at speed)
     x0, v0, a0 = x0 * scale, v0 * scale, a0 * scale
     xin, vin = x0, v0
     if spec.wheelbase_m:  # the rear wheelset meets the same rail 2a/V later; the bogie feels the mean
@@ -109,8 +119,29 @@ def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]
         vin = 0.5 * (v0 + np.concatenate([np.zeros(lag), v0[:-lag]]))
     d = ss.cont2discrete((a, b, c_out, d_out), 1 / fs, method="foh")
     _, y, _ = ss.dlsim((*d[:4], 1 / fs), np.c_[xin, vin])
-    t = np.arange(n) / fs
     return {"axle": CubicSpline(t, a0), "bogie": CubicSpline(t, y[:, 0]), "body": CubicSpline(t, y[:, 1])}
+
+
+def speed_at(spec: LogSpec, t: np.ndarray) -> np.ndarray:
+    """km/h at ``t`` (s from the first sample)."""
+    if spec.speed_kmh is None:
+        return np.full(np.shape(t), 128.0)
+    knots = np.array(spec.speed_kmh, float)
+    return np.interp(t, knots[:, 0], knots[:, 1])
+
+
+def _run_over_profile(spec: LogSpec, t: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Rail displacement under the wheel at ``t`` for a vehicle at ``speed_at``: a profile
+    in space (PSD 1/n^p, wavelengths 1-120 m, 2 cm steps) sampled at the distance run."""
+    v = speed_at(spec, t) / 3.6
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    ds = 0.02
+    m = int(dist[-1] / ds) + 64
+    nu = np.fft.rfftfreq(m, ds)
+    n0 = 1.0 / 120.0
+    psd = np.where((nu > n0) & (nu < 1.0), 1.0 / (np.maximum(nu, 1e-9) ** spec.psd_slope + n0**spec.psd_slope), 0.0)
+    z = np.fft.irfft(np.sqrt(psd) * (rng.standard_normal(nu.size) + 1j * rng.standard_normal(nu.size)), m)
+    return np.interp(dist, np.arange(m) * ds, z), v > 0.8 * v.max()
 
 
 def _stamps(spec: LogSpec, t_true: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -149,7 +180,8 @@ def write_log(spec: LogSpec, path: Path) -> None:
         sp = db.get_message_by_name("VEHICLE_SPEED")
         t_speed = 0.5 + np.arange(int(spec.duration_s * 10)) / 10.0
         stamps = _stamps(replace(spec, law="none"), t_speed, rng) if spec.poll_s else spec.t0 + t_speed  # polled too
-        rows += [(float(t), sp.frame_id, sp.encode({"Speed": 128.0})) for t in stamps]
+        kmh = speed_at(spec, t_speed - 0.5)
+        rows += [(float(t), sp.frame_id, sp.encode({"Speed": float(v)})) for t, v in zip(stamps, kmh)]
     rows.sort(key=lambda r: r[0])
     with open(path, "w") as fh:
         fh.writelines(f"({t:.{spec.decimals}f}) can0 {fid:03X}#{data.hex().upper()}\n" for t, fid, data in rows)

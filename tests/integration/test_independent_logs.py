@@ -93,6 +93,27 @@ def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Pa
     assert sum(not (w["zeta2_low"] <= 0.12 <= w["zeta2_high"]) for w in ok) <= 1
 
 
+def test_a_train_that_stops_and_goes_keeps_a_worn_damper_alarm(tmp_path: Path) -> None:
+    """400 s: standing, up to 160 km/h, braking to a 30 s stop, on again at 128 km/h; the
+    track a profile in space run over at that speed (its temporal spectrum scales with it).
+    Windows standing still are invalid, not cleared alarms; the others read the worn damper
+    as at constant speed (eq. 18's bias on this track: 0.113 for 0.12)."""
+    profile = ((0.0, 0.0), (20.0, 0.0), (80.0, 160.0), (160.0, 160.0), (200.0, 0.0), (230.0, 0.0), (280.0, 128.0),
+               (400.0, 128.0))
+    lines = _replay(LogSpec(zeta2=0.12, duration_s=400.0, speed_kmh=profile), tmp_path)
+    windows = [w for w in lines if w["type"] == "window"]
+    standing = [w for w in windows if w["speed_kmh"] < 20.0]
+    assert len(standing) >= 3 and all("speed_out_of_range" in w["reasons"] for w in standing)
+    ok = [w for w in windows if w["status"] != "invalid"]
+    assert len(ok) >= 25, [w["reasons"] for w in windows]
+    mean = sum(w["zeta2"] for w in ok) / len(ok)
+    assert abs(mean - 0.113) < 0.004, mean
+    assert abs(sum(w["zeta2_weighted"] for w in ok) / len(ok) - 0.12) < 0.003
+    assert sum(not (w["zeta2_low"] <= 0.12 <= w["zeta2_high"]) for w in ok) <= 1
+    alarms = [(a["kind"], a["state"]) for a in lines if a["type"] == "alarm"]
+    assert alarms == [("low_damping", "raised")]
+
+
 def _diagnose(spec: LogSpec, tmp_path: Path) -> dict:
     log = tmp_path / "hidden.log"
     write_log(spec, log)

@@ -41,6 +41,12 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
   delivered (``ReceiverEvidence.note_stream``, fed by the pipeline: at once, whatever the
   crystals do). Once any is seen, nothing that receiver stamped is settled, except stamps
   taken as the sampling grid (``grid_stamped``: the same lattice without scatter).
+* **Shared bus.** Frames of all positions queue for one bus, and who waits for whom drifts
+  with the crystals: a node's delays step by frame times for tens of seconds. When the
+  receiver's stamps are those of a loaded serial bus (``bus_queueing``: never two frames
+  together, many back to back), frames that followed another without a gap are not fitted
+  (``SampleBatch.queued``; those that found the bus idle carry no waiting), bins close on 5
+  such frames, and stamp steps of frame times are not taken for a poll lattice.
 * **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
   over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
   once per closed bin. After three failed refits in a row the fit is stale and nothing
@@ -89,6 +95,7 @@ from service.canio.clock_events import (
     reset_candidates,
     timestamp_quantum,
 )
+from service.canio.bus_queueing import SerialBus
 from service.canio.clock_fit import (
     COUNTER_MODULUS,
     BinEdges,
@@ -148,6 +155,10 @@ _DETECT_FRAMES = 1000  # frames gathered per node before the slip and lattice ch
 _STREAM_JUMPS = 200  # lattice intervals of all stamps together before the receiver is judged polled
 _WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
 _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
+# On a serial bus only frames that found it idle are fitted (``bus_queueing``): their
+# delays carry no queueing, so a bin's minimum of a few of them is the edge within the
+# receiver's own scatter; a node phase-locked behind a higher-priority one has few a second.
+_MIN_CLEAN_BIN = 5
 
 
 @dataclass(frozen=True)
@@ -201,28 +212,35 @@ class ReceiverEvidence:
     poll_slips: int = 0
     lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
     stream_lattice_s: float = 0.0  # spacing of a poll lattice in the intervals of all stamps
+    bus: SerialBus = field(default_factory=SerialBus)  # the stamps as a serial bus shows them
     _stream: LatticeWatch | None = field(default=None, repr=False)
     _quantum: float = field(default=0.0, repr=False)
     _quantum_checked: int = field(default=0, repr=False)
 
     @property
     def hides_phase(self) -> bool:
-        """The receiver stamps on a poll lattice: no node's instants can be trusted."""
-        return self.poll_slips > 0 or self.lattice_s > 0 or self.stream_lattice_s > 0
+        """The receiver stamps on a poll lattice: no node's instants can be trusted. A
+        node's stamp steps on a lattice of frame times are a shared bus's queueing when the
+        receiver's stamps are those of a serial bus (never two frames together, as a poll
+        delivers them): that is no poll."""
+        return (self.poll_slips > 0 or self.stream_lattice_s > 0
+                or (self.lattice_s > 0 and not self.bus.serial))
 
-    def note_stream(self, ts: np.ndarray, period: float) -> None:
-        """Every frame's stamp, in reception order (``LatticeWatch.update_stream``). Stamps
-        written in a quantum (1 ms stamps) are a lattice the quantised fit handles: the
-        quantum is judged on the first stamps, as each clock does (``_note_quantum``)."""
+    def note_stream(self, ts: np.ndarray, period: float, ids: np.ndarray) -> np.ndarray:
+        """Every frame's stamp, in reception order (``LatticeWatch.update_stream``); returns
+        which of them followed another on a serial bus without a gap (``SerialBus``).
+        Stamps written in a quantum (1 ms stamps) are a lattice the quantised fit handles:
+        the quantum is judged on the first stamps, as each clock does (``_note_quantum``)."""
         ts = np.asarray(ts, np.float64)
         if self._stream is None:
             self._stream = LatticeWatch(period, tol_s=_SLIP_TOL_S, min_jumps=_STREAM_JUMPS, spacing_quantile=0.1)
         self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, _QUANTA)
         self.stream_lattice_s = self._stream.update_stream(ts, quantum_s=self._quantum)
+        return self.bus.update(ts, ids)
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> dict[str, object]:
         return {"poll_slips": self.poll_slips, "poll_lattice_us": round(self.lattice_s * 1e6, 1),
-                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1)}
+                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1), **self.bus.as_dict()}
 
 
 class NodeClock:
@@ -287,6 +305,8 @@ class NodeClock:
         self._held_q = np.empty(0, bool)  # suspect: emitted unsettled
         self._tail_res = np.empty(0)  # residuals / early flags of the last frames committed
         self._tail_early = np.empty(0, bool)
+        self._last_suspect = False  # verdict of the newest clean frame (``_suspect_clean``)
+        self._masked = False  # some frames waited for the bus: bins close on fewer clean ones
         self._calls_resets = 0
         self._restart_next = False
         self._quantum = 0.0
@@ -329,8 +349,12 @@ class NodeClock:
         self._note_shared_stamps(ts[good], counter[good])
         self._note_quantum(ts[good])
         self._note_receiver(ts[good], counter[good], final=False)
+        queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
+        if queued is not None and not self._masked and np.any(queued):
+            self._masked = True
         frames = RawFrames(ts[good], counter[good].astype(np.int64),
-                         np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good])
+                           np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good],
+                           None if queued is None else ~np.asarray(queued, bool)[good])
         outs: list[TimedSamples] = []
         for a in range(0, len(frames), self._chunk):
             outs.extend(self._ingest(frames.part(slice(a, a + self._chunk)), final=False))
@@ -611,8 +635,8 @@ class NodeClock:
         self.stats.unplaceable += cut - nkeep
         self.stats.delayed += nkeep - int(ok.sum())
         k, ts = pl.index[:cut][keep], fr.ts[:cut][keep]
-        v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], ok[keep]
-        sus = self._suspect(res[keep], pl.early[:cut][keep])
+        v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & fr.fittable()[:cut])[keep]
+        sus = self._suspect_clean(res[keep], pl.early[:cut][keep], fr.fittable()[:cut][keep])
         if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
@@ -638,6 +662,18 @@ class NodeClock:
         top = int(k.max())
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         self._add_fit_points(k[fitted], ts[fitted])
+
+    def _suspect_clean(self, res: np.ndarray, early: np.ndarray, clean: np.ndarray) -> np.ndarray:
+        """``_suspect`` judged on the frames that did not wait for the bus (a queued frame
+        is late by design); a queued frame takes the verdict of the clean frame before it."""
+        if clean.all():
+            return self._suspect(res, early)
+        flags = self._suspect(res[clean], early[clean])
+        at = np.cumsum(clean) - 1  # the clean frame at or before each frame
+        out = np.where(at >= 0, flags[np.maximum(at, 0)] if flags.size else False, self._last_suspect)
+        if flags.size:
+            self._last_suspect = bool(flags[-1])
+        return out | early
 
     def _suspect(self, res: np.ndarray, early: np.ndarray) -> np.ndarray:
         """Per frame (reception order): do the last _SUSPECT_FRAMES frames say the envelope
@@ -679,7 +715,7 @@ class NodeClock:
             if sel.any():
                 new = bin_edges(self._raw_k[sel], self._raw_t[sel], period=self._period(), bin_id=bno[sel],
                                 t_origin=self._ref_t, edge_fraction=self._edge_fraction)
-                new = new.take(new.count >= max(12, self._bin // 8))
+                new = new.take(new.count >= (_MIN_CLEAN_BIN if self._masked else max(12, self._bin // 8)))
                 self._bins = BinEdges.concat([self._bins, new], self._ref_t)
                 closed_any = len(new) > 0
             self._closed_upto = int(closable)
@@ -817,8 +853,9 @@ class ClockFactory:
         return NodeClock(self.config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
                          fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=self.receiver)
 
-    def note_stream(self, ts: np.ndarray) -> None:
-        self.receiver.note_stream(ts, 1.0 / self.config.can.sample_rate_hz)
+    def note_stream(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """Every frame's stamp and ID; returns which frames waited for the bus (``bus_queueing``)."""
+        return self.receiver.note_stream(ts, 1.0 / self.config.can.sample_rate_hz, ids)
 
 
 def clock_factory(config: Config) -> ClockFactory:

@@ -30,19 +30,25 @@ class RawFrames:
     counter: np.ndarray
     value: np.ndarray
     status: np.ndarray
+    fit: np.ndarray | None = None  # bool: may feed the clock fit (None: all; see bus_queueing)
 
     def __len__(self) -> int:
         return int(self.ts.shape[0])
 
+    def fittable(self) -> np.ndarray:
+        return np.ones(len(self), bool) if self.fit is None else self.fit
+
     def part(self, s: slice | np.ndarray) -> RawFrames:
-        return RawFrames(self.ts[s], self.counter[s], self.value[s], self.status[s])
+        return RawFrames(self.ts[s], self.counter[s], self.value[s], self.status[s],
+                         None if self.fit is None else self.fit[s])
 
     @staticmethod
     def join(a: RawFrames, b: RawFrames) -> RawFrames:
         if len(a) == 0:
             return b
+        fit = None if a.fit is None and b.fit is None else np.concatenate([a.fittable(), b.fittable()])
         return RawFrames(*(np.concatenate([x, y]) for x, y in zip(
-            (a.ts, a.counter, a.value, a.status), (b.ts, b.counter, b.value, b.status))))
+            (a.ts, a.counter, a.value, a.status), (b.ts, b.counter, b.value, b.status))), fit)
 
 
 EMPTY_FRAMES = RawFrames(np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.uint8))

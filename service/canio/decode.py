@@ -260,7 +260,8 @@ class DbcDecoder:
                 cols[k].append(float(vals.get(k, np.nan)))
         return {k: np.asarray(v, np.float64) for k, v in cols.items()}
 
-    def decode(self, batch: FrameBatch, stats: InputStats) -> Decoded:
+    def decode(self, batch: FrameBatch, stats: InputStats, queued: np.ndarray | None = None) -> Decoded:
+        """``queued`` (per frame, optional) goes to the samples (``SampleBatch.queued``)."""
         n = len(batch)
         if n == 0:
             return Decoded({}, None)
@@ -303,7 +304,8 @@ class DbcDecoder:
                 samples[name] = SampleBatch(
                     message=name, timestamp=batch.timestamp[idx],
                     counter=vals[self.counter_signal].astype(np.int64),
-                    value=vals[self.value_signal], status=vals[self.status_signal].astype(np.uint8))
+                    value=vals[self.value_signal], status=vals[self.status_signal].astype(np.uint8),
+                    queued=None if queued is None else queued[idx])
         return Decoded(samples, speed)
 
     # ---------------------------------------------------------------- encoding

@@ -63,6 +63,7 @@ class SampleBatch:
     counter: np.ndarray  # int64, 0..255 as sent
     value: np.ndarray  # float64, m/s²
     status: np.ndarray  # uint8, 0 = ok, bit 0 saturated, bit 1 self-test failed
+    queued: np.ndarray | None = None  # bool: the frame waited for the bus (canio.bus_queueing)
 
     def __len__(self) -> int:
         return int(self.timestamp.shape[0])

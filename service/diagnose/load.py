@@ -87,8 +87,8 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     speed_t: list[np.ndarray] = []
     speed_v: list[np.ndarray] = []
     for batch in iter_log(path, stats):
-        make_clock.note_stream(batch.timestamp)
-        dec = decoder.decode(batch, stats)
+        queued = make_clock.note_stream(batch.timestamp, batch.arbitration_id)
+        dec = decoder.decode(batch, stats, queued)
         for name, sb in dec.samples.items():
             if name not in messages:
                 continue

@@ -106,7 +106,8 @@ class Pipeline:
         self.decoder = decoder if decoder is not None else _default_decoder(config)
         self._make_clock = clock if clock is not None else _default_clock_factory(config)
         # the receiver's stamps of every frame, for a factory that watches them (ClockFactory)
-        self._note_stream: Callable[[np.ndarray], None] | None = getattr(self._make_clock, "note_stream", None)
+        self._note_stream: Callable[[np.ndarray, np.ndarray], np.ndarray | None] | None = getattr(
+            self._make_clock, "note_stream", None)
         self.fs = config.can.sample_rate_hz
         w = config.window
         self._hold_s = 2.0 * w.hop_s + 5.0
@@ -167,9 +168,8 @@ class Pipeline:
     def _feed_slice(self, batch: FrameBatch) -> None:
         ts = batch.timestamp
         self._note_bus_time(ts)
-        if self._note_stream is not None:
-            self._note_stream(ts)
-        decoded = self.decoder.decode(batch, self.stats)
+        queued = self._note_stream(ts, batch.arbitration_id) if self._note_stream is not None else None
+        decoded = self.decoder.decode(batch, self.stats, queued)
         samples: Mapping[str, SampleBatch] = getattr(decoded, "samples", {})
         for message, sb in samples.items():
             if len(sb) == 0:

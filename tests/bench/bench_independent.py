@@ -62,6 +62,10 @@ CASES: dict[str, LogSpec] = {
     "sensor noise 0.03 m/s², ζ2 0.12": replace(BASE, noise_rms=0.03, zeta2=0.12),
     "sensor noise 0.1 m/s²": replace(BASE, noise_rms=0.1),
     "speed 0 -> 160, stop, -> 128 km/h, ζ2 0.12": replace(BASE, zeta2=0.12, speed_kmh=STOP_AND_GO),
+    "4 positions, one 500 kbit/s bus, stamps ± 20 µs": replace(BASE, positions=4, bitrate=500e3, jitter_s=20e-6),
+    "4 positions, one 500 kbit/s bus, uniform 1 ms": replace(BASE, positions=4, bitrate=500e3),
+    "4 positions, one 1 Mbit/s bus, stamps ± 20 µs": replace(BASE, positions=4, bitrate=1e6, jitter_s=20e-6),
+    "4 positions, no shared bus, uniform 1 ms": replace(BASE, positions=4),
 }
 
 

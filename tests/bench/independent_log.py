@@ -9,7 +9,9 @@ Used by ``bench_independent.py``.
 
 from __future__ import annotations
 
+import heapq
 import json
+import math
 import subprocess
 import sys
 from dataclasses import dataclass, replace
@@ -44,6 +46,8 @@ class LogSpec:
     # (t s, km/h) knots, linear between them (None: 128 km/h throughout): the track is then a
     # profile in space, PSD 1/n^p over wavelengths 1-120 m, run over at the changing speed
     speed_kmh: tuple[tuple[float, float], ...] | None = None
+    positions: int = 1  # damper positions 1..4 (the others on tracks of their own)
+    bitrate: float = 0.0  # > 0: all frames share one bus (arbitration by ID); the stamp law acts after it
     # physics the 2DOF model leaves out (0: absent)
     wheelbase_m: float = 0.0  # the bogie rides on two wheelsets this far apart; the axle sensor is on the front one
     flex_hz: float = 0.0  # car-body first bending mode seen by the body sensor (2 % damping)
@@ -156,32 +160,67 @@ def _stamps(spec: LogSpec, t_true: np.ndarray, rng: np.random.Generator) -> np.n
     return spec.t0 + arrive
 
 
+def _on_one_bus(rows: list[tuple[float, int, bytes]], bitrate: float,
+                rng: np.random.Generator) -> list[tuple[float, int, bytes]]:
+    """(ready time, id, data) -> (end of frame, id, data): one classic CAN bus, the lowest
+    ID waiting wins arbitration, 111 bits plus 0-12 stuff bits a frame, 3 bits between
+    frames (each node queues its frames in order; a node never has two waiting here)."""
+    order = sorted(range(len(rows)), key=lambda j: rows[j][0])
+    waiting: list[tuple[int, float, int]] = []
+    out: list[tuple[float, int, bytes]] = []
+    free, i, bit = -math.inf, 0, 1.0 / bitrate
+    while i < len(order) or waiting:
+        now = max(free, rows[order[i]][0]) if not waiting else free
+        while i < len(order) and rows[order[i]][0] <= now:
+            j = order[i]
+            heapq.heappush(waiting, (rows[j][1], rows[j][0], j))
+            i += 1
+        _, _, j = heapq.heappop(waiting)
+        end = now + (111 + int(rng.integers(0, 13))) * bit
+        out.append((end, rows[j][1], rows[j][2]))
+        free = end + 3 * bit
+    return out
+
+
 def write_log(spec: LogSpec, path: Path) -> None:
     rng = np.random.default_rng(spec.seed)
     signals = _response(spec, rng)
     db = cantools.database.load_file(str(DBC))
     rows: list[tuple[float, int, bytes]] = []
     n = int(spec.duration_s * 200)
-    for role, name in ROLES.items():
-        msg = db.get_message_by_name(name)
-        ppm = 0.0 if spec.law == "grid" else rng.uniform(-spec.ppm, spec.ppm)
-        if spec.node_ppm is not None:
-            ppm = spec.node_ppm[list(ROLES).index(role)]
-        t_true = 0.5 + (0.0 if spec.law == "grid" else rng.uniform(0, 5e-3)) + np.arange(n) / (200.0 * (1 + ppm * 1e-6))
-        values = signals[role](t_true)
-        stamps = _stamps(spec, t_true, rng)
-        c0 = int(rng.integers(0, 256))
-        if spec.noise_rms > 0:  # drawn last: a noise-free log keeps its random stream
-            values = values + rng.normal(0.0, spec.noise_rms, n)
-        for k in np.flatnonzero(rng.random(n) >= spec.loss):
-            data = msg.encode({"AccelZ": float(values[k]), "Counter": int((c0 + k) % 256), "Status": 0})
-            rows.append((float(stamps[k]), msg.frame_id, data))
+    bus = replace(spec, law="none", jitter_s=0.0, poll_s=0.0) if spec.bitrate else spec  # stamps: frames ready
+    for pos in range(1, spec.positions + 1):
+        if pos > 1:
+            rng = np.random.default_rng((spec.seed, pos))
+            signals = _response(spec, rng)
+        for role, name in ROLES.items():
+            msg = db.get_message_by_name(name if pos == 1 else f"{name}_{pos}")
+            ppm = 0.0 if spec.law == "grid" else rng.uniform(-spec.ppm, spec.ppm)
+            if spec.node_ppm is not None:
+                ppm = spec.node_ppm[list(ROLES).index(role)]
+            t_true = (0.5 + (0.0 if spec.law == "grid" else rng.uniform(0, 5e-3))
+                      + np.arange(n) / (200.0 * (1 + ppm * 1e-6)))
+            values = signals[role](t_true)
+            stamps = _stamps(bus, t_true, rng)
+            c0 = int(rng.integers(0, 256))
+            if spec.noise_rms > 0:  # drawn last: a noise-free log keeps its random stream
+                values = values + rng.normal(0.0, spec.noise_rms, n)
+            for k in np.flatnonzero(rng.random(n) >= spec.loss):
+                data = msg.encode({"AccelZ": float(values[k]), "Counter": int((c0 + k) % 256), "Status": 0})
+                rows.append((float(stamps[k]), msg.frame_id, data))
     if spec.speed:
         sp = db.get_message_by_name("VEHICLE_SPEED")
         t_speed = 0.5 + np.arange(int(spec.duration_s * 10)) / 10.0
-        stamps = _stamps(replace(spec, law="none"), t_speed, rng) if spec.poll_s else spec.t0 + t_speed  # polled too
+        polled = spec.poll_s and not spec.bitrate
+        stamps = _stamps(replace(spec, law="none"), t_speed, rng) if polled else spec.t0 + t_speed  # polled too
         kmh = speed_at(spec, t_speed - 0.5)
         rows += [(float(t), sp.frame_id, sp.encode({"Speed": float(v)})) for t, v in zip(stamps, kmh)]
+    if spec.bitrate:  # serialised on the bus, then stamped by the receiver's own law
+        rx = np.random.default_rng((spec.seed, 0))
+        rows = _on_one_bus(rows, spec.bitrate, rx)
+        eof = np.array([r[0] for r in rows]) - spec.t0
+        stamps = _stamps(spec, eof - 0.0002, rx)  # (_stamps adds the node's 0.2 ms: not again)
+        rows = [(float(t), fid, data) for t, (_, fid, data) in zip(stamps, rows)]
     rows.sort(key=lambda r: r[0])
     with open(path, "w") as fh:
         fh.writelines(f"({t:.{spec.decimals}f}) can0 {fid:03X}#{data.hex().upper()}\n" for t, fid, data in rows)

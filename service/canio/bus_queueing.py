@@ -1,0 +1,102 @@
+"""Frames that waited for a shared bus, told from the receiver's stamps of all frames.
+
+Why: the twelve nodes of four damper positions share one classic-CAN bus (60 % of
+500 kbit/s). A frame waits while another is on the wire, and who waits for whom depends on
+how the nodes' sampling phases line up, which drifts with their crystals: a node whose
+phase sits just behind a higher-priority node's waits for it on every frame for tens of
+seconds. The lower envelope of its delays then moves by up to a few frame times, slowly,
+and its clock can neither settle on it nor tell it from a step.
+
+A receiver that stamps frames at their end (hardware, or a driver with little jitter) shows
+the bus itself: no two stamps closer than the shortest frame (47 bits: 47 µs at 1 Mbit/s),
+and frames sent back to back one frame time apart. A frame whose predecessor ended more
+than a frame time before it began on an idle bus: it was sent when its node queued it,
+so its stamp carries no waiting, whatever the load. ``back_to_back`` marks the others; the
+node clocks fit their envelopes on the unmarked frames only. Receivers with jitter or
+polling stamp some frames closer than that floor: nothing is marked then (``serial``).
+Independent nodes at fixed phases (no shared bus, no jitter) can also keep their stamps
+apart for a while; what they cannot show is a loaded bus: a quarter of all intervals back
+to back, between many different pairs of nodes. Both are required.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SERIAL_FLOOR_S = 40e-6  # closer stamps than this cannot both be ends of frames on one bus
+SERIAL_LEARN = 5000  # intervals seen before the receiver is judged
+SERIAL_CLOSE_MAX = 0.001  # fraction of intervals under the floor a serial receiver may show (duplicates)
+SERIAL_LOADED = 0.25  # fraction of intervals back to back: a loaded bus (four positions: ~0.5)
+SERIAL_PAIRS = 8  # distinct (previous ID, ID) pairs among them
+BACK_TO_BACK = 1.3  # intervals under this many shortest frames follow a frame without a gap (stuffing: +22 %)
+
+
+def back_to_back(ts: np.ndarray, previous: float, frame_s: float) -> np.ndarray:
+    """Per stamp (reception order): did the frame follow the previous one without a gap
+    (``previous``: the stamp before ``ts[0]``, NaN for none)?"""
+    gaps = np.diff(np.concatenate([[previous], np.asarray(ts, np.float64)]))
+    return np.nan_to_num(gaps, nan=np.inf) < BACK_TO_BACK * frame_s
+
+
+@dataclass
+class SerialBus:
+    """Whether one receiver's stamps are those of a serial bus, and its shortest frame time.
+    Mutable: ``update`` learns from every stamp, in reception order."""
+
+    frame_s: float = 0.0  # shortest interval at or above the floor, s
+    intervals: int = 0
+    close: int = 0  # intervals under SERIAL_FLOOR_S
+    _learn: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)  # (gaps, pair codes)
+    _loaded: bool = field(default=False, repr=False)
+    _last: float = field(default=math.nan, repr=False)
+    _last_id: int = field(default=-1, repr=False)
+
+    @property
+    def serial(self) -> bool:
+        return self._loaded and self.close <= SERIAL_CLOSE_MAX * self.intervals
+
+    def update(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The frames of ``ts`` (with their arbitration ``ids``) that followed another
+        without a gap (none unless ``serial``)."""
+        ts = np.asarray(ts, np.float64)
+        if ts.size == 0:
+            return np.zeros(0, bool)
+        ids = np.asarray(ids, np.int64)
+        previous = self._last
+        start = 0 if math.isfinite(previous) else 1
+        gaps = np.diff(np.concatenate([[previous], ts]))[start:]
+        pairs = (np.concatenate([[self._last_id], ids[:-1]]) << 32 | ids)[start:]
+        self.intervals += gaps.size
+        self.close += int(np.count_nonzero(gaps < SERIAL_FLOOR_S))
+        wide = gaps[gaps >= SERIAL_FLOOR_S]
+        if wide.size:
+            self.frame_s = float(wide.min()) if self.frame_s == 0.0 else min(self.frame_s, float(wide.min()))
+        self._last, self._last_id = float(ts[-1]), int(ids[-1])
+        if not self._loaded and self._learn is not None:
+            self._judge_load(gaps, pairs)
+        if not self.serial:
+            return np.zeros(ts.size, bool)
+        return back_to_back(ts, previous, self.frame_s)
+
+    def _judge_load(self, gaps: np.ndarray, pairs: np.ndarray) -> None:
+        """Once, on the first SERIAL_LEARN intervals: a loaded bus, or not (then never)."""
+        self._learn.append((gaps, pairs))
+        n = sum(g.size for g, _ in self._learn)
+        if n < SERIAL_LEARN:
+            return
+        g = np.concatenate([x for x, _ in self._learn])
+        p = np.concatenate([y for _, y in self._learn])
+        self._learn = None  # type: ignore[assignment]
+        if not self.frame_s or np.any(g < SERIAL_FLOOR_S):
+            return
+        b2b = g < BACK_TO_BACK * self.frame_s
+        self._loaded = bool(b2b.mean() >= SERIAL_LOADED and np.unique(p[b2b]).size >= SERIAL_PAIRS)
+
+    def as_dict(self) -> dict[str, float | bool]:
+        return {"serial_bus": self.serial, "bus_frame_us": round(self.frame_s * 1e6, 1) if self.serial else 0.0}
+
+
+__all__ = ["BACK_TO_BACK", "SERIAL_FLOOR_S", "SerialBus", "back_to_back"]

@@ -49,7 +49,8 @@ class SerialBus:
     frame_s: float = 0.0  # shortest interval at or above the floor, s
     intervals: int = 0
     close: int = 0  # intervals under SERIAL_FLOOR_S
-    _learn: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list, repr=False)  # (gaps, pair codes)
+    # (gaps, pair codes) of the first intervals, until the load is judged (then None)
+    _learn: list[tuple[np.ndarray, np.ndarray]] | None = field(default_factory=list, repr=False)
     _loaded: bool = field(default=False, repr=False)
     _last: float = field(default=math.nan, repr=False)
     _last_id: int = field(default=-1, repr=False)
@@ -83,13 +84,14 @@ class SerialBus:
 
     def _judge_load(self, gaps: np.ndarray, pairs: np.ndarray) -> None:
         """Once, on the first SERIAL_LEARN intervals: a loaded bus, or not (then never)."""
-        self._learn.append((gaps, pairs))
-        n = sum(g.size for g, _ in self._learn)
-        if n < SERIAL_LEARN:
+        learn = self._learn
+        assert learn is not None
+        learn.append((gaps, pairs))
+        if sum(g.size for g, _ in learn) < SERIAL_LEARN:
             return
-        g = np.concatenate([x for x, _ in self._learn])
-        p = np.concatenate([y for _, y in self._learn])
-        self._learn = None  # type: ignore[assignment]
+        g = np.concatenate([x for x, _ in learn])
+        p = np.concatenate([y for _, y in learn])
+        self._learn = None
         if not self.frame_s or np.any(g < SERIAL_FLOOR_S):
             return
         b2b = g < BACK_TO_BACK * self.frame_s

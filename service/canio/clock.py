@@ -80,6 +80,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from service.canio.bus_queueing import SerialBus
 from service.canio.clock_events import (
     EMPTY_FRAMES,
     Placement,
@@ -95,7 +96,6 @@ from service.canio.clock_events import (
     reset_candidates,
     timestamp_quantum,
 )
-from service.canio.bus_queueing import SerialBus
 from service.canio.clock_fit import (
     COUNTER_MODULUS,
     BinEdges,

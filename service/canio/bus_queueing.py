@@ -15,8 +15,8 @@ so its stamp carries no waiting, whatever the load. ``back_to_back`` marks the o
 node clocks fit their envelopes on the unmarked frames only. Receivers with jitter or
 polling stamp some frames closer than that floor: nothing is marked then (``serial``).
 Independent nodes at fixed phases (no shared bus, no jitter) can also keep their stamps
-apart for a while; what they cannot show is a loaded bus: a quarter of all intervals back
-to back, between many different pairs of nodes. Both are required.
+apart for a while; what they cannot show is a loaded bus: a tenth of all intervals back
+to back, between at least four different pairs of nodes. Both are required.
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ import numpy as np
 SERIAL_FLOOR_S = 40e-6  # closer stamps than this cannot both be ends of frames on one bus
 SERIAL_LEARN = 5000  # intervals seen before the receiver is judged
 SERIAL_CLOSE_MAX = 0.001  # fraction of intervals under the floor a serial receiver may show (duplicates)
-SERIAL_LOADED = 0.25  # fraction of intervals back to back: a loaded bus (four positions: ~0.5)
-SERIAL_PAIRS = 8  # distinct (previous ID, ID) pairs among them
+SERIAL_LOADED = 0.1  # fraction of intervals back to back: a loaded bus (four positions: 0.5 at 500 k, 0.15 at 1 M)
+SERIAL_PAIRS = 4  # distinct (previous ID, ID) pairs among them (independent nodes at fixed phases: 1-2)
 BACK_TO_BACK = 1.3  # intervals under this many shortest frames follow a frame without a gap (stuffing: +22 %)
 
 

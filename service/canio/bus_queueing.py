@@ -34,10 +34,9 @@ SERIAL_PAIRS = 4  # distinct (previous ID, ID) pairs among them (independent nod
 BACK_TO_BACK = 1.3  # intervals under this many shortest frames follow a frame without a gap (stuffing: +22 %)
 
 
-def back_to_back(ts: np.ndarray, previous: float, frame_s: float) -> np.ndarray:
-    """Per stamp (reception order): did the frame follow the previous one without a gap
-    (``previous``: the stamp before ``ts[0]``, NaN for none)?"""
-    gaps = np.diff(np.concatenate([[previous], np.asarray(ts, np.float64)]))
+def back_to_back(gaps: np.ndarray, frame_s: float) -> np.ndarray:
+    """Per stamp, from its interval to the stamp before (reception order; NaN: none): did
+    the frame follow the previous one without a gap?"""
     return np.nan_to_num(gaps, nan=np.inf) < BACK_TO_BACK * frame_s
 
 
@@ -66,9 +65,9 @@ class SerialBus:
         if ts.size == 0:
             return np.zeros(0, bool)
         ids = np.asarray(ids, np.int64)
-        previous = self._last
-        start = 0 if math.isfinite(previous) else 1
-        gaps = np.diff(np.concatenate([[previous], ts]))[start:]
+        every = np.diff(np.concatenate([[self._last], ts]))  # NaN first when nothing came before
+        start = 0 if math.isfinite(self._last) else 1
+        gaps = every[start:]
         pairs = (np.concatenate([[self._last_id], ids[:-1]]) << 32 | ids)[start:]
         self.intervals += gaps.size
         self.close += int(np.count_nonzero(gaps < SERIAL_FLOOR_S))
@@ -80,7 +79,7 @@ class SerialBus:
             self._judge_load(gaps, pairs)
         if not self.serial:
             return np.zeros(ts.size, bool)
-        return back_to_back(ts, previous, self.frame_s)
+        return back_to_back(every, self.frame_s)
 
     def _judge_load(self, gaps: np.ndarray, pairs: np.ndarray) -> None:
         """Once, on the first SERIAL_LEARN intervals: a loaded bus, or not (then never)."""

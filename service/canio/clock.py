@@ -634,9 +634,10 @@ class NodeClock:
         nkeep = int(keep.sum())
         self.stats.unplaceable += cut - nkeep
         self.stats.delayed += nkeep - int(ok.sum())
+        clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts = pl.index[:cut][keep], fr.ts[:cut][keep]
-        v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & fr.fittable()[:cut])[keep]
-        sus = self._suspect_clean(res[keep], pl.early[:cut][keep], fr.fittable()[:cut][keep])
+        v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & clean)[keep]
+        sus = self._suspect_clean(res[keep], pl.early[:cut][keep], clean[keep])
         if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)

@@ -48,8 +48,7 @@ class _Coalescer:
         self._parts: list[FrameBatch] = []
         self._since: float | None = None
         self._edge = -math.inf  # the next window end + edge, on the frames' time base
-        self._burst_until = -math.inf  # until then (frame time) hand batches over quickly
-        self._burst_end = -math.inf  # ... for the windows ending here
+        self._burst_end = -math.inf  # the window end of the latest burst (frame time): batches go quickly
         self._in_burst = False
         self._prefed = -math.inf  # the edge whose pre-feed was handed over
 
@@ -65,13 +64,12 @@ class _Coalescer:
             if newest >= self._edge:
                 passed = math.floor((newest - WINDOW_EDGE_S) / self._hop) * self._hop
                 self._edge = passed + self._hop + WINDOW_EDGE_S
-                self._burst_until = passed + WINDOW_BURST_S
                 self._burst_end = passed
                 return self.take()
             if newest >= self._edge - WINDOW_PREFEED_S and self._prefed != self._edge:
                 self._prefed = self._edge
                 return self.take()
-            self._in_burst = newest < self._burst_until
+            self._in_burst = newest < self._burst_end + WINDOW_BURST_S
         if self._since is None:
             return None
         wait = WINDOW_BURST_EVERY_S if self._in_burst else self._max_wait
@@ -84,7 +82,7 @@ class _Coalescer:
 
     def end_burst(self) -> None:
         """The windows the burst waited for are out: back to coalescing."""
-        self._burst_until = self._burst_end = -math.inf
+        self._burst_end = -math.inf
         self._in_burst = False
 
     def take(self) -> FrameBatch | None:

@@ -35,11 +35,11 @@ def _judged(ts: np.ndarray, ids: np.ndarray, chunk: int = 4000) -> tuple[SerialB
 
 
 def test_back_to_back_marks_frames_that_followed_another_without_a_gap() -> None:
-    ts = np.array([1.000250, 1.000500, 1.001200, 1.001450])
-    got = back_to_back(ts, 1.0, 250e-6)
+    gaps = np.diff([1.0, 1.000250, 1.000500, 1.001200, 1.001450])
+    got = back_to_back(gaps, 250e-6)
     assert got.tolist() == [True, True, False, True]
-    assert not back_to_back(ts[:1], float("nan"), 250e-6)[0]  # nothing before the first: not marked
-    assert back_to_back(np.array([1.0 + BACK_TO_BACK * 250e-6 * 0.99]), 1.0, 250e-6)[0]
+    assert not back_to_back(np.array([np.nan]), 250e-6)[0]  # nothing before the first: not marked
+    assert back_to_back(np.array([BACK_TO_BACK * 250e-6 * 0.99]), 250e-6)[0]
 
 
 def test_unmarked_frames_on_a_loaded_bus_waited_for_nothing() -> None:

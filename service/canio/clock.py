@@ -60,7 +60,10 @@ percentile, if the errors are Gaussian, which moves ζ2 by < 0.01; the monitor a
 error to the ζ2 interval. Exact-edge delay laws give 1-10 µs; 60 µs lets a law without an
 edge, such as Gaussian stamp noise of σ ≤ 1.25 ms, settle on its centre; quantised stamps
 keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta above 0.25
-ms, also the phase has walked through a whole quantum over the fitted bins. Quantised stamps
+ms, also the phase has walked through a whole quantum over the fitted bins (a crystal within
+q/fit_span of the receiver's, 17 ppm at 1 ms, keeps a longer history until it has walked
+two, ``_fit_span``) and the stamps are dithered (the fitted ripple, ``_RIPPLE_MAX``: delays
+much shorter than the quantum leave a staircase the bin means cannot be trusted on). Quantised stamps
 (q > 10 µs): :mod:`service.canio.clock_quantised` (what averages the quantisation is the
 phase walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per
 instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates
@@ -159,6 +162,15 @@ _SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
 # delays carry no queueing, so a bin's minimum of a few of them is the edge within the
 # receiver's own scatter; a node phase-locked behind a higher-priority one has few a second.
 _MIN_CLEAN_BIN = 5
+_WALK_SPAN_MAX = 10  # coarse quanta: fit spans the history may grow to until the phase walks
+# A span grown for a slow walk is trusted once the phase has walked through two quanta: at
+# 1.03-1.1 walks the first ripple harmonic is barely separable from the line, and Exp(0.2 ms)
+# delays on 1 ms stamps settled 250-350 µs off at a stated ~25 µs.
+_GROWN_WALKS = 2.0
+# Coarse quanta settle only when the stamps are dithered: the fitted first ripple harmonic of
+# 1 ms stamps was 24-134 µs for U(0, 1 ms), Exp(1 ms) and N(0, 0.25 ms) delays, 232-283 µs for
+# Exp(0.2 ms) and U(0, 0.3 ms), whose fits, confident, were 150-350 µs off.
+_RIPPLE_MAX = 0.18  # of the quantum
 
 
 @dataclass(frozen=True)
@@ -723,7 +735,7 @@ class NodeClock:
             keep = bno >= self._closed_upto
             self._raw_k, self._raw_t = self._raw_k[keep], self._raw_t[keep]
             if len(self._bins) > _MIN_FIT_BINS:
-                stale = self._bins.centre < self._last_index - self._span
+                stale = self._bins.centre < self._last_index - self._fit_span()
                 stale[-_MIN_FIT_BINS:] = False
                 if stale.any():
                     self._bins = self._bins.take(~stale)
@@ -737,6 +749,20 @@ class NodeClock:
         if due:
             self._refit()
 
+    def _fit_span(self) -> int:
+        """Samples of history the fit keeps: ``fit_span_s``, except for coarse quanta whose
+        sampling phase walks through less than a quantum in it (a crystal within q/span of the
+        receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to 1.25
+        walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a crystal whose rate drifts
+        bends the phase away from the longer line (1 ppm over 10 min: ~50 µs at its end)."""
+        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
+            return self._span
+        w = abs(phase_walk(self._fit.period, self._quantum))
+        if w * self._span >= 1.0:
+            return self._span  # walks through a quantum within the fit span: settles as it is
+        need = (_GROWN_WALKS + 0.25) / w if w > 0 else math.inf
+        return int(min(need, _WALK_SPAN_MAX * self._span))
+
     def _phase_walks(self) -> bool:
         """Coarse quanta: has the sampling phase walked through a whole quantum over the bins
         of the fit? Only then do the bin means see the quantiser's ripple to fit it (a weakly
@@ -744,7 +770,11 @@ class NodeClock:
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return True
         fit = self._fit
-        return abs(phase_walk(fit.period, self._quantum)) * (fit.index_last - fit.index_first) >= 1.0
+        if fit.ripple_s > _RIPPLE_MAX * self._quantum:
+            return False  # weakly dithered: see _RIPPLE_MAX
+        length = fit.index_last - fit.index_first
+        walks = abs(phase_walk(fit.period, self._quantum)) * length
+        return walks >= (_GROWN_WALKS if length > self._span + self._bin else 1.0)  # grown: ``_fit_span``
 
     def _settle_threshold(self) -> float:
         if self._quantum > 0:

@@ -268,6 +268,7 @@ class ClockFit:
     floor_s: float = -float("inf")  # s, a frame this far below the line is impossibly early
     min_excess_s: float = 0.0  # s, typical bin minimum above the envelope (its expected bias)
     mode_uncertainty_s: float = 0.0  # s, doubt about the estimator's blend (in stderr)
+    ripple_s: float = 0.0  # s, fitted amplitude of the quantiser's first ripple harmonic (its dither)
 
     def time(self, index: np.ndarray) -> np.ndarray:
         """Recovered sampling instants of ``index`` (int array)."""

@@ -58,6 +58,8 @@ _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6
 _MIN_DOF = 4  # bins beyond the fitted terms needed before ripple terms are fitted
 _MAX_CONDITION = 1e12  # normal matrix worse than this: the offset is not identifiable
+_PHASE_ITERATIONS = 4  # refits with the fitted period as the ripple's phase
+_PHASE_TOL = 0.02  # cycles of the first harmonic over the bins: phases and period agree
 
 
 def phase_walk(period: float, quantum: float, harmonic: int = 1) -> float:
@@ -110,7 +112,29 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
                         index_last: int | None = None) -> ClockFit:
     """Robust weighted LS line (+ phase-ripple terms) through the bins' lower-90 % means; see
     the module docstring. ``bin_samples`` is the bins' length in samples (in-bin averaging of the
-    ripple), ``period_guess`` the period that gives each bin its phase."""
+    ripple), ``period_guess`` the period that first gives each bin its phase.
+
+    The ripple's phases depend on the period the line is fitting, so the fit is repeated with
+    its own period until the two agree to ``_PHASE_TOL`` cycles over the bins: a guess a few
+    ppm off (the previous fit's, bent by an unfitted ripple) put the ripple terms at the wrong
+    frequency, and the line swung between -3 and -10 ppm from refit to refit, stating 6 µs
+    while 100 µs off. Raises ``EstimationError`` when they do not agree."""
+    fit = _fit_means_at(bins, period_guess, quantum, bin_samples, period_prior, index_first, index_last)
+    cycles = (float(bins.centre.max() - bins.centre.min()) + bin_samples) / quantum
+    for _ in range(_PHASE_ITERATIONS):
+        if abs(fit.period - period_guess) * cycles <= _PHASE_TOL:
+            return fit
+        period_guess = fit.period
+        fit = _fit_means_at(bins, period_guess, quantum, bin_samples, period_prior, index_first, index_last)
+    if abs(fit.period - period_guess) * cycles <= _PHASE_TOL:
+        return fit
+    raise EstimationError("fit_quantised_means: the ripple's phases and the fitted period do not agree")
+
+
+def _fit_means_at(bins: BinEdges, period_guess: float, quantum: float, bin_samples: int,
+                  period_prior: tuple[float, float] | None, index_first: int | None,
+                  index_last: int | None) -> ClockFit:
+    """One pass of ``fit_quantised_means`` with the ripple's phases from ``period_guess``."""
     nb = len(bins)
     if nb < 4:
         raise EstimationError("fit_quantised_means: need at least 4 bins")
@@ -218,6 +242,7 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
         residual_median=_median(bins.q50[keep]), residual_p99=_median(bins.q99[keep]),
         edge_mode=mode, edge_sharpness=float("nan"), floor_s=float(floor),
         min_excess_s=0.0, mode_uncertainty_s=unmodelled,
+        ripple_s=float(math.hypot(beta[2], beta[3])) if fitted and fitted[0] == 1 else 0.0,
     )
 
 

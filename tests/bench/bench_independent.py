@@ -67,6 +67,15 @@ CASES: dict[str, LogSpec] = {
     "4 positions, one 1 Mbit/s bus, stamps ± 20 µs": replace(BASE, positions=4, bitrate=1e6, jitter_s=20e-6),
     "4 positions, no shared bus, uniform 1 ms": replace(BASE, positions=4),
 }
+# At their own length, whatever --duration says: a 1 ms-stamped node within 17 ppm of the
+# receiver settles only once its phase has walked two quanta (~5 min at 7.8 ppm).
+LONG_CASES: dict[str, LogSpec] = {
+    "stamps 1 ms, body at +7.8 ppm, 600 s": replace(BASE, decimals=3, duration_s=600.0, node_ppm=(20.0, -30.0, 7.8)),
+    "stamps 1 ms, exp 1 ms, body at -10 ppm, 600 s": replace(BASE, decimals=3, duration_s=600.0, law="exp",
+                                                            node_ppm=(20.0, -30.0, -10.0)),
+    "stamps 1 ms, exp 0.2 ms (weak dither), 600 s": replace(BASE, decimals=3, duration_s=600.0, law="exp",
+                                                           jitter_s=2e-4),
+}
 
 
 HIDDEN: dict[str, tuple[LogSpec, str]] = {  # case -> (log, the truth in words)
@@ -118,7 +127,8 @@ def main() -> None:
     ap.add_argument("--only", default=None, help="run the cases whose name contains this")
     ap.add_argument("--diagnose", action="store_true", help="also the hidden-physics table")
     args = ap.parse_args()
-    cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items() if args.only is None or args.only in k}
+    cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items()} | LONG_CASES
+    cases = {k: v for k, v in cases.items() if args.only is None or args.only in k}
     print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms | invalid reasons |")
     print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:

@@ -16,7 +16,12 @@ import pytest
 
 from service.canio.clock import NodeClock, TimedSamples
 from service.canio.clock_fit import bin_edges
-from service.canio.clock_quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
+from service.canio.clock_quantised import (
+    fit_quantised_means,
+    phase_bias_bound,
+    phase_coverage,
+    ripple_bounds,
+)
 from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, synthesise
 
 TARGET_S = 100e-6
@@ -203,3 +208,77 @@ def test_quantised_stamps_fed_in_big_batches_get_a_fit() -> None:
         syns.append(syn)
     sk = skew(outs[0], syns[0], outs[1], syns[1])
     assert sk.size > 5_000 and np.percentile(np.abs(sk), 99) < TARGET_S
+
+
+def _pair_on_1ms(law: str, jitter_s: float, ppm_slow: float, duration_s: float, seed: int = 31):
+    """A slow node (``ppm_slow``) and a -35 ppm partner, 1 ms stamps: (outputs, synths, clocks)."""
+    rng = np.random.default_rng(seed)
+    outs, syns, clocks = [], [], []
+    for ppm, offset in ((ppm_slow, 0.0021), (-35.0, 0.0007)):
+        syn = _quantise(synthesise(NodeSpec(ppm=ppm, offset_s=offset, jitter=law, jitter_s=jitter_s, loss=0.005),
+                                   duration_s, rng=rng), 1e-3)
+        clock = _clock()
+        outs.append(run_clock(clock, syn, 500))
+        syns.append(syn)
+        clocks.append(clock)
+    return outs, syns, clocks
+
+
+def test_a_crystal_near_the_receivers_settles_once_its_fit_span_has_grown() -> None:
+    """1 ms stamps, U(0, 1 ms) delays, a node 7 ppm from the receiver: its sampling phase
+    walks 0.42 quanta in a 60 s fit, so it never settled and every window of such a log was
+    flagged (an independent 600 s log: 0/52 valid). The fit span now grows until the phase
+    has walked 2.25 quanta (321 s here); from then on it is settled, and the pair's skew is
+    within target and within 3 stated errors."""
+    outs, syns, clocks = _pair_on_1ms("uniform", 1e-3, 7.0, 420.0)
+    slow, syn = outs[0], syns[0]
+    t = syn.t_true[slow.value.astype(np.int64)] - T_START
+    assert not slow.settled[t < 250.0].any()  # fewer than two walks: not yet
+    assert slow.settled[t > 330.0].mean() >= 0.95
+    assert 300.0 < clocks[0]._fit_span() / FS < 340.0
+    a, b = (_subset(o, o.settled) for o in outs)
+    sk = skew(a, syns[0], b, syns[1])
+    stated = np.hypot(np.median(a.t_stderr), np.median(b.t_stderr))
+    assert sk.size > 10_000
+    assert np.percentile(np.abs(sk), 99) < TARGET_S, f"skew p99 {np.percentile(np.abs(sk), 99) * 1e6:.1f} us"
+    assert np.mean(np.abs(sk) <= 3.0 * stated) >= 0.99
+
+
+@pytest.mark.parametrize(("law", "jitter_s", "ppm_slow"), [("exponential", 0.2e-3, -4.7), ("exponential", 0.2e-3, 35.0),
+                                                          ("uniform", 0.3e-3, 20.0)])
+def test_weakly_dithered_1ms_stamps_are_not_settled(law: str, jitter_s: float, ppm_slow: float) -> None:
+    """Delays much shorter than the 1 ms quantum (Exp(0.2 ms), U(0, 0.3 ms)) leave the stamps
+    a staircase whose ripple the bin-means fit cannot separate from its line: confident fits
+    150-350 µs off (a calibration over seeds, and independent logs). The fitted first ripple
+    harmonic tells them (~240-280 µs against <= 134 µs for delays spread over a quantum), and
+    such a node is not settled, whether its span grew (-4.7 ppm) or not."""
+    outs, _, clocks = _pair_on_1ms(law, jitter_s, ppm_slow, 500.0)
+    assert clocks[0].fit is not None and clocks[0].fit.ripple_s > 0.18e-3
+    slow = outs[0]
+    # (stamps that sit on the sampling lattice for 20 s are taken as the grid, stating the
+    # quantum's q/√12 = 289 µs: the U(0, 0.3 ms) node does that for 3 s; nothing else settles)
+    assert not (slow.settled & (slow.t_stderr < 0.25e-3)).any()
+
+
+def test_fit_quantised_means_takes_the_ripple_phases_from_its_own_period() -> None:
+    """Known line 6 ppm from the nominal, U(0, 1 ms) delays, 1 ms stamps, 240 bins (the
+    phase walks 1.4 quanta), phase guess 3 ppm off: the first pass, with the guess's phases,
+    reads 5.49 ppm; refitted with its own period the fit converges (6.04 ppm) to what the
+    true period's phases give."""
+    q, n_bins, size = 1e-3, 240, 200
+    rng = np.random.default_rng(7)
+    period = 1 / (FS * (1 - 6e-6))
+    k = np.arange(n_bins * size)
+    k = k[rng.random(k.size) > 0.005]
+    t0 = T_START + 0.37e-3
+    delays = rng.uniform(0.0, 1e-3, k.size)
+    ts = np.floor((t0 + period * k + delays) / q) * q
+    bins = bin_edges(k, ts, period=period, bin_id=k // size, t_origin=float(ts[0]))
+    guess = 1 / (FS * (1 - 3e-6))
+    fit = fit_quantised_means(bins, period_guess=guess, quantum=q, bin_samples=size)
+    assert abs(fit.period - period) <= 3.0 * fit.period_stderr
+    assert abs(fit.period - period) / period < 0.1e-6
+    # reference: the same fit given the true period's phases
+    ref = fit_quantised_means(bins, period_guess=period, quantum=q, bin_samples=size)
+    kk = np.array([k[-1]])
+    assert abs(float(fit.time(kk)[0] - ref.time(kk)[0])) <= 3.0 * float(fit.stderr(kk)[0])

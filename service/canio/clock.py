@@ -752,8 +752,8 @@ class NodeClock:
     def _fit_span(self) -> int:
         """Samples of history the fit keeps: ``fit_span_s``, except for coarse quanta whose
         sampling phase walks through less than a quantum in it (a crystal within q/span of the
-        receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to 1.25
-        walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a crystal whose rate drifts
+        receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to
+        ``_GROWN_WALKS`` + 0.25 walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a crystal whose rate drifts
         bends the phase away from the longer line (1 ppm over 10 min: ~50 µs at its end)."""
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return self._span
@@ -765,8 +765,9 @@ class NodeClock:
 
     def _phase_walks(self) -> bool:
         """Coarse quanta: has the sampling phase walked through a whole quantum over the bins
-        of the fit? Only then do the bin means see the quantiser's ripple to fit it (a weakly
-        dithered 1 ms node at 14 ppm settled 137 µs off at a stated 28 µs)."""
+        of the fit (two on a grown span), with stamps dithered enough to trust the bin means?
+        Only then do the bin means see the quantiser's ripple to fit it (a weakly dithered 1 ms
+        node at 14 ppm settled 137 µs off at a stated 28 µs)."""
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return True
         fit = self._fit

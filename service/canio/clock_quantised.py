@@ -58,7 +58,7 @@ _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6
 _MIN_DOF = 4  # bins beyond the fitted terms needed before ripple terms are fitted
 _MAX_CONDITION = 1e12  # normal matrix worse than this: the offset is not identifiable
-_PHASE_ITERATIONS = 4  # refits with the fitted period as the ripple's phase
+_PHASE_ITERATIONS = 4  # refits with the fitted period as the ripple's phase, after the first
 _PHASE_TOL = 0.02  # cycles of the first harmonic over the bins: phases and period agree
 
 
@@ -119,15 +119,16 @@ def fit_quantised_means(bins: BinEdges, *, period_guess: float, quantum: float, 
     ppm off (the previous fit's, bent by an unfitted ripple) put the ripple terms at the wrong
     frequency, and the line swung between -3 and -10 ppm from refit to refit, stating 6 µs
     while 100 µs off. Raises ``EstimationError`` when they do not agree."""
-    fit = _fit_means_at(bins, period_guess, quantum, bin_samples, period_prior, index_first, index_last)
+    if len(bins) < 4:
+        raise EstimationError("fit_quantised_means: need at least 4 bins")
+    if not quantum > 0:
+        raise EstimationError(f"fit_quantised_means: quantum must be positive, got {quantum}")
     cycles = (float(bins.centre.max() - bins.centre.min()) + bin_samples) / quantum
-    for _ in range(_PHASE_ITERATIONS):
+    for _ in range(_PHASE_ITERATIONS + 1):
+        fit = _fit_means_at(bins, period_guess, quantum, bin_samples, period_prior, index_first, index_last)
         if abs(fit.period - period_guess) * cycles <= _PHASE_TOL:
             return fit
         period_guess = fit.period
-        fit = _fit_means_at(bins, period_guess, quantum, bin_samples, period_prior, index_first, index_last)
-    if abs(fit.period - period_guess) * cycles <= _PHASE_TOL:
-        return fit
     raise EstimationError("fit_quantised_means: the ripple's phases and the fitted period do not agree")
 
 
@@ -136,10 +137,6 @@ def _fit_means_at(bins: BinEdges, period_guess: float, quantum: float, bin_sampl
                   index_last: int | None) -> ClockFit:
     """One pass of ``fit_quantised_means`` with the ripple's phases from ``period_guess``."""
     nb = len(bins)
-    if nb < 4:
-        raise EstimationError("fit_quantised_means: need at least 4 bins")
-    if not quantum > 0:
-        raise EstimationError(f"fit_quantised_means: quantum must be positive, got {quantum}")
     kc, w, y = bins.centre, bins.count.astype(np.float64), bins.mean
     if abs(phase_walk(period_guess, quantum)) < 1e-12:
         # A guess on the quantum grid (the nominal period, before any fit) stands every

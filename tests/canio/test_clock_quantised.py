@@ -16,12 +16,7 @@ import pytest
 
 from service.canio.clock import NodeClock, TimedSamples
 from service.canio.clock_fit import bin_edges
-from service.canio.clock_quantised import (
-    fit_quantised_means,
-    phase_bias_bound,
-    phase_coverage,
-    ripple_bounds,
-)
+from service.canio.clock_quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
 from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, synthesise
 
 TARGET_S = 100e-6

@@ -753,8 +753,9 @@ class NodeClock:
         """Samples of history the fit keeps: ``fit_span_s``, except for coarse quanta whose
         sampling phase walks through less than a quantum in it (a crystal within q/span of the
         receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to
-        ``_GROWN_WALKS`` + 0.25 walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a crystal whose rate drifts
-        bends the phase away from the longer line (1 ppm over 10 min: ~50 µs at its end)."""
+        ``_GROWN_WALKS`` + 0.25 walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a
+        crystal whose rate drifts bends the phase away from the longer line (1 ppm over
+        10 min: ~50 µs at its end)."""
         if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
             return self._span
         w = abs(phase_walk(self._fit.period, self._quantum))

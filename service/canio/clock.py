@@ -109,6 +109,7 @@ from service.canio.clock_fit import (
     unwrap_counter,
 )
 from service.canio.clock_lattice import LatticeWatch
+from service.canio.clock_poll import POLLED_MODE, PolledHistory
 from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
@@ -171,6 +172,7 @@ _GROWN_WALKS = 2.0
 # 1 ms stamps was 24-134 µs for U(0, 1 ms), Exp(1 ms) and N(0, 0.25 ms) delays, 232-283 µs for
 # Exp(0.2 ms) and U(0, 0.3 ms), whose fits, confident, were 150-350 µs off.
 _RIPPLE_MAX = 0.18  # of the quantum
+_POLL_SNAP = 0.02  # a poll spacing within 2 % of period / m is that (see ``_poll_quantum``)
 
 
 @dataclass(frozen=True)
@@ -331,6 +333,8 @@ class NodeClock:
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
         self._lattice = LatticeWatch(self.period_nominal, tol_s=_SLIP_TOL_S)
+        self._polled = PolledHistory(period=self.period_nominal, max_ppm=self.max_ppm, bin_samples=self._bin,
+                                     min_samples=self._span, max_samples=_WALK_SPAN_MAX * self._span)
         self._detect: list[tuple[np.ndarray, np.ndarray]] = []  # frames gathered for the receiver checks
         self._detect_n = 0
         self._new_segment_state(0, 0.0, 0)
@@ -469,7 +473,7 @@ class NodeClock:
     def footprint(self) -> int:
         """Values held in memory (bounded: a fit span of bins, a few bins of points)."""
         arrays = (self._bins.centre, self._raw_k, self._warm_k, self._held_k, self._recent, self._pending.ts)
-        return int(sum(a.size for a in arrays))
+        return int(sum(a.size for a in arrays)) + len(self._polled)
 
     def retime(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(t, stderr) of indices of the current segment under the newest fit."""
@@ -492,6 +496,7 @@ class NodeClock:
         self._failed_refits = 0
         self._step_sign = 0  # +1/-1 when the newest bins left the fitted line
         self._step_size = 0.0
+        self._polled.clear()
 
     def _start_segment(self, ts: float, counter: int) -> None:
         if self._seg < 0:
@@ -524,6 +529,21 @@ class NodeClock:
             se = self._fit.stderr(k)
             return se  # quantisation: in the scatter of the bin means, or the fit's mode_uncertainty_s
         return np.full(k.shape, np.inf)
+
+    def _poll_quantum(self) -> float:
+        """Spacing of the poll lattice this node's phase walks across (0: none known, or no
+        poll): its own lattice steps, another node's, or the receiver's poll when the period
+        is a whole number of polls (otherwise the phases visited are finer than the poll).
+        Snapped to period / m: the spacing found is a median of jumps, a µs or so off, and
+        over minutes that would wrap the lattice's phase (what remains, the poll clock's own
+        ppm, ``clock_poll`` follows as a drift of the lattice)."""
+        if not self.receiver.hides_phase or self.stats.grid_stamped:
+            return 0.0
+        for q in (self.receiver.lattice_s, self.receiver.stream_lattice_s):
+            m = round(self.period_nominal / q) if q > 0 else 0
+            if m >= 1 and abs(self.period_nominal / q - m) < _POLL_SNAP * m:
+                return self.period_nominal / m
+        return 0.0
 
     # -- one part of the stream ----------------------------------------------------------
     def _ingest(self, new: RawFrames, *, final: bool) -> list[TimedSamples]:
@@ -611,7 +631,7 @@ class NodeClock:
             unc = 6.0 * se + self._drift * reach + 1e-4 * self.period_nominal
             # Delays are one-sided: below the floor of the bin minima is "too early" (a
             # backward step of the time base), whatever the jitter bound says.
-            lo = min(fit.floor_s, 0.0) - unc - self._quantum
+            lo = min(fit.floor_s, 0.0) - unc - max(self._quantum, self._poll_quantum())
             hi = max(2.0 * w, 2.0 * fit.residual_p99) + unc
         else:
             # The reference frame carries its own delay (up to the jitter bound).
@@ -729,6 +749,9 @@ class NodeClock:
                 new = bin_edges(self._raw_k[sel], self._raw_t[sel], period=self._period(), bin_id=bno[sel],
                                 t_origin=self._ref_t, edge_fraction=self._edge_fraction)
                 new = new.take(new.count >= (_MIN_CLEAN_BIN if self._masked else max(12, self._bin // 8)))
+                q = self._poll_quantum()
+                if q > 0:
+                    self._polled.add(self._raw_k[sel], self._raw_t[sel] - self._ref_t, bno[sel], q)
                 self._bins = BinEdges.concat([self._bins, new], self._ref_t)
                 closed_any = len(new) > 0
             self._closed_upto = int(closable)
@@ -784,7 +807,9 @@ class NodeClock:
         return self.settle_stderr_s
 
     def _step_floor(self) -> float:
-        return max(_STEP_FLOOR_S, 1.5 * self._quantum)
+        # A quantum (or a poll, once known) is what the envelope jumps by as the phase
+        # crosses it: no step.
+        return max(_STEP_FLOOR_S, 1.5 * max(self._quantum, self._poll_quantum()))
 
     def _period(self) -> float:
         return self._fit.period if self._fit is not None else self.period_nominal
@@ -808,6 +833,10 @@ class NodeClock:
             self._failed_refits += 1
             return
         self._failed_refits = 0
+        if self._poll_quantum() > 0 and self._polled.fit is not None:
+            # A polled receiver: the line under the stamps follows the node across the
+            # lattice, where the envelope stays on one poll and steps (clock_poll).
+            fit = self._polled.clock_fit(fit, t_origin=self._ref_t)
         self._fit = fit
         self._since_fit = 0
         self.stats.refits += 1
@@ -844,10 +873,12 @@ class NodeClock:
         q = self._held_q[:n]
         self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
         t, se = self._time(k), self._stderr(k)
+        polled = self._fit is not None and self._fit.edge_mode == POLLED_MODE
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
-                   & self._phase_walks() & (bool(self.stats.grid_stamped) or not self.receiver.hides_phase))
+                   & self._phase_walks()
+                   & (bool(self.stats.grid_stamped) or polled or not self.receiver.hides_phase))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:

@@ -29,7 +29,14 @@ cells and stays unsettled: cover 0 %).
 Before the quantisation fix (commit 2fc92cd^) every quantised row had cover 0 %: t_stderr
 carried an unaveraged q²/12 (29 µs at 0.1 ms, 289 µs at 1 ms > the 25 µs threshold).
 
-Usage: .venv/bin/python tests/bench/bench_clock.py [--duration 120] [--quick]
+Polled rows (``--polls``): a host stamping each frame at its next 1 ms poll (+0.377 ms,
++|N(0, 20 µs)|) after the delay law; 300 s, nodes at the ppm pairs shown; the receiver is
+told the poll as the pipeline's stream check finds it in the first seconds. Cover is over
+the samples after both nodes' phases walked the lattice 2.25 times; |z| = |error| / stated
+error of each settled sample (the same for both nodes). Before ``clock_poll`` (session 8)
+NodeClock settled nothing on a polled receiver (cover 0 %).
+
+Usage: .venv/bin/python tests/bench/bench_clock.py [--duration 120] [--quick] [--polls]
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from test_clock_synth import FS, T_START, NodeSpec, Synth, run_clock, synthesise  # noqa: E402
 
-from service.canio.clock import NodeClock, TimedSamples, unwrap_counter  # noqa: E402
+from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples, unwrap_counter  # noqa: E402
 
 WARMUP_S = 20.0
 FIT_SPAN_S = 60.0
@@ -171,6 +178,48 @@ def quantised(duration: float, quick: bool) -> None:
               f" {min(cov_a, cov_b):6.1%}", flush=True)
 
 
+def _polled(syn: Synth, rng: np.random.Generator, poll_s: float) -> Synth:
+    lattice = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s
+    return replace(syn, timestamp=T_START + 0.000377 + lattice + np.abs(rng.normal(0.0, 20e-6, lattice.size)))
+
+
+def polls(quick: bool) -> None:
+    """A 1 ms host poll: naive / lsq / nodeclock skew, nodeclock cover after 2.25 walks, |z|."""
+    duration, poll = 300.0, 1e-3
+    laws = (("uniform", 0.0), ("uniform", 5e-4), ("exponential", 2e-4), ("uniform", 1e-3), ("exponential", 1e-3))
+    pairs = ((35.0, -12.0), (-45.0, 7.0)) if quick else ((35.0, -12.0), (-45.0, 7.0), (20.0, 28.0), (-30.0, 16.0))
+    print(f"
+## Polled every {poll * 1e3:.0f} ms: residual skew, us (median / p99 / max), {duration:.0f} s")
+    print(f"{'law':12s} {'J ms':>5s} {'ppm':>9s} | {'naive':^24s} | {'lsq':^24s} | {'nodeclock':^24s} {'cover':>6s}"
+          f" {'|z| p50':>7s} {'p99':>5s}")
+    rng = np.random.default_rng(2028)
+    for law, j in laws:
+        for pa, pb in pairs:
+            specs = (NodeSpec(ppm=pa, offset_s=0.0021, jitter=law, jitter_s=j, loss=0.005),
+                     NodeSpec(ppm=pb, offset_s=0.0007, jitter=law, jitter_s=j, loss=0.005))
+            sa, sb = (_polled(synthesise(s, duration, rng=rng), rng, poll) for s in specs)
+            cols = []
+            for method in (naive, lsq):
+                (ta, na), (tb, nb) = method(sa), method(sb)
+                cols.append(_stats(_pairs(sa, ta, na, sb, tb, nb)[0]))
+            receiver = ReceiverEvidence()
+            receiver.stream_lattice_s = poll
+            outs = [run_clock(NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S,
+                                        receiver=receiver), s, 500) for s in (sa, sb)]
+            (oa, sa_), (ob, sb_) = zip(outs, (sa, sb))
+            na, nb = oa.value.astype(np.int64), ob.value.astype(np.int64)
+            sk, _ = _pairs(sa, oa.t[oa.settled], na[oa.settled], sb, ob.t[ob.settled], nb[ob.settled])
+            cols.append(_stats(sk))
+            walked = max(2.25 * poll / (abs(p) * 1e-6 * 5.0 * poll * FS) for p in (pa, pb))  # s to 2.25 walks
+            cover = min(float(o.settled[s.t_true[n] - T_START > walked].mean()) if (s.t_true[n] - T_START > walked).any()
+                        else float("nan") for o, s, n in ((oa, sa, na), (ob, sb, nb)))
+            z = np.concatenate([np.abs(o.t - s.t_expect[n] - 0.000377)[o.settled] / o.t_stderr[o.settled]
+                                for o, s, n in ((oa, sa, na), (ob, sb, nb))])
+            zs = f"{np.median(z):7.2f} {np.percentile(z, 99):5.2f}" if z.size else f"{'-':>7s} {'-':>5s}"
+            print(f"{law:12s} {j * 1e3:5.1f} {pa:+4.0f}/{pb:+4.0f} | {cols[0]} | {cols[1]} | {cols[2]} {cover:6.1%} {zs}",
+                  flush=True)
+
+
 def throughput(quick: bool) -> None:
     """CPU time (process_time: the machine is shared, wall time would measure the others)."""
     rng = np.random.default_rng(7)
@@ -204,9 +253,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--polls", action="store_true", help="only the polled rows")
     args = ap.parse_args()
+    if args.polls:
+        polls(args.quick)
+        return
     accuracy(args.duration, args.quick)
     quantised(args.duration, args.quick)
+    polls(args.quick)
     throughput(args.quick)
 
 

@@ -76,8 +76,8 @@ def _clock(receiver: ReceiverEvidence) -> NodeClock:
     return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0, receiver=receiver)
 
 
-def _settled(ppms: tuple[float, float], poll_s: float) -> list[np.ndarray]:
-    """Settled flags of samples after 30 s of two clocks sharing one receiver."""
+def _settled(ppms: tuple[float, float], poll_s: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(seconds from the start, settled) of the samples of two clocks sharing one receiver."""
     rng = np.random.default_rng(14)
     syns = [synthesise(NodeSpec(ppm=p, offset_s=0.001 + 0.0017 * i, jitter_s=5e-4), 120.0, rng=rng)
             for i, p in enumerate(ppms)]
@@ -85,24 +85,28 @@ def _settled(ppms: tuple[float, float], poll_s: float) -> list[np.ndarray]:
         syns = [polled(s, poll_s, rng)[0] for s in syns]
     receiver = ReceiverEvidence()
     clocks = [_clock(receiver) for _ in syns]
-    out: list[list[np.ndarray]] = [[], []]
+    out: list[list[tuple[np.ndarray, np.ndarray]]] = [[], []]
     for lo in range(0, min(s.timestamp.size for s in syns), 400):
         for i, (c, s) in enumerate(zip(clocks, syns)):
             o = c.update(s.batch(lo, lo + 400))
-            out[i].append(o.settled[o.t > s.timestamp[0] + 30.0])
+            out[i].append((o.t - s.timestamp[0], o.settled))
     if poll_s:
         assert receiver.lattice_s == pytest.approx(poll_s, abs=TOL)
         assert clocks[0].stats.poll_lattice_us > 0
-    return [np.concatenate(x) for x in out]
+    return [(np.concatenate([a for a, _ in x]), np.concatenate([b for _, b in x])) for x in out]
 
 
-def test_once_one_node_shows_the_lattice_no_node_of_that_receiver_settles() -> None:
+def test_once_one_node_shows_the_lattice_no_node_of_that_receiver_settles_before_two_walks() -> None:
     """A 1 ms poll, one node at +35 ppm and one at +0.2 ppm (its stamps sit still on the
-    lattice, its envelope up to 1 ms off its instants). Without the poll both settle."""
-    polled_flags = _settled((35.0, 0.2), 1e-3)
-    assert not any(f.any() for f in polled_flags)
+    lattice, its envelope up to 1 ms off its instants). The still node never settles; the
+    walking one not before its phase has crossed the lattice twice (57 s; then the line
+    under its stamps times it, ``clock_poll``, accuracy in test_clock_poll). Without the
+    poll both settle."""
+    (t_walk, s_walk), (_, s_still) = _settled((35.0, 0.2), 1e-3)
+    assert not s_still.any()
+    assert not s_walk[t_walk < 55.0].any() and s_walk[t_walk > 80.0].mean() > 0.9
     hardware_flags = _settled((35.0, 0.2), 0.0)
-    assert all(f.mean() > 0.9 for f in hardware_flags)
+    assert all(f[t > 30.0].mean() > 0.9 for t, f in hardware_flags)
 
 
 def _merged(syns: list[Synth]) -> np.ndarray:

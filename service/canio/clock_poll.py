@@ -1,0 +1,365 @@
+"""Clock fit for host-polled stamps: the line under the stamps, and what its touches cost.
+
+A host that stamps frames when it polls (a USB adapter without hardware stamps: every
+1 ms) writes each stamp on the first poll after the frame arrived, so every stamp is an
+upper bound on the sample's instant plus the fixed latency: ``t_k + c <= ts_k``. The
+envelope estimators of :mod:`service.canio.clock_fit` read the poll lattice instead of
+the node (a sawtooth of amplitude q, ``clock_lattice``). What does locate the node is the
+crystal's phase walking across the lattice: just before the instant crosses a poll, a
+frame that was not held back lands on that poll and touches the line.
+
+**The line** (``lower_line``) is the highest line below every stamp, judged at the centre
+of the history: the two-variable LP of Moon, Skelly and Towsley (1999), solved by
+bisection on the slope (the objective is concave, its subgradient is where the active
+stamp lies). Once the history spans two walks of the phase across the lattice, its two
+active stamps are touches at crossings in different teeth of the sawtooth. Stamps of
+frames delayed before the poll only loosen the bound, so the line needs no delay law.
+
+**Its error** is the touches' excess over the true line: at a crossing, the lowest
+``delta + nu`` among the frames that were not delayed past the poll, where ``delta`` is a
+frame's distance to the poll (frames step ``walk`` closer each sample) and ``nu`` the
+stamping scatter after it. Both laws are read off the history against the fitted line
+(``touch_excess``): the share of frames at a given distance that landed on the nearer poll
+is the delay law's CDF there, the stamps' scatter about the lattice is ``nu``'s. The RMS of
+the lowest such value is the error of a touch. The line itself sits that excess above the
+instants, which shortens every distance measured from it, so the laws are read once more
+with the first reading's mean excess taken as that shift (``_touch_rms``; calibration in
+``tests/bench/bench_clock.py --polls``).
+
+Assumption (as for every node of one receiver): the fixed latency ``c`` is the same for
+all nodes; the touches carry it, so the nodes' instants share its convention (the minimum
+delay, as the exact-stamp envelopes do).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from service.canio.clock_fit import ClockFit
+from service.errors import EstimationError
+
+POLLED_MODE = "polled"  # ClockFit.edge_mode of a line under polled stamps
+
+_BISECTIONS = 60
+_SLOPES = 25  # slopes a bin's candidate stamps are the lowest for (its lower hull, nearly)
+_DELTA_STEP_S = 5e-6  # distance bins of the delay law's CDF
+_GRID_POINTS = 200  # grid of the lowest touch's law (over a quantum, then over where it lies)
+_NU_FLOOR_QUANTILE = 0.001  # the stamping scatter is measured from this quantile up
+_THETA_QUANTILE = 0.01  # a bin's lattice phase: this low quantile of its stamps' phase
+
+
+@dataclass(frozen=True)
+class LowerLine:
+    """The highest line below every stamp at ``k_centre``: ``t = t_a + slope·(k − k_a)``,
+    held up by the stamps at ``k_a`` (at or left of the centre) and ``k_b`` (right of it)."""
+
+    k_a: int
+    t_a: float
+    k_b: int
+    t_b: float
+    slope: float  # s per sample
+
+    def time(self, k: np.ndarray) -> np.ndarray:
+        return self.t_a + self.slope * (np.asarray(k, np.float64) - self.k_a)
+
+
+@dataclass(frozen=True)
+class PolledFit:
+    """The lower line of a polled node, the walks it rests on and the RMS error of a touch."""
+
+    line: LowerLine
+    walk: float  # signed cycles of the lattice the sampling phase moves per sample
+    walks: float  # over the history
+    touch_rms_s: float  # RMS excess of a touch over the true line
+    index_first: int
+    index_last: int
+
+    residual_median_s: float = 0.0  # stamps above the line (delays plus the lattice)
+    residual_p99_s: float = 0.0
+
+    @property
+    def support_walks(self) -> float:
+        """Walks between the two touches (>= 0.5: they are crossings of different teeth)."""
+        return abs(self.walk) * (self.line.k_b - self.line.k_a)
+
+    def trusted(self, min_walks: float) -> bool:
+        """The line rests on touches of ``min_walks`` walks, in different teeth, of known error."""
+        return self.walks >= min_walks and self.support_walks >= 0.5 and math.isfinite(self.touch_rms_s)
+
+
+def lower_line(k: np.ndarray, t: np.ndarray, *, slope_lo: float, slope_hi: float,
+               k_centre: float) -> LowerLine:
+    """Maximise the line's value at ``k_centre`` subject to ``line(k_i) <= t_i`` for all i,
+    over slopes in [slope_lo, slope_hi] (see the module docstring). ``k`` int, ``t`` s."""
+    if k.size < 2 or not slope_lo < slope_hi:
+        raise EstimationError("lower_line: need two stamps and a slope interval")
+    x = k.astype(np.float64) - k_centre
+    lo, hi = slope_lo, slope_hi
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        i = int(np.argmin(t - mid * x))
+        if x[i] > 0:
+            hi = mid  # the active stamp lies right of the centre: a lower slope raises the line there
+        else:
+            lo = mid
+    v = t - 0.5 * (lo + hi) * x
+    left, right = np.flatnonzero(x <= 0), np.flatnonzero(x > 0)
+    if left.size == 0 or right.size == 0:
+        raise EstimationError("lower_line: stamps on one side of the centre only")
+    a, b = int(left[np.argmin(v[left])]), int(right[np.argmin(v[right])])
+    slope = float((t[b] - t[a]) / (k[b] - k[a]))
+    return LowerLine(k_a=int(k[a]), t_a=float(t[a]), k_b=int(k[b]), t_b=float(t[b]), slope=slope)
+
+
+def bin_candidates(k: np.ndarray, t: np.ndarray, *, slope_lo: float, slope_hi: float) -> np.ndarray:
+    """Indices into one bin's stamps that are the lowest for some slope in the interval (a
+    grid of ``_SLOPES``): the bin's part of the lower hull, which is all ``lower_line`` uses.
+    A stamp missed between grid slopes costs at most half a grid step times half the bin."""
+    if k.size <= 2:
+        return np.arange(k.size)
+    x = k.astype(np.float64) - 0.5 * float(k[0] + k[-1])
+    slopes = np.linspace(slope_lo, slope_hi, _SLOPES)
+    return np.unique(np.argmin(t[None, :] - slopes[:, None] * x[None, :], axis=1))
+
+
+def candidate_miss_s(slope_lo: float, slope_hi: float, bin_samples: int) -> float:
+    """Bound on what ``bin_candidates`` can miss of a touch (see there)."""
+    return 0.5 * (slope_hi - slope_lo) / (_SLOPES - 1) * 0.5 * bin_samples
+
+
+def bin_lattice_phase(t: np.ndarray, quantum: float) -> float:
+    """The phase of the poll lattice (s, modulo ``quantum``) under one bin's stamps: the low
+    edge of their phases about the circular mean (stamps sit on polls plus a scatter)."""
+    centre = quantum / (2 * math.pi) * float(np.angle(np.mean(np.exp(2j * math.pi * t / quantum))))
+    off = ((t - centre) / quantum + 0.5) % 1.0 - 0.5
+    return centre + float(np.quantile(off, _THETA_QUANTILE)) * quantum
+
+
+def unwrap_phases(theta: np.ndarray, quantum: float) -> np.ndarray:
+    """Bins' lattice phases made continuous (a host controller's poll clock may drift
+    against the clock that stamps: the lattice then moves, a quantum at a time modulo q)."""
+    if theta.size < 2:
+        return theta.copy()
+    steps = np.diff(theta)
+    return np.concatenate([theta[:1], theta[0] + np.cumsum(steps - quantum * np.round(steps / quantum))])
+
+
+def lattice_walk(slope: float, centres: np.ndarray, theta: np.ndarray, quantum: float) -> float:
+    """Signed cycles per sample of the sampling phase against the lattice: the line's rate
+    less whole quanta, less the lattice's own drift (the trend of the unwrapped ``theta`` of
+    the bins at ``centres``)."""
+    drift = 0.0
+    if centres.size > 2 and np.ptp(centres) > 0:
+        drift = float(np.polyfit(centres - float(centres.mean()), theta, 1)[0])
+    w = (slope - drift) / quantum
+    return w - round(w)
+
+
+def touch_excess(delta: np.ndarray, pushed: np.ndarray, nu: np.ndarray, *, step_s: float,
+                 quantum: float, shift_s: float = 0.0) -> tuple[float, float]:
+    """(RMS, mean) of the lowest ``delta + nu`` of the frames not delayed past the poll as the
+    phase crosses it (see the module docstring). ``delta``: each frame's distance to the
+    first poll at or after the line, ``pushed``: the frame landed on a later poll, ``nu``: its
+    stamping scatter, ``step_s``: how much closer each sample comes. Below the first distance
+    bin's centre the delay law is taken as flat (a point mass at no delay is common: frames
+    that never wait). ``shift_s``: the distances were measured from a line that high above
+    the instants, so each is really that much longer, and of the law below ``shift_s`` only
+    its bound is seen: it is taken to rise linearly from 0 there (a density at no delay; for
+    a point mass, conservative). (inf, inf) when the lowest touch is likely a quantum away:
+    no crossing shows."""
+    edges = np.arange(0.0, quantum + _DELTA_STEP_S, _DELTA_STEP_S)
+    idx = np.digitize(delta, edges) - 1
+    ok = (idx >= 0) & (idx < edges.size - 1)
+    total = np.bincount(idx[ok], minlength=edges.size - 1)
+    kept = np.bincount(idx[ok], weights=(~pushed[ok]).astype(np.float64), minlength=edges.size - 1)
+    seen = total > 0
+    if not seen.any() or nu.size == 0:
+        return math.inf, math.inf
+    mid = (0.5 * (edges[1:] + edges[:-1]))[seen]
+    cdf = kept[seen] / total[seen]
+    scatter = np.sort(nu - np.quantile(nu, _NU_FLOOR_QUANTILE))
+
+    def survival(h: float) -> np.ndarray:
+        # P(lowest > x) on the grid x = 0, h, 2h, ...: frames at each distance d (h / step_s
+        # of them per grid step) each touch below x when not delayed (cdf at d) and their
+        # scatter is below x - d.
+        x = np.arange(_GRID_POINTS) * h
+        f_d = np.interp(x - shift_s, mid, cdf)
+        if shift_s > 0:
+            f_d = np.where(x < shift_s, np.interp(0.0, mid, cdf) * x / shift_s, f_d)
+        g = np.searchsorted(scatter, x, side="right") / scatter.size
+        lag = np.subtract.outer(np.arange(_GRID_POINTS), np.arange(_GRID_POINTS))
+        p = np.where(lag >= 0, f_d[None, :] * g[np.maximum(lag, 0)], 0.0)
+        return np.exp(h / step_s * np.log1p(-np.minimum(p, 1.0 - 1e-12)).sum(axis=1))
+
+    coarse_h = quantum / _GRID_POINTS
+    s = survival(coarse_h)
+    if s[-1] > 1e-3:
+        return math.inf, math.inf
+    end = (int(np.argmax(s < 1e-6)) if (s < 1e-6).any() else _GRID_POINTS) + 1
+    h = end * coarse_h / _GRID_POINTS  # the same again, finely, where the lowest touch lies
+    s = survival(h)
+    x = np.arange(_GRID_POINTS) * h
+    return math.sqrt(float(np.sum(2.0 * x * s) * h)), float(np.sum(s) * h)
+
+
+def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray, centres: np.ndarray,
+               bin_theta: np.ndarray, *, quantum: float, slope_lo: float, slope_hi: float,
+               touch_rms_s: float | None = None, min_walks: float = 0.0) -> PolledFit:
+    """The lower line of a polled node's stamps ``t`` (s from any origin, ``theta`` each
+    stamp's lattice phase, ``centres``/``bin_theta`` the bins') and its touch error, which
+    is measured again unless ``touch_rms_s`` is given, and only over ``min_walks`` walks
+    (fewer: the distances seen do not cover the quantum, the error is inf). ``cand``:
+    indices of the stamps that may hold the line up (``bin_candidates``)."""
+    if k.size < 4 or cand.size < 2 or not quantum > 0:
+        raise EstimationError("fit_polled: need stamps, candidates and a lattice spacing")
+    first, last = int(k.min()), int(k.max())
+    line = lower_line(k[cand], t[cand], slope_lo=slope_lo, slope_hi=slope_hi, k_centre=0.5 * (first + last))
+    walk = lattice_walk(line.slope, centres, bin_theta, quantum)
+    step = abs(walk) * quantum
+    if step <= 0:
+        raise EstimationError("fit_polled: the phase does not walk")
+    walks = abs(walk) * (last - first)
+    if touch_rms_s is not None:
+        rms = touch_rms_s
+    else:
+        rms = _touch_rms(k, t, theta, line, quantum, step) if walks >= min_walks else math.inf
+    above = t - line.time(k)
+    return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms, index_first=first, index_last=last,
+                     residual_median_s=float(np.median(above)), residual_p99_s=float(np.quantile(above, 0.99)))
+
+
+def _touch_rms(k: np.ndarray, t: np.ndarray, theta: np.ndarray, line: LowerLine, quantum: float,
+               step: float) -> float:
+    """``touch_excess`` of the stamps against ``line``, read twice: the line sits a touch's
+    excess above the instants, so every distance measured from it is short by that much; the
+    second reading takes the first one's mean excess as that shift (iterating further only
+    inflates it: lowering the line past the truth hides the frames that did land close)."""
+    at = line.time(k)
+    n_line = np.ceil((at - theta) / quantum)
+    n_stamp = np.round((t - theta) / quantum)
+    valid = n_stamp >= n_line
+    delta = (theta + n_line * quantum - at)[valid]
+    pushed = (n_stamp > n_line)[valid]
+    nu = (t - theta - n_stamp * quantum)[valid]
+    _, mean = touch_excess(delta, pushed, nu, step_s=step, quantum=quantum)
+    if not math.isfinite(mean):
+        return math.inf
+    rms, _ = touch_excess(delta, pushed, nu, step_s=step, quantum=quantum, shift_s=mean)
+    return rms
+
+
+class PolledHistory:
+    """A polled node's stamps for its lower line: every fitted frame of the closed bins (t
+    from one origin), each bin's lattice phase and candidates, kept for 2.25 walks of the
+    phase (at least ``min_samples``, at most ``max_samples``), refitted per closed bin; the
+    touch error is measured again every ``_MODEL_BINS`` bins (the laws change slowly).
+    Mutable."""
+
+    _MODEL_BINS = 30
+    _KEEP_WALKS = 2.25
+    MIN_WALKS = 2.0  # walks before the line is trusted (and its error measured)
+
+    def __init__(self, *, period: float, max_ppm: float, bin_samples: int, min_samples: int,
+                 max_samples: int) -> None:
+        reach = (max_ppm + 10.0) * 1e-6 * period
+        self.slope_lo, self.slope_hi = period - reach, period + reach
+        self.miss_s = candidate_miss_s(self.slope_lo, self.slope_hi, bin_samples)
+        self._min, self._max = min_samples, max_samples
+        self.fit: PolledFit | None = None
+        self.quantum = 0.0
+        self._bins_since_model = 0
+        self.clear()
+
+    def clear(self) -> None:
+        self._k = np.empty(0, np.int64)
+        self._t = np.empty(0)
+        self._bin = np.empty(0, np.int64)
+        self._cand = np.empty(0, bool)
+        self._bin_no = np.empty(0, np.int64)  # per bin: number, centre, raw lattice phase
+        self._centre = np.empty(0)
+        self._theta = np.empty(0)
+        self.fit = None
+        self._bins_since_model = self._MODEL_BINS
+
+    def __len__(self) -> int:
+        return int(self._k.size)
+
+    def add(self, k: np.ndarray, t: np.ndarray, bin_no: np.ndarray, quantum: float) -> None:
+        """Frames of newly closed bins (``bin_no`` per frame), then trim and refit."""
+        if k.size == 0:
+            return
+        cand = np.zeros(k.size, bool)
+        nos = np.unique(bin_no)
+        theta = np.empty(nos.size)
+        centre = np.empty(nos.size)
+        for j, b in enumerate(nos):
+            at = np.flatnonzero(bin_no == b)
+            order = at[np.argsort(k[at], kind="stable")]
+            cand[order[bin_candidates(k[order], t[order], slope_lo=self.slope_lo, slope_hi=self.slope_hi)]] = True
+            theta[j] = bin_lattice_phase(t[at], quantum)
+            centre[j] = float(k[at].mean())
+        self._k, self._t = np.concatenate([self._k, k]), np.concatenate([self._t, t])
+        self._bin, self._cand = np.concatenate([self._bin, bin_no]), np.concatenate([self._cand, cand])
+        self._bin_no = np.concatenate([self._bin_no, nos])
+        self._centre, self._theta = np.concatenate([self._centre, centre]), np.concatenate([self._theta, theta])
+        self._bins_since_model += nos.size
+        self.quantum = quantum
+        self._trim()
+        self._refit(quantum)
+
+    def _trim(self) -> None:
+        newest = int(self._k.max())
+        keep = self._max
+        if self.fit is not None and self.fit.walk != 0.0:
+            keep = int(min(self._max, max(self._min, self._KEEP_WALKS / abs(self.fit.walk))))
+        old_bins = self._centre < newest - keep
+        if old_bins.any():
+            gone = self._bin_no[old_bins]
+            frames = ~np.isin(self._bin, gone)
+            self._k, self._t, self._bin, self._cand = (self._k[frames], self._t[frames], self._bin[frames],
+                                                       self._cand[frames])
+            self._bin_no, self._centre, self._theta = (self._bin_no[~old_bins], self._centre[~old_bins],
+                                                       self._theta[~old_bins])
+
+    def _refit(self, quantum: float) -> None:
+        if self._bin_no.size < 4:
+            return
+        order = np.argsort(self._bin_no)
+        theta_bins = unwrap_phases(self._theta[order], quantum)
+        centres = self._centre[order]
+        per_frame = theta_bins[np.searchsorted(self._bin_no[order], self._bin)]
+        cached = None
+        if (self.fit is not None and self._bins_since_model < self._MODEL_BINS
+                and math.isfinite(self.fit.touch_rms_s)):
+            cached = self.fit.touch_rms_s
+        try:
+            fit = fit_polled(self._k, self._t, per_frame, np.flatnonzero(self._cand), centres, theta_bins,
+                             quantum=quantum, slope_lo=self.slope_lo, slope_hi=self.slope_hi, touch_rms_s=cached,
+                             min_walks=self.MIN_WALKS)
+        except EstimationError:
+            self.fit = None
+            return
+        if cached is None and math.isfinite(fit.touch_rms_s):
+            self._bins_since_model = 0
+        self.fit = fit
+
+    def clock_fit(self, base: ClockFit, *, t_origin: float) -> ClockFit:
+        """``base`` (the envelope fit of the same bins) with the lower line in its place: the
+        instants, their error (independent touches of RMS s at k_a and k_b, plus what the
+        candidates can miss; inf until ``PolledFit.trusted``) and the residual statistics the
+        consistency checks use (stamps lie on or above the line, up to a poll and the delays)."""
+        pf = self.fit
+        assert pf is not None
+        line = pf.line
+        ref = int(round(0.5 * (line.k_a + line.k_b)))
+        s = pf.touch_rms_s if pf.trusted(self.MIN_WALKS) else math.inf
+        span = float(line.k_b - line.k_a)
+        return replace(
+            base, offset=t_origin + float(line.time(np.array([ref]))[0]), period=line.slope, index_ref=ref,
+            offset_stderr=s / math.sqrt(2.0), period_stderr=math.sqrt(2.0) * s / span, mode_uncertainty_s=self.miss_s,
+            edge_mode=POLLED_MODE, residual_median=pf.residual_median_s, residual_p99=pf.residual_p99_s,
+            floor_s=0.0, min_excess_s=0.0, reject_limit_s=self.quantum, ripple_s=0.0)

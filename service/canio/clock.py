@@ -39,8 +39,11 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
   lattice spacings (``poll_lattice_us``, :mod:`service.canio.clock_lattice`), and any poll
   of up to one period in the intervals between the stamps of all frames the receiver
   delivered (``ReceiverEvidence.note_stream``, fed by the pipeline: at once, whatever the
-  crystals do). Once any is seen, nothing that receiver stamped is settled, except stamps
-  taken as the sampling grid (``grid_stamped``: the same lattice without scatter).
+  crystals do). Once any is seen, the envelope of that receiver's stamps is not trusted:
+  each node is timed by the line under its stamps (:mod:`service.canio.clock_poll`, on a
+  lattice of period / m), settled once its phase has crossed the lattice twice; a node
+  whose crystal matches the poll's never is. Stamps taken as the sampling grid
+  (``grid_stamped``: the same lattice without scatter) keep their own path.
 * **Shared bus.** Frames of all positions queue for one bus, and who waits for whom drifts
   with the crystals: a node's delays step by frame times for tens of seconds. When the
   receiver's stamps are those of a loaded serial bus (``bus_queueing``: never two frames
@@ -233,8 +236,8 @@ class ReceiverEvidence:
 
     @property
     def hides_phase(self) -> bool:
-        """The receiver stamps on a poll lattice: no node's instants can be trusted. A
-        node's stamp steps on a lattice of frame times are a shared bus's queueing when the
+        """The receiver stamps on a poll lattice: no node's envelope can be trusted (each
+        is timed by the line under its stamps instead, ``clock_poll``). A node's stamp steps on a lattice of frame times are a shared bus's queueing when the
         receiver's stamps are those of a serial bus (never two frames together, as a poll
         delivers them): that is no poll."""
         return (self.poll_slips > 0 or self.stream_lattice_s > 0

@@ -188,8 +188,7 @@ def polls(quick: bool) -> None:
     duration, poll = 300.0, 1e-3
     laws = (("uniform", 0.0), ("uniform", 5e-4), ("exponential", 2e-4), ("uniform", 1e-3), ("exponential", 1e-3))
     pairs = ((35.0, -12.0), (-45.0, 7.0)) if quick else ((35.0, -12.0), (-45.0, 7.0), (20.0, 28.0), (-30.0, 16.0))
-    print(f"
-## Polled every {poll * 1e3:.0f} ms: residual skew, us (median / p99 / max), {duration:.0f} s")
+    print(f"\n## Polled every {poll * 1e3:.0f} ms: residual skew, us (median / p99 / max), {duration:.0f} s")
     print(f"{'law':12s} {'J ms':>5s} {'ppm':>9s} | {'naive':^24s} | {'lsq':^24s} | {'nodeclock':^24s} {'cover':>6s}"
           f" {'|z| p50':>7s} {'p99':>5s}")
     rng = np.random.default_rng(2028)

@@ -4,8 +4,9 @@ Known answer: stamps ``ceil(t_rx / P)·P`` (+ 20 µs of poll scatter) of a node 
 are a lattice of spacing P, found as P; reception stamps of any jitter law, with loss,
 duplicates, reordering and congestion holds, and stamps written in a quantum the clock
 already knows, are never taken for one. Once one node shows the lattice, no clock sharing
-its receiver settles anything, including a node whose crystal matches the receiver's (the
-one whose bias no single-node check can see).
+its receiver settles anything before its phase has crossed the lattice twice (then the line
+under its stamps times it, test_clock_poll), and a node whose crystal matches the
+receiver's (the one whose bias no single-node check can see) never does.
 """
 
 from __future__ import annotations

@@ -46,6 +46,7 @@ POLLED_MODE = "polled"  # ClockFit.edge_mode of a line under polled stamps
 _BISECTIONS = 60
 _SLOPES = 25  # slopes a bin's candidate stamps are the lowest for (its lower hull, nearly)
 _DELTA_STEP_S = 5e-6  # distance bins of the delay law's CDF
+_LOCAL_S = 50e-6  # below this distance the CDF is a fitted line (see touch_excess)
 _GRID_POINTS = 200  # grid of the lowest touch's law (over a quantum, then over where it lies)
 _NU_FLOOR_QUANTILE = 0.001  # the stamping scatter is measured from this quantile up
 _THETA_QUANTILE = 0.01  # a bin's lattice phase: this low quantile of its stamps' phase
@@ -180,6 +181,14 @@ def touch_excess(delta: np.ndarray, pushed: np.ndarray, nu: np.ndarray, *, step_
         return math.inf, math.inf
     mid = (0.5 * (edges[1:] + edges[:-1]))[seen]
     cdf = kept[seen] / total[seen]
+    # Near no delay the law decides the touch, and there a 5 µs bin holds a frame or two
+    # that landed close: a line (a point mass at no delay plus a density) through the
+    # first bins, weighted by their frames, instead of their noisy shares.
+    near = mid < _LOCAL_S
+    if near.sum() >= 3:
+        w = total[seen][near].astype(np.float64)
+        a, b = np.polyfit(mid[near], cdf[near], 1, w=np.sqrt(w))
+        cdf = np.where(near, np.clip(b + a * mid, 0.0, 1.0), cdf)
     scatter = np.sort(nu - np.quantile(nu, _NU_FLOOR_QUANTILE))
 
     def survival(h: float) -> np.ndarray:

@@ -77,6 +77,9 @@ LONG_CASES: dict[str, LogSpec] = {
                                                            jitter_s=2e-4),
     # A polled node is timed once its phase has crossed the poll lattice twice (clock_poll):
     # at 1 ms and ±50 ppm crystals, 20 s to several minutes.
+    "reference: µs stamps, uniform 0.5 ms, 600 s": replace(BASE, jitter_s=5e-4, duration_s=600.0),
+    "reference: µs stamps, exp 0.2 ms, ζ2 0.12, 600 s": replace(BASE, law="exp", jitter_s=2e-4, zeta2=0.12,
+                                                               duration_s=600.0),
     "host polls every 1 ms, +0.5 ms, 600 s": replace(BASE, poll_s=1e-3, jitter_s=5e-4, duration_s=600.0),
     "host polls every 1 ms, no jitter, 600 s": replace(BASE, poll_s=1e-3, law="none", duration_s=600.0),
     "host polls every 1 ms, exp 0.2 ms, ζ2 0.12, 600 s": replace(BASE, poll_s=1e-3, law="exp", jitter_s=2e-4,

@@ -182,7 +182,9 @@ def _on_one_bus(rows: list[tuple[float, int, bytes]], bitrate: float,
     return out
 
 
-def write_log(spec: LogSpec, path: Path) -> None:
+def write_log(spec: LogSpec, path: Path, truth: dict[str, tuple[np.ndarray, int]] | None = None) -> None:
+    """Write the log; ``truth``, if given, receives each node's (true sampling instants
+    from the log's t0, first counter) under its message name."""
     rng = np.random.default_rng(spec.seed)
     signals = _response(spec, rng)
     db = cantools.database.load_file(str(DBC))
@@ -203,6 +205,8 @@ def write_log(spec: LogSpec, path: Path) -> None:
             values = signals[role](t_true)
             stamps = _stamps(bus, t_true, rng)
             c0 = int(rng.integers(0, 256))
+            if truth is not None:
+                truth[msg.name] = (t_true, c0)
             if spec.noise_rms > 0:  # drawn last: a noise-free log keeps its random stream
                 values = values + rng.normal(0.0, spec.noise_rms, n)
             for k in np.flatnonzero(rng.random(n) >= spec.loss):

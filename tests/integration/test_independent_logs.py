@@ -84,6 +84,21 @@ def test_a_host_polling_every_millisecond_is_flagged_on_every_node(tmp_path: Pat
     assert 950 <= max(spacing) <= 1050
 
 
+def test_a_host_polling_every_millisecond_gives_estimates_once_the_phases_have_walked(tmp_path: Path) -> None:
+    """The same 1 ms poll, 0.2 ms exponential delays before it, a worn damper (ζ2 0.12), and
+    crystals 35-45 ppm from the receiver's: every phase crosses the lattice twice within
+    60 s, and from then on the line under each node's stamps times it. Windows from 70 s
+    on are valid and read the damper as the µs-stamped log of the same track does (0.113;
+    measured 0.112-0.115), and the alarm is raised. Before ``clock_poll``: 0 valid."""
+    spec = LogSpec(poll_s=1e-3, law="exp", jitter_s=2e-4, zeta2=0.12, node_ppm=(-40.3, 35.2, -44.6))
+    lines = replay_lines(_write(spec, tmp_path))
+    windows = [w for w in lines if w["type"] == "window"]
+    late = [w for w in windows if w["window_start"] - spec.t0 >= 70.0]
+    assert late and all(w["status"] == "low" for w in late)
+    assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
+    assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
+
+
 def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Path) -> None:
     """White noise of 0.03 m/s² on every sensor (a third of the body's 5-12 Hz signal
     power): ζ2 read from the measured ρ was 0.127 for 0.12 with 6/14 intervals missing the

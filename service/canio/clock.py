@@ -633,8 +633,11 @@ class NodeClock:
             reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
             unc = 6.0 * se + self._drift * reach + 1e-4 * self.period_nominal
             # Delays are one-sided: below the floor of the bin minima is "too early" (a
-            # backward step of the time base), whatever the jitter bound says.
-            lo = min(fit.floor_s, 0.0) - unc - max(self._quantum, self._poll_quantum())
+            # backward step of the time base), whatever the jitter bound says. An envelope
+            # of quantised or polled stamps lies up to a quantum off; the line under polled
+            # stamps does not (a stamp below it is impossible).
+            lattice = 0.0 if fit.edge_mode == POLLED_MODE else max(self._quantum, self._poll_quantum())
+            lo = min(fit.floor_s, 0.0) - unc - lattice
             hi = max(2.0 * w, 2.0 * fit.residual_p99) + unc
         else:
             # The reference frame carries its own delay (up to the jitter bound).

@@ -47,6 +47,9 @@ _BISECTIONS = 60
 _SLOPES = 25  # slopes a bin's candidate stamps are the lowest for (its lower hull, nearly)
 _DELTA_STEP_S = 5e-6  # distance bins of the delay law's CDF
 _LOCAL_S = 50e-6  # below this distance the CDF is a fitted line (see touch_excess)
+_BOTTOM_SIGMAS = 5.0  # a crossing further above the line than this many touch errors ...
+_BOTTOM_FLOOR_S = 5e-6  # ... plus this: the line does not hold (PolledFit.trusted)
+_LATTICE_TOL_S = 20e-6  # the lattice's phase off a straight drift by more: the stamping clock moved
 _GRID_POINTS = 200  # grid of the lowest touch's law (over a quantum, then over where it lies)
 _NU_FLOOR_QUANTILE = 0.001  # the stamping scatter is measured from this quantile up
 _THETA_QUANTILE = 0.01  # a bin's lattice phase: this low quantile of its stamps' phase
@@ -80,15 +83,24 @@ class PolledFit:
 
     residual_median_s: float = 0.0  # stamps above the line (delays plus the lattice)
     residual_p99_s: float = 0.0
+    bottom_excess_s: float = math.inf  # the highest of the whole teeth's lowest stamps above the line
+    lattice_off_s: float = math.inf  # the poll lattice's largest departure from a straight drift
 
     @property
     def support_walks(self) -> float:
         """Walks between the two touches (>= 0.5: they are crossings of different teeth)."""
         return abs(self.walk) * (self.line.k_b - self.line.k_a)
 
-    def trusted(self, min_walks: float) -> bool:
-        """The line rests on touches of ``min_walks`` walks, in different teeth, of known error."""
-        return self.walks >= min_walks and self.support_walks >= 0.5 and math.isfinite(self.touch_rms_s)
+    def trusted(self, min_walks: float, miss_s: float = 0.0) -> bool:
+        """The line rests on touches of ``min_walks`` walks, in different teeth, of known error,
+        every crossing of the history comes down to it (``bottom_excess_s`` within
+        ``_BOTTOM_SIGMAS`` touch errors: a crystal bending away lifts some crossings off any
+        one line), and the poll lattice kept to a straight drift (``lattice_off_s`` within
+        ``_LATTICE_TOL_S``: a step or slew of the stamping clock moves the lattice with the
+        stamps, and the line, leaning on crossings from both sides of it, hides it)."""
+        return (self.walks >= min_walks and self.support_walks >= 0.5 and math.isfinite(self.touch_rms_s)
+                and self.bottom_excess_s <= _BOTTOM_SIGMAS * self.touch_rms_s + 2.0 * miss_s + _BOTTOM_FLOOR_S
+                and self.lattice_off_s <= _LATTICE_TOL_S)
 
 
 def lower_line(k: np.ndarray, t: np.ndarray, *, slope_lo: float, slope_hi: float,
@@ -148,15 +160,19 @@ def unwrap_phases(theta: np.ndarray, quantum: float) -> np.ndarray:
     return np.concatenate([theta[:1], theta[0] + np.cumsum(steps - quantum * np.round(steps / quantum))])
 
 
-def lattice_walk(slope: float, centres: np.ndarray, theta: np.ndarray, quantum: float) -> float:
-    """Signed cycles per sample of the sampling phase against the lattice: the line's rate
-    less whole quanta, less the lattice's own drift (the trend of the unwrapped ``theta`` of
-    the bins at ``centres``)."""
-    drift = 0.0
+def lattice_walk(slope: float, centres: np.ndarray, theta: np.ndarray, quantum: float) -> tuple[float, float]:
+    """(signed cycles per sample of the sampling phase against the lattice, the largest
+    departure of the lattice's phase from a straight drift): the line's rate less whole
+    quanta, less the lattice's own drift (the trend of the unwrapped ``theta`` of the bins at
+    ``centres``). The lattice moves only by its clock's rate against the stamping clock; a
+    step or slew of the stamping clock moves it off that line."""
+    drift, off = 0.0, 0.0
     if centres.size > 2 and np.ptp(centres) > 0:
-        drift = float(np.polyfit(centres - float(centres.mean()), theta, 1)[0])
+        x = centres - float(centres.mean())
+        coef = np.polyfit(x, theta, 1)
+        drift, off = float(coef[0]), float(np.abs(theta - np.polyval(coef, x)).max())
     w = (slope - drift) / quantum
-    return w - round(w)
+    return w - round(w), off
 
 
 def touch_excess(delta: np.ndarray, pushed: np.ndarray, nu: np.ndarray, *, step_s: float,
@@ -227,7 +243,7 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
         raise EstimationError("fit_polled: need stamps, candidates and a lattice spacing")
     first, last = int(k.min()), int(k.max())
     line = lower_line(k[cand], t[cand], slope_lo=slope_lo, slope_hi=slope_hi, k_centre=0.5 * (first + last))
-    walk = lattice_walk(line.slope, centres, bin_theta, quantum)
+    walk, lattice_off = lattice_walk(line.slope, centres, bin_theta, quantum)
     step = abs(walk) * quantum
     if step <= 0:
         raise EstimationError("fit_polled: the phase does not walk")
@@ -238,7 +254,25 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
         rms = _touch_rms(k, t, theta, line, quantum, step) if walks >= min_walks else math.inf
     above = t - line.time(k)
     return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms, index_first=first, index_last=last,
-                     residual_median_s=float(np.median(above)), residual_p99_s=float(np.quantile(above, 0.99)))
+                     residual_median_s=float(np.median(above)), residual_p99_s=float(np.quantile(above, 0.99)),
+                     bottom_excess_s=_bottom_excess(k, above, line.time(k) - theta, quantum,
+                                                    round(line.slope / quantum)),
+                     lattice_off_s=lattice_off)
+
+
+def _bottom_excess(k: np.ndarray, above: np.ndarray, phase_s: np.ndarray, quantum: float, polls: int) -> float:
+    """The highest, over the whole teeth of the history, of a tooth's lowest stamp above the
+    line (inf without one). A tooth is a run of samples whose instants lie before the same
+    poll, less the ``polls`` each period spans (``phase_s``: the line less the lattice
+    phase); its lowest stamp is the touch at its crossing. The first and last teeth are cut
+    by the history's ends and carry no crossing."""
+    tooth = np.ceil(phase_s / quantum) - polls * (k - int(k.min()))
+    ids, inv = np.unique(tooth, return_inverse=True)
+    low = np.full(ids.size, np.inf)
+    np.minimum.at(low, inv, above)
+    whole = np.ones(ids.size, bool)
+    whole[[int(inv[np.argmin(k)]), int(inv[np.argmax(k)])]] = False
+    return float(low[whole].max()) if whole.any() else math.inf
 
 
 def _touch_rms(k: np.ndarray, t: np.ndarray, theta: np.ndarray, line: LowerLine, quantum: float,
@@ -365,7 +399,7 @@ class PolledHistory:
         assert pf is not None
         line = pf.line
         ref = int(round(0.5 * (line.k_a + line.k_b)))
-        s = pf.touch_rms_s if pf.trusted(self.MIN_WALKS) else math.inf
+        s = pf.touch_rms_s if pf.trusted(self.MIN_WALKS, self.miss_s) else math.inf
         span = float(line.k_b - line.k_a)
         return replace(
             base, offset=t_origin + float(line.time(np.array([ref]))[0]), period=line.slope, index_ref=ref,

@@ -85,6 +85,31 @@ def test_a_poll_clock_drifting_against_the_stamps_is_followed() -> None:
     assert np.abs(err).max() < 100e-6 and np.percentile(np.abs(err) / out.t_stderr[s], 99) < 3.0
 
 
+@pytest.mark.parametrize("step_s", [-0.3e-3, 0.8e-3])
+def test_a_small_step_of_the_stamping_clock_is_not_timed_through(step_s: float) -> None:
+    """The receiver's clock steps by less than the poll at 150 s (stamps and true instants
+    move; the lattice moves with the stamps). The line under the stamps, leaning on crossings
+    before and after it, hid such a step: 0.3-0.8 ms off at |z| up to 46. The lattice's
+    phase leaving its straight drift says the stamping clock moved: unsettled until the step
+    has left the history, then settled within 100 µs again."""
+    rng = np.random.default_rng(0)
+    receiver = ReceiverEvidence()
+    receiver.stream_lattice_s = POLL
+    syn = _polled(synthesise(NodeSpec(ppm=35.0, offset_s=0.0011, jitter="exponential", jitter_s=2e-4), 300.0,
+                             rng=rng), rng)
+    after = syn.timestamp > T_START + 150.0
+    syn = Synth(timestamp=np.where(after, syn.timestamp + step_s, syn.timestamp), counter=syn.counter,
+                sample_no=syn.sample_no, t_expect=np.where(syn.t_true > T_START + 150.0, syn.t_expect + step_s,
+                                                           syn.t_expect),
+                t_true=syn.t_true, segment=syn.segment)
+    out = run_clock(NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0, receiver=receiver), syn, 400)
+    t = syn.t_true[out.value.astype(np.int64)] - T_START
+    s = out.settled
+    err = errors(out, syn)[s] - LATENCY
+    assert np.abs(err).max() < 100e-6 and np.percentile(np.abs(err) / out.t_stderr[s], 99) < 3.0
+    assert s[t < 150.0].mean() > 0.5 and s[t > 250.0].mean() > 0.9
+
+
 def test_the_lower_line_is_the_highest_line_below_every_stamp() -> None:
     """Known answer: stamps on a line plus non-negative excess, with touches at the two ends
     only, give that line back exactly; the line is below every stamp."""

@@ -148,7 +148,8 @@ def bin_lattice_phase(t: np.ndarray, quantum: float) -> float:
     edge of their phases about the circular mean (stamps sit on polls plus a scatter)."""
     centre = quantum / (2 * math.pi) * float(np.angle(np.mean(np.exp(2j * math.pi * t / quantum))))
     off = ((t - centre) / quantum + 0.5) % 1.0 - 0.5
-    return centre + float(np.quantile(off, _THETA_QUANTILE)) * quantum
+    j = int(_THETA_QUANTILE * (off.size - 1))
+    return centre + float(np.partition(off, j)[j]) * quantum
 
 
 def unwrap_phases(theta: np.ndarray, quantum: float) -> np.ndarray:
@@ -252,10 +253,13 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
         rms = touch_rms_s
     else:
         rms = _touch_rms(k, t, theta, line, quantum, step) if walks >= min_walks else math.inf
-    above = t - line.time(k)
+    # A tooth's lowest stamp above the line is one of its bins' candidates; the residual
+    # statistics (tolerances only) from every 8th stamp.
+    above = t[cand] - line.time(k[cand])
+    some = t[::8] - line.time(k[::8])
     return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms, index_first=first, index_last=last,
-                     residual_median_s=float(np.median(above)), residual_p99_s=float(np.quantile(above, 0.99)),
-                     bottom_excess_s=_bottom_excess(k, above, line.time(k) - theta, quantum,
+                     residual_median_s=float(np.median(some)), residual_p99_s=float(np.quantile(some, 0.99)),
+                     bottom_excess_s=_bottom_excess(k[cand], above, line.time(k[cand]) - theta[cand], quantum,
                                                     round(line.slope / quantum)),
                      lattice_off_s=lattice_off)
 
@@ -335,6 +339,8 @@ class PolledHistory:
         """Frames of newly closed bins (``bin_no`` per frame), then trim and refit."""
         if k.size == 0:
             return
+        if self.quantum and quantum != self.quantum:
+            self.clear()  # another lattice (a node's own steps refined the receiver's poll)
         cand = np.zeros(k.size, bool)
         nos = np.unique(bin_no)
         theta = np.empty(nos.size)

@@ -212,6 +212,7 @@ class ClockStats:
     shared_stamps: int = 0  # consecutive frames stamped together (a receiver that polls: unsettled)
     poll_slips: int = 0  # slips of a poll lattice at the sample period (from the first: unsettled)
     poll_lattice_us: int = 0  # spacing of a finer poll lattice in these stamps, µs (found: unsettled)
+    poll_touch_us: int = 0  # a polled node timed by the line under its stamps: a touch's RMS error, µs
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -237,9 +238,10 @@ class ReceiverEvidence:
     @property
     def hides_phase(self) -> bool:
         """The receiver stamps on a poll lattice: no node's envelope can be trusted (each
-        is timed by the line under its stamps instead, ``clock_poll``). A node's stamp steps on a lattice of frame times are a shared bus's queueing when the
-        receiver's stamps are those of a serial bus (never two frames together, as a poll
-        delivers them): that is no poll."""
+        is timed by the line under its stamps instead, ``clock_poll``). A node's stamp
+        steps on a lattice of frame times are a shared bus's queueing when the receiver's
+        stamps are those of a serial bus (never two frames together, as a poll delivers
+        them): that is no poll."""
         return (self.poll_slips > 0 or self.stream_lattice_s > 0
                 or (self.lattice_s > 0 and not self.bus.serial))
 
@@ -843,6 +845,8 @@ class NodeClock:
             # A polled receiver: the line under the stamps follows the node across the
             # lattice, where the envelope stays on one poll and steps (clock_poll).
             fit = self._polled.clock_fit(fit, t_origin=self._ref_t)
+            trusted = math.isfinite(fit.offset_stderr)
+            self.stats.poll_touch_us = max(1, round(self._polled.fit.touch_rms_s * 1e6)) if trusted else 0
         self._fit = fit
         self._since_fit = 0
         self.stats.refits += 1

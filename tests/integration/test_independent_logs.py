@@ -91,12 +91,15 @@ def test_a_host_polling_every_millisecond_gives_estimates_once_the_phases_have_w
     on are valid and read the damper as the µs-stamped log of the same track does (0.113;
     measured 0.112-0.115), and the alarm is raised. Before ``clock_poll``: 0 valid."""
     spec = LogSpec(poll_s=1e-3, law="exp", jitter_s=2e-4, zeta2=0.12, node_ppm=(-40.3, 35.2, -44.6))
-    lines = replay_lines(_write(spec, tmp_path))
+    lines = replay_lines(_write(spec, tmp_path), "--health")
     windows = [w for w in lines if w["type"] == "window"]
     late = [w for w in windows if w["window_start"] - spec.t0 >= 70.0]
     assert late and all(w["status"] == "low" for w in late)
     assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
     assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
+    health = [h for h in lines if h["type"] == "health"][-1]
+    touch = [node["clock"]["poll_touch_us"] for node in health["nodes"].values()]
+    assert len(touch) == 3 and all(0 < us < 60 for us in touch)  # timed by the line under the stamps
 
 
 def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Path) -> None:

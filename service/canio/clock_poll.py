@@ -63,7 +63,6 @@ class LowerLine:
     k_a: int
     t_a: float
     k_b: int
-    t_b: float
     slope: float  # s per sample
 
     def time(self, k: np.ndarray) -> np.ndarray:
@@ -78,9 +77,6 @@ class PolledFit:
     walk: float  # signed cycles of the lattice the sampling phase moves per sample
     walks: float  # over the history
     touch_rms_s: float  # RMS excess of a touch over the true line
-    index_first: int
-    index_last: int
-
     residual_median_s: float = 0.0  # stamps above the line (delays plus the lattice)
     residual_p99_s: float = 0.0
     bottom_excess_s: float = math.inf  # the highest of the whole teeth's lowest stamps above the line
@@ -124,7 +120,7 @@ def lower_line(k: np.ndarray, t: np.ndarray, *, slope_lo: float, slope_hi: float
         raise EstimationError("lower_line: stamps on one side of the centre only")
     a, b = int(left[np.argmin(v[left])]), int(right[np.argmin(v[right])])
     slope = float((t[b] - t[a]) / (k[b] - k[a]))
-    return LowerLine(k_a=int(k[a]), t_a=float(t[a]), k_b=int(k[b]), t_b=float(t[b]), slope=slope)
+    return LowerLine(k_a=int(k[a]), t_a=float(t[a]), k_b=int(k[b]), slope=slope)
 
 
 def bin_candidates(k: np.ndarray, t: np.ndarray, *, slope_lo: float, slope_hi: float) -> np.ndarray:
@@ -257,7 +253,7 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
     # statistics (tolerances only) from every 8th stamp.
     above = t[cand] - line.time(k[cand])
     some = t[::8] - line.time(k[::8])
-    return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms, index_first=first, index_last=last,
+    return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms,
                      residual_median_s=float(np.median(some)), residual_p99_s=float(np.quantile(some, 0.99)),
                      bottom_excess_s=_bottom_excess(k[cand], above, line.time(k[cand]) - theta[cand], quantum,
                                                     round(line.slope / quantum)),

@@ -354,7 +354,7 @@ class PolledHistory:
         self._bins_since_model += nos.size
         self.quantum = quantum
         self._trim()
-        self._refit(quantum)
+        self._refit()
 
     def _trim(self) -> None:
         newest = int(self._k.max())
@@ -370,9 +370,10 @@ class PolledHistory:
             self._bin_no, self._centre, self._theta = (self._bin_no[~old_bins], self._centre[~old_bins],
                                                        self._theta[~old_bins])
 
-    def _refit(self, quantum: float) -> None:
+    def _refit(self) -> None:
         if self._bin_no.size < 4:
             return
+        quantum = self.quantum
         order = np.argsort(self._bin_no)
         theta_bins = unwrap_phases(self._theta[order], quantum)
         centres = self._centre[order]

@@ -52,7 +52,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from test_clock_synth import FS, T_START, NodeSpec, Synth, run_clock, synthesise  # noqa: E402
+from test_clock_synth import FS, T_START, NodeSpec, Synth, polled, run_clock, synthesise  # noqa: E402
 
 from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples, unwrap_counter  # noqa: E402
 
@@ -178,11 +178,6 @@ def quantised(duration: float, quick: bool) -> None:
               f" {min(cov_a, cov_b):6.1%}", flush=True)
 
 
-def _polled(syn: Synth, rng: np.random.Generator, poll_s: float) -> Synth:
-    lattice = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s
-    return replace(syn, timestamp=T_START + 0.000377 + lattice + np.abs(rng.normal(0.0, 20e-6, lattice.size)))
-
-
 def polls(quick: bool) -> None:
     """A 1 ms host poll: naive / lsq / nodeclock skew, nodeclock cover after 2.25 walks, |z|."""
     duration, poll = 300.0, 1e-3
@@ -196,7 +191,7 @@ def polls(quick: bool) -> None:
         for pa, pb in pairs:
             specs = (NodeSpec(ppm=pa, offset_s=0.0021, jitter=law, jitter_s=j, loss=0.005),
                      NodeSpec(ppm=pb, offset_s=0.0007, jitter=law, jitter_s=j, loss=0.005))
-            sa, sb = (_polled(synthesise(s, duration, rng=rng), rng, poll) for s in specs)
+            sa, sb = (polled(synthesise(s, duration, rng=rng), poll, rng)[0] for s in specs)
             cols = []
             for method in (naive, lsq):
                 (ta, na), (tb, nb) = method(sa), method(sb)

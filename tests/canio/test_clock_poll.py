@@ -17,9 +17,9 @@ from service.canio.clock import NodeClock, ReceiverEvidence
 from service.canio.clock_poll import lower_line, touch_excess
 
 try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, synthesise
+    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise
 except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, synthesise
+    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise
 
 T = 1.0 / FS
 POLL = 1e-3
@@ -27,13 +27,8 @@ LATENCY = 0.000377  # poll to stamp, the generator's constant (common to all nod
 
 
 def _polled(syn: Synth, rng: np.random.Generator, *, lattice_ppm: float = 0.0) -> Synth:
-    """Stamps on the first poll after reception; the polls tick on a clock ``lattice_ppm``
-    fast against the one that stamps."""
-    rate = 1.0 + lattice_ppm * 1e-6
-    lattice = np.ceil((syn.timestamp - T_START) * rate / POLL) * POLL / rate
-    stamps = T_START + LATENCY + lattice + np.abs(rng.normal(0.0, 20e-6, lattice.size))
-    return Synth(timestamp=stamps, counter=syn.counter, sample_no=syn.sample_no, t_expect=syn.t_expect,
-                 t_true=syn.t_true, segment=syn.segment)
+    """Stamps on the first 1 ms poll after reception (``test_clock_synth.polled``)."""
+    return polled(syn, POLL, rng, lattice_ppm=lattice_ppm)[0]
 
 
 def _run(ppms: tuple[float, ...], jitter: str, jitter_s: float, duration_s: float, *, seed: int = 0,

@@ -124,12 +124,15 @@ def synthesise(spec: NodeSpec, duration_s: float, *, rng: np.random.Generator, f
                  segment=segment)
 
 
-def polled(syn: Synth, poll_s: float, rng: np.random.Generator, scatter_s: float = 20e-6) -> tuple[Synth, int]:
+def polled(syn: Synth, poll_s: float, rng: np.random.Generator, scatter_s: float = 20e-6, *,
+           lattice_ppm: float = 0.0) -> tuple[Synth, int]:
     """Frames stamped at the next poll after their reception (plus a small one-sided
     scatter of the poll itself), and the true number of slips: how many poll periods the
     stamps have moved against the sample grid from the first frame to the last (the walk
-    is monotone; where a sample sits on a boundary its stamps flicker between two polls)."""
-    lattice = np.ceil((syn.timestamp - T_START) / poll_s) * poll_s
+    is monotone; where a sample sits on a boundary its stamps flicker between two polls).
+    ``lattice_ppm``: the polls tick on a clock that fast against the one that stamps."""
+    rate = 1.0 + lattice_ppm * 1e-6
+    lattice = np.ceil((syn.timestamp - T_START) * rate / poll_s) * poll_s / rate
     level = lattice - syn.sample_no / FS
     truth = int(round(abs(level[-1] - level[0]) / poll_s))
     stamps = T_START + 0.000377 + lattice + np.abs(rng.normal(0.0, scatter_s, lattice.size))

@@ -66,7 +66,11 @@ keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta 
 ms, also the phase has walked through a whole quantum over the fitted bins (a crystal within
 q/fit_span of the receiver's, 17 ppm at 1 ms, keeps a longer history until it has walked
 two, ``_fit_span``) and the stamps are dithered (the fitted ripple, ``_RIPPLE_MAX``: delays
-much shorter than the quantum leave a staircase the bin means cannot be trusted on). Quantised stamps
+much shorter than the quantum leave a staircase the bin means cannot be trusted on). Such a
+staircase is a poll lattice shifted by up to a quantum (truncation: floor(x) = ceil(x) - q):
+once one node's fit shows that ripple, the receiver's nodes are all timed by the line
+under their stamps, as a poll's are (``ReceiverEvidence.quantum_lattice_s``; one convention
+for all of them, the line's, about a quantum from the means'). Quantised stamps
 (q > 10 µs): :mod:`service.canio.clock_quantised` (what averages the quantisation is the
 phase walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per
 instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates
@@ -230,6 +234,9 @@ class ReceiverEvidence:
     poll_slips: int = 0
     lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
     stream_lattice_s: float = 0.0  # spacing of a poll lattice in the intervals of all stamps
+    # A coarse quantum too weakly dithered for the bin means, once one node's ripple showed
+    # it: its stamps are a poll lattice shifted by up to a quantum (floor(x) = ceil(x) - q)
+    quantum_lattice_s: float = 0.0
     bus: SerialBus = field(default_factory=SerialBus)  # the stamps as a serial bus shows them
     _stream: LatticeWatch | None = field(default=None, repr=False)
     _quantum: float = field(default=0.0, repr=False)
@@ -242,7 +249,7 @@ class ReceiverEvidence:
         steps on a lattice of frame times are a shared bus's queueing when the receiver's
         stamps are those of a serial bus (never two frames together, as a poll delivers
         them): that is no poll."""
-        return (self.poll_slips > 0 or self.stream_lattice_s > 0
+        return (self.poll_slips > 0 or self.stream_lattice_s > 0 or self.quantum_lattice_s > 0
                 or (self.lattice_s > 0 and not self.bus.serial))
 
     def note_stream(self, ts: np.ndarray, period: float, ids: np.ndarray) -> np.ndarray:
@@ -259,7 +266,8 @@ class ReceiverEvidence:
 
     def as_dict(self) -> dict[str, object]:
         return {"poll_slips": self.poll_slips, "poll_lattice_us": round(self.lattice_s * 1e6, 1),
-                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1), **self.bus.as_dict()}
+                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1),
+                "quantum_lattice_us": round(self.quantum_lattice_s * 1e6, 1), **self.bus.as_dict()}
 
 
 class NodeClock:
@@ -544,7 +552,7 @@ class NodeClock:
         ppm, ``clock_poll`` follows as a drift of the lattice)."""
         if not self.receiver.hides_phase or self.stats.grid_stamped:
             return 0.0
-        for q in (self.receiver.lattice_s, self.receiver.stream_lattice_s):
+        for q in (self.receiver.lattice_s, self.receiver.stream_lattice_s, self.receiver.quantum_lattice_s):
             m = round(self.period_nominal / q) if q > 0 else 0
             if m >= 1 and abs(self.period_nominal / q - m) < _POLL_SNAP * m:
                 return self.period_nominal / m
@@ -800,17 +808,33 @@ class NodeClock:
         of the fit (two on a grown span), with stamps dithered enough to trust the bin means?
         Only then do the bin means see the quantiser's ripple to fit it (a weakly dithered 1 ms
         node at 14 ppm settled 137 µs off at a stated 28 µs)."""
-        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
-            return True
+        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None or self._fit.edge_mode == POLLED_MODE:
+            return True  # (the line under the stamps is trusted on its own walks: ``clock_poll``)
         fit = self._fit
         if fit.ripple_s > _RIPPLE_MAX * self._quantum:
             return False  # weakly dithered: see _RIPPLE_MAX
-        length = fit.index_last - fit.index_first
-        walks = abs(phase_walk(fit.period, self._quantum)) * length
-        return walks >= (_GROWN_WALKS if length > self._span + self._bin else 1.0)  # grown: ``_fit_span``
+        return self._walks(fit) >= (_GROWN_WALKS if fit.index_last - fit.index_first > self._span + self._bin
+                                    else 1.0)  # grown: ``_fit_span``
+
+    def _walks(self, fit: ClockFit) -> float:
+        """Quanta the sampling phase walked through over the fitted bins."""
+        return abs(phase_walk(fit.period, self._quantum)) * (fit.index_last - fit.index_first)
+
+    def _note_weak_dither(self, fit: ClockFit) -> None:
+        """A bin-means fit that has seen the phase walk a quantum and fitted a ripple of a
+        weakly dithered quantiser (``_RIPPLE_MAX``) cannot time the node; the stamps are
+        then a poll lattice of spacing q, up to a constant shift (truncation: floor(x) =
+        ceil(x) - q; rounding: q/2), and the line under them serves as it does a poll
+        (``clock_poll``). The receiver decides for all its nodes at once: nodes on the
+        means convention and on the line's would be skewed by about a quantum."""
+        q = self._quantum
+        if (q > EDGE_QUANTUM_MAX_S and not self.receiver.quantum_lattice_s and not self.stats.grid_stamped
+                and fit.edge_mode != POLLED_MODE and fit.n_bins >= _SETTLE_BINS
+                and fit.ripple_s > _RIPPLE_MAX * q and self._walks(fit) >= 1.0):
+            self.receiver.quantum_lattice_s = q
 
     def _settle_threshold(self) -> float:
-        if self._quantum > 0:
+        if self._quantum > 0 and not (self._fit is not None and self._fit.edge_mode == POLLED_MODE):
             return min(self.settle_stderr_s, _QUANTISED_SETTLE_S)
         return self.settle_stderr_s
 
@@ -828,7 +852,10 @@ class NodeClock:
             if len(self._bins) >= _MIN_FIT_BINS:
                 # Closed bins only: refits happen as a bin closes, when the next holds a
                 # few points (an edge too noisy, at the end of the line where it weighs most).
-                fit, env = fit_clock_bins(self._bins, period_guess=self._period(), quantum=self._quantum,
+                # (a quantum timed as a poll lattice: its line replaces the envelope's, as a
+                # poll's does; the bin means may fail on a weakly dithered staircase)
+                quantum = 0.0 if self.receiver.quantum_lattice_s and self._poll_quantum() else self._quantum
+                fit, env = fit_clock_bins(self._bins, period_guess=self._period(), quantum=quantum,
                                           bin_samples=self._bin, period_prior=self._prior,
                                           index_first=int(self._bins.centre.min()), index_last=self._last_index,
                                           previous_mode=None if self._fit is None else self._fit.edge_mode)
@@ -841,6 +868,7 @@ class NodeClock:
             self._failed_refits += 1
             return
         self._failed_refits = 0
+        self._note_weak_dither(fit)
         if self._poll_quantum() > 0 and self._polled.fit is not None:
             # A polled receiver: the line under the stamps follows the node across the
             # lattice, where the envelope stays on one poll and steps (clock_poll).

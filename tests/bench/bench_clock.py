@@ -52,7 +52,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from test_clock_synth import FS, T_START, NodeSpec, Synth, polled, run_clock, synthesise  # noqa: E402
+from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clock, run_clocks, skew, skew_stated, subset,  # noqa: E402
+                              synthesise)
 
 from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples, unwrap_counter  # noqa: E402
 
@@ -179,39 +180,64 @@ def quantised(duration: float, quick: bool) -> None:
 
 
 def polls(quick: bool) -> None:
-    """A 1 ms host poll: naive / lsq / nodeclock skew, nodeclock cover after 2.25 walks, |z|."""
-    duration, poll = 300.0, 1e-3
-    laws = (("uniform", 0.0), ("uniform", 5e-4), ("exponential", 2e-4), ("uniform", 1e-3), ("exponential", 1e-3))
-    pairs = ((35.0, -12.0), (-45.0, 7.0)) if quick else ((35.0, -12.0), (-45.0, 7.0), (20.0, 28.0), (-30.0, 16.0))
-    print(f"\n## Polled every {poll * 1e3:.0f} ms: residual skew, us (median / p99 / max), {duration:.0f} s")
-    print(f"{'law':12s} {'J ms':>5s} {'ppm':>9s} | {'naive':^24s} | {'lsq':^24s} | {'nodeclock':^24s} {'cover':>6s}"
-          f" {'|z| p50':>7s} {'p99':>5s}")
+    """A 1 ms host poll, then 1 ms truncated stamps of weakly dithered delays (``_lattice_rows``)."""
     rng = np.random.default_rng(2028)
+    pairs = ((35.0, -12.0), (-45.0, 7.0)) if quick else ((35.0, -12.0), (-45.0, 7.0), (20.0, 28.0), (-30.0, 16.0))
+    laws = (("uniform", 0.0), ("uniform", 5e-4), ("exponential", 2e-4), ("uniform", 1e-3), ("exponential", 1e-3))
+
+    def poll(syn: Synth) -> Synth:
+        return polled(syn, 1e-3, rng)[0]
+
+    _lattice_rows("Polled every 1 ms", laws, pairs, rng, poll, shift_s=0.000377, told_s=1e-3)
+    laws = (("uniform", 0.0), ("uniform", 3e-4), ("exponential", 2e-4), ("exponential", 5e-4))
+
+    def truncate(syn: Synth) -> Synth:
+        return replace(syn, timestamp=np.floor(syn.timestamp / 1e-3 + 1e-9) * 1e-3)
+
+    _lattice_rows("Stamps truncated to 1 ms, weak dither", laws, pairs, rng, truncate, shift_s=-1e-3, told_s=0.0)
+
+
+def _lattice_rows(title: str, laws: tuple[tuple[str, float], ...], pairs: tuple[tuple[float, float], ...],
+                  rng: np.random.Generator, stamp, *, shift_s: float, told_s: float) -> None:  # type: ignore[no-untyped-def]
+    """naive / lsq / nodeclock skew of stamps on a 1 ms lattice (``stamp`` puts them there),
+    nodeclock cover after 2.25 walks, |z| of each node against the truth shifted by the
+    line's convention (``shift_s``: a poll's latency, or -q for truncation) and of the
+    pair's skew against its stated error (``skew z``: free of any convention both share),
+    and whether the receiver timed the nodes by the line (``line``). The two clocks share a
+    receiver; ``told_s`` > 0 tells it the poll, as the pipeline's stream check finds it."""
+    duration, q = 300.0, 1e-3
+    print(f"\n## {title}: residual skew, us (median / p99 / max), {duration:.0f} s")
+    print(f"{'law':12s} {'J ms':>5s} {'ppm':>9s} | {'naive':^24s} | {'lsq':^24s} | {'nodeclock':^24s} {'cover':>6s}"
+          f" {'|z| p50':>7s} {'p99':>5s} {'skew z p99':>10s} {'line':>4s}")
     for law, j in laws:
         for pa, pb in pairs:
             specs = (NodeSpec(ppm=pa, offset_s=0.0021, jitter=law, jitter_s=j, loss=0.005),
                      NodeSpec(ppm=pb, offset_s=0.0007, jitter=law, jitter_s=j, loss=0.005))
-            sa, sb = (polled(synthesise(s, duration, rng=rng), poll, rng)[0] for s in specs)
+            sa, sb = (stamp(synthesise(s, duration, rng=rng)) for s in specs)
             cols = []
             for method in (naive, lsq):
                 (ta, na), (tb, nb) = method(sa), method(sb)
                 cols.append(_stats(_pairs(sa, ta, na, sb, tb, nb)[0]))
             receiver = ReceiverEvidence()
-            receiver.stream_lattice_s = poll
-            outs = [run_clock(NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S,
-                                        receiver=receiver), s, 500) for s in (sa, sb)]
+            receiver.stream_lattice_s = told_s
+            outs = run_clocks([NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S,
+                                         receiver=receiver) for _ in range(2)], [sa, sb], 500)
             (oa, sa_), (ob, sb_) = zip(outs, (sa, sb))
             na, nb = oa.value.astype(np.int64), ob.value.astype(np.int64)
             sk, _ = _pairs(sa, oa.t[oa.settled], na[oa.settled], sb, ob.t[ob.settled], nb[ob.settled])
             cols.append(_stats(sk))
-            walked = max(2.25 * poll / (abs(p) * 1e-6 * 5.0 * poll * FS) for p in (pa, pb))  # s to 2.25 walks
+            walked = max(2.25 * q / (abs(p) * 1e-6 * 5.0 * q * FS) for p in (pa, pb))  # s to 2.25 walks
             cover = min(float(o.settled[s.t_true[n] - T_START > walked].mean()) if (s.t_true[n] - T_START > walked).any()
                         else float("nan") for o, s, n in ((oa, sa, na), (ob, sb, nb)))
-            z = np.concatenate([np.abs(o.t - s.t_expect[n] - 0.000377)[o.settled] / o.t_stderr[o.settled]
+            z = np.concatenate([np.abs(o.t - s.t_expect[n] - shift_s)[o.settled] / o.t_stderr[o.settled]
                                 for o, s, n in ((oa, sa, na), (ob, sb, nb))])
             zs = f"{np.median(z):7.2f} {np.percentile(z, 99):5.2f}" if z.size else f"{'-':>7s} {'-':>5s}"
-            print(f"{law:12s} {j * 1e3:5.1f} {pa:+4.0f}/{pb:+4.0f} | {cols[0]} | {cols[1]} | {cols[2]} {cover:6.1%} {zs}",
-                  flush=True)
+            a, b = (subset(o, o.settled & (s.t_true[n] - T_START > WARMUP_S)) for o, s, n in ((oa, sa, na), (ob, sb, nb)))
+            skz = np.abs(skew(a, sa, b, sb)) / skew_stated(a, sa, b, sb)
+            zs += f" {np.percentile(skz, 99):10.2f}" if skz.size else f" {'-':>10s}"
+            line = "yes" if receiver.quantum_lattice_s or told_s else "no"
+            print(f"{law:12s} {j * 1e3:5.1f} {pa:+4.0f}/{pb:+4.0f} | {cols[0]} | {cols[1]} | {cols[2]} {cover:6.1%} {zs}"
+                  f" {line:>4s}", flush=True)
 
 
 def throughput(quick: bool) -> None:
@@ -247,7 +273,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--polls", action="store_true", help="only the polled rows")
+    ap.add_argument("--polls", action="store_true", help="only the 1 ms lattice rows (polled, truncated)")
     args = ap.parse_args()
     if args.polls:
         polls(args.quick)

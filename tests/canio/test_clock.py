@@ -19,9 +19,9 @@ from service.canio.frames import SampleBatch
 from service.errors import ConfigError
 
 try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, synthesise
+    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
 except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, synthesise
+    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
 
 TARGET_S = 100e-6
 
@@ -40,11 +40,6 @@ def _settled_after(out: TimedSamples, syn: Synth, t_s: float) -> float:
     return float(out.settled[late].mean())
 
 
-def _subset(out: TimedSamples, m: np.ndarray) -> TimedSamples:
-    return TimedSamples(index=out.index[m], t=out.t[m], value=out.value[m], status=out.status[m], resets=out.resets,
-                        segment=out.segment[m], t_stderr=out.t_stderr[m], settled=out.settled[m])
-
-
 def _run_pair(a: NodeSpec, b: NodeSpec, *, seed: int, duration: float = 90.0, batch: int = 500,
               rx_steps: tuple[tuple[float, float], ...] = ()) -> dict[str, object]:
     rng = np.random.default_rng(seed)
@@ -54,7 +49,7 @@ def _run_pair(a: NodeSpec, b: NodeSpec, *, seed: int, duration: float = 90.0, ba
     out_a, out_b = run_clock(ca, syn_a, batch), run_clock(cb, syn_b, batch)
     sa, sb = out_a.settled, out_b.settled
     ea, eb = errors(out_a, syn_a)[sa], errors(out_b, syn_b)[sb]
-    sk = skew(_subset(out_a, sa), syn_a, _subset(out_b, sb), syn_b)
+    sk = skew(subset(out_a, sa), syn_a, subset(out_b, sb), syn_b)
     return {
         "out": (out_a, out_b), "syn": (syn_a, syn_b), "clock": (ca, cb),
         "err99": (np.percentile(np.abs(ea), 99), np.percentile(np.abs(eb), 99)),
@@ -197,7 +192,7 @@ def test_quantised_timestamps_are_flagged_not_silently_wrong(quantum: float) -> 
         syns.append(syn)
         assert clock.quantum_s == quantum
         assert outs[-1].resets == 0
-    sk = skew(_subset(outs[0], outs[0].settled), syns[0], _subset(outs[1], outs[1].settled), syns[1])
+    sk = skew(subset(outs[0], outs[0].settled), syns[0], subset(outs[1], outs[1].settled), syns[1])
     assert sk.size == 0 or np.percentile(np.abs(sk), 99) < TARGET_S
 
 

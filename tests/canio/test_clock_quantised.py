@@ -14,26 +14,22 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, TimedSamples
+from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples
 from service.canio.clock_fit import bin_edges
 from service.canio.clock_quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
-from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, synthesise
+from test_clock_synth import (FS, T_START, NodeSpec, Synth, errors, run_clock, run_clocks, skew, skew_stated, subset,
+                              synthesise)
 
 TARGET_S = 100e-6
 WARMUP_S = 20.0
 
 
-def _clock() -> NodeClock:
-    return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0)
+def _clock(receiver: ReceiverEvidence | None = None) -> NodeClock:
+    return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0, receiver=receiver)
 
 
 def _quantise(syn: Synth, q: float) -> Synth:
     return replace(syn, timestamp=np.floor(syn.timestamp / q + 1e-9) * q)
-
-
-def _subset(out: TimedSamples, m: np.ndarray) -> TimedSamples:
-    return TimedSamples(index=out.index[m], t=out.t[m], value=out.value[m], status=out.status[m], resets=out.resets,
-                        segment=out.segment[m], t_stderr=out.t_stderr[m], settled=out.settled[m])
 
 
 def _after_warmup(out: TimedSamples, syn: Synth) -> np.ndarray:
@@ -64,7 +60,7 @@ def test_quantised_stamps_recover_skew_and_settle(quantum: float, law: str, jitt
         assert out.resets == 0
         late = _after_warmup(out, syn)
         assert out.settled[late].mean() >= 0.90, f"settled {out.settled[late].mean():.1%}"
-        outs.append(_subset(out, out.settled & late))
+        outs.append(subset(out, out.settled & late))
         syns.append(syn)
     sk = skew(outs[0], syns[0], outs[1], syns[1])
     assert sk.size > 10_000
@@ -199,23 +195,21 @@ def test_quantised_stamps_fed_in_big_batches_get_a_fit() -> None:
         out = run_clock(_clock(), syn, 4000)
         late = syn.t_true[out.value.astype(np.int64)] - T_START > 40.0
         assert out.settled[late].mean() > 0.8, f"settled {out.settled[late].mean():.1%}"
-        outs.append(_subset(out, out.settled & late))
+        outs.append(subset(out, out.settled & late))
         syns.append(syn)
     sk = skew(outs[0], syns[0], outs[1], syns[1])
     assert sk.size > 5_000 and np.percentile(np.abs(sk), 99) < TARGET_S
 
 
 def _pair_on_1ms(law: str, jitter_s: float, ppm_slow: float, duration_s: float, seed: int = 31):
-    """A slow node (``ppm_slow``) and a -35 ppm partner, 1 ms stamps: (outputs, synths, clocks)."""
+    """A slow node (``ppm_slow``) and a -35 ppm partner, 1 ms stamps of one receiver (their
+    clocks share its evidence, as the pipeline's do): (outputs, synths, clocks)."""
     rng = np.random.default_rng(seed)
-    outs, syns, clocks = [], [], []
-    for ppm, offset in ((ppm_slow, 0.0021), (-35.0, 0.0007)):
-        syn = _quantise(synthesise(NodeSpec(ppm=ppm, offset_s=offset, jitter=law, jitter_s=jitter_s, loss=0.005),
-                                   duration_s, rng=rng), 1e-3)
-        clock = _clock()
-        outs.append(run_clock(clock, syn, 500))
-        syns.append(syn)
-        clocks.append(clock)
+    receiver = ReceiverEvidence()
+    syns = [_quantise(synthesise(NodeSpec(ppm=ppm, offset_s=offset, jitter=law, jitter_s=jitter_s, loss=0.005),
+                                 duration_s, rng=rng), 1e-3) for ppm, offset in ((ppm_slow, 0.0021), (-35.0, 0.0007))]
+    clocks = [_clock(receiver) for _ in syns]
+    outs = run_clocks(clocks, syns, 500)
     return outs, syns, clocks
 
 
@@ -231,7 +225,7 @@ def test_a_crystal_near_the_receivers_settles_once_its_fit_span_has_grown() -> N
     assert not slow.settled[t < 250.0].any()  # fewer than two walks: not yet
     assert slow.settled[t > 330.0].mean() >= 0.95
     assert 300.0 < clocks[0]._fit_span() / FS < 340.0
-    a, b = (_subset(o, o.settled) for o in outs)
+    a, b = (subset(o, o.settled) for o in outs)
     sk = skew(a, syns[0], b, syns[1])
     stated = np.hypot(np.median(a.t_stderr), np.median(b.t_stderr))
     assert sk.size > 10_000
@@ -239,20 +233,36 @@ def test_a_crystal_near_the_receivers_settles_once_its_fit_span_has_grown() -> N
     assert np.mean(np.abs(sk) <= 3.0 * stated) >= 0.99
 
 
-@pytest.mark.parametrize(("law", "jitter_s", "ppm_slow"), [("exponential", 0.2e-3, -4.7), ("exponential", 0.2e-3, 35.0),
-                                                          ("uniform", 0.3e-3, 20.0)])
-def test_weakly_dithered_1ms_stamps_are_not_settled(law: str, jitter_s: float, ppm_slow: float) -> None:
-    """Delays much shorter than the 1 ms quantum (Exp(0.2 ms), U(0, 0.3 ms)) leave the stamps
-    a staircase whose ripple the bin-means fit cannot separate from its line: confident fits
-    150-350 µs off (a calibration over seeds, and independent logs). The fitted first ripple
-    harmonic tells them (~240-280 µs against <= 134 µs for delays spread over a quantum), and
-    such a node is not settled, whether its span grew (-4.7 ppm) or not."""
-    outs, _, clocks = _pair_on_1ms(law, jitter_s, ppm_slow, 500.0)
-    assert clocks[0].fit is not None and clocks[0].fit.ripple_s > 0.18e-3
+@pytest.mark.parametrize(("law", "jitter_s", "ppm_slow", "duration_s"),
+                         [("exponential", 0.2e-3, 35.0, 500.0), ("uniform", 0.3e-3, 20.0, 500.0),
+                          ("uniform", 0.0, 20.0, 500.0), ("exponential", 0.2e-3, -4.7, 650.0)])
+def test_weakly_dithered_1ms_stamps_are_timed_by_the_line_under_them(law: str, jitter_s: float, ppm_slow: float,
+                                                                      duration_s: float) -> None:
+    """Delays much shorter than the 1 ms quantum (Exp(0.2 ms), U(0, 0.3 ms), none) leave the
+    stamps a staircase whose ripple the bin-means fit cannot separate from its line: it was
+    confidently 150-350 µs off, so such nodes were never settled (independent 600 s logs:
+    0/51 windows valid). Truncated stamps are a poll lattice shifted by a quantum (floor(x)
+    = ceil(x) - q): once a node's fitted ripple shows the weak dither, the receiver times all
+    its nodes by the line under their stamps (``clock_poll``), trusted once each phase has
+    crossed the quantum twice. Known answer: every settled pair within 3 stated errors (the
+    early samples taken as the sampling grid state q/√12), the pair's skew p99 within target
+    once both are on the line, nothing of the slow node settled on the line before its phase
+    crossed twice, and >= 90 % of it settled from 2.25 crossings after the switch (which the
+    -35 ppm partner's ripple brings within 120 s)."""
+    outs, syns, clocks = _pair_on_1ms(law, jitter_s, ppm_slow, duration_s)
+    assert clocks[0].receiver.quantum_lattice_s == 1e-3
+    a, b = (subset(o, o.settled) for o in outs)
+    sk, stated = skew(a, syns[0], b, syns[1]), skew_stated(a, syns[0], b, syns[1])
+    assert sk.size > 20_000
+    assert np.all(np.abs(sk) <= 3.0 * stated), f"worst |z| {np.max(np.abs(sk) / stated):.2f}"
+    line = stated < 0.1e-3  # (not the grid's q/√12)
+    assert np.percentile(np.abs(sk[line]), 99) < TARGET_S, f"skew p99 {np.percentile(np.abs(sk[line]), 99) * 1e6:.1f} us"
     slow = outs[0]
-    # (stamps that sit on the sampling lattice for 20 s are taken as the grid, stating the
-    # quantum's q/√12 = 289 µs: the U(0, 0.3 ms) node does that for 3 s; nothing else settles)
-    assert not (slow.settled & (slow.t_stderr < 0.25e-3)).any()
+    t = syns[0].t_true[slow.value.astype(np.int64)] - T_START
+    walk_s = 1e-3 / (abs(ppm_slow) * 1e-6)  # s for the phase to cross the quantum once
+    assert not (slow.settled & (slow.t_stderr < 0.25e-3) & (t < 2.0 * walk_s)).any()
+    late = t > 120.0 + 2.25 * walk_s
+    assert late.sum() > 1000 and slow.settled[late].mean() >= 0.9, f"settled {slow.settled[late].mean():.1%}"
 
 
 def test_fit_quantised_means_takes_the_ripple_phases_from_its_own_period() -> None:

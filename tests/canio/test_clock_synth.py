@@ -141,14 +141,25 @@ def polled(syn: Synth, poll_s: float, rng: np.random.Generator, scatter_s: float
 
 def run_clock(clock: NodeClock, syn: Synth, batch: int) -> TimedSamples:
     """Feed a synthesised node in batches of ``batch`` frames, flush, join the outputs."""
-    outs = [clock.update(syn.batch(a, a + batch)) for a in range(0, syn.timestamp.shape[0], batch)]
-    outs.append(clock.flush())
-    return TimedSamples(
-        index=np.concatenate([o.index for o in outs]), t=np.concatenate([o.t for o in outs]),
-        value=np.concatenate([o.value for o in outs]), status=np.concatenate([o.status for o in outs]),
-        resets=sum(o.resets for o in outs), segment=np.concatenate([o.segment for o in outs]),
-        t_stderr=np.concatenate([o.t_stderr for o in outs]), settled=np.concatenate([o.settled for o in outs]),
-    )
+    return run_clocks([clock], [syn], batch)[0]
+
+
+def run_clocks(clocks: list[NodeClock], syns: list[Synth], batch: int) -> list[TimedSamples]:
+    """Feed the nodes batch by batch in turn, as the pipeline does with the nodes of one
+    receiver (what one clock finds about the receiver reaches the others as they go)."""
+    outs: list[list[TimedSamples]] = [[] for _ in clocks]
+    for a in range(0, max(s.timestamp.shape[0] for s in syns), batch):
+        for out, clock, syn in zip(outs, clocks, syns):
+            if a < syn.timestamp.shape[0]:
+                out.append(clock.update(syn.batch(a, a + batch)))
+    for out, clock in zip(outs, clocks):
+        out.append(clock.flush())
+    return [TimedSamples(
+        index=np.concatenate([o.index for o in out]), t=np.concatenate([o.t for o in out]),
+        value=np.concatenate([o.value for o in out]), status=np.concatenate([o.status for o in out]),
+        resets=sum(o.resets for o in out), segment=np.concatenate([o.segment for o in out]),
+        t_stderr=np.concatenate([o.t_stderr for o in out]), settled=np.concatenate([o.settled for o in out]),
+    ) for out in outs]
 
 
 def errors(out: TimedSamples, syn: Synth) -> np.ndarray:
@@ -156,19 +167,37 @@ def errors(out: TimedSamples, syn: Synth) -> np.ndarray:
     return out.t - syn.t_expect[out.value.astype(np.int64)]
 
 
+def subset(out: TimedSamples, m: np.ndarray) -> TimedSamples:
+    """The samples of ``out`` where ``m``."""
+    return TimedSamples(index=out.index[m], t=out.t[m], value=out.value[m], status=out.status[m], resets=out.resets,
+                        segment=out.segment[m], t_stderr=out.t_stderr[m], settled=out.settled[m])
+
+
+def _nearest(out_a: TimedSamples, syn_a: Synth, out_b: TimedSamples, syn_b: Synth,
+             near_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j): each A sample i that has a B sample j within ``near_s`` of true time, and that j."""
+    ta, tb = syn_a.t_true[out_a.value.astype(np.int64)], syn_b.t_true[out_b.value.astype(np.int64)]
+    if ta.size == 0 or tb.size == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64)
+    ob = np.argsort(tb)
+    j = np.clip(np.searchsorted(tb[ob], ta), 1, tb.size - 1) if tb.size > 1 else np.zeros(ta.size, np.int64)
+    j = np.where(np.abs(tb[ob][j - 1] - ta) < np.abs(tb[ob][j] - ta), j - 1, j) if tb.size > 1 else j
+    near = np.abs(tb[ob][j] - ta) <= near_s
+    return np.flatnonzero(near), ob[j[near]]
+
+
 def skew(out_a: TimedSamples, syn_a: Synth, out_b: TimedSamples, syn_b: Synth, *, near_s: float = 6e-3) -> np.ndarray:
     """Timing error of node A minus that of node B, at each A sample that has a B sample
     within ``near_s`` (errors vary slowly; no interpolation across B's gaps)."""
-    ea, eb = errors(out_a, syn_a), errors(out_b, syn_b)
-    ta, tb = syn_a.t_true[out_a.value.astype(np.int64)], syn_b.t_true[out_b.value.astype(np.int64)]
-    if ta.size == 0 or tb.size == 0:
-        return np.empty(0)
-    ob = np.argsort(tb)
-    tb, eb = tb[ob], eb[ob]
-    j = np.clip(np.searchsorted(tb, ta), 1, tb.size - 1) if tb.size > 1 else np.zeros(ta.size, np.int64)
-    j = np.where(np.abs(tb[j - 1] - ta) < np.abs(tb[j] - ta), j - 1, j) if tb.size > 1 else j
-    near = np.abs(tb[j] - ta) <= near_s
-    return ea[near] - eb[j[near]]
+    i, j = _nearest(out_a, syn_a, out_b, syn_b, near_s)
+    return errors(out_a, syn_a)[i] - errors(out_b, syn_b)[j]
+
+
+def skew_stated(out_a: TimedSamples, syn_a: Synth, out_b: TimedSamples, syn_b: Synth, *,
+                near_s: float = 6e-3) -> np.ndarray:
+    """The stated error of each difference ``skew`` returns (the two t_stderr combined)."""
+    i, j = _nearest(out_a, syn_a, out_b, syn_b, near_s)
+    return np.hypot(out_a.t_stderr[i], out_b.t_stderr[j])
 
 
 def test_synthesiser_counts_losses_and_bursts() -> None:

@@ -62,7 +62,7 @@ settle_stderr_s`` (60 µs: two such nodes differ by < 2.58·√2·60 µs = 220 �
 percentile, if the errors are Gaussian, which moves ζ2 by < 0.01; the monitor adds the pair's
 error to the ζ2 interval. Exact-edge delay laws give 1-10 µs; 60 µs lets a law without an
 edge, such as Gaussian stamp noise of σ ≤ 1.25 ms, settle on its centre; quantised stamps
-keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta above 0.25
+timed by their bin means keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta above 0.25
 ms, also the phase has walked through a whole quantum over the fitted bins (a crystal within
 q/fit_span of the receiver's, 17 ppm at 1 ms, keeps a longer history until it has walked
 two, ``_fit_span``) and the stamps are dithered (the fitted ripple, ``_RIPPLE_MAX``: delays
@@ -179,6 +179,7 @@ _GROWN_WALKS = 2.0
 # 1 ms stamps was 24-134 µs for U(0, 1 ms), Exp(1 ms) and N(0, 0.25 ms) delays, 232-283 µs for
 # Exp(0.2 ms) and U(0, 0.3 ms), whose fits, confident, were 150-350 µs off.
 _RIPPLE_MAX = 0.18  # of the quantum
+_WEAK_FAILS = 10  # bin-means refits failed in a row on a coarse quantum: a staircase without scatter
 _POLL_SNAP = 0.02  # a poll spacing within 2 % of period / m is that (see ``_poll_quantum``)
 
 
@@ -820,17 +821,24 @@ class NodeClock:
         """Quanta the sampling phase walked through over the fitted bins."""
         return abs(phase_walk(fit.period, self._quantum)) * (fit.index_last - fit.index_first)
 
-    def _note_weak_dither(self, fit: ClockFit) -> None:
+    def _note_weak_dither(self, fit: ClockFit | None) -> None:
         """A bin-means fit that has seen the phase walk a quantum and fitted a ripple of a
-        weakly dithered quantiser (``_RIPPLE_MAX``) cannot time the node; the stamps are
-        then a poll lattice of spacing q, up to a constant shift (truncation: floor(x) =
-        ceil(x) - q; rounding: q/2), and the line under them serves as it does a poll
-        (``clock_poll``). The receiver decides for all its nodes at once: nodes on the
-        means convention and on the line's would be skewed by about a quantum."""
+        weakly dithered quantiser (``_RIPPLE_MAX``), or that fails refit after refit on a
+        staircase without scatter (``fit`` None), cannot time the node; the stamps are then
+        a poll lattice of spacing q, up to a constant shift (truncation: floor(x) = ceil(x)
+        - q; rounding: q/2), and the line under them serves as it does a poll
+        (``clock_poll``: trusted on its own walks). The receiver decides for all its nodes
+        at once: nodes on the means convention and on the line's would be skewed by about a
+        quantum."""
         q = self._quantum
-        if (q > EDGE_QUANTUM_MAX_S and not self.receiver.quantum_lattice_s and not self.stats.grid_stamped
-                and fit.edge_mode != POLLED_MODE and fit.n_bins >= _SETTLE_BINS
-                and fit.ripple_s > _RIPPLE_MAX * q and self._walks(fit) >= 1.0):
+        if q <= EDGE_QUANTUM_MAX_S or self.receiver.quantum_lattice_s or self.stats.grid_stamped:
+            return
+        if fit is None:
+            weak = self._failed_refits >= _WEAK_FAILS and len(self._bins) >= _SETTLE_BINS
+        else:
+            weak = (fit.edge_mode != POLLED_MODE and fit.n_bins >= _SETTLE_BINS
+                    and fit.ripple_s > _RIPPLE_MAX * q and self._walks(fit) >= 1.0)
+        if weak:
             self.receiver.quantum_lattice_s = q
 
     def _settle_threshold(self) -> float:
@@ -866,6 +874,7 @@ class NodeClock:
                 return
         except EstimationError:
             self._failed_refits += 1
+            self._note_weak_dither(None)
             return
         self._failed_refits = 0
         self._note_weak_dither(fit)
@@ -914,9 +923,11 @@ class NodeClock:
         polled = self._fit is not None and self._fit.edge_mode == POLLED_MODE
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
+        # (a node on the grid of a receiver known to quantise with weak dither is a phase
+        # standing inside the quantum, a quantum off the line's convention: not the grid)
+        grid = bool(self.stats.grid_stamped) and not self.receiver.quantum_lattice_s
         settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
-                   & self._phase_walks()
-                   & (bool(self.stats.grid_stamped) or polled or not self.receiver.hides_phase))
+                   & self._phase_walks() & (grid or polled or not self.receiver.hides_phase))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
         if self.stats.grid_stamped and self._grid_quantum > 0:

@@ -9,7 +9,8 @@ Methods, all on the same frames:
 - ``lsq``: least-squares line of reception time on the unwrapped index over the past
   ``fit_span`` (60 s), refitted every 10 s and applied to the next 10 s (causal, like
   the recovery; sliding so that it follows drift as well);
-- ``nodeclock``: service.canio.clock.NodeClock, streamed in batches of 500 frames
+- ``nodeclock``: service.canio.clock.NodeClock, one per node sharing one receiver's evidence
+  (as the pipeline's do), streamed in batches of 500 frames in turn
   (2.5 s), instants as emitted; statistics over its ``settled`` samples (coverage shown).
 
 Skew = error of the bogie node minus error of the body node at the same instant (nearest
@@ -52,17 +53,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clock, run_clocks, skew, skew_stated, subset,  # noqa: E402
+from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clocks, skew, skew_stated, subset,  # noqa: E402
                               synthesise)
 
-from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples, unwrap_counter  # noqa: E402
+from service.canio.clock import NodeClock, ReceiverEvidence, unwrap_counter  # noqa: E402
 
 WARMUP_S = 20.0
 FIT_SPAN_S = 60.0
 
 
-def _clock() -> NodeClock:
-    return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S)
+def _clock(receiver: ReceiverEvidence | None = None) -> NodeClock:
+    return NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S, receiver=receiver)
 
 
 def _pairs(syn_a: Synth, t_a: np.ndarray, n_a: np.ndarray, syn_b: Synth, t_b: np.ndarray,
@@ -104,11 +105,17 @@ def lsq(syn: Synth) -> tuple[np.ndarray, np.ndarray]:
     return out[ok], n[ok]
 
 
-def nodeclock(syn: Synth) -> tuple[np.ndarray, np.ndarray, float]:
-    out: TimedSamples = run_clock(_clock(), syn, 500)
-    n = out.value.astype(np.int64)
-    late = syn.t_true[n] - T_START > WARMUP_S
-    return out.t[out.settled], n[out.settled], float(out.settled[late].mean())
+def nodeclock(syn_a: Synth, syn_b: Synth) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Both nodes through clocks of one receiver (its evidence shared, batches in turn, as
+    in the pipeline): each node's settled instants, their sample numbers, its cover."""
+    receiver = ReceiverEvidence()
+    outs = run_clocks([_clock(receiver), _clock(receiver)], [syn_a, syn_b], 500)
+    res = []
+    for out, syn in zip(outs, (syn_a, syn_b)):
+        n = out.value.astype(np.int64)
+        late = syn.t_true[n] - T_START > WARMUP_S
+        res.append((out.t[out.settled], n[out.settled], float(out.settled[late].mean())))
+    return res
 
 
 def _stats(x: np.ndarray) -> str:
@@ -140,8 +147,7 @@ def accuracy(duration: float, quick: bool) -> None:
                     sk, ea = _pairs(sa, ta, na, sb, tb, nb)
                     cols.append(_stats(sk))
                     bias.append(float(np.mean(ea)) * 1e6)
-                ta, na, cov_a = nodeclock(sa)
-                tb, nb, cov_b = nodeclock(sb)
+                (ta, na, cov_a), (tb, nb, cov_b) = nodeclock(sa, sb)
                 sk, ea = _pairs(sa, ta, na, sb, tb, nb)
                 cols.append(_stats(sk))
                 bias.append(float(np.mean(ea)) * 1e6 if ea.size else float("nan"))
@@ -172,8 +178,7 @@ def quantised(duration: float, quick: bool) -> None:
         for method in (naive, lsq):
             (ta, na), (tb, nb) = method(sa), method(sb)
             cols.append(_stats(_pairs(sa, ta, na, sb, tb, nb)[0]))
-        ta, na, cov_a = nodeclock(sa)
-        tb, nb, cov_b = nodeclock(sb)
+        (ta, na, cov_a), (tb, nb, cov_b) = nodeclock(sa, sb)
         cols.append(_stats(_pairs(sa, ta, na, sb, tb, nb)[0]))
         print(f"{q * 1e3:4.1f} {law:12s} {ppm:4.0f} {j * 1e3:5.1f} | {cols[0]} | {cols[1]} | {cols[2]}"
               f" {min(cov_a, cov_b):6.1%}", flush=True)
@@ -220,8 +225,7 @@ def _lattice_rows(title: str, laws: tuple[tuple[str, float], ...], pairs: tuple[
                 cols.append(_stats(_pairs(sa, ta, na, sb, tb, nb)[0]))
             receiver = ReceiverEvidence()
             receiver.stream_lattice_s = told_s
-            outs = run_clocks([NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=FIT_SPAN_S,
-                                         receiver=receiver) for _ in range(2)], [sa, sb], 500)
+            outs = run_clocks([_clock(receiver), _clock(receiver)], [sa, sb], 500)
             (oa, sa_), (ob, sb_) = zip(outs, (sa, sb))
             na, nb = oa.value.astype(np.int64), ob.value.astype(np.int64)
             sk, _ = _pairs(sa, oa.t[oa.settled], na[oa.settled], sb, ob.t[ob.settled], nb[ob.settled])

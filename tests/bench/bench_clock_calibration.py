@@ -2,7 +2,8 @@
 
 Pairs of nodes from the known-answer synthesiser of tests/canio/test_clock_synth.py
 (crystals uniform in ±50 ppm, random sampling phase, 0.5 % loss, 150 s), reception stamps
-exact or truncated to 0.1 / 1 ms, production NodeClock settings. Over the settled samples
+exact or truncated to 0.1 / 1 ms, production NodeClock settings, one receiver's evidence shared
+by both clocks, fed in turn (as the pipeline's). Over the settled samples
 after 30 s: |skew| quantiles, the stated pair error √(se_a² + se_b²), and z = skew / stated
 error (|z| p99 near 2.6 and ~1 % beyond 2.58 if the statement is honest). ``cover`` is
 the settled fraction. Rows where |z| runs far beyond 3 are where the stated error is not
@@ -23,9 +24,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from test_clock_synth import FS, T_START, NodeSpec, run_clock, synthesise  # noqa: E402
+from test_clock_synth import FS, T_START, NodeSpec, run_clocks, synthesise  # noqa: E402
 
-from service.canio.clock import NodeClock  # noqa: E402
+from service.canio.clock import NodeClock, ReceiverEvidence  # noqa: E402
 
 LAWS = [("uniform", 0.3e-3), ("uniform", 1e-3), ("uniform", 2e-3), ("exponential", 0.2e-3),
         ("exponential", 1e-3), ("gauss", 1e-3), ("gauss", 4e-3)]  # gauss: σ = J/4
@@ -34,14 +35,17 @@ LAWS = [("uniform", 0.3e-3), ("uniform", 1e-3), ("uniform", 2e-3), ("exponential
 def pair(q: float, law: str, jitter: float, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
     """(skew, stated pair error) over settled pairs after 30 s, and the settled fraction."""
     rng = np.random.default_rng(seed)
-    nodes = []
+    syns = []
     for _ in range(2):
         spec = NodeSpec(ppm=rng.uniform(-50, 50), offset_s=rng.uniform(0, 5e-3), jitter=law, jitter_s=jitter,
                         loss=0.005)
         syn = synthesise(spec, 150.0, rng=rng)
-        if q:
-            syn = replace(syn, timestamp=np.floor(syn.timestamp / q + 1e-9) * q)
-        out = run_clock(NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0), syn, 500)
+        syns.append(replace(syn, timestamp=np.floor(syn.timestamp / q + 1e-9) * q) if q else syn)
+    receiver = ReceiverEvidence()  # one receiver stamps both, as in the pipeline
+    outs = run_clocks([NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0, receiver=receiver)
+                       for _ in syns], syns, 500)
+    nodes = []
+    for out, syn in zip(outs, syns):
         n = out.value.astype(np.int64)
         nodes.append((syn.t_true[n] - T_START, out.t - syn.t_expect[n], out.t_stderr, out.settled))
     (ta, ea, sa, oka), (tb, eb, sb, okb) = nodes

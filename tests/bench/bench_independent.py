@@ -44,6 +44,7 @@ CASES: dict[str, LogSpec] = {
     "on the grid, ζ2 0.80 (seized)": replace(BASE, law="grid", zeta2=0.8, loss=0.0),
     "no jitter, ±50 ppm": replace(BASE, law="none"),
     "stamps 1 ms (3 decimals)": replace(BASE, decimals=3),
+    "stamps 1 ms, no delay": replace(BASE, decimals=3, law="none"),
     "stamps 0.1 ms, exp 0.5 ms": replace(BASE, decimals=4, law="exp", jitter_s=5e-4),
     "track PSD 1/f^0": replace(BASE, psd_slope=0.0),
     "track PSD 1/f^2": replace(BASE, psd_slope=2.0),
@@ -75,6 +76,7 @@ LONG_CASES: dict[str, LogSpec] = {
                                                             node_ppm=(20.0, -30.0, -10.0)),
     "stamps 1 ms, exp 0.2 ms (weak dither), 600 s": replace(BASE, decimals=3, duration_s=600.0, law="exp",
                                                            jitter_s=2e-4),
+    "stamps 1 ms, no delay, 600 s": replace(BASE, decimals=3, duration_s=600.0, law="none"),
     # A polled node is timed once its phase has crossed the poll lattice twice (clock_poll):
     # at 1 ms and ±50 ppm crystals, 20 s to several minutes.
     "reference: µs stamps, uniform 0.5 ms, 600 s": replace(BASE, jitter_s=5e-4, duration_s=600.0),

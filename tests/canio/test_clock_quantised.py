@@ -265,6 +265,23 @@ def test_weakly_dithered_1ms_stamps_are_timed_by_the_line_under_them(law: str, j
     assert late.sum() > 1000 and slow.settled[late].mean() >= 0.9, f"settled {slow.settled[late].mean():.1%}"
 
 
+def test_a_weak_quantiser_does_not_take_a_standing_phase_for_the_grid() -> None:
+    """U(0, 0.3 ms) delays, 1 ms stamps, a node 0.5 ppm from the receiver: its stamps stay
+    on one lattice of the period, so it is taken as stamped on the sampling grid (stating
+    q/√12); its -35 ppm partner's bin-means fit fails refit after refit on the staircase
+    (it kept a stale fit, unsettled for good). Ten failures in a row switch the receiver to
+    the line: the partner is settled on it, and the grid node, a phase standing inside a
+    quantum about a quantum off the line's convention, is not settled from then on (in
+    bench_clock_calibration such pairs were settled on both conventions: skew p99 987 µs at
+    a stated 289 µs)."""
+    outs, syns, clocks = _pair_on_1ms("uniform", 0.3e-3, 0.5, 300.0)
+    assert clocks[0].stats.grid_stamped == 1 and clocks[0].receiver.quantum_lattice_s == 1e-3
+    t = [s.t_true[o.value.astype(np.int64)] - T_START for o, s in zip(outs, syns)]
+    assert not outs[0].settled[t[0] > 100.0].any()
+    assert outs[1].settled[t[1] > 100.0].mean() >= 0.95
+    assert outs[1].t_stderr[outs[1].settled & (t[1] > 100.0)].max() < 60e-6
+
+
 def test_fit_quantised_means_takes_the_ripple_phases_from_its_own_period() -> None:
     """Known line 6 ppm from the nominal, U(0, 1 ms) delays, 1 ms stamps, 240 bins (the
     phase walks 1.4 quanta), phase guess 3 ppm off: the first pass, with the guess's phases,

@@ -102,6 +102,27 @@ def test_a_host_polling_every_millisecond_gives_estimates_once_the_phases_have_w
     assert len(touch) == 3 and all(0 < us < 60 for us in touch)  # timed by the line under the stamps
 
 
+@pytest.mark.parametrize(("law", "jitter_s"), [("exp", 2e-4), ("none", 0.0)])
+def test_weakly_dithered_1ms_stamps_give_estimates_once_the_phases_have_walked(law: str, jitter_s: float,
+                                                                              tmp_path: Path) -> None:
+    """The same worn damper and crystals, stamps written with 3 decimals (1 ms, rounded) of
+    delays much shorter than the millisecond: the bin means cannot time such a staircase
+    and every window was ``timing_unsettled`` (a 600 s log: 0/51). The receiver is now
+    found to quantise with weak dither (health ``receiver.quantum_lattice_us``) and its
+    nodes are timed by the line under their stamps, as a poll's are: windows from 110 s on
+    (measured: from 70 s with Exp(0.2 ms) delays, from 110 s without delay) are valid and
+    read the damper as the µs-stamped log does, and the alarm is raised."""
+    spec = LogSpec(decimals=3, law=law, jitter_s=jitter_s, zeta2=0.12, node_ppm=(-40.3, 35.2, -44.6))
+    lines = replay_lines(_write(spec, tmp_path), "--health")
+    windows = [w for w in lines if w["type"] == "window"]
+    late = [w for w in windows if w["window_start"] - spec.t0 >= 110.0]
+    assert late and all(w["status"] == "low" for w in late)
+    assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
+    assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
+    health = [h for h in lines if h["type"] == "health"][-1]
+    assert health["receiver"]["quantum_lattice_us"] == 1000.0
+
+
 def test_body_sensor_noise_does_not_pass_a_worn_damper_as_healthier(tmp_path: Path) -> None:
     """White noise of 0.03 m/s² on every sensor (a third of the body's 5-12 Hz signal
     power): ζ2 read from the measured ρ was 0.127 for 0.12 with 6/14 intervals missing the

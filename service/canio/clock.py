@@ -235,8 +235,8 @@ class ReceiverEvidence:
     poll_slips: int = 0
     lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
     stream_lattice_s: float = 0.0  # spacing of a poll lattice in the intervals of all stamps
-    # A coarse quantum too weakly dithered for the bin means, once one node's ripple showed
-    # it: its stamps are a poll lattice shifted by up to a quantum (floor(x) = ceil(x) - q)
+    # A coarse quantum too weakly dithered for the bin means, once one node's fit showed it
+    # (``NodeClock._note_weak_dither``): a poll lattice shifted by up to a quantum
     quantum_lattice_s: float = 0.0
     bus: SerialBus = field(default_factory=SerialBus)  # the stamps as a serial bus shows them
     _stream: LatticeWatch | None = field(default=None, repr=False)

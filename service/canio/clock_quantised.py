@@ -35,7 +35,8 @@ uncertainty of order q and the node stays unsettled (within q of the truth), unl
 stamps stay on one lattice of the period long enough for the clock to take them as the
 sampling grid itself (``NodeClock``, ``grid_stamped``). When the means cannot be fitted
 (an undithered staircase has no scatter) the fit fails, and after three failures in a row
-``NodeClock`` settles nothing.
+``NodeClock`` settles nothing; after ten, or once a fit's ripple shows the weak dither, the
+receiver's nodes are timed by the line under their stamps instead (``clock_poll``).
 """
 
 from __future__ import annotations

@@ -809,13 +809,17 @@ class NodeClock:
         of the fit (two on a grown span), with stamps dithered enough to trust the bin means?
         Only then do the bin means see the quantiser's ripple to fit it (a weakly dithered 1 ms
         node at 14 ppm settled 137 µs off at a stated 28 µs)."""
-        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None or self._fit.edge_mode == POLLED_MODE:
+        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None or self._on_line():
             return True  # (the line under the stamps is trusted on its own walks: ``clock_poll``)
         fit = self._fit
         if fit.ripple_s > _RIPPLE_MAX * self._quantum:
             return False  # weakly dithered: see _RIPPLE_MAX
         return self._walks(fit) >= (_GROWN_WALKS if fit.index_last - fit.index_first > self._span + self._bin
                                     else 1.0)  # grown: ``_fit_span``
+
+    def _on_line(self) -> bool:
+        """Is the node timed by the line under its stamps (``clock_poll``)?"""
+        return self._fit is not None and self._fit.edge_mode == POLLED_MODE
 
     def _walks(self, fit: ClockFit) -> float:
         """Quanta the sampling phase walked through over the fitted bins."""
@@ -842,7 +846,7 @@ class NodeClock:
             self.receiver.quantum_lattice_s = q
 
     def _settle_threshold(self) -> float:
-        if self._quantum > 0 and not (self._fit is not None and self._fit.edge_mode == POLLED_MODE):
+        if self._quantum > 0 and not self._on_line():
             return min(self.settle_stderr_s, _QUANTISED_SETTLE_S)
         return self.settle_stderr_s
 
@@ -920,7 +924,7 @@ class NodeClock:
         q = self._held_q[:n]
         self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
         t, se = self._time(k), self._stderr(k)
-        polled = self._fit is not None and self._fit.edge_mode == POLLED_MODE
+        polled = self._on_line()
         if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         # (a node on the grid of a receiver known to quantise with weak dither is a phase

@@ -84,6 +84,18 @@ def test_a_host_polling_every_millisecond_is_flagged_on_every_node(tmp_path: Pat
     assert 950 <= max(spacing) <= 1050
 
 
+def _worn_damper_read_from(spec: LogSpec, from_s: float, tmp_path: Path) -> dict:
+    """Replay a worn-damper log (ζ2 0.12): every window from ``from_s`` on is valid and reads
+    the damper as the µs-stamped log of the same track does (0.113), one ``low_damping``
+    raise. Returns the last health line."""
+    lines = replay_lines(_write(spec, tmp_path), "--health")
+    late = [w for w in lines if w["type"] == "window" and w["window_start"] - spec.t0 >= from_s]
+    assert late and all(w["status"] == "low" for w in late)
+    assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
+    assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
+    return [h for h in lines if h["type"] == "health"][-1]
+
+
 def test_a_host_polling_every_millisecond_gives_estimates_once_the_phases_have_walked(tmp_path: Path) -> None:
     """The same 1 ms poll, 0.2 ms exponential delays before it, a worn damper (ζ2 0.12), and
     crystals 35-45 ppm from the receiver's: every phase crosses the lattice twice within
@@ -91,13 +103,7 @@ def test_a_host_polling_every_millisecond_gives_estimates_once_the_phases_have_w
     on are valid and read the damper as the µs-stamped log of the same track does (0.113;
     measured 0.112-0.115), and the alarm is raised. Before ``clock_poll``: 0 valid."""
     spec = LogSpec(poll_s=1e-3, law="exp", jitter_s=2e-4, zeta2=0.12, node_ppm=(-40.3, 35.2, -44.6))
-    lines = replay_lines(_write(spec, tmp_path), "--health")
-    windows = [w for w in lines if w["type"] == "window"]
-    late = [w for w in windows if w["window_start"] - spec.t0 >= 70.0]
-    assert late and all(w["status"] == "low" for w in late)
-    assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
-    assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
-    health = [h for h in lines if h["type"] == "health"][-1]
+    health = _worn_damper_read_from(spec, 70.0, tmp_path)
     touch = [node["clock"]["poll_touch_us"] for node in health["nodes"].values()]
     assert len(touch) == 3 and all(0 < us < 60 for us in touch)  # timed by the line under the stamps
 
@@ -113,13 +119,7 @@ def test_weakly_dithered_1ms_stamps_give_estimates_once_the_phases_have_walked(l
     (measured: from 70 s with Exp(0.2 ms) delays, from 110 s without delay) are valid and
     read the damper as the µs-stamped log does, and the alarm is raised."""
     spec = LogSpec(decimals=3, law=law, jitter_s=jitter_s, zeta2=0.12, node_ppm=(-40.3, 35.2, -44.6))
-    lines = replay_lines(_write(spec, tmp_path), "--health")
-    windows = [w for w in lines if w["type"] == "window"]
-    late = [w for w in windows if w["window_start"] - spec.t0 >= 110.0]
-    assert late and all(w["status"] == "low" for w in late)
-    assert all(abs(w["zeta2"] - 0.114) < 0.004 for w in late)
-    assert [a["kind"] for a in lines if a["type"] == "alarm"] == ["low_damping"]
-    health = [h for h in lines if h["type"] == "health"][-1]
+    health = _worn_damper_read_from(spec, 110.0, tmp_path)
     assert health["receiver"]["quantum_lattice_us"] == 1000.0
 
 

@@ -24,7 +24,10 @@ is the delay law's CDF there, the stamps' scatter about the lattice is ``nu``'s.
 the lowest such value is the error of a touch. The line itself sits that excess above the
 instants, which shortens every distance measured from it, so the laws are read once more
 with the first reading's mean excess taken as that shift (``_touch_rms``; calibration in
-``tests/bench/bench_clock.py --polls``).
+``tests/bench/bench_clock.py --polls``). The line's error at an instant is that of
+its two touches, independent, or, where smaller, the bound the outermost whole teeth put
+on it (``_line_error``: the line lies below every tooth's touch and is highest at the
+centre, so it cannot swing further than a touch over that distance).
 
 Assumption (as for every node of one receiver): the fixed latency ``c`` is the same for
 all nodes; the touches carry it, so the nodes' instants share its convention (the minimum
@@ -81,6 +84,8 @@ class PolledFit:
     residual_p99_s: float = 0.0
     bottom_excess_s: float = math.inf  # the highest of the whole teeth's lowest stamps above the line
     lattice_off_s: float = math.inf  # the poll lattice's largest departure from a straight drift
+    k_centre: float = 0.0  # where the line is highest (the history's centre)
+    bounded_from: int = 0  # samples from the centre to the nearer of the outermost whole teeth's touches
 
     @property
     def support_walks(self) -> float:
@@ -253,26 +258,33 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
     # statistics (tolerances only) from every 8th stamp.
     above = t[cand] - line.time(k[cand])
     some = t[::8] - line.time(k[::8])
+    centre = 0.5 * (first + last)
+    excess, k_old, k_new = _teeth_bottoms(k[cand], above, line.time(k[cand]) - theta[cand], quantum,
+                                          round(line.slope / quantum))
     return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms,
                      residual_median_s=float(np.median(some)), residual_p99_s=float(np.quantile(some, 0.99)),
-                     bottom_excess_s=_bottom_excess(k[cand], above, line.time(k[cand]) - theta[cand], quantum,
-                                                    round(line.slope / quantum)),
-                     lattice_off_s=lattice_off)
+                     bottom_excess_s=excess, lattice_off_s=lattice_off, k_centre=centre,
+                     bounded_from=int(max(0.0, min(k_new - centre, centre - k_old))))
 
 
-def _bottom_excess(k: np.ndarray, above: np.ndarray, phase_s: np.ndarray, quantum: float, polls: int) -> float:
+def _teeth_bottoms(k: np.ndarray, above: np.ndarray, phase_s: np.ndarray, quantum: float,
+                   polls: int) -> tuple[float, int, int]:
     """The highest, over the whole teeth of the history, of a tooth's lowest stamp above the
-    line (inf without one). A tooth is a run of samples whose instants lie before the same
-    poll, less the ``polls`` each period spans (``phase_s``: the line less the lattice
-    phase); its lowest stamp is the touch at its crossing. The first and last teeth are cut
-    by the history's ends and carry no crossing."""
+    line (inf without one), and where the oldest and the newest whole tooth's lowest stamps
+    lie. A tooth is a run of samples whose instants lie before the same poll, less the
+    ``polls`` each period spans (``phase_s``: the line less the lattice phase); its lowest
+    stamp is the touch at its crossing. The first and last teeth are cut by the history's
+    ends and carry no crossing."""
     tooth = np.ceil(phase_s / quantum) - polls * (k - int(k.min()))
     ids, inv = np.unique(tooth, return_inverse=True)
     low = np.full(ids.size, np.inf)
     np.minimum.at(low, inv, above)
     whole = np.ones(ids.size, bool)
     whole[[int(inv[np.argmin(k)]), int(inv[np.argmax(k)])]] = False
-    return float(low[whole].max()) if whole.any() else math.inf
+    if not whole.any():
+        return math.inf, 0, 0
+    at = np.flatnonzero(whole[inv] & (above == low[inv]))  # each whole tooth's lowest stamp
+    return float(low[whole].max()), int(k[at].min()), int(k[at].max())
 
 
 def _touch_rms(k: np.ndarray, t: np.ndarray, theta: np.ndarray, line: LowerLine, quantum: float,
@@ -401,11 +413,30 @@ class PolledHistory:
         pf = self.fit
         assert pf is not None
         line = pf.line
-        ref = int(round(0.5 * (line.k_a + line.k_b)))
         s = pf.touch_rms_s if pf.trusted(self.MIN_WALKS, self.miss_s) else math.inf
-        span = float(line.k_b - line.k_a)
+        ref, off, per = _line_error(pf, s, newest=int(self._k.max()))
         return replace(
             base, offset=t_origin + float(line.time(np.array([ref]))[0]), period=line.slope, index_ref=ref,
-            offset_stderr=s / math.sqrt(2.0), period_stderr=math.sqrt(2.0) * s / span, mode_uncertainty_s=self.miss_s,
+            offset_stderr=off, period_stderr=per, mode_uncertainty_s=self.miss_s,
             edge_mode=POLLED_MODE, residual_median=pf.residual_median_s, residual_p99=pf.residual_p99_s,
             floor_s=0.0, min_excess_s=0.0, reject_limit_s=self.quantum, ripple_s=0.0)
+
+
+def _line_error(pf: PolledFit, s: float, *, newest: int) -> tuple[int, float, float]:
+    """(reference index, offset and period standard errors) of the line, whose touches err
+    by RMS ``s``: the two touches it rests on, independent; or, where that is smaller at the
+    newest sample, the bound every whole tooth puts on it. The line is highest at the centre
+    and the true line lies below every stamp, so its error there is between 0 and a touch's;
+    it lies below the outermost whole teeth's touches too, which bounds its slope error by a
+    touch's excess over the distance ``bounded_from`` to the nearer of them. Two touches
+    close together (a crystal far from the poll's, walking a tooth in seconds) extrapolate
+    their slope error far; a dozen teeth do not let the line swing that far."""
+    line = pf.line
+    ref = int(round(0.5 * (line.k_a + line.k_b)))
+    two = (ref, s / math.sqrt(2.0), math.sqrt(2.0) * s / float(line.k_b - line.k_a))
+    if pf.bounded_from <= 0 or not math.isfinite(s):
+        return two
+    centre = int(round(pf.k_centre))
+    bound = (centre, s, s / float(pf.bounded_from))
+    at = [math.hypot(off, per * (newest - r)) for r, off, per in (two, bound)]
+    return bound if at[1] < at[0] else two

@@ -200,6 +200,13 @@ def polls(quick: bool) -> None:
         return replace(syn, timestamp=np.floor(syn.timestamp / 1e-3 + 1e-9) * 1e-3)
 
     _lattice_rows("Stamps truncated to 1 ms, weak dither", laws, pairs, rng, truncate, shift_s=-1e-3, told_s=0.0)
+    # Crystals far from the receiver's walk a tooth in seconds (their own draws: the rows
+    # above stay comparable across sessions)
+    rng = np.random.default_rng(2029)
+    fast, laws = ((-160.0, 150.0), (190.0, -175.0)), (("uniform", 0.0), ("exponential", 2e-4))
+    _lattice_rows("Polled every 1 ms, crystals 150-190 ppm off", laws, fast, rng, poll, shift_s=0.000377, told_s=1e-3)
+    _lattice_rows("Stamps truncated to 1 ms, crystals 150-190 ppm off", laws, fast, rng, truncate, shift_s=-1e-3,
+                  told_s=0.0)
 
 
 def _lattice_rows(title: str, laws: tuple[tuple[str, float], ...], pairs: tuple[tuple[float, float], ...],

@@ -57,6 +57,8 @@ CASES: dict[str, LogSpec] = {
     "host polls every 5 ms": replace(BASE, poll_s=5e-3, law="none"),
     "host polls every 5 ms, seed 2": replace(BASE, poll_s=5e-3, law="none", seed=2),
     "host polls every 10 ms": replace(BASE, poll_s=10e-3, law="none"),
+    "host polls every 1 ms, exp 0.2 ms, ±200 ppm": replace(BASE, poll_s=1e-3, law="exp", jitter_s=2e-4, ppm=200.0),
+    "stamps 1 ms, exp 0.2 ms, ±200 ppm": replace(BASE, decimals=3, law="exp", jitter_s=2e-4, ppm=200.0),
     "sensor noise 0.003 m/s² (ADXL355-class)": replace(BASE, noise_rms=0.003),
     "sensor noise 0.01 m/s²": replace(BASE, noise_rms=0.01),
     "sensor noise 0.03 m/s²": replace(BASE, noise_rms=0.03),

@@ -63,6 +63,22 @@ def test_a_polled_node_is_timed_within_its_stated_error_after_two_walks(jitter: 
         assert np.percentile(np.abs(err) / out.t_stderr[s], 99) < 3.0
 
 
+def test_crystals_far_from_the_polls_are_settled_on_the_bound_of_every_tooth() -> None:
+    """Nodes at -160, +150 and +190 ppm cross a 1 ms lattice every 5-6 s, Exp(0.2 ms) delays.
+    Their line often rests on two touches a few walks apart, whose extrapolated slope error
+    put the newest samples above the 60 µs threshold (settled after 40 s: 90, 78, 70 % on
+    this seed); the line also lies below every whole tooth's touch, which bounds its swing,
+    and the smaller statement holds: >= 85 % settled (measured 98, 100, 87 %), within 100 µs
+    and 3 stated errors at the 99th percentile (measured |z| p99 1.5)."""
+    for syn, out in _run((-160.0, 150.0, 190.0), "exponential", 2e-4, 120.0):
+        t = syn.t_true[out.value.astype(np.int64)] - T_START
+        s = out.settled
+        assert s[t > 40.0].mean() >= 0.85, f"settled {s[t > 40.0].mean():.0%}"
+        err = errors(out, syn)[s] - LATENCY
+        assert np.abs(err).max() < 100e-6
+        assert np.percentile(np.abs(err) / out.t_stderr[s], 99) < 3.0
+
+
 def test_a_node_whose_phase_does_not_walk_is_never_settled() -> None:
     """+0.2 ppm: its stamps sit on one poll for 1000 s, up to 1 ms from its instants."""
     (_, out), = _run((0.2,), "uniform", 5e-4, 200.0)

@@ -259,23 +259,27 @@ def fit_polled(k: np.ndarray, t: np.ndarray, theta: np.ndarray, cand: np.ndarray
     above = t[cand] - line.time(k[cand])
     some = t[::8] - line.time(k[::8])
     centre = 0.5 * (first + last)
-    excess, k_old, k_new = _teeth_bottoms(k[cand], above, line.time(k[cand]) - theta[cand], quantum,
-                                          round(line.slope / quantum))
+    polls = round(line.slope / quantum)
+    excess, k_old, k_new = _teeth_bottoms(k[cand], above, t[cand] - theta[cand], quantum, polls, first)
     return PolledFit(line=line, walk=walk, walks=walks, touch_rms_s=rms,
                      residual_median_s=float(np.median(some)), residual_p99_s=float(np.quantile(some, 0.99)),
                      bottom_excess_s=excess, lattice_off_s=lattice_off, k_centre=centre,
                      bounded_from=int(max(0.0, min(k_new - centre, centre - k_old))))
 
 
-def _teeth_bottoms(k: np.ndarray, above: np.ndarray, phase_s: np.ndarray, quantum: float,
-                   polls: int) -> tuple[float, int, int]:
+def _teeth_bottoms(k: np.ndarray, above: np.ndarray, stamp_phase_s: np.ndarray, quantum: float, polls: int,
+                   k_first: int) -> tuple[float, int, int]:
     """The highest, over the whole teeth of the history, of a tooth's lowest stamp above the
     line (inf without one), and where the oldest and the newest whole tooth's lowest stamps
-    lie. A tooth is a run of samples whose instants lie before the same poll, less the
-    ``polls`` each period spans (``phase_s``: the line less the lattice phase); its lowest
-    stamp is the touch at its crossing. The first and last teeth are cut by the history's
-    ends and carry no crossing."""
-    tooth = np.ceil(phase_s / quantum) - polls * (k - int(k.min()))
+    lie. A tooth is the run of samples whose frames were stamped on the same poll (a frame not
+    held past its poll approaches the crossing of its tooth), less the ``polls`` each period
+    spans (``stamp_phase_s``: the stamps less the lattice phase); its lowest stamp is the
+    touch at its crossing. The first and last teeth are cut by the history's ends and carry
+    no crossing. (Numbered from the line instead, a touch lying on it flipped into the next
+    tooth with the stamps' 0.2 µs rounding, whose lowest candidate then stood in for the
+    crossing that touch ends: up to 160 µs above the line at 160 ppm without delay, and the
+    line untrusted.)"""
+    tooth = np.round(stamp_phase_s / quantum) - polls * (k - k_first)
     ids, inv = np.unique(tooth, return_inverse=True)
     low = np.full(ids.size, np.inf)
     np.minimum.at(low, inv, above)

@@ -265,6 +265,29 @@ def test_weakly_dithered_1ms_stamps_are_timed_by_the_line_under_them(law: str, j
     assert late.sum() > 1000 and slow.settled[late].mean() >= 0.9, f"settled {slow.settled[late].mean():.1%}"
 
 
+def test_undelayed_1ms_stamps_of_crystals_far_from_the_receivers_are_timed() -> None:
+    """Stamps truncated to 1 ms without any delay, crystals at -160 and +150 ppm (a crossing
+    of the quantum every 6 s): the line's touches lie on it, and numbered from the line a
+    touch flipped into the next tooth with the stamps' rounding, so that tooth's lowest
+    candidate stood in for the crossing it ends, up to 160 µs above the line; the line was
+    untrusted most of the time (11.5 % settled after 40 s, bench_clock --polls). The teeth
+    are now the polls the frames were stamped on: >= 90 % settled, pairs within 3 stated
+    errors, skew within target."""
+    rng = np.random.default_rng(3)
+    receiver = ReceiverEvidence()
+    syns = [_quantise(synthesise(NodeSpec(ppm=ppm, offset_s=offset, jitter="uniform", jitter_s=0.0, loss=0.005),
+                                 120.0, rng=rng), 1e-3) for ppm, offset in ((-160.0, 0.0021), (150.0, 0.0007))]
+    outs = run_clocks([_clock(receiver), _clock(receiver)], syns, 500)
+    assert receiver.quantum_lattice_s == 1e-3
+    for out, syn in zip(outs, syns):
+        t = syn.t_true[out.value.astype(np.int64)] - T_START
+        assert out.settled[t > 40.0].mean() >= 0.9, f"settled {out.settled[t > 40.0].mean():.0%}"
+    a, b = (subset(o, o.settled) for o in outs)
+    sk, stated = skew(a, syns[0], b, syns[1]), skew_stated(a, syns[0], b, syns[1])
+    assert sk.size > 10_000 and np.all(np.abs(sk) <= 3.0 * stated)
+    assert np.percentile(np.abs(sk), 99) < TARGET_S
+
+
 def test_a_weak_quantiser_does_not_take_a_standing_phase_for_the_grid() -> None:
     """U(0, 0.3 ms) delays, 1 ms stamps, a node 0.5 ppm from the receiver: its stamps stay
     on one lattice of the period, so it is taken as stamped on the sampling grid (stating

@@ -180,9 +180,10 @@ def _nearest(out_a: TimedSamples, syn_a: Synth, out_b: TimedSamples, syn_b: Synt
     if ta.size == 0 or tb.size == 0:
         return np.empty(0, np.int64), np.empty(0, np.int64)
     ob = np.argsort(tb)
-    j = np.clip(np.searchsorted(tb[ob], ta), 1, tb.size - 1) if tb.size > 1 else np.zeros(ta.size, np.int64)
-    j = np.where(np.abs(tb[ob][j - 1] - ta) < np.abs(tb[ob][j] - ta), j - 1, j) if tb.size > 1 else j
-    near = np.abs(tb[ob][j] - ta) <= near_s
+    ts = tb[ob]
+    j = np.clip(np.searchsorted(ts, ta), 1, ts.size - 1) if ts.size > 1 else np.zeros(ta.size, np.int64)
+    j = np.where(np.abs(ts[j - 1] - ta) < np.abs(ts[j] - ta), j - 1, j) if ts.size > 1 else j
+    near = np.abs(ts[j] - ta) <= near_s
     return np.flatnonzero(near), ob[j[near]]
 
 

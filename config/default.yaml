@@ -1,7 +1,8 @@
 # dampwatch default configuration. Every key is validated (service/config.py); unknown keys
 # are errors. Any value can be overridden from the environment, e.g.
 #   DAMPWATCH_BUS__CHANNEL=can1  DAMPWATCH_ALARMS__ZETA2_LOW=0.18
-# Relative paths are resolved against the repository root (this file's parent folder).
+# Relative paths are resolved against the parent of this file's folder (the repository root
+# for config/default.yaml).
 
 vehicle:            # nominal 2DOF parameters per wheelset share (paper eq. 14/15)
   m1_kg: 485.0      # bogie
@@ -62,8 +63,9 @@ quality:
 estimate:
   mapping: eq18     # eq18 (the paper's constants), model (curve from the vehicle above) or
                     # weighted (the vehicle's 2DOF curve under each window's measured excitation)
-  interval: random+mapping  # random (rho's own error) or random+mapping (also spans the
-                            # reading of the other mapping: eq18 <-> weighted)
+  interval: random+mapping  # random (rho's random error and the clocks' timing error) or
+                            # random+mapping (also spans the other reading: weighted for
+                            # eq18 and model, eq18 for weighted)
   eq18: {a: 0.03167, b: 0.46062, r: 0.31583}
   confidence: 0.90
   coherence_correction: true  # read zeta2 from rho / sqrt(share of the body's band power
@@ -80,7 +82,8 @@ store:
   path: null          # SQLite file (WAL); run/replay --store PATH overrides it
   synchronous: normal # normal: survives crash/kill -9; full: also power loss (fsync per window)
   busy_timeout_s: 5.0
-  retention_days: null  # drop windows older than this (alarms and stats are kept); null keeps all
+  retention_days: null  # drop windows this much older than the newest one (pruned every
+                        # 1000 windows; alarms and stats are kept); null keeps all
 
 mqtt:
   enabled: false

@@ -156,7 +156,8 @@ class Eq18Constants(_Section):
 class EstimateConfig(_Section):
     mapping: Literal["eq18", "model", "weighted"] = "eq18"
     interval: Literal["random", "random+mapping"] = Field(
-        "random+mapping", description="random: Fisher-z of rho only; +mapping: also spans the weighted-model reading")
+        "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the other reading "
+        "(weighted for eq18 and model, eq18 for weighted)")
     eq18: Eq18Constants = Eq18Constants()
     confidence: float = Field(0.90, gt=0.5, lt=1.0)
     coherence_correction: bool = Field(
@@ -212,6 +213,17 @@ class MqttConfig(_Section):
     health_interval_s: float = Field(30.0, gt=0, le=3600, description="health topic publish period")
     max_handed: int = Field(500, ge=1, le=100_000, description="outbox messages handed to paho at once")
     flush_timeout_s: float = Field(5.0, ge=0, le=600, description="wait for acks at close")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> MqttConfig:
+        """Settings that contradict each other, refused at load (``config --check`` sees them)."""
+        if self.password is not None and self.username is None:
+            raise ValueError("mqtt.password is set without mqtt.username")
+        if (self.cert_file is None) != (self.key_file is None):
+            raise ValueError("mqtt.cert_file and mqtt.key_file go together")
+        if not self.tls and any(f is not None for f in (self.ca_file, self.cert_file, self.key_file)):
+            raise ValueError("mqtt: TLS files are configured but mqtt.tls is false")
+        return self
 
 
 class MetricsConfig(_Section):
@@ -288,7 +300,12 @@ def _format_validation_error(err: ValidationError, source: str) -> str:
     lines = [f"invalid configuration in {source}:"]
     for e in err.errors():
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
-        lines.append(f"  {field}: {e['msg']} (got {e.get('input')!r})")
+        got = e.get("input")
+        if isinstance(got, dict):  # a section's own check: its message names the fields, and
+            lines.append(f"  {field}: {e['msg']}")  # echoing the section would echo its secrets
+            continue
+        shown = "********" if field.endswith("password") else repr(got)
+        lines.append(f"  {field}: {e['msg']} (got {shown})")
     return "\n".join(lines)
 
 

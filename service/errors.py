@@ -11,7 +11,7 @@ with ``raise ... from`` so that callers only ever catch these::
      ├── BusError             the live CAN bus failed, could not be opened or went away
      ├── EstimationError      a numerical routine refused its input (shape, length, NaN)
      ├── StoreError           the SQLite store cannot be opened, read or written
-     └── UplinkError          the MQTT uplink is misconfigured
+     └── UplinkError          the MQTT uplink failed: broker unreachable, TLS setup refused
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class StoreError(DampwatchError):
 
 
 class UplinkError(DampwatchError):
-    """The MQTT uplink is misconfigured."""
+    """The MQTT uplink failed (a wrong setting is a ``ConfigError``)."""
 
 
 __all__ = [

@@ -25,7 +25,7 @@ import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats
 from service.config import BusConfig
-from service.errors import BusError
+from service.errors import BusError, ConfigError
 
 POLL_S = 0.002  # consumer sleep while the queue is empty: bounds the added latency
 
@@ -65,6 +65,16 @@ def _make_listener(base: type, q: deque, maxsize: int, counts: _Counts,  # type:
     return QueueListener()
 
 
+def check_interface(name: str) -> None:
+    """Refuse an interface python-can does not know (a typo is a setting to fix, not a bus
+    fault to retry with backoff)."""
+    from can.interfaces import VALID_INTERFACES
+
+    if name not in VALID_INTERFACES:
+        raise ConfigError(f"bus.interface {name!r} is not a python-can interface; known: "
+                          f"{', '.join(sorted(VALID_INTERFACES))}")
+
+
 class BusSource:
     """Frames from a live python-can bus, as ``FrameBatch``; survives bus faults."""
 
@@ -85,6 +95,8 @@ class BusSource:
         at start is retried like a lost one instead of raising ``BusError``."""
         import can
 
+        if bus_factory is None:
+            check_interface(bus_config.interface)
         self._can = can
         self._cfg = bus_config
         self._stats = stats

@@ -1,8 +1,9 @@
 """`dampwatch config --check FILE | --show [FILE] | --env`: validate and explain settings.
 
 ``--check`` loads the file exactly as ``run`` would (YAML, then the ``DAMPWATCH_*``
-environment overrides, then validation) and prints ``OK`` or the message naming the
-field (exit status 2 via the CLI). ``--show`` prints the effective configuration with
+environment overrides, then validation, including the bus interface's name) and prints
+``OK`` or the message naming the field (exit status 2 via the CLI). What the command
+line can still supply (``--store`` for an MQTT outbox) is a note, not an error. ``--show`` prints the effective configuration with
 secrets masked; ``--env`` lists every environment variable that overrides a setting.
 """
 
@@ -69,6 +70,12 @@ def main(args: argparse.Namespace) -> int:
         return 0
     if args.check is not None:
         config = load_config(args.check)  # ConfigError -> exit 2 with the field named
+        from service.canio.bus import check_interface
+
+        check_interface(config.bus.interface)
+        if config.mqtt.enabled and config.store.path is None:
+            print("note: mqtt.enabled needs store.path, or --store on the command line (the outbox "
+                  "lives in the store)", file=sys.stderr)
         for key in _file_secrets(args.check):
             print(f"warning: {key} is written in {args.check}; set DAMPWATCH_{key.upper().replace('.', '__')} "
                   "in the environment instead", file=sys.stderr)

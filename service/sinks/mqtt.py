@@ -34,7 +34,7 @@ import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode
 
 from service.config import MqttConfig
-from service.errors import UplinkError
+from service.errors import ConfigError, UplinkError
 from service.monitor.records import AlarmEvent, WindowResult
 from service.sinks.outbox import Outbox, OutboxMessage
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics, topic_segment
@@ -81,18 +81,14 @@ class MqttSink:
             protocol=mqtt.MQTTv311,
             clean_session=True,
         )
-        if config.username is not None:
+        if config.username is not None:  # (MqttConfig refuses contradicting settings)
             password = config.password.get_secret_value() if config.password is not None else None
             client.username_pw_set(config.username, password)
-        elif config.password is not None:
-            raise UplinkError("mqtt.password is set without mqtt.username")
         if config.tls:
             for name in ("ca_file", "cert_file", "key_file"):
                 f = getattr(config, name)
                 if f is not None and not f.is_file():
-                    raise UplinkError(f"mqtt.{name}: no such file {f}")
-            if (config.cert_file is None) != (config.key_file is None):
-                raise UplinkError("mqtt.cert_file and mqtt.key_file go together")
+                    raise ConfigError(f"mqtt.{name}: no such file {f}")
             try:
                 client.tls_set(
                     ca_certs=str(config.ca_file) if config.ca_file else None,
@@ -102,8 +98,6 @@ class MqttSink:
                 )
             except (ssl.SSLError, OSError, ValueError) as exc:
                 raise UplinkError(f"mqtt: TLS setup failed: {exc}") from exc
-        elif any(getattr(config, n) is not None for n in ("ca_file", "cert_file", "key_file")):
-            raise UplinkError("mqtt: TLS files are configured but mqtt.tls is false")
         client.reconnect_delay_set(min_delay=config.reconnect_min_s,  # type: ignore[arg-type]
                                    max_delay=config.reconnect_max_s)  # type: ignore[arg-type]
         client.on_connect = self._on_connect

@@ -28,7 +28,7 @@ import sqlite3
 from pathlib import Path
 from typing import Literal
 
-from service.errors import StoreError
+from service.errors import InputError, StoreError
 
 SCHEMA_VERSION = 1
 
@@ -148,7 +148,7 @@ def connect(
     try:
         if readonly:
             if not path.is_file():
-                raise StoreError(f"store {path} does not exist")
+                raise InputError(f"store {path} does not exist")  # a wrong path given: exit 2
             conn = sqlite3.connect(
                 f"file:{path.resolve()}?mode=ro", uri=True, isolation_level=None,
                 timeout=busy_timeout_s, check_same_thread=False,

@@ -17,7 +17,7 @@ from can.interfaces.virtual import VirtualBus
 from service.canio.bus import BusSource
 from service.canio.frames import FrameBatch, InputStats
 from service.config import BusConfig
-from service.errors import BusError
+from service.errors import BusError, ConfigError
 
 _chan = itertools.count()
 
@@ -165,9 +165,10 @@ def test_bus_that_cannot_be_opened_backs_off_exponentially() -> None:
         src.close()
 
 
-def test_unknown_interface_is_a_bus_error_naming_it() -> None:
-    with pytest.raises(BusError, match="no_such_iface"):
-        BusSource(BusConfig(interface="no_such_iface", channel="x"), stats=InputStats())
+def test_unknown_interface_is_a_config_error_naming_it() -> None:
+    # a typo to fix (exit 2), not a bus fault to retry
+    with pytest.raises(ConfigError, match="bus.interface 'no_such_iface' is not a python-can interface"):
+        BusSource(BusConfig(interface="no_such_iface", channel="x"), stats=InputStats(), require_initial=False)
 
 
 def test_flood_of_unrelated_ids_at_high_rate() -> None:

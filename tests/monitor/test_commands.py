@@ -133,6 +133,8 @@ def test_run_stops_on_signal_with_exit_0(sig: signal.Signals, tmp_path: Path) ->
 
 def test_run_bad_interface_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["run", "--interface", "", "--channel", "x"]) == 2
+    assert main(["run", "--interface", "nosuch", "--channel", "x"]) == 2
+    assert "bus.interface 'nosuch' is not a python-can interface" in capsys.readouterr().err
 
 
 def test_replay_says_why_windows_were_invalid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -92,7 +92,7 @@ def test_status_and_report_commands(six_hours: Path, tmp_path: Path, capsys: pyt
     assert data["input"]["lost_samples"] == {"BODY_ACCEL": 1900, "BOGIE_ACCEL": 2100}
     assert cli_main(["report", "--store", str(six_hours), "--out", str(tmp_path / "rep")]) == 0
     assert (tmp_path / "rep" / "index.html").is_file()
-    assert cli_main(["status", "--store", str(tmp_path / "nope.db")]) == 1
+    assert cli_main(["status", "--store", str(tmp_path / "nope.db")]) == 2
     assert "does not exist" in capsys.readouterr().err
 
 

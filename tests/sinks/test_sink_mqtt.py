@@ -16,11 +16,12 @@ from pathlib import Path
 
 import paho.mqtt.client as mqtt
 import pytest
+from pydantic import ValidationError
 from paho.mqtt.enums import CallbackAPIVersion
 
 from mosquitto_broker import MOSQUITTO_PASSWD, Broker
 from service.config import MqttConfig, load_config
-from service.errors import UplinkError
+from service.errors import ConfigError
 from service.monitor.records import AlarmEvent, WindowResult
 from service.sinks.mqtt import MqttSink, topic_segment
 from service.sinks.outbox import Outbox
@@ -267,13 +268,25 @@ def test_tls_with_a_private_ca(broker_factory, tmp_path: Path) -> None:
 
 def test_misconfigured_uplink_is_refused(tmp_path: Path) -> None:
     outbox = Outbox(tmp_path / "s.db")
-    with pytest.raises(UplinkError, match="ca_file"):
+    with pytest.raises(ConfigError, match="ca_file"):
         MqttSink(_cfg(1, tls=True, ca_file=tmp_path / "missing.pem"), outbox)
-    with pytest.raises(UplinkError, match="without mqtt.username"):
-        MqttSink(_cfg(1, password="x"), outbox)
-    with pytest.raises(UplinkError, match="tls is false"):
-        MqttSink(_cfg(1, ca_file=tmp_path / "x.pem"), outbox)
     outbox.close()
+    # contradicting settings are refused by the model, so ``config --check`` sees them too
+    for kw, msg in ((dict(password="x"), "without mqtt.username"),
+                    (dict(ca_file=tmp_path / "x.pem"), "tls is false"),
+                    (dict(tls=True, cert_file=tmp_path / "c.pem"), "go together")):
+        with pytest.raises(ValidationError, match=msg):
+            _cfg(1, **kw)
+
+
+def test_config_check_refuses_contradicting_mqtt_settings(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    from service.cli import main as cli_main
+
+    monkeypatch.setenv("DAMPWATCH_MQTT__PASSWORD", "secret")
+    assert cli_main(["config", "--check", "config/default.yaml"]) == 2
+    err = capsys.readouterr().err
+    assert "mqtt.password is set without mqtt.username" in err and "secret" not in err  # never echoed
 
 
 def test_open_sinks_wiring_delivers_through_the_store_outbox(broker_factory, tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.errors import StoreError
+from service.errors import InputError, StoreError
 from service.monitor.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink, load_alarm_state
 from service.sinks.store_reader import StoreReader
@@ -151,7 +151,7 @@ def test_spectra_payload_is_stored_when_present(tmp_path: Path) -> None:
 
 
 def test_errors_are_store_errors(tmp_path: Path) -> None:
-    with pytest.raises(StoreError, match="does not exist"):
+    with pytest.raises(InputError, match="does not exist"):  # a wrong path given: exit 2
         StoreReader(tmp_path / "missing.db")
     junk = tmp_path / "junk.db"
     junk.write_bytes(b"this is not sqlite" * 100)

@@ -31,6 +31,7 @@ from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.records import RestoredAlarm, WindowResult
 from service.monitor.ring import ChannelRing, ring_capacity
+from service.monitor.time_outliers import ForwardJumpFilter
 from service.sinks.base import Sink
 
 ROLES: tuple[str, ...] = ("axle", "bogie", "body")
@@ -132,6 +133,7 @@ class Pipeline:
         self._speed = ChannelRing(int(self._hold_s + w.buffer_s) * 100 + 16)
         self._speed_n = 0
         self._bus_time = -math.inf
+        self._jumps = ForwardJumpFilter(self.stats)
         self._bus_gaps: deque[tuple[float, float]] = deque(maxlen=256)
         self._windows_emitted = 0
         self._invalid_reasons: Counter[str] = Counter()  # invalid windows, by reason
@@ -143,6 +145,7 @@ class Pipeline:
     # -- input -------------------------------------------------------------------------
     def feed(self, batch: FrameBatch) -> None:
         """Decode and process one batch of frames (any size, reception order)."""
+        batch = self._jumps.push(batch)  # a stamp years ahead would close every window (time_outliers)
         n = len(batch)
         if n == 0:
             return
@@ -241,6 +244,7 @@ class Pipeline:
     # -- windows -----------------------------------------------------------------------
     def flush(self) -> None:
         """End of input: compute every window whose end the data has reached."""
+        self._jumps.flush()
         self._process(final=True)
         self.sink.health(self.health())
 

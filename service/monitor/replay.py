@@ -21,6 +21,7 @@ from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
 from service.monitor.records import RestoredAlarm
+from service.monitor.time_outliers import ForwardJumpFilter
 from service.sinks.base import Sink
 
 PACE_SLICE_S = 0.05  # realtime pacing granularity
@@ -64,6 +65,13 @@ def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
             if wait > 0:
                 sleep(wait)
             yield batch.take(slice(a, b))
+
+
+def _without_jumps(batches: Iterator[FrameBatch], stats: InputStats) -> Iterator[FrameBatch]:
+    jumps = ForwardJumpFilter(stats)
+    for batch in batches:
+        yield jumps.push(batch)
+    jumps.flush()
 
 
 SORTED_BATCH = 65_536  # frames per batch when a sorted log is fed
@@ -113,7 +121,9 @@ def replay(
                 frameless.append(FramelessLog(str(p), stats.lines - lines, dict(new)))
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
-    source = _paced(batches, clock, sleep) if realtime else batches
+    # Paced on stamps without corrupt ones (the pipeline drops them again, but a stamp
+    # years ahead would have the pacing sleep for years first).
+    source = _paced(_without_jumps(batches, stats), clock, sleep) if realtime else batches
     for batch in source:
         pipe.feed(batch)
     pipe.flush()

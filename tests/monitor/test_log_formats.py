@@ -75,3 +75,30 @@ def test_replay_realtime_paces_by_timestamps(tmp_path: Path) -> None:
     span = float(frames.timestamp[-1] - frames.timestamp[0])
     assert now[0] == pytest.approx(span, abs=0.06)  # waited for the recorded duration
     assert_same_windows(fast.windows, paced.windows)
+
+
+def test_one_stamp_years_ahead_changes_nothing_and_does_not_stall_realtime(tmp_path: Path) -> None:
+    """A corrupt stamp years ahead once closed every window up to it (false sensor_fault,
+    the rest of the log "out of time order") and had --realtime sleep for years."""
+    frames, _ = simulated(0.3, 120.0)
+    clean, bad = tmp_path / "clean.log", tmp_path / "bad.log"
+    write_candump(clean, frames)
+    ts = frames.timestamp.copy()
+    ts[len(ts) // 2] += 3 * 365 * 86400.0
+    write_candump(bad, frames.with_timestamps(ts))
+    ref, got = MemorySink(), MemorySink()
+    replay([clean], CONFIG, ref)
+    s = replay([bad], CONFIG, got)
+    assert s.health["skipped"] == {"time_outlier": 1}
+    assert len(ref.windows) >= 4
+    assert [a.kind for a in got.alarms] == [a.kind for a in ref.alarms]
+    assert_same_windows(ref.windows, got.windows, tol=2e-3)  # one sample fewer of one node
+    now = [0.0]
+
+    def sleep(x: float) -> None:
+        now[0] += x
+
+    paced = MemorySink()
+    replay([bad], CONFIG, paced, realtime=True, clock=lambda: now[0], sleep=sleep)
+    assert now[0] == pytest.approx(float(frames.timestamp[-1] - frames.timestamp[0]), abs=0.06)
+    assert_same_windows(ref.windows, paced.windows, tol=2e-3)

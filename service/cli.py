@@ -3,13 +3,15 @@
 Each command module defines ``add_arguments(parser)`` and ``main(args) -> int`` and keeps
 its heavy imports inside ``main`` so that ``dampwatch --help`` starts quickly. Errors of
 the project's hierarchy end the process with a one-line message: status 2 for bad
-configuration or input (the user can fix it), 1 for anything else that went wrong.
+configuration or input (the user can fix it), 1 for anything else that went wrong (an
+output that cannot be written too), 141 when the reader of stdout went away, 130 on Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -57,6 +59,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as a shell tool does
+        _silence_stdout()
+        return 141
+    except OSError as exc:  # the output cannot be written (a full disk, /dev/full): say so, no traceback
+        _silence_stdout()
+        print(f"dampwatch {args.command}: error: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's flush at exit does not fail again."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -56,3 +56,23 @@ def test_log_of_another_format_is_refused_by_name_after_the_others(capsys: pytes
     assert "human.log: not one CAN data frame in 3 lines" in err and "'malformed': 3" in err
     assert "good.log" not in err.split("error:")[1] and "quiet.log" not in err
     assert "1 frames" in err  # the good log was still replayed
+
+
+def _service(*args: str, **kw: object) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "service", *args], capture_output=True, text=True, **kw)  # type: ignore[call-overload]
+
+
+def test_output_that_cannot_be_written_is_one_line_not_a_traceback(tmp_path) -> None:
+    log = tmp_path / "s.log"
+    assert _service("simulate", "--out", str(log), "--duration", "80").returncode == 0
+    with open("/dev/full", "w") as full:  # a full disk
+        out = subprocess.run([sys.executable, "-m", "service", "replay", str(log)], stdout=full,
+                             stderr=subprocess.PIPE, text=True)
+    assert out.returncode == 1 and "No space left on device" in out.stderr and "Traceback" not in out.stderr
+    # the reader goes away (``| head``): quiet, status 141 as a shell tool
+    proc = subprocess.Popen([sys.executable, "-m", "service", "replay", str(log)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(60) == 141 and "Traceback" not in err and "Exception ignored" not in err

@@ -88,6 +88,7 @@ class InputStats:
     capture_drops: int = 0  # frames the capturing tool says it lost (candump DROPCOUNT lines)
     out_of_order: int = 0  # frames stamped > 1 s before a frame read earlier (a log not in time order)
     out_of_order_max_s: float = 0.0  # ... by up to this much
+    reader_errors: list[str] = field(default_factory=list)  # why a reader stopped early, per log
 
     def skip(self, reason: str, n: int = 1) -> None:
         self.skipped[reason] += n

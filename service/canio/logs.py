@@ -7,8 +7,10 @@ whose messages are filtered like the candump reader does (error, remote, CAN FD 
 skipped and counted) and batched into ``FrameBatch``. ``stats.lines`` counts the records
 read, so ``lines == frames + skipped_total`` holds for every format. Limits that come from
 python-can: lines its readers ignore are invisible here; when a reader raises it cannot
-resume, so the rest of the file is lost and counted once as ``reader_error`` (strict mode
-raises ``LogFormatError`` whose ``line_number`` is the record number).
+resume, so the rest of the file is lost and counted once as ``reader_error``, with the
+reason in ``stats.reader_errors`` (the replay then names the log and exits 2; strict mode
+raises ``LogFormatError`` whose ``line_number`` is the record number). A BLF cut short
+raises nothing: its header's byte and object counts tell, and it is counted the same way.
 
 ``write_candump`` is vectorised (one byte matrix per line shape) so that the simulator can
 write hours of frames in seconds.
@@ -35,12 +37,17 @@ def _suffix(path: Path) -> str:
     return "".join(s[-2:]) if len(s) >= 2 and s[-1] == ".gz" else (s[-1] if s else "")
 
 
+def is_candump(path: str | Path) -> bool:
+    """Read by the candump reader (by suffix), not python-can's."""
+    return _suffix(Path(path)) in CANDUMP_SUFFIXES
+
+
 def iter_log(path: str | Path, stats: InputStats, *, strict: bool = False) -> Iterator[FrameBatch]:
     """Yield the classic data frames of any log python-can can read (candump natively)."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"log file {path} does not exist or is not a regular file")
-    if _suffix(path) in CANDUMP_SUFFIXES:
+    if is_candump(path):
         yield from iter_candump(path, stats, strict=strict)
         return
     yield from _iter_python_can(path, stats, strict=strict)
@@ -60,6 +67,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     aid: list[int] = []
     ext: list[bool] = []
     payload: list[bytes] = []
+    first = stats.lines
     try:
         it = iter(reader)
         while True:
@@ -70,11 +78,12 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
             except Exception as exc:  # any parse failure inside python-can's reader
                 if strict:
                     raise LogFormatError(f"{path}: {type(exc).__name__}: {exc}",
-                                         line_number=stats.lines + 1) from exc
+                                         line_number=stats.lines - first + 1) from exc
                 # python-can readers cannot resume after an exception: the rest of the file
                 # is unreadable. Counted (as one record) and reported, not hidden.
                 stats.lines += 1
                 stats.skip("reader_error")
+                stats.reader_errors.append(f"record {stats.lines - first}: {type(exc).__name__}: {exc}")
                 break
             stats.lines += 1
             reason = ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
@@ -91,8 +100,31 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
                 ts, aid, ext, payload = [], [], [], []
         if ts:
             yield _batch(ts, aid, ext, payload, stats)
+        short = _short_of_header(reader, path, stats.lines - first)
+        if short is not None:
+            if strict:
+                raise LogFormatError(f"{path}: {short}", line_number=stats.lines - first + 1)
+            stats.lines += 1  # the missing rest, counted as one record like a reader error
+            stats.reader_errors.append(f"record {stats.lines - first}: {short}")
+            stats.skip("reader_error")
     finally:
         reader.stop()
+
+
+def _short_of_header(reader: object, path: Path, records: int) -> str | None:
+    """A BLF header states the file's size and object count; a file cut short (a logger
+    killed, a copy interrupted) ends early without any reader error. A header left at 0
+    (a writer that never closed) states nothing."""
+    stated = int(getattr(reader, "file_size", 0) or 0)
+    count = int(getattr(reader, "object_count", 0) or 0)
+    if _suffix(path) != ".blf" or not (stated or count):
+        return None
+    actual = path.stat().st_size
+    if stated and actual < stated:
+        return f"the file is cut short: {actual} of the {stated} bytes its header states"
+    if count and records < count:
+        return f"the file ends after {records} of the {count} objects its header states"
+    return None
 
 
 def _batch(ts: list[float], aid: list[int], ext: list[bool], payload: list[bytes],

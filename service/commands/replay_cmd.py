@@ -1,9 +1,10 @@
 """`dampwatch replay LOG... [--config FILE] [--store PATH] [--realtime]`: the monitor over logs.
 
 Prints one JSON line per window and alarm (after the store, if any, has committed it) and
-exits 0 after the last window. A one-line summary goes to stderr. A log that held lines
-but not one frame (the wrong format) is named and the exit status is 2, after the other
-logs were replayed.
+exits 0 after the last window. A one-line summary goes to stderr. A log of the wrong format
+(lines but not one frame), of only CAN FD frames, or whose reader stopped before its end
+(python-can readers cannot resume after a bad record) is named and the exit status is 2,
+after the other logs were replayed; an empty recording is named in a note.
 """
 
 from __future__ import annotations
@@ -42,24 +43,28 @@ def main(args: argparse.Namespace) -> int:
     finally:
         opened.close()
     h = summary.health
+    dropped = "".join(f", {name} {h[key]}" for key, name in (("short_frames", "short frames"),
+                                                             ("decode_errors", "decode errors")) if h.get(key))
     print(f"dampwatch replay: {summary.frames} frames, {summary.windows} windows, {summary.alarms} alarm events, "
-          f"skipped {h.get('skipped')}, unknown ids {h.get('unknown_ids')} in {summary.elapsed_s:.2f} s",
+          f"skipped {h.get('skipped')}, unknown ids {h.get('unknown_ids')}{dropped} in {summary.elapsed_s:.2f} s",
           file=sys.stderr)
+    if h.get("short_frames"):
+        print(f"dampwatch replay: {h['short_frames']} frames were shorter than their DBC message and not decoded",
+              file=sys.stderr)
     late = int(h.get("out_of_order") or 0)  # type: ignore[call-overload]
     if late:
         print(f"dampwatch replay: {late} frames were stamped more than 1 s before frames read earlier (by up to "
               f"{h.get('out_of_order_max_s')} s): the log is not in time order and windows may be missing; "
               f"--sort replays it in time order", file=sys.stderr)
     if summary.windows == 0 and summary.frames:
-        print(f"dampwatch replay: no window was complete: one needs {config.window.length_s:g} s of bogie and body "
-              f"samples (window.length_s)", file=sys.stderr)
+        decoded = sum(int(n.get("samples", 0)) for n in (h.get("nodes") or {}).values())  # type: ignore[union-attr]
+        why = (f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)" if decoded else
+               f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
+               f"{h.get('unknown_ids')}, short frames {h.get('short_frames')})")
+        print(f"dampwatch replay: no window was complete: {why}", file=sys.stderr)
     invalid = h.get("invalid_reasons") or {}
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)
-    for bad in summary.frameless:  # refused after the others were replayed in full
-        print(f"dampwatch replay: error: {bad.path}: not one CAN data frame in {bad.lines} lines "
-              f"(skipped {bad.skipped}); "
-              f"candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
-              f"formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line",
-              file=sys.stderr)
-    return 2 if summary.frameless else 0
+    for v in summary.verdicts:  # refused ones after the others were replayed in full
+        print(f"dampwatch replay: {'error' if v.refused else 'note'}: {v.path}: {v.message}", file=sys.stderr)
+    return 2 if summary.refused else 0

@@ -9,6 +9,7 @@ is read, so a typo in the third of three logs fails at once, naming it.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats
-from service.canio.logs import REFUSED, iter_log
+from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
@@ -27,15 +28,20 @@ from service.sinks.base import Sink
 PACE_SLICE_S = 0.05  # realtime pacing granularity
 
 
+NO_USE = frozenset({"canfd", "canxl"})  # log content, but frames dampwatch cannot decode
+
+
 @dataclass(frozen=True)
-class FramelessLog:
-    """A log with lines that are not log content and not one frame (another format,
-    candump without ``-l``, ...): the CLI refuses it by name. Logs of only comments or
-    error frames are not such logs."""
+class LogVerdict:
+    """What one log gave, when it gave less than it held. ``refused``: another format
+    (lines that are not log content and not one frame, or a file a reader found nothing
+    in), only CAN FD/XL frames, or a reader that stopped before the end: the CLI names the
+    log and exits 2 after the others. Otherwise a note: a log of only comments, error or
+    remote frames, or an empty file, is an empty recording, not an error."""
 
     path: str
-    lines: int
-    skipped: dict[str, int]  # its lines by skip reason
+    message: str
+    refused: bool
 
 
 @dataclass(frozen=True)
@@ -45,7 +51,11 @@ class ReplaySummary:
     alarms: int
     elapsed_s: float
     health: dict[str, object]
-    frameless: tuple[FramelessLog, ...] = ()
+    verdicts: tuple[LogVerdict, ...] = ()
+
+    @property
+    def refused(self) -> tuple[LogVerdict, ...]:
+        return tuple(v for v in self.verdicts if v.refused)
 
 
 def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
@@ -110,15 +120,17 @@ def replay(
     stats = pipeline.stats if pipeline is not None else InputStats()
     pipe = pipeline or Pipeline(config, sink, alarm_state=alarm_state, stats=stats)
     t0 = time.perf_counter()
-    frameless: list[FramelessLog] = []
+    verdicts: list[LogVerdict] = []
 
     def all_batches() -> Iterator[FrameBatch]:
         for p in paths:
             lines, frames, skipped = stats.lines, stats.frames, stats.skipped.copy()
+            stops = len(stats.reader_errors)
             yield from iter_log(p, stats, strict=strict)
-            new = stats.skipped - skipped
-            if stats.frames == frames and REFUSED & new.keys():
-                frameless.append(FramelessLog(str(p), stats.lines - lines, dict(new)))
+            v = _verdict(p, stats.lines - lines, stats.frames - frames, stats.skipped - skipped,
+                         stats.reader_errors[stops:])
+            if v is not None:
+                verdicts.append(v)
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
     # Paced on stamps without corrupt ones (the pipeline drops them again, but a stamp
@@ -134,5 +146,27 @@ def replay(
         alarms=int(h["alarms"]),  # type: ignore[arg-type]
         elapsed_s=time.perf_counter() - t0,
         health=h,
-        frameless=tuple(frameless),
+        verdicts=tuple(verdicts),
     )
+
+
+def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str]) -> LogVerdict | None:
+    """Judge one log on what it gave (see ``LogVerdict``); None when it gave frames in full."""
+    what = "lines" if is_candump(path) else "records"
+    if stops:  # python-can readers cannot resume: what came after is lost
+        return LogVerdict(str(path), f"the reader stopped at {stops[0]}; the rest of the "
+                          f"file was not read ({frames} frames before it were replayed)", True)
+    if frames:
+        return None
+    if REFUSED & skipped.keys() or (lines == 0 and path.stat().st_size > 0):
+        hint = ("candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
+                "formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line"
+                if is_candump(path) else f"is it a {path.suffix} file? its reader found no frame")
+        return LogVerdict(str(path), f"not one CAN data frame in {lines} {what} (skipped {dict(skipped)}); {hint}",
+                          True)
+    if NO_USE & skipped.keys():
+        return LogVerdict(str(path), f"not one classic CAN data frame in {lines} {what} (skipped {dict(skipped)}): "
+                          "dampwatch decodes classic CAN frames through its DBC", True)
+    return LogVerdict(str(path), f"no CAN data frame in {lines} {what}"
+                      + (f" (skipped {dict(skipped)})" if skipped else ": the file is empty"), False)
+

@@ -135,6 +135,24 @@ def test_corrupt_asc_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils not installed")
+def test_blf_cut_short_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
+    """A BLF cut short ends without a reader error: its header's size and object count say so."""
+    ref = _frames(5000)
+    p = tmp_path / "c.blf"
+    with can.Logger(str(p)) as log:
+        for m in _messages(ref):
+            log.on_message_received(m)
+    whole, st = _read(p)
+    assert len(whole) == 5000 and not st.skipped and not st.reader_errors
+    cut = tmp_path / "cut.blf"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    got, st = _read(cut)
+    assert 0 < len(got) < 5000 and dict(st.skipped) == {"reader_error": 1}
+    assert "the file is cut short" in st.reader_errors[0] and st.lines == st.frames + st.skipped_total
+    with pytest.raises(LogFormatError, match="cut short"):
+        _read(cut, strict=True)
+
+
 def test_can_utils_log2asc_gives_the_same_frames(tmp_path: Path) -> None:
     ref = _frames(2000, seed=9)
     ref = FrameBatch(ref.timestamp + 0.25, ref.arbitration_id, ref.is_extended, ref.dlc, ref.data)

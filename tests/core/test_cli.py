@@ -54,8 +54,36 @@ def test_log_of_another_format_is_refused_by_name_after_the_others(capsys: pytes
     assert main(["replay", str(good), str(human), str(quiet)]) == 2
     err = capsys.readouterr().err
     assert "human.log: not one CAN data frame in 3 lines" in err and "'malformed': 3" in err
-    assert "good.log" not in err.split("error:")[1] and "quiet.log" not in err
+    errors = [line for line in err.splitlines() if ": error: " in line]
+    assert len(errors) == 1 and "human.log" in errors[0]
+    assert f"note: {quiet}: no CAN data frame in 1 lines (skipped {{'comment': 1}})" in err  # said, not refused
     assert "1 frames" in err  # the good log was still replayed
+
+
+def test_logs_that_gave_less_than_they_hold_are_named(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
+    """A python-can reader that stops at a bad record loses the rest of the file (it
+    cannot resume); a log of CAN FD frames only gives nothing: both exit 2 naming the log
+    (they were exit 0, "skipped {'reader_error': 1}"); an empty file is a note."""
+    import can
+
+    csv = tmp_path / "midbad.csv"
+    with can.Logger(str(csv)) as log:
+        for i in range(40):
+            log.on_message_received(can.Message(timestamp=1.7e9 + i * 0.005, arbitration_id=0x200,
+                                                is_extended_id=False, data=bytes(8)))
+    rows = csv.read_text().splitlines()
+    rows[20] = "garbage"
+    csv.write_text("\n".join(rows) + "\n")
+    fd = tmp_path / "fd.log"
+    fd.write_text("(1700000000.000000) can0 110##0" + "00" * 12 + "\n" * 1)
+    empty = tmp_path / "empty.log"
+    empty.write_text("")
+    assert main(["replay", str(csv), str(fd), str(empty)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {csv}: the reader stopped at record 20: ValueError" in err
+    assert "the rest of the file was not read (19 frames before it were replayed)" in err
+    assert f"error: {fd}: not one classic CAN data frame in 1 lines (skipped {{'canfd': 1}})" in err
+    assert f"note: {empty}: no CAN data frame in 0 lines: the file is empty" in err
 
 
 def _service(*args: str, **kw: object) -> subprocess.CompletedProcess[str]:

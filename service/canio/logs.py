@@ -18,6 +18,7 @@ write hours of frames in seconds.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -68,6 +69,9 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     ext: list[bool] = []
     payload: list[bytes] = []
     first = stats.lines
+    dropped = _DroppedLines(stats, strict=strict)
+    trc_log = logging.getLogger("can.io.trc")
+    trc_log.addFilter(dropped)
     try:
         it = iter(reader)
         while True:
@@ -108,7 +112,29 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
             stats.reader_errors.append(f"record {stats.lines - first}: {short}")
             stats.skip("reader_error")
     finally:
+        trc_log.removeFilter(dropped)
         reader.stop()
+
+
+class _DroppedLines(logging.Filter):
+    """python-can's TRC reader drops a line it cannot parse with only a log warning: count
+    each as a ``malformed`` record instead (and keep it off stderr: the summary says it).
+    In strict mode it raises, inside the reader, so that the line is refused like any other."""
+
+    def __init__(self, stats: InputStats, *, strict: bool) -> None:
+        super().__init__()
+        self.stats = stats
+        self.strict = strict
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if text.startswith("TRCReader: Failed to parse message"):
+            if self.strict:
+                raise ValueError(text)
+            self.stats.lines += 1
+            self.stats.skip("malformed")
+            return False
+        return True
 
 
 def _short_of_header(reader: object, path: Path, records: int) -> str | None:

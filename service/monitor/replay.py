@@ -114,9 +114,13 @@ def replay(
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("replay needs at least one log file")
+    seen: dict[Path, Path] = {}
     for p in paths:
         if not p.is_file():
             raise InputError(f"log file {p} does not exist or is not a regular file")
+        if p.resolve() in seen:  # its frames would come twice: duplicates, and a different estimate
+            raise InputError(f"log file {p} is given twice (also as {seen[p.resolve()]})")
+        seen[p.resolve()] = p
     stats = pipeline.stats if pipeline is not None else InputStats()
     pipe = pipeline or Pipeline(config, sink, alarm_state=alarm_state, stats=stats)
     t0 = time.perf_counter()

@@ -153,6 +153,23 @@ def test_blf_cut_short_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
         _read(cut, strict=True)
 
 
+def test_trc_line_the_reader_drops_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
+    """python-can's TRC reader drops a line it cannot parse with a log warning only."""
+    ref = _frames(50)
+    p = tmp_path / "c.trc"
+    with can.Logger(str(p)) as log:
+        for m in _messages(ref):
+            log.on_message_received(m)
+    text = p.read_text().splitlines()
+    body = [i for i, line in enumerate(text) if line.strip() and not line.startswith(";")]
+    text[body[20]] = " ".join(text[body[20]].split()[:4])  # a row cut after its id
+    p.write_text("\n".join(text) + "\n")
+    got, st = _read(p)
+    assert len(got) == 49 and dict(st.skipped) == {"malformed": 1} and st.lines == st.frames + st.skipped_total
+    with pytest.raises(LogFormatError, match="Failed to parse"):
+        _read(p, strict=True)
+
+
 def test_can_utils_log2asc_gives_the_same_frames(tmp_path: Path) -> None:
     ref = _frames(2000, seed=9)
     ref = FrameBatch(ref.timestamp + 0.25, ref.arbitration_id, ref.is_extended, ref.dlc, ref.data)

@@ -55,6 +55,13 @@ def test_replay_of_missing_log_names_it(tmp_path: Path) -> None:
         replay([tmp_path / "nope.log"], CONFIG, MemorySink())
 
 
+def test_a_log_given_twice_is_refused(tmp_path: Path) -> None:
+    log = tmp_path / "a.log"
+    log.write_text("(1700000000.000000) can0 200#3200000000000000\n")
+    with pytest.raises(InputError, match="is given twice"):
+        replay([log, tmp_path / "." / "a.log"], CONFIG, MemorySink(), sort=True)
+
+
 def test_replay_realtime_paces_by_timestamps(tmp_path: Path) -> None:
     frames, _ = simulated(0.3, 120.0)
     log = tmp_path / "rec.log"

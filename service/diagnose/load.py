@@ -101,7 +101,10 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
             speed_v.append(dec.speed.speed_kmh)
     for name, clk in clocks.items():
         timed[name].append(clk.flush())
-    pos = _pick_position(wanted, timed, position, path)
+    if stats.reader_errors:  # a diagnosis of part of the record would not say it is one
+        raise InputError(f"{path}: the reader stopped at {stats.reader_errors[0]}; the rest of the file was not "
+                         f"read ({stats.frames} frames before it)")
+    pos = _pick_position(wanted, timed, position, path, stats)
     slices = {r: _join(timed[getattr(pos, r)]) for r in ROLES}
     fs = float(config.can.sample_rate_hz)
     start = max(float(s.t[0]) for s in slices.values())
@@ -142,7 +145,8 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     )
 
 
-def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[TimedSamples]], position: str | None, path: object) -> PositionConfig:
+def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[TimedSamples]], position: str | None,
+                   path: object, stats: InputStats) -> PositionConfig:
     def complete(p: PositionConfig) -> bool:
         return all(sum(len(t) for t in timed.get(getattr(p, r), [])) > 0 for r in ROLES)
 
@@ -154,7 +158,9 @@ def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[Time
     for p in wanted.values():
         if complete(p):
             return p
-    raise InputError(f"{path}: no configured position has axle, bogie and body samples")
+    raise InputError(f"{path}: no configured position has axle, bogie and body samples (read {stats.lines} lines: "
+                     f"{stats.frames} frames, skipped {dict(stats.skipped)}, unknown ids {stats.unknown_ids}, "
+                     f"frames shorter than their DBC message {stats.short_frames})")
 
 
 def diagnose_recording(path: str | Path, config: Config, *, position: str | None = None, settings: Any = None) -> Any:

@@ -38,3 +38,27 @@ def test_cli_json_and_report(log: Path, tmp_path: Path, capsys: pytest.CaptureFi
 def test_cli_missing_log_is_an_input_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["diagnose", str(tmp_path / "nope.log")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_cli_refuses_a_log_its_reader_could_not_finish(log: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A bad .csv row stops python-can's reader: a diagnosis of the part before it was
+    printed as if of the whole recording (exit 0)."""
+    import can
+
+    from service.canio.frames import InputStats
+    from service.canio.logs import iter_log
+
+    csv = tmp_path / "midbad.csv"
+    with can.Logger(str(csv)) as out:
+        for batch in iter_log(log, InputStats()):
+            for i in range(len(batch)):
+                out.on_message_received(can.Message(timestamp=float(batch.timestamp[i]),
+                                                    arbitration_id=int(batch.arbitration_id[i]),
+                                                    is_extended_id=False, data=bytes(batch.data[i, :batch.dlc[i]])))
+    rows = csv.read_text().splitlines()
+    rows[len(rows) // 2] = "garbage"
+    csv.write_text("\n".join(rows) + "\n")
+    assert main(["diagnose", str(csv)]) == 2
+    err = capsys.readouterr().err
+    assert "the reader stopped at record" in err and "the rest of the file was not read" in err

@@ -18,6 +18,7 @@ write hours of frames in seconds.
 
 from __future__ import annotations
 
+import gzip
 import logging
 from collections.abc import Iterator
 from pathlib import Path
@@ -59,9 +60,15 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
 
     # ASC: absolute times (header date + offsets) so that windows carry epoch times as for
     # candump; the header date has whole-second (log2asc) or millisecond resolution.
-    kwargs = {"relative_timestamp": False} if _suffix(path) in (".asc", ".asc.gz") else {}
+    # (python-can's LogReader drops keyword arguments for .gz files: an .asc.gz read relative
+    # to its first frame, so its windows ended at 70 s instead of the .asc's epoch times)
     try:
-        reader = can.LogReader(path, **kwargs)
+        if _suffix(path) == ".asc.gz":
+            reader = can.ASCReader(gzip.open(path, "rt"), relative_timestamp=False)
+        elif _suffix(path) == ".asc":
+            reader = can.ASCReader(path, relative_timestamp=False)
+        else:
+            reader = can.LogReader(path)
     except Exception as exc:  # unknown suffix, missing optional package (asammdf), bad header
         raise InputError(f"cannot read log {path}: {exc}") from exc
     ts: list[float] = []

@@ -65,6 +65,23 @@ def test_python_can_formats_give_the_same_frames(tmp_path: Path, suffix: str) ->
         np.testing.assert_allclose(np.diff(got.timestamp), np.diff(ref.timestamp), atol=2e-5)
 
 
+def test_gzipped_asc_keeps_its_absolute_times(tmp_path: Path) -> None:
+    """python-can's LogReader drops keyword arguments for .gz: an .asc.gz came out relative."""
+    import gzip
+
+    ref = _frames(100)
+    p = tmp_path / "x.asc"
+    with can.Logger(str(p)) as log:
+        for m in _messages(ref):
+            log.on_message_received(m)
+    gz = tmp_path / "x.asc.gz"
+    gz.write_bytes(gzip.compress(p.read_bytes()))
+    plain, _ = _read(p)
+    packed, st = _read(gz)
+    assert st.frames == 100 and plain.timestamp[0] > 1e9
+    np.testing.assert_array_equal(packed.timestamp, plain.timestamp)
+
+
 def test_candump_dispatch_and_writer_append(tmp_path: Path) -> None:
     ref = _frames(300)
     p = tmp_path / "a.log"

@@ -58,6 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"dampwatch {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
+        print(f"dampwatch {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader went away (``| head``): stop quietly, as a shell tool does
         _silence_stdout()

@@ -19,6 +19,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", type=Path, default=None, metavar="DIR", help="write plots and index.html")
 
 
+def _writable_place(path: Path, *, parents_made: bool) -> bool:
+    """Can ``path`` be created (or written) where it is? (``parents_made``: missing folders
+    on the way are created, as ``--report DIR`` does.)"""
+    folder = path if path.is_dir() else path.parent
+    while parents_made and not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return folder.is_dir() and os.access(folder, os.W_OK)
+
+
 def main(args: argparse.Namespace) -> int:
     # One BLAS thread: the fits are many small dense problems, where OpenBLAS threads only
     # contend (takes effect only if numpy is not loaded yet, as in the CLI).
@@ -30,6 +39,9 @@ def main(args: argparse.Namespace) -> int:
     from service.errors import InputError
 
     config = load_config(args.config)
+    for flag, out, made in (("--json", args.json, False), ("--report", args.report, True)):  # before the fits
+        if out is not None and not _writable_place(out, parents_made=made):
+            raise InputError(f"{flag} {out}: its folder does not exist or is not writable")
     diagnosis = diagnose_recording(args.log, config, position=args.position)
     print(diagnosis.summary())
     if args.json is not None:

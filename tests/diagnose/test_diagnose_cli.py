@@ -62,3 +62,11 @@ def test_cli_refuses_a_log_its_reader_could_not_finish(log: Path, tmp_path: Path
     assert main(["diagnose", str(csv)]) == 2
     err = capsys.readouterr().err
     assert "the reader stopped at record" in err and "the rest of the file was not read" in err
+
+
+def test_cli_refuses_an_unwritable_json_before_the_fits(log: Path, tmp_path: Path,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["diagnose", str(log), "--json", str(tmp_path / "no" / "such" / "d.json")]) == 2
+    captured = capsys.readouterr()
+    assert "--json" in captured.err and "its folder does not exist" in captured.err
+    assert "effect:" not in captured.out  # refused before any work was printed

@@ -173,6 +173,10 @@ _WHAT = {
 
 
 def _what(d: Diagnosis) -> str:
+    if d.effect == "unexplained" and not d.bands:  # no band misfits: the amplitude test said it
+        level = sorted({t.frf for t in d.amplitude_tests if t.significant})
+        return ("what: the FRFs change with the excitation level" + (f" ({', '.join(level)})" if level else "")
+                + ", an amplitude dependence no candidate in the library models")
     return "what: " + _WHAT.get(d.effect, d.effect)
 
 

@@ -33,6 +33,14 @@ def _messages(b: FrameBatch) -> list[can.Message]:
                         data=b.data[i, : b.dlc[i]].tobytes(), channel=0) for i in range(len(b))]
 
 
+def _written(path: Path, frames: FrameBatch) -> Path:
+    """``frames`` written by python-can's own writer for ``path``'s suffix."""
+    with can.Logger(str(path)) as log:
+        for m in _messages(frames):
+            log.on_message_received(m)
+    return path
+
+
 def _read(path: Path, **kw) -> tuple[FrameBatch, InputStats]:  # type: ignore[no-untyped-def]
     st = InputStats()
     bs = list(iter_log(path, st, **kw))
@@ -70,10 +78,7 @@ def test_gzipped_asc_keeps_its_absolute_times(tmp_path: Path) -> None:
     import gzip
 
     ref = _frames(100)
-    p = tmp_path / "x.asc"
-    with can.Logger(str(p)) as log:
-        for m in _messages(ref):
-            log.on_message_received(m)
+    p = _written(tmp_path / "x.asc", ref)
     gz = tmp_path / "x.asc.gz"
     gz.write_bytes(gzip.compress(p.read_bytes()))
     plain, _ = _read(p)
@@ -134,10 +139,7 @@ def test_missing_unknown_and_corrupt_files(tmp_path: Path) -> None:
 
 def test_corrupt_asc_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
     ref = _frames(50)
-    p = tmp_path / "c.asc"
-    with can.Logger(str(p)) as log:
-        for m in _messages(ref):
-            log.on_message_received(m)
+    p = _written(tmp_path / "c.asc", ref)
     text = p.read_text().splitlines()
     body = [i for i, l in enumerate(text) if " Rx " in l]
     text[body[20]] = text[body[20]].replace(" Rx ", " Rx d ZZ ")
@@ -155,10 +157,7 @@ def test_corrupt_asc_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
 def test_blf_cut_short_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
     """A BLF cut short ends without a reader error: its header's size and object count say so."""
     ref = _frames(5000)
-    p = tmp_path / "c.blf"
-    with can.Logger(str(p)) as log:
-        for m in _messages(ref):
-            log.on_message_received(m)
+    p = _written(tmp_path / "c.blf", ref)
     whole, st = _read(p)
     assert len(whole) == 5000 and not st.skipped and not st.reader_errors
     cut = tmp_path / "cut.blf"
@@ -173,10 +172,7 @@ def test_blf_cut_short_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
 def test_trc_line_the_reader_drops_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
     """python-can's TRC reader drops a line it cannot parse with a log warning only."""
     ref = _frames(50)
-    p = tmp_path / "c.trc"
-    with can.Logger(str(p)) as log:
-        for m in _messages(ref):
-            log.on_message_received(m)
+    p = _written(tmp_path / "c.trc", ref)
     text = p.read_text().splitlines()
     body = [i for i, line in enumerate(text) if line.strip() and not line.startswith(";")]
     text[body[20]] = " ".join(text[body[20]].split()[:4])  # a row cut after its id

@@ -10,13 +10,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+# Longer than any store spans (114 years), yet hours * 3600 s stays an ordinary epoch offset
+# (1e308 overflowed to inf, which the store query cannot convert to an integer).
+MAX_HOURS = 1e6
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--store", type=Path, default=None, help="SQLite store (default: store.path of the config)")
     parser.add_argument("--out", type=Path, required=True, help="folder for index.html and the PNG files")
     parser.add_argument("--config", type=Path, default=None, help="YAML config (limits, band, store.path)")
     parser.add_argument("--hours", type=float, default=24.0,
-                        help="hours of data before the newest window to draw (0: everything; default 24)")
+                        help=f"hours of data before the newest window to draw, 0 to {MAX_HOURS:.0f} "
+                             "(0: everything; default 24)")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -29,8 +34,8 @@ def main(args: argparse.Namespace) -> int:
     path = args.store if args.store is not None else config.store.path
     if path is None:
         raise ConfigError("no store: pass --store PATH or set store.path in the config")
-    if args.hours < 0:
-        raise ConfigError(f"--hours must be >= 0, got {args.hours}")
+    if not 0.0 <= args.hours <= MAX_HOURS:  # also refuses nan
+        raise ConfigError(f"--hours must lie in [0, {MAX_HOURS:.0f}] (0: everything), got {args.hours}")
     reader = StoreReader(path)
     try:
         files = build_report(reader, args.out, limits=(config.alarms.zeta2_low, config.alarms.zeta2_high),

@@ -11,17 +11,29 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
+
+from service.commands import argtypes
+
+# Stamps are doubles written in whole microseconds: below 2**32 s a double steps by at most
+# 0.48 µs, so the written microseconds are the stamp's (near 1e10 s it steps by 1.9 µs, and
+# at 1e300 every fraction is lost). 4e9 s (year 2096) leaves room for a 30-day run.
+MAX_START_EPOCH_S = 4e9
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", required=True, metavar="FILE", help="candump log to write (.log)")
+    parser.add_argument("--out", required=True, metavar="FILE",
+                        help="candump -l text log to write (name must end in .log)")
     parser.add_argument("--duration", type=float, default=600.0, metavar="S", help="seconds (default 600)")
     parser.add_argument("--positions", default="1", metavar="LIST", help="damper positions, e.g. 1,2,3,4")
     parser.add_argument("--zeta1", type=float, default=0.1, help="primary damping ratio (default 0.1)")
     z2 = parser.add_mutually_exclusive_group()
-    z2.add_argument("--zeta2", type=float, default=None, help="secondary damping ratio (default 0.3)")
-    z2.add_argument("--zeta2-start", type=float, default=None, metavar="A",
+    z2.add_argument("--zeta2", type=argtypes.zeta2, default=None,
+                    help="secondary damping ratio in (0, 2] (default 0.3)")
+    z2.add_argument("--zeta2-start", type=argtypes.zeta2, default=None, metavar="A",
                     help="linear wear: ζ2 at t = 0 (with --zeta2-end)")
-    parser.add_argument("--zeta2-end", type=float, default=None, metavar="B", help="ζ2 at the end of the run")
+    parser.add_argument("--zeta2-end", type=argtypes.zeta2, default=None, metavar="B",
+                        help="ζ2 at the end of the run")
     parser.add_argument("--speed", type=float, default=128.0, metavar="KMH", help="km/h (default 128)")
     parser.add_argument("--track", default="german-low",
                         help="track PSD: german-low|german-high|fra-1..fra-6 (default german-low)")
@@ -34,14 +46,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sensor noise as a fraction of channel RMS (default 0.01)")
     parser.add_argument("--noise-floor", type=float, default=0.0, metavar="A",
                         help="absolute sensor noise floor, m/s² RMS (default 0)")
-    parser.add_argument("--seed", type=int, default=0, metavar="N")
+    parser.add_argument("--seed", type=argtypes.seed, default=0, metavar="N",
+                        help="random seed, a non-negative integer (default 0)")
     parser.add_argument("--bus-bitrate", type=float, default=None, metavar="BPS",
                         help="serialise all frames on one CAN bus at this bitrate (arbitration, "
                              "queueing); default: independent reception jitter only")
     parser.add_argument("--ppm-drift", type=float, default=0.0, metavar="R",
                         help="node crystal drift drawn uniformly in ±R ppm/hour (default 0)")
     parser.add_argument("--start-epoch", type=float, default=None, metavar="T",
-                        help="epoch seconds of the first frame (default 2026-01-01T00:00Z)")
+                        help=f"epoch seconds of the first frame, 0 to {MAX_START_EPOCH_S:.0f} "
+                             "(default 2026-01-01T00:00Z)")
 
 
 def _scenario(args: argparse.Namespace):  # -> Scenario (import kept inside main's path)
@@ -55,27 +69,36 @@ def _scenario(args: argparse.Namespace):  # -> Scenario (import kept inside main
     positions = tuple(p.strip() for p in args.positions.split(",") if p.strip())
     if len(set(positions)) != len(positions):
         raise ConfigError(f"--positions lists a position twice: {args.positions}")
+    start_epoch = DEFAULT_START_EPOCH if args.start_epoch is None else args.start_epoch
     for name, value, lo, hi in (("--duration", args.duration, 1e-3, 30 * 86400),
                                 ("--zeta1", args.zeta1, 0.0, 2.0), ("--speed", args.speed, 1.0, 500.0),
                                 ("--ppm", args.ppm, 0.0, 5000.0), ("--jitter-ms", args.jitter_ms, 0.0, 500.0),
                                 ("--loss", args.loss, 0.0, 0.999), ("--noise", args.noise, 0.0, 10.0),
                                 ("--ppm-drift", args.ppm_drift, 0.0, 1000.0),
                                 ("--noise-floor", args.noise_floor, 0.0, 10.0),
-                                ("--bus-bitrate", args.bus_bitrate or 1e6, 1e4, 8e6)):
-        if not lo <= value <= hi:
+                                ("--bus-bitrate", 1e6 if args.bus_bitrate is None else args.bus_bitrate,
+                                 1e4, 8e6),
+                                ("--start-epoch", start_epoch, 0.0, MAX_START_EPOCH_S)):
+        if not lo <= value <= hi:  # also refuses nan
             raise ConfigError(f"{name} must lie in [{lo}, {hi}], got {value}")
-    for name in ("zeta2", "zeta2_start", "zeta2_end"):
-        value = getattr(args, name)
-        if value is not None and not 0.0 < value <= 2.0:
-            raise ConfigError(f"--{name.replace('_', '-')} must lie in (0, 2], got {value}")
     zeta2 = args.zeta2_start if args.zeta2_start is not None else (0.3 if args.zeta2 is None else args.zeta2)
     return Scenario(
         positions=positions, zeta1=args.zeta1, zeta2=zeta2, zeta2_end=args.zeta2_end,
         speed_kmh=args.speed, track=args.track, duration_s=args.duration, ppm=args.ppm,
         jitter_s=args.jitter_ms * 1e-3, loss=args.loss, noise=args.noise, seed=args.seed,
-        start_epoch=DEFAULT_START_EPOCH if args.start_epoch is None else args.start_epoch,
+        start_epoch=start_epoch,
         bus_bitrate=args.bus_bitrate, ppm_drift_per_h=args.ppm_drift, noise_floor_ms2=args.noise_floor,
     )
+
+
+def _check_out(out: str) -> None:
+    """Readers pick the format by suffix (``canio.logs.iter_log``), and the writer only
+    writes plain candump text: a ``.blf``/``.asc``/``.gz`` name would mislabel it."""
+    from service.errors import ConfigError
+
+    if Path(out).suffix.lower() != ".log":
+        raise ConfigError(f"--out {out}: simulate writes candump -l text (uncompressed), "
+                          "so the file name must end in .log")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -85,6 +108,7 @@ def main(args: argparse.Namespace) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from service.sim.recording import simulate_recording
 
+    _check_out(args.out)
     info = simulate_recording(_scenario(args), args.out)
     print(json.dumps(info.summary(), separators=(",", ":")))
     return 0

@@ -10,13 +10,24 @@ object is passed down explicitly: there is no module-level config.
 from __future__ import annotations
 
 import os
+import re
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, get_origin
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    SecretStr,
+    ValidationError,
+    model_validator,
+)
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+from pydantic_settings.exceptions import SettingsError
 
+from service.config_file import read_config_file
 from service.errors import ConfigError
 
 
@@ -36,6 +47,21 @@ REPO_ROOT = _find_home()
 DEFAULT_CONFIG_PATH = REPO_ROOT / "config" / "default.yaml"
 DEFAULT_DBC_PATH = REPO_ROOT / "dbc" / "dampwatch.dbc"
 ENV_PREFIX = "DAMPWATCH_"
+# DAMPWATCH_* variables that are not settings (read by _find_home; set by the systemd unit
+# and the Dockerfile): every other DAMPWATCH_* variable must name a setting.
+ENV_NOT_SETTINGS = frozenset({"DAMPWATCH_HOME"})
+ROLES: tuple[str, ...] = ("axle", "bogie", "body")  # the node messages of one position
+
+
+def _refuse_bool(value: Any) -> Any:
+    """YAML reads ``true`` as a bool and pydantic would take it as 1: a count written as
+    ``true`` is a mistake, not a 1. Strings (the environment's ``"4"``) still parse."""
+    if isinstance(value, bool):
+        raise ValueError("must be an integer, not a boolean")
+    return value
+
+
+Int = Annotated[int, BeforeValidator(_refuse_bool)]
 
 
 class _Section(BaseModel):
@@ -58,7 +84,7 @@ class BusConfig(_Section):
 
     interface: str = Field("socketcan", min_length=1)
     channel: str = Field("can0", min_length=1)
-    bitrate: int | None = Field(None, ge=10_000, le=8_000_000)
+    bitrate: Int | None = Field(None, ge=10_000, le=8_000_000)
     options: dict[str, Any] = Field(default_factory=dict)
     reconnect_initial_s: float = Field(0.5, gt=0, le=60)
     reconnect_max_s: float = Field(30.0, gt=0, le=3600)
@@ -94,6 +120,21 @@ class CanConfig(_Section):
             raise ValueError(f"position names must be unique, got {names}")
         return self
 
+    @model_validator(mode="after")
+    def _unique_messages(self) -> CanConfig:
+        """Each DBC message feeds one role of one position: a message used twice makes one
+        position disappear (its channels are taken by the other) or, the speed message read
+        as an accelerometer, raises false sensor_fault alarms."""
+        uses: dict[str, list[str]] = {}
+        for p in self.positions:
+            for role in ROLES:
+                uses.setdefault(getattr(p, role), []).append(f"position {p.name} {role}")
+        uses.setdefault(self.speed_message, []).append("speed_message")
+        twice = [f"message {m} is used by {' and '.join(where)}" for m, where in uses.items() if len(where) > 1]
+        if twice:
+            raise ValueError("each CAN message must be used once: " + "; ".join(twice))
+        return self
+
 
 class ClockConfig(_Section):
     """Per-node sample clock recovery (counter + reception timestamps)."""
@@ -113,7 +154,7 @@ class WindowConfig(_Section):
     hop_s: float = Field(10.0, ge=1, le=600)
     buffer_s: float = Field(60.0, ge=10, le=600, description="ring buffer length per channel")
     interpolation: Literal["linear", "cubic"] = Field("cubic", description="alignment on the common grid")
-    max_gap_samples: int = Field(2, ge=1, le=10, description="largest sample step bridged by interpolation")
+    max_gap_samples: Int = Field(2, ge=1, le=10, description="largest sample step bridged by interpolation")
 
     @model_validator(mode="after")
     def _fits_buffer(self) -> WindowConfig:
@@ -125,7 +166,7 @@ class WindowConfig(_Section):
 class BandConfig(_Section):
     low_hz: float = Field(5.0, gt=0, le=100)
     high_hz: float = Field(12.0, gt=0, le=100)
-    order: int = Field(4, ge=1, le=10, description="Butterworth order (applied zero-phase)")
+    order: Int = Field(4, ge=1, le=10, description="Butterworth order (applied zero-phase)")
 
     @model_validator(mode="after")
     def _ordered(self) -> BandConfig:
@@ -169,9 +210,9 @@ class AlarmConfig(_Section):
     zeta2_low: float = Field(0.20, gt=0, le=2)
     zeta2_high: float = Field(0.45, gt=0, le=2)
     hysteresis: float = Field(0.02, ge=0, le=0.5)
-    raise_windows: int = Field(3, ge=1, le=100)
-    clear_windows: int = Field(3, ge=1, le=100)
-    sensor_fault_windows: int = Field(2, ge=1, le=100)
+    raise_windows: Int = Field(3, ge=1, le=100)
+    clear_windows: Int = Field(3, ge=1, le=100)
+    sensor_fault_windows: Int = Field(2, ge=1, le=100)
 
     @model_validator(mode="after")
     def _ordered(self) -> AlarmConfig:
@@ -196,22 +237,22 @@ class MqttConfig(_Section):
 
     enabled: bool = False
     host: str = Field("127.0.0.1", min_length=1)
-    port: int = Field(1883, ge=1, le=65535)
+    port: Int = Field(1883, ge=1, le=65535)
     vehicle_id: str = Field("vehicle-1", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
     topic_prefix: str = Field("dampwatch", min_length=1)
-    qos: int = Field(1, ge=0, le=2)
+    qos: Int = Field(1, ge=0, le=2)
     tls: bool = False
     ca_file: Path | None = Field(None, description="CA bundle; None uses the system's")
     cert_file: Path | None = Field(None, description="client certificate (mutual TLS)")
     key_file: Path | None = Field(None, description="client key (mutual TLS)")
     username: str | None = None
     password: SecretStr | None = Field(None, description="DAMPWATCH_MQTT__PASSWORD; never in a file")
-    keepalive_s: int = Field(30, ge=5, le=3600)
+    keepalive_s: Int = Field(30, ge=5, le=3600)
     client_id: str | None = Field(None, description="default dampwatch-<vehicle_id>")
     reconnect_min_s: float = Field(1.0, gt=0, le=600)
     reconnect_max_s: float = Field(60.0, gt=0, le=3600)
     health_interval_s: float = Field(30.0, gt=0, le=3600, description="health topic publish period")
-    max_handed: int = Field(500, ge=1, le=100_000, description="outbox messages handed to paho at once")
+    max_handed: Int = Field(500, ge=1, le=100_000, description="outbox messages handed to paho at once")
     flush_timeout_s: float = Field(5.0, ge=0, le=600, description="wait for acks at close")
 
     @model_validator(mode="after")
@@ -231,18 +272,18 @@ class MetricsConfig(_Section):
 
     enabled: bool = False
     host: str = Field("127.0.0.1", min_length=1)
-    port: int = Field(9108, ge=0, le=65535, description="0 picks a free port")
+    port: Int = Field(9108, ge=0, le=65535, description="0 picks a free port")
 
 
 class DiagnoseConfig(_Section):
     """Tuning of ``dampwatch diagnose`` (offline); each default is the documented method."""
 
-    nperseg: int = Field(1024, ge=64, le=65536, description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
+    nperseg: Int = Field(1024, ge=64, le=65536, description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
     f_min_hz: float = Field(0.4, gt=0, le=50, description="below: too little track energy for a usable FRF")
     f_max_hz: float = Field(30.0, gt=0, le=100, description="above: out of the suspension's range")
     settle_s: float = Field(10.0, ge=0, le=600, description="simulation start-up transient dropped")
     model_floor: float = Field(0.01, ge=0, le=1, description="relative model-error floor added to the H1 random error")
-    amplitude_classes: int = Field(2, ge=2, le=10, description="damper-velocity classes of the amplitude test")
+    amplitude_classes: Int = Field(2, ge=2, le=10, description="damper-velocity classes of the amplitude test")
     amplitude_window_s: float = Field(15.0, gt=0, le=600, description="excitation level averaged over this")
     block_s: float = Field(30.0, gt=0, le=3600, description="held-out split: alternating blocks")
     margin_rel: float = Field(0.02, ge=0, le=1, description="held-out chi2 must improve by this fraction of the baseline")
@@ -256,10 +297,10 @@ class DiagnoseConfig(_Section):
     nominal_uncertainty: float = Field(0.10, ge=0, le=1, description="configured m1, m2, Ω1, Ω2 known to ± this")
     wheelbase_m: float = Field(2.56, gt=0, le=20, description="bogie wheelbase 2a (Y32: 2.56 m)")
     max_delay_s: float = Field(0.05, gt=0, le=1, description="sensor skew searched within ±")
-    max_nfev_coarse: int = Field(30, ge=1, le=10000)
-    max_nfev: int = Field(10, ge=1, le=10000)
-    max_held_out: int = Field(3, ge=1, le=20)
-    max_nfev_held_out: int = Field(4, ge=1, le=10000)
+    max_nfev_coarse: Int = Field(30, ge=1, le=10000)
+    max_nfev: Int = Field(10, ge=1, le=10000)
+    max_held_out: Int = Field(3, ge=1, le=20)
+    max_nfev_held_out: Int = Field(4, ge=1, le=10000)
 
 
 class Config(BaseSettings):
@@ -296,17 +337,89 @@ class Config(BaseSettings):
         return (env_settings, init_settings)
 
 
-def _format_validation_error(err: ValidationError, source: str) -> str:
-    lines = [f"invalid configuration in {source}:"]
+def _env_problem(parts: list[str]) -> str | None:
+    """Why the setting path ``parts`` (lower case) reaches no setting, or None if it does.
+
+    A path may stop at a section or field (its value is then JSON or a scalar), go into a
+    nested model (``estimate.eq18.a``) or into a free mapping (``bus.options.<key>``).
+    """
+    model: type[BaseModel] = Config
+    for depth, part in enumerate(parts):
+        where = ".".join(parts[:depth]) or "the configuration"
+        if part not in model.model_fields:
+            known = ", ".join(model.model_fields)
+            return f"{where} has no {'section' if depth == 0 else 'field'} {part!r} (known: {known})"
+        annotation = model.model_fields[part].annotation
+        if depth == len(parts) - 1 or get_origin(annotation) is dict:
+            return None
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return f"{'.'.join(parts[:depth + 1])} has no parts; set it as a whole"
+        model = annotation
+    return None
+
+
+def env_overrides(environ: Mapping[str, str]) -> dict[str, tuple[str, ...]]:
+    """Each ``DAMPWATCH_*`` settings variable in ``environ`` and the setting path it sets.
+
+    pydantic-settings silently skips a variable that matches no field, so a misspelt section
+    (``DAMPWATCH_NOSECTION__X``) would be ignored while a misspelt file key is refused: this
+    refuses it, naming the variable. Matching is case-insensitive, as pydantic-settings'.
+    """
+    found: dict[str, tuple[str, ...]] = {}
+    for var in sorted(environ):
+        if not var.upper().startswith(ENV_PREFIX) or var.upper() in ENV_NOT_SETTINGS:
+            continue
+        parts = var[len(ENV_PREFIX):].lower().split("__")
+        problem = _env_problem(parts)
+        if problem is not None:
+            raise ConfigError(f"environment variable {var} names no setting: {problem} "
+                              f"(`dampwatch config --env` lists them)")
+        found[var] = tuple(parts)
+    return found
+
+
+def _env_note(loc: tuple[str, ...], env: Mapping[str, tuple[str, ...]]) -> tuple[str | None, list[str]]:
+    """The variable that certainly supplied the value at ``loc`` (it sets exactly that
+    setting, and no other variable touches it), and every variable touching ``loc``."""
+    touching = [v for v, p in env.items() if p[:len(loc)] == loc or loc[:len(p)] == p]
+    exact = touching[0] if len(touching) == 1 and env[touching[0]] == loc else None
+    return exact, touching
+
+
+def _format_validation_error(err: ValidationError, source: str,
+                             env: Mapping[str, tuple[str, ...]] | None = None) -> str:
+    """One line per error naming the field and, when the environment set it, the variable:
+    an override that is wrong must not be blamed on the file."""
+    env = env or {}
+    lines: list[str] = []
+    blamed_env = False
     for e in err.errors():
+        loc = tuple(str(p).lower() for p in e["loc"])
         field = ".".join(str(p) for p in e["loc"]) or "<root>"
+        exact, touching = _env_note(loc, env)
+        blamed_env = blamed_env or bool(touching)
+        note = f"{', '.join(touching)} {'is' if len(touching) == 1 else 'are'} set" if touching else ""
         got = e.get("input")
         if isinstance(got, dict):  # a section's own check: its message names the fields, and
-            lines.append(f"  {field}: {e['msg']}")  # echoing the section would echo its secrets
-            continue
+            lines.append(f"  {field}: {e['msg']}" + (f" ({note})" if note else ""))  # echoing the
+            continue  # section would echo its secrets
         shown = "********" if field.endswith("password") else repr(got)
-        lines.append(f"  {field}: {e['msg']} (got {shown})")
-    return "\n".join(lines)
+        origin = f" from {exact}" if exact else (f"; {note}" if note else "")
+        lines.append(f"  {field}: {e['msg']} (got {shown}{origin})")
+    where = f"{source} or the environment" if blamed_env else source
+    return "\n".join([f"invalid configuration in {where}:", *lines])
+
+
+def _format_settings_error(err: SettingsError, env: Mapping[str, tuple[str, ...]]) -> str:
+    """pydantic-settings names only the section whose variable is not valid JSON (a list or
+    mapping setting must be JSON); name the variables that set that section."""
+    match = re.search(r'field "([^"]+)"', str(err))
+    section = match.group(1).lower() if match else None
+    named = [v for v, p in env.items() if p[0] == section] or list(env)
+    cause = f": {err.__cause__}" if err.__cause__ is not None else ""
+    return (f"cannot parse the environment override of {section or 'a setting'} "
+            f"({', '.join(named)} {'is' if len(named) == 1 else 'are'} set); a list or mapping "
+            f"setting such as can.positions must be given as JSON{cause}")
 
 
 def load_config(path: Path | str | None = None) -> Config:
@@ -316,16 +429,8 @@ def load_config(path: Path | str | None = None) -> Config:
     file's own directory's parent, so a config works from any working directory.
     """
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text) or {}
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"config file {path} is not valid YAML: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file {path} must hold a mapping, got {type(data).__name__}")
+    data = read_config_file(path)
+    env = env_overrides(os.environ)
     base = path.resolve().parent.parent
     can = data.get("can")
     if isinstance(can, dict) and isinstance(can.get("dbc"), str) and not Path(can["dbc"]).is_absolute():
@@ -335,5 +440,7 @@ def load_config(path: Path | str | None = None) -> Config:
         store["path"] = str(base / store["path"])
     try:
         return Config(**data)
+    except SettingsError as exc:
+        raise ConfigError(_format_settings_error(exc, env)) from exc
     except ValidationError as exc:
-        raise ConfigError(_format_validation_error(exc, str(path))) from exc
+        raise ConfigError(_format_validation_error(exc, str(path), env)) from exc

@@ -183,7 +183,7 @@ class DbcDecoder:
 
         path = Path(path)
         if not path.is_file():
-            raise DbcError(f"DBC file {path} does not exist")
+            raise DbcError(f"DBC file {path} {'is a directory' if path.is_dir() else 'does not exist'}")
         try:
             db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
         except Exception as exc:  # cantools raises many unrelated types on bad input

@@ -1,8 +1,9 @@
 """`dampwatch config --check FILE | --show [FILE] | --env`: validate and explain settings.
 
 ``--check`` loads the file exactly as ``run`` would (YAML, then the ``DAMPWATCH_*``
-environment overrides, then validation, including the bus interface's name) and prints
-``OK`` or the message naming the field (exit status 2 via the CLI). What the command
+environment overrides, then validation, including the bus interface's name, then the DBC
+with every message the positions and ``can.speed_message`` name) and prints ``OK`` or the
+message naming the field, variable or DBC problem (exit status 2 via the CLI). What the command
 line can still supply (``--store`` for an MQTT outbox) is a note, not an error. ``--show`` prints the effective configuration with
 secrets masked; ``--env`` lists every environment variable that overrides a setting.
 """
@@ -52,14 +53,27 @@ def _masked(config: Any) -> dict[str, Any]:
 
 def _file_secrets(path: Path) -> list[str]:
     """Secrets written into the file itself (they belong in the environment)."""
-    import yaml
+    from service.config_file import read_config_file
+    from service.errors import ConfigError
 
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError):
+        data = read_config_file(path)  # the reader load_config uses: same keys, same refusals
+    except ConfigError:
         return []
-    mqtt = data.get("mqtt") if isinstance(data, dict) else None
+    mqtt = data.get("mqtt")
     return [f"mqtt.{k}" for k in ("password",) if isinstance(mqtt, dict) and mqtt.get(k) is not None]
+
+
+def _check_dbc(config: Any) -> None:
+    """Load the DBC and require every configured message, as the service does at start:
+    otherwise a wrong DBC path or message name passes ``--check`` and fails the first
+    ``replay``/``run``. Raises ``DbcError`` (an ``InputError``: exit status 2)."""
+    from service.canio.decode import DbcDecoder
+    from service.config import ROLES
+
+    can = config.can
+    decoder = DbcDecoder.from_file(can.dbc, speed_message=can.speed_message)
+    decoder.require([*(getattr(p, role) for p in can.positions for role in ROLES), can.speed_message])
 
 
 def main(args: argparse.Namespace) -> int:
@@ -73,6 +87,7 @@ def main(args: argparse.Namespace) -> int:
         from service.canio.bus import check_interface
 
         check_interface(config.bus.interface)
+        _check_dbc(config)
         if config.mqtt.enabled and config.store.path is None:
             print("note: mqtt.enabled needs store.path, or --store on the command line (the outbox "
                   "lives in the store)", file=sys.stderr)

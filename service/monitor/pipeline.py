@@ -79,7 +79,7 @@ class _PositionState:
 def _default_decoder(config: Config) -> DecoderLike:
     from service.canio.decode import DbcDecoder
 
-    return DbcDecoder.from_file(config.can.dbc)
+    return DbcDecoder.from_file(config.can.dbc, speed_message=config.can.speed_message)
 
 
 def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
@@ -127,7 +127,7 @@ class Pipeline:
                 self._channel[getattr(p, role)] = (p.name, role)
         require = getattr(self.decoder, "require", None)
         if require is not None:  # fail at start, naming the message, not at the first frame
-            require(list(self._channel))
+            require([*self._channel, config.can.speed_message])
         self._clocks: dict[str, NodeClockLike] = {}
         self._nodes: dict[str, _NodeStats] = {m: _NodeStats() for m in self._channel}
         self._speed = ChannelRing(int(self._hold_s + w.buffer_s) * 100 + 16)

@@ -148,6 +148,8 @@ def test_decode_batch_groups_counts_unknown_and_short(project: DbcDecoder) -> No
 def test_from_file_errors(tmp_path: Path, project: DbcDecoder) -> None:
     with pytest.raises(DbcError, match="does not exist"):
         DbcDecoder.from_file(tmp_path / "nope.dbc")
+    with pytest.raises(DbcError, match="is a directory"):
+        DbcDecoder.from_file(tmp_path)
     bad = tmp_path / "bad.dbc"
     bad.write_text("BO_ this is not a dbc\n SG_ ???")
     with pytest.raises(DbcError, match="cannot be parsed"):

@@ -216,3 +216,12 @@ def test_body_gain_error_changes_nothing() -> None:
     sink = _fault_run(edit)
     assert_same_windows(clean.windows, sink.windows, tol=2e-3)
     assert not any(w.faults for w in sink.windows)
+
+
+def test_a_speed_message_missing_from_the_dbc_is_refused_at_start() -> None:
+    """It was ignored: the decoder took VEHICLE_SPEED whatever ``can.speed_message`` said."""
+    from service.errors import DbcError
+
+    bad = CONFIG.model_copy(update={"can": CONFIG.can.model_copy(update={"speed_message": "NOPE"})})
+    with pytest.raises(DbcError, match="NOPE"):
+        Pipeline(bad, MemorySink())

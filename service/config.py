@@ -54,14 +54,15 @@ ROLES: tuple[str, ...] = ("axle", "bogie", "body")  # the node messages of one p
 
 
 def _refuse_bool(value: Any) -> Any:
-    """YAML reads ``true`` as a bool and pydantic would take it as 1: a count written as
+    """YAML reads ``true`` as a bool and pydantic would take it as 1: a number written as
     ``true`` is a mistake, not a 1. Strings (the environment's ``"4"``) still parse."""
     if isinstance(value, bool):
-        raise ValueError("must be an integer, not a boolean")
+        raise ValueError("must be a number, not a boolean")
     return value
 
 
 Int = Annotated[int, BeforeValidator(_refuse_bool)]
+Float = Annotated[float, BeforeValidator(_refuse_bool)]
 
 
 class _Section(BaseModel):
@@ -71,12 +72,12 @@ class _Section(BaseModel):
 class VehicleConfig(_Section):
     """Nominal 2DOF parameters per wheelset share (paper eq. 14/15, labels corrected)."""
 
-    m1_kg: float = Field(485.0, gt=0, le=1e5, description="bogie mass per wheelset")
-    m2_kg: float = Field(9000.0, gt=0, le=1e6, description="car-body mass per wheelset")
-    omega1_rad_s: float = Field(38.0, gt=0, le=1000, description="primary natural frequency")
-    omega2_rad_s: float = Field(8.2, gt=0, le=1000, description="secondary natural frequency")
-    zeta1: float = Field(0.1, gt=0, le=2.0, description="primary damping ratio (nominal)")
-    zeta2: float = Field(0.3, gt=0, le=2.0, description="secondary damping ratio (nominal)")
+    m1_kg: Float = Field(485.0, gt=0, le=1e5, description="bogie mass per wheelset")
+    m2_kg: Float = Field(9000.0, gt=0, le=1e6, description="car-body mass per wheelset")
+    omega1_rad_s: Float = Field(38.0, gt=0, le=1000, description="primary natural frequency")
+    omega2_rad_s: Float = Field(8.2, gt=0, le=1000, description="secondary natural frequency")
+    zeta1: Float = Field(0.1, gt=0, le=2.0, description="primary damping ratio (nominal)")
+    zeta2: Float = Field(0.3, gt=0, le=2.0, description="secondary damping ratio (nominal)")
 
 
 class BusConfig(_Section):
@@ -86,8 +87,8 @@ class BusConfig(_Section):
     channel: str = Field("can0", min_length=1)
     bitrate: Int | None = Field(None, ge=10_000, le=8_000_000)
     options: dict[str, Any] = Field(default_factory=dict)
-    reconnect_initial_s: float = Field(0.5, gt=0, le=60)
-    reconnect_max_s: float = Field(30.0, gt=0, le=3600)
+    reconnect_initial_s: Float = Field(0.5, gt=0, le=60)
+    reconnect_max_s: Float = Field(30.0, gt=0, le=3600)
 
 
 class PositionConfig(_Section):
@@ -111,7 +112,7 @@ class CanConfig(_Section):
     dbc: Path = DEFAULT_DBC_PATH
     positions: list[PositionConfig] = Field(default_factory=_default_positions, min_length=1)
     speed_message: str = "VEHICLE_SPEED"
-    sample_rate_hz: float = Field(200.0, gt=0, le=10_000, description="nominal node rate")
+    sample_rate_hz: Float = Field(200.0, gt=0, le=10_000, description="nominal node rate")
 
     @model_validator(mode="after")
     def _unique_positions(self) -> CanConfig:
@@ -139,10 +140,10 @@ class CanConfig(_Section):
 class ClockConfig(_Section):
     """Per-node sample clock recovery (counter + reception timestamps)."""
 
-    max_ppm: float = Field(200.0, ge=0, le=5000, description="largest crystal error accepted")
-    max_jitter_s: float = Field(0.005, ge=0, le=0.5, description="largest reception jitter")
-    fit_span_s: float = Field(60.0, ge=5, le=600, description="history used for the clock fit")
-    settle_stderr_s: float = Field(
+    max_ppm: Float = Field(200.0, ge=0, le=5000, description="largest crystal error accepted")
+    max_jitter_s: Float = Field(0.005, ge=0, le=0.5, description="largest reception jitter")
+    fit_span_s: Float = Field(60.0, ge=5, le=600, description="history used for the clock fit")
+    settle_stderr_s: Float = Field(
         60e-6, gt=0, le=1e-3,
         description="a sample instant is trusted (settled) when its standard error is at most this; "
                     "the bogie/body pair's timing error is carried into the ζ2 interval",
@@ -150,9 +151,9 @@ class ClockConfig(_Section):
 
 
 class WindowConfig(_Section):
-    length_s: float = Field(60.0, ge=10, le=600)
-    hop_s: float = Field(10.0, ge=1, le=600)
-    buffer_s: float = Field(60.0, ge=10, le=600, description="ring buffer length per channel")
+    length_s: Float = Field(60.0, ge=10, le=600)
+    hop_s: Float = Field(10.0, ge=1, le=600)
+    buffer_s: Float = Field(60.0, ge=10, le=600, description="ring buffer length per channel")
     interpolation: Literal["linear", "cubic"] = Field("cubic", description="alignment on the common grid")
     max_gap_samples: Int = Field(2, ge=1, le=10, description="largest sample step bridged by interpolation")
 
@@ -164,8 +165,8 @@ class WindowConfig(_Section):
 
 
 class BandConfig(_Section):
-    low_hz: float = Field(5.0, gt=0, le=100)
-    high_hz: float = Field(12.0, gt=0, le=100)
+    low_hz: Float = Field(5.0, gt=0, le=100)
+    high_hz: Float = Field(12.0, gt=0, le=100)
     order: Int = Field(4, ge=1, le=10, description="Butterworth order (applied zero-phase)")
 
     @model_validator(mode="after")
@@ -176,22 +177,22 @@ class BandConfig(_Section):
 
 
 class QualityConfig(_Section):
-    max_missing_fraction: float = Field(0.05, ge=0, le=1)
-    max_saturated_fraction: float = Field(0.001, ge=0, le=1)
-    min_channel_std: float = Field(1e-3, ge=0, description="m/s²; below it a channel is stuck")
-    min_bogie_band_rms: float = Field(0.05, ge=0, description="m/s² in band; train standing")
-    min_coherence: float = Field(0.5, ge=0, le=1, description="mean bogie/body band coherence")
-    speed_min_kmh: float = Field(20.0, ge=0, le=500)
-    speed_max_kmh: float = Field(250.0, ge=0, le=500)
+    max_missing_fraction: Float = Field(0.05, ge=0, le=1)
+    max_saturated_fraction: Float = Field(0.001, ge=0, le=1)
+    min_channel_std: Float = Field(1e-3, ge=0, description="m/s²; below it a channel is stuck")
+    min_bogie_band_rms: Float = Field(0.05, ge=0, description="m/s² in band; train standing")
+    min_coherence: Float = Field(0.5, ge=0, le=1, description="mean bogie/body band coherence")
+    speed_min_kmh: Float = Field(20.0, ge=0, le=500)
+    speed_max_kmh: Float = Field(250.0, ge=0, le=500)
     require_speed: bool = Field(False, description="invalid when no speed frame was seen")
-    max_band_gain: float = Field(1.5, gt=0, description="|H body/bogie| in band above it: swapped wiring")
-    min_phase_lead: float = Field(0.05, ge=0, le=1, description="mean sin(arg H) above it: implausible")
+    max_band_gain: Float = Field(1.5, gt=0, description="|H body/bogie| in band above it: swapped wiring")
+    min_phase_lead: Float = Field(0.05, ge=0, le=1, description="mean sin(arg H) above it: implausible")
 
 
 class Eq18Constants(_Section):
-    a: float = 0.03167
-    b: float = 0.46062
-    r: float = Field(0.31583, gt=0)
+    a: Float = 0.03167
+    b: Float = 0.46062
+    r: Float = Field(0.31583, gt=0)
 
 
 class EstimateConfig(_Section):
@@ -200,16 +201,16 @@ class EstimateConfig(_Section):
         "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the other reading "
         "(weighted for eq18 and model, eq18 for weighted)")
     eq18: Eq18Constants = Eq18Constants()
-    confidence: float = Field(0.90, gt=0.5, lt=1.0)
+    confidence: Float = Field(0.90, gt=0.5, lt=1.0)
     coherence_correction: bool = Field(
         True, description="read zeta2 from rho / sqrt(coherent share of the body's band power): "
         "sensor noise otherwise reads as extra damping")
 
 
 class AlarmConfig(_Section):
-    zeta2_low: float = Field(0.20, gt=0, le=2)
-    zeta2_high: float = Field(0.45, gt=0, le=2)
-    hysteresis: float = Field(0.02, ge=0, le=0.5)
+    zeta2_low: Float = Field(0.20, gt=0, le=2)
+    zeta2_high: Float = Field(0.45, gt=0, le=2)
+    hysteresis: Float = Field(0.02, ge=0, le=0.5)
     raise_windows: Int = Field(3, ge=1, le=100)
     clear_windows: Int = Field(3, ge=1, le=100)
     sensor_fault_windows: Int = Field(2, ge=1, le=100)
@@ -226,8 +227,8 @@ class StoreConfig(_Section):
     synchronous: Literal["normal", "full"] = Field(
         "normal", description="normal: committed windows survive a crash or kill -9; full: also a power cut"
     )
-    busy_timeout_s: float = Field(5.0, gt=0, le=600, description="wait for a concurrent writer")
-    retention_days: float | None = Field(
+    busy_timeout_s: Float = Field(5.0, gt=0, le=600, description="wait for a concurrent writer")
+    retention_days: Float | None = Field(
         None, gt=0, description="drop windows this much older than the newest one; None keeps all"
     )
 
@@ -249,11 +250,11 @@ class MqttConfig(_Section):
     password: SecretStr | None = Field(None, description="DAMPWATCH_MQTT__PASSWORD; never in a file")
     keepalive_s: Int = Field(30, ge=5, le=3600)
     client_id: str | None = Field(None, description="default dampwatch-<vehicle_id>")
-    reconnect_min_s: float = Field(1.0, gt=0, le=600)
-    reconnect_max_s: float = Field(60.0, gt=0, le=3600)
-    health_interval_s: float = Field(30.0, gt=0, le=3600, description="health topic publish period")
+    reconnect_min_s: Float = Field(1.0, gt=0, le=600)
+    reconnect_max_s: Float = Field(60.0, gt=0, le=3600)
+    health_interval_s: Float = Field(30.0, gt=0, le=3600, description="health topic publish period")
     max_handed: Int = Field(500, ge=1, le=100_000, description="outbox messages handed to paho at once")
-    flush_timeout_s: float = Field(5.0, ge=0, le=600, description="wait for acks at close")
+    flush_timeout_s: Float = Field(5.0, ge=0, le=600, description="wait for acks at close")
 
     @model_validator(mode="after")
     def _consistent(self) -> MqttConfig:
@@ -279,24 +280,24 @@ class DiagnoseConfig(_Section):
     """Tuning of ``dampwatch diagnose`` (offline); each default is the documented method."""
 
     nperseg: Int = Field(1024, ge=64, le=65536, description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
-    f_min_hz: float = Field(0.4, gt=0, le=50, description="below: too little track energy for a usable FRF")
-    f_max_hz: float = Field(30.0, gt=0, le=100, description="above: out of the suspension's range")
-    settle_s: float = Field(10.0, ge=0, le=600, description="simulation start-up transient dropped")
-    model_floor: float = Field(0.01, ge=0, le=1, description="relative model-error floor added to the H1 random error")
+    f_min_hz: Float = Field(0.4, gt=0, le=50, description="below: too little track energy for a usable FRF")
+    f_max_hz: Float = Field(30.0, gt=0, le=100, description="above: out of the suspension's range")
+    settle_s: Float = Field(10.0, ge=0, le=600, description="simulation start-up transient dropped")
+    model_floor: Float = Field(0.01, ge=0, le=1, description="relative model-error floor added to the H1 random error")
     amplitude_classes: Int = Field(2, ge=2, le=10, description="damper-velocity classes of the amplitude test")
-    amplitude_window_s: float = Field(15.0, gt=0, le=600, description="excitation level averaged over this")
-    block_s: float = Field(30.0, gt=0, le=3600, description="held-out split: alternating blocks")
-    margin_rel: float = Field(0.02, ge=0, le=1, description="held-out chi2 must improve by this fraction of the baseline")
-    margin_abs: float = Field(12.0, ge=0, description="... and by at least this much")
-    band_width_hz: float = Field(1.0, gt=0, le=50, description="width of the bands tested for mismatch")
-    band_alpha: float = Field(1e-3, gt=0, lt=1, description="family-wise false-alarm probability of the band test")
-    amplitude_alpha: float = Field(1e-4, gt=0, lt=1, description="significance of an unmodelled amplitude dependence")
-    asymmetry_t: float = Field(6.0, gt=0, description="|t| of the rebound/compression asymmetry regression")
-    asymmetry_min: float = Field(0.05, ge=0, le=10, description="... and relative damping difference above this")
-    unexplained_reduced_chi2: float = Field(1.6, gt=0, description="chosen model still this far above the noise: unexplained")
-    nominal_uncertainty: float = Field(0.10, ge=0, le=1, description="configured m1, m2, Ω1, Ω2 known to ± this")
-    wheelbase_m: float = Field(2.56, gt=0, le=20, description="bogie wheelbase 2a (Y32: 2.56 m)")
-    max_delay_s: float = Field(0.05, gt=0, le=1, description="sensor skew searched within ±")
+    amplitude_window_s: Float = Field(15.0, gt=0, le=600, description="excitation level averaged over this")
+    block_s: Float = Field(30.0, gt=0, le=3600, description="held-out split: alternating blocks")
+    margin_rel: Float = Field(0.02, ge=0, le=1, description="held-out chi2 must improve by this fraction of the baseline")
+    margin_abs: Float = Field(12.0, ge=0, description="... and by at least this much")
+    band_width_hz: Float = Field(1.0, gt=0, le=50, description="width of the bands tested for mismatch")
+    band_alpha: Float = Field(1e-3, gt=0, lt=1, description="family-wise false-alarm probability of the band test")
+    amplitude_alpha: Float = Field(1e-4, gt=0, lt=1, description="significance of an unmodelled amplitude dependence")
+    asymmetry_t: Float = Field(6.0, gt=0, description="|t| of the rebound/compression asymmetry regression")
+    asymmetry_min: Float = Field(0.05, ge=0, le=10, description="... and relative damping difference above this")
+    unexplained_reduced_chi2: Float = Field(1.6, gt=0, description="chosen model still this far above the noise: unexplained")
+    nominal_uncertainty: Float = Field(0.10, ge=0, le=1, description="configured m1, m2, Ω1, Ω2 known to ± this")
+    wheelbase_m: Float = Field(2.56, gt=0, le=20, description="bogie wheelbase 2a (Y32: 2.56 m)")
+    max_delay_s: Float = Field(0.05, gt=0, le=1, description="sensor skew searched within ±")
     max_nfev_coarse: Int = Field(30, ge=1, le=10000)
     max_nfev: Int = Field(10, ge=1, le=10000)
     max_held_out: Int = Field(3, ge=1, le=20)

@@ -184,7 +184,7 @@ def test_a_can_message_used_twice_is_refused(tmp_path: Path, positions: list[tup
     ("dbc", "env", "message"),
     [
         ("missing.dbc", {}, "DBC file {dbc} does not exist"),
-        ("a_dir", {}, "DBC file {dbc} does not exist"),  # a directory: decode.py's wording
+        ("a_dir", {}, "DBC file {dbc} is a directory"),
         ("empty.dbc", {}, "DBC file {dbc} cannot be parsed: "),
         ("bad.dbc", {}, "DBC file {dbc} cannot be parsed: "),
         ("good.dbc", {"DAMPWATCH_CAN__SPEED_MESSAGE": "NO_SUCH_SPEED"}, "DBC {dbc}: message NO_SUCH_SPEED is missing"),
@@ -218,7 +218,7 @@ def test_booleans_are_refused_for_integer_settings_but_env_strings_parse(
     with pytest.raises(ConfigError) as info:
         load_config(f)
     assert str(info.value) == (f"invalid configuration in {f}:\n"
-                               "  alarms.raise_windows: Value error, must be an integer, not a boolean (got True)")
+                               "  alarms.raise_windows: Value error, must be a number, not a boolean (got True)")
     monkeypatch.setenv("DAMPWATCH_ALARMS__RAISE_WINDOWS", "4")
     monkeypatch.setenv("DAMPWATCH_METRICS__PORT", "9200")
     cfg = load_config()
@@ -226,3 +226,8 @@ def test_booleans_are_refused_for_integer_settings_but_env_strings_parse(
     f.write_text("alarms:\n  raise_windows: 5\n")
     monkeypatch.delenv("DAMPWATCH_ALARMS__RAISE_WINDOWS")
     assert load_config(f).alarms.raise_windows == 5
+    f.write_text("alarms:\n  zeta2_low: true\n")  # floats too: true is not 1.0
+    with pytest.raises(ConfigError, match="alarms.zeta2_low: Value error, must be a number, not a boolean"):
+        load_config(f)
+    monkeypatch.setenv("DAMPWATCH_ALARMS__ZETA2_LOW", "0.18")
+    assert load_config().alarms.zeta2_low == 0.18

@@ -25,6 +25,7 @@ from service.canio.logs import iter_log
 from service.config import Config, PositionConfig
 from service.errors import InputError
 from service.monitor.ring import RingSlice
+from service.monitor.time_outliers import ForwardJumpFilter
 from service.monitor.window import align_channel, window_grid
 
 ROLES = ("axle", "bogie", "body")
@@ -86,7 +87,9 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     timed: dict[str, list[TimedSamples]] = {}
     speed_t: list[np.ndarray] = []
     speed_v: list[np.ndarray] = []
-    for batch in iter_log(path, stats):
+    jumps = ForwardJumpFilter(stats)  # a corrupt stamp far ahead would reset a node's clock
+    for raw in iter_log(path, stats):
+        batch = jumps.push(raw)
         queued = make_clock.note_stream(batch.timestamp, batch.arbitration_id)
         dec = decoder.decode(batch, stats, queued)
         for name, sb in dec.samples.items():
@@ -99,6 +102,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
         if dec.speed is not None:
             speed_t.append(dec.speed.timestamp)
             speed_v.append(dec.speed.speed_kmh)
+    jumps.flush()
     for name, clk in clocks.items():
         timed[name].append(clk.flush())
     if stats.reader_errors:  # a diagnosis of part of the record would not say it is one

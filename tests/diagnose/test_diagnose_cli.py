@@ -70,3 +70,22 @@ def test_cli_refuses_an_unwritable_json_before_the_fits(log: Path, tmp_path: Pat
     captured = capsys.readouterr()
     assert "--json" in captured.err and "its folder does not exist" in captured.err
     assert "effect:" not in captured.out  # refused before any work was printed
+
+
+def test_a_corrupt_stamp_years_ahead_leaves_the_recording_as_it_was(log: Path, tmp_path: Path) -> None:
+    """It reset one node's clock and shortened the record the diagnosis fits."""
+    from service.canio.frames import FrameBatch, InputStats
+    from service.canio.logs import iter_log, write_candump
+    from service.config import load_config
+    from service.diagnose.load import load_recording
+
+    frames = FrameBatch.concat(list(iter_log(log, InputStats())))
+    ts = frames.timestamp.copy()
+    ts[len(ts) // 2] += 3 * 365 * 86400.0
+    bad = tmp_path / "bad.log"
+    write_candump(bad, frames.with_timestamps(ts))
+    config = load_config()
+    a, b = load_recording(log, config), load_recording(bad, config)
+    assert b.info["input"]["skipped"] == {"time_outlier": 1}
+    assert a.info["used_samples"] == b.info["used_samples"] > 0
+    assert len(a.body) == len(b.body) and float(abs(a.body - b.body).max()) < 0.05 * float(a.body.std())

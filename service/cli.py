@@ -32,23 +32,31 @@ COMMANDS: tuple[tuple[str, str], ...] = (
 
 
 def build_parser() -> argparse.ArgumentParser:
+    return _build()[0]
+
+
+def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The parser and each command's own (an unknown option is reported by its command's)."""
     parser = argparse.ArgumentParser(
         prog="dampwatch",
         description="Condition monitoring of railway secondary vertical dampers from CAN accelerometers.",
     )
     parser.add_argument("--version", action="version", version=f"dampwatch {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands: dict[str, argparse.ArgumentParser] = {}
     for name, help_text in COMMANDS:
         module = importlib.import_module(f"service.commands.{name.replace('-', '_')}_cmd")
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = commands[name] = sub.add_parser(name, help=help_text, description=help_text)
         module.add_arguments(p)
         p.set_defaults(_main=module.main)
-    return parser
+    return parser, commands
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    parser, commands = _build()
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # the command's usage and name, not the top level's
+        commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
     try:
         return int(args._main(args))
     except (ConfigError, InputError) as exc:

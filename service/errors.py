@@ -36,8 +36,9 @@ class DbcError(InputError):
 class LogFormatError(InputError):
     """A malformed line in a log read in strict mode."""
 
-    def __init__(self, message: str, *, line_number: int | None = None) -> None:
-        super().__init__(message if line_number is None else f"line {line_number}: {message}")
+    def __init__(self, message: str, *, line_number: int | None = None, unit: str = "line") -> None:
+        """``unit``: "record" where a reader counts records, not lines (python-can's)."""
+        super().__init__(message if line_number is None else f"{unit} {line_number}: {message}")
         self.line_number = line_number
 
 

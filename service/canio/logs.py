@@ -89,7 +89,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
             except Exception as exc:  # any parse failure inside python-can's reader
                 if strict:
                     raise LogFormatError(f"{path}: {type(exc).__name__}: {exc}",
-                                         line_number=stats.lines - first + 1) from exc
+                                         line_number=stats.lines - first + 1, unit="record") from exc
                 # python-can readers cannot resume after an exception: the rest of the file
                 # is unreadable. Counted (as one record) and reported, not hidden.
                 stats.lines += 1
@@ -114,7 +114,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
         short = _short_of_header(reader, path, stats.lines - first)
         if short is not None:
             if strict:
-                raise LogFormatError(f"{path}: {short}", line_number=stats.lines - first + 1)
+                raise LogFormatError(f"{path}: {short}", line_number=stats.lines - first + 1, unit="record")
             stats.lines += 1  # the missing rest, counted as one record like a reader error
             stats.reader_errors.append(f"record {stats.lines - first}: {short}")
             stats.skip("reader_error")

@@ -150,7 +150,7 @@ def test_corrupt_asc_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
     assert st.lines == st.frames + st.skipped_total
     with pytest.raises(LogFormatError) as err:
         _read(p, strict=True)
-    assert err.value.line_number == 21 and "c.asc" in str(err.value)
+    assert err.value.line_number == 21 and "c.asc" in str(err.value) and str(err.value).startswith("record 21: ")
 
 
 @pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils not installed")

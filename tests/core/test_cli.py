@@ -104,3 +104,10 @@ def test_output_that_cannot_be_written_is_one_line_not_a_traceback(tmp_path) -> 
     proc.stdout.close()
     err = proc.stderr.read()
     assert proc.wait(60) == 141 and "Traceback" not in err and "Exception ignored" not in err
+
+
+def test_an_unknown_option_is_reported_by_its_command(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["replay", "--bogus", "x.log"])
+    assert info.value.code == 2
+    assert "dampwatch replay: error: unrecognized arguments: --bogus" in capsys.readouterr().err

@@ -27,7 +27,11 @@ import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats
 
-JUMP_S = 2.0  # ahead of the newest stamp by more than this: held until the stream says why
+# Ahead of the newest stamp by more than this: held until the stream says why. Below a hop
+# (10 s) a stamp ahead decides windows early by less than the hop they wait anyway, so
+# harmless; 5 s leaves frames of a second receiver whose clock is a few seconds off alone
+# (they would all look corrupt, each followed by one of the first receiver's).
+JUMP_S = 5.0
 MAX_RUN = 8  # frames a corrupt run may span; more frames at the new time make the jump real
 SKIP_REASON = "time_outlier"
 

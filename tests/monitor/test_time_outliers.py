@@ -91,3 +91,12 @@ def test_a_clean_stream_is_passed_unchanged_in_any_batching() -> None:
     cuts = sorted(set(rng.integers(1, ts.shape[0], 300).tolist()))
     got, stats = _run(ts, cuts)
     assert np.array_equal(got, ts) and not stats.skipped
+
+
+def test_a_second_receiver_a_few_seconds_off_is_left_alone() -> None:
+    """Its frames, each followed by one of the first receiver's, would all look corrupt if
+    the bound were below its offset: 5 s passes a 3 s offset."""
+    ts = _stream()
+    ts[1::2] += 3.0
+    got, stats = _run(ts, [777])
+    assert np.array_equal(got, ts) and not stats.skipped

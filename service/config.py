@@ -121,6 +121,10 @@ class CanConfig(_Section):
             raise ValueError(f"position names must be unique, got {names}")
         return self
 
+    def node_messages(self) -> list[str]:
+        """The accelerometer messages of every position, position by position."""
+        return [getattr(p, role) for p in self.positions for role in ROLES]
+
     @model_validator(mode="after")
     def _unique_messages(self) -> CanConfig:
         """Each DBC message feeds one role of one position: a message used twice makes one

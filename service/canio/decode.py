@@ -18,6 +18,7 @@ known but not needed, and are passed over.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +26,9 @@ import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.errors import DbcError, InputError
+
+if TYPE_CHECKING:
+    from service.config import CanConfig
 
 
 @dataclass(frozen=True)
@@ -189,6 +193,14 @@ class DbcDecoder:
         except Exception as exc:  # cantools raises many unrelated types on bad input
             raise DbcError(f"DBC file {path} cannot be parsed: {exc}") from exc
         return cls(db, source=str(path), **kwargs)
+
+    @classmethod
+    def for_config(cls, can: CanConfig) -> DbcDecoder:
+        """The configured DBC, refused at once (naming them) if it lacks a configured
+        message: what ``run``/``replay`` start with and ``config --check`` checks."""
+        decoder = cls.from_file(can.dbc, speed_message=can.speed_message)
+        decoder.require([*can.node_messages(), can.speed_message])
+        return decoder
 
     @property
     def message_names(self) -> list[str]:

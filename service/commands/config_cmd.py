@@ -69,11 +69,8 @@ def _check_dbc(config: Any) -> None:
     otherwise a wrong DBC path or message name passes ``--check`` and fails the first
     ``replay``/``run``. Raises ``DbcError`` (an ``InputError``: exit status 2)."""
     from service.canio.decode import DbcDecoder
-    from service.config import ROLES
 
-    can = config.can
-    decoder = DbcDecoder.from_file(can.dbc, speed_message=can.speed_message)
-    decoder.require([*(getattr(p, role) for p in can.positions for role in ROLES), can.speed_message])
+    DbcDecoder.for_config(config.can)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -22,13 +22,12 @@ from service.canio.clock import NodeClock, TimedSamples, clock_factory
 from service.canio.decode import DbcDecoder
 from service.canio.frames import InputStats
 from service.canio.logs import iter_log
-from service.config import Config, PositionConfig
+from service.config import ROLES, Config, PositionConfig
 from service.errors import InputError
 from service.monitor.ring import RingSlice
 from service.monitor.time_outliers import ForwardJumpFilter
 from service.monitor.window import align_channel, window_grid
 
-ROLES = ("axle", "bogie", "body")
 # Lost frames up to this many in a row are bridged by interpolation (the monitor bridges 2).
 # A diagnosis needs one contiguous record; a few bridged samples per minute bias spectra
 # below 30 Hz far less than cutting the record at every double loss would cost.

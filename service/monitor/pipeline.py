@@ -26,7 +26,7 @@ from typing import Protocol
 import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
-from service.config import Config, PositionConfig
+from service.config import ROLES, Config, PositionConfig
 from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.records import RestoredAlarm, WindowResult
@@ -34,7 +34,6 @@ from service.monitor.ring import ChannelRing, ring_capacity
 from service.monitor.time_outliers import ForwardJumpFilter
 from service.sinks.base import Sink
 
-ROLES: tuple[str, ...] = ("axle", "bogie", "body")
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
 START_SLACK_S = 0.5  # the first window may start this much before the first sample
@@ -79,7 +78,7 @@ class _PositionState:
 def _default_decoder(config: Config) -> DecoderLike:
     from service.canio.decode import DbcDecoder
 
-    return DbcDecoder.from_file(config.can.dbc, speed_message=config.can.speed_message)
+    return DbcDecoder.for_config(config.can)
 
 
 def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
@@ -125,7 +124,7 @@ class Pipeline:
             )
             for role in ROLES:
                 self._channel[getattr(p, role)] = (p.name, role)
-        require = getattr(self.decoder, "require", None)
+        require = getattr(decoder, "require", None)  # (the default one checked itself: for_config)
         if require is not None:  # fail at start, naming the message, not at the first frame
             require([*self._channel, config.can.speed_message])
         self._clocks: dict[str, NodeClockLike] = {}

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -288,9 +289,18 @@ class ClockFit:
         return (1.0 / (self.period * fs_nominal) - 1.0) * 1e6
 
 
+@lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, read-only: a refit per closed bin asked for the same few
+    sizes (the bins of a fit span) and built them anew each time."""
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
 def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Bins within 4 robust sigmas of the Theil-Sen line (median of pairwise slopes)."""
-    i, j = np.triu_indices(k.shape[0], 1)
+    i, j = _pairs(k.shape[0])
     dk = k[j] - k[i]
     ok = dk != 0
     slope = _median((e[j] - e[i])[ok] / dk[ok]) if ok.any() else 0.0

@@ -119,7 +119,7 @@ class WindowEvaluator:
             if role in ("bogie", "body"):
                 timing_var += _mean_square_stderr(s, inside)
             v, st = s.value[inside], s.status[inside]
-            missing = 1.0 - float(aligned.channels[role].covered.mean())
+            missing = 1.0 - float(aligned.covered[role].mean())
             worst_missing = max(worst_missing, missing)
             silent[role] = not bool(np.any(s.t[inside] >= end - hop)) and bus_time >= end
             unsettled = 0.0

@@ -35,12 +35,14 @@ class AlignedChannel:
 
 @dataclass(frozen=True)
 class AlignedWindow:
-    """Three channels of one position on one grid ``start + k/fs``."""
+    """The channels of one position on one grid ``start + k/fs``: values for the ``joint``
+    channels (the eq. 17 correlates), coverage for every channel."""
 
     start: float
     end: float
     fs: float
-    channels: dict[str, AlignedChannel]
+    channels: dict[str, AlignedChannel]  # the joint channels only
+    covered: dict[str, np.ndarray]  # every channel: its grid points between usable samples
     valid: np.ndarray  # bool, bogie and body covered, dilated by the settling time and edges
 
     @property
@@ -70,6 +72,45 @@ def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u
     )
 
 
+@dataclass(frozen=True)
+class _Brackets:
+    """Per grid point, the sample pair (ic, ic + 1) around it and whether it may be bridged."""
+
+    ic: np.ndarray  # int64, the sample at or before each grid point (clipped to [0, n - 2])
+    covered: np.ndarray  # bool
+    pair_ok: np.ndarray  # bool per sample pair: contiguous enough to interpolate
+    unit: np.ndarray  # bool per sample pair: consecutive sample numbers of one segment
+
+
+def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets:
+    """What may be interpolated is decided once per sample pair (j, j+1), then gathered per
+    grid point: far fewer gathers than testing every grid point's neighbours."""
+    t, idx, seg = samples.t, samples.index, samples.segment
+    n = t.shape[0]
+    step = np.diff(idx)
+    same = seg[1:] == seg[:-1]
+    pair_ok = same & (step >= 1) & (step <= max_gap)
+    if samples.usable is not None:
+        pair_ok &= samples.usable[:-1] & samples.usable[1:]
+    # ic: the sample at or before each grid point (searchsorted(t, grid, "right") - 1), from
+    # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
+    # a binary search per point; the two corrections undo its rounding at sample instants.
+    inside = (grid_t >= t[0]) & (grid_t < t[-1])
+    ic = np.clip(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0, n - 2)
+    ic += inside & (t[np.minimum(ic + 1, n - 1)] <= grid_t)
+    ic -= inside & (t[ic] > grid_t)
+    np.clip(ic, 0, n - 2, out=ic)
+    return _Brackets(ic=ic, covered=inside & pair_ok[ic], pair_ok=pair_ok, unit=same & (step == 1))
+
+
+def grid_coverage(samples: RingSlice, grid_t: np.ndarray, *, max_gap: int = 2) -> np.ndarray:
+    """Which grid points ``align_channel`` would cover, without interpolating the values
+    (channels that only feed the quality gates)."""
+    if len(samples) < 2:
+        return np.zeros(grid_t.shape[0], bool)
+    return _brackets(samples, grid_t, max_gap).covered
+
+
 def align_channel(
     samples: RingSlice,
     grid_t: np.ndarray,
@@ -89,23 +130,8 @@ def align_channel(
         return AlignedChannel(np.zeros(m), np.zeros(m, bool))
     if method not in ("linear", "cubic"):
         raise ValueError(f"unknown interpolation method {method!r}")
-    t, v, idx, seg = samples.t, samples.value, samples.index, samples.segment
-    # What may be interpolated is decided once per sample pair (j, j+1), then gathered per
-    # grid point: far fewer gathers than testing every grid point's neighbours.
-    step = np.diff(idx)
-    same = seg[1:] == seg[:-1]
-    pair_ok = same & (step >= 1) & (step <= max_gap)
-    if samples.usable is not None:
-        pair_ok &= samples.usable[:-1] & samples.usable[1:]
-    # ic: the sample at or before each grid point (searchsorted(t, grid, "right") - 1), from
-    # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
-    # a binary search per point; the two corrections undo its rounding at sample instants.
-    inside = (grid_t >= t[0]) & (grid_t < t[-1])
-    ic = np.clip(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0, n - 2)
-    ic += inside & (t[np.minimum(ic + 1, n - 1)] <= grid_t)
-    ic -= inside & (t[ic] > grid_t)
-    np.clip(ic, 0, n - 2, out=ic)
-    covered = inside & pair_ok[ic]
+    br = _brackets(samples, grid_t, max_gap)
+    t, v, ic, covered = samples.t, samples.value, br.ic, br.covered
     t0, v0 = t[ic], v[ic]
     dt = t[ic + 1] - t0
     dv = v[ic + 1] - v0
@@ -114,9 +140,9 @@ def align_channel(
     out = v0 + u * dv
     if method == "cubic" and n >= 4:
         # pair j takes the cubic if samples j-1 .. j+2 are contiguous in one segment
-        unit = same & (step == 1)
+        unit = br.unit
         cubic_pair = np.zeros(n - 1, bool)
-        cubic_pair[1:-1] = pair_ok[1:-1] & unit[1:-1] & unit[:-2] & unit[2:]
+        cubic_pair[1:-1] = br.pair_ok[1:-1] & unit[1:-1] & unit[:-2] & unit[2:]
         cubic_ok = covered & cubic_pair[ic]
         if cubic_ok.any():
             im = np.maximum(ic - 1, 0)
@@ -166,22 +192,24 @@ def align_window(
     max_gap: int = 2,
     joint: tuple[str, ...] = ("bogie", "body"),
 ) -> AlignedWindow:
-    """Align every channel on the window grid; the valid mask joins the ``joint`` channels
-    (the two eq. 17 correlates: an axle gap must not cost bogie/body samples)."""
+    """Align the ``joint`` channels on the window grid (the two eq. 17 correlates, cubic)
+    and find every channel's coverage; the valid mask joins the joint channels (an axle gap
+    must not cost bogie/body samples). The others feed only quality gates (their gaps), so
+    their values are not interpolated."""
     grid = window_grid(start, length_s, fs)
-    # only the eq.-17 correlates need the cubic; the others feed quality gates (std, gaps)
-    channels = {
-        role: align_channel(s, grid, method=method if role in joint else "linear", max_gap=max_gap)
-        for role, s in slices.items()
-    }
-    covered = np.ones(grid.shape[0], bool)
+    channels = {role: align_channel(s, grid, method=method, max_gap=max_gap)
+                for role, s in slices.items() if role in joint}
+    covered = {role: channels[role].covered if role in channels else grid_coverage(s, grid, max_gap=max_gap)
+               for role, s in slices.items()}
+    both = np.ones(grid.shape[0], bool)
     for role in joint:
-        if role in channels:
-            covered &= channels[role].covered
+        if role in covered:
+            both &= covered[role]
     return AlignedWindow(
         start=start,
         end=start + length_s,
         fs=fs,
         channels=channels,
-        valid=dilate_invalid(covered, settle),
+        covered=covered,
+        valid=dilate_invalid(both, settle),
     )

@@ -10,6 +10,7 @@ from service.monitor.window import (
     align_channel,
     align_window,
     dilate_invalid,
+    grid_coverage,
     window_grid,
 )
 
@@ -96,7 +97,8 @@ def test_align_window_joint_mask_ignores_axle_gaps() -> None:
     w = align_window(slices, 1.0, 10.0, FS, settle=10)
     assert w.n == 2000
     assert w.valid[10:-11].all()
-    assert not w.channels["axle"].covered[800:1000].any()
+    assert not w.covered["axle"][800:1000].any()
+    assert set(w.channels) == {"bogie", "body"}  # the axle feeds only the quality gates
 
 
 @pytest.mark.parametrize("method", ["linear", "cubic"])
@@ -113,3 +115,20 @@ def test_grid_points_on_sample_instants_take_the_sample(method: str) -> None:
     assert not a.covered[0] and not a.covered[-2] and not a.covered[-1]
     assert a.covered[1:-2].all()
     np.testing.assert_allclose(a.value[1:-2], v[5:-5:7], rtol=0, atol=1e-12)
+
+
+def test_grid_coverage_is_the_aligned_coverage() -> None:
+    """The axle's coverage (no values interpolated) is what ``align_channel`` covers, on
+    irregular instants with lost samples, a new segment and unsettled samples."""
+    rng = np.random.default_rng(11)
+    idx = np.delete(np.arange(3000), [100, 500, 501, 502, 1700])
+    t = (idx + rng.uniform(-0.3, 0.3, idx.size)) / FS
+    seg = (idx >= 2000).astype(np.int64)
+    usable = rng.random(idx.size) > 0.01
+    n = idx.size
+    s = RingSlice(idx, t, rng.standard_normal(n), np.zeros(n, np.uint8), seg, usable)
+    grid = window_grid(t[0] - 0.5, 16.0, FS)
+    cover = grid_coverage(s, grid)
+    assert 0 < cover.sum() < grid.size
+    for method in ("linear", "cubic"):
+        np.testing.assert_array_equal(cover, align_channel(s, grid, method=method).covered)  # type: ignore[arg-type]

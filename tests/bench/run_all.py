@@ -22,6 +22,7 @@ MODEST: dict[str, list[str]] = {
     "bench_pipeline.py": ["--minutes", "20", "--formats-minutes", "3", "--scale-minutes", "5", "--flat-hours", "2"],
     "bench_live.py": ["--flood-s", "5", "--real-s", "80"],
     "bench_window.py": [],
+    "bench_profile.py": ["--minutes", "10"],
     "bench_clock.py": [],
     "bench_simulate.py": ["--duration", "600"],
     "bench_accuracy.py": ["--duration", "300"],

@@ -1,7 +1,7 @@
 """Where the replay's time goes: pyinstrument over an in-process replay (issue 6, "Profile
 before optimising (py-spy or pyinstrument) and say in BENCHMARKS.md where the time goes").
 
-Usage: .venv/bin/python tests/bench/profile_replay.py [--minutes 10] [--text FILE]
+Usage: .venv/bin/python tests/bench/bench_profile.py [--minutes 10] [--text FILE]
 
 A one-position candump log (``Scenario``, as ``bench_pipeline.py`` table 1) is replayed
 once without the profiler (its CPU time is the reference) and once under pyinstrument
@@ -45,8 +45,9 @@ STAGES: tuple[tuple[int, str, str], ...] = (
     (0, "rings (extract a window)", "ChannelRing.extract"),
     (0, "window evaluation", "WindowEvaluator.evaluate"),
     (1, "align bogie + body, axle coverage", "align_window"),
-    (1, "eq. 17 + Bartlett error + envelope", "band_correlation"),
+    (1, "eq. 17 + Bartlett error + envelope + eq. 18", "estimate_damping"),
     (1, "H1, coherence (batched Welch)", "band_transfer"),
+    (1, "coherent share (from H1)", "coherent_share"),
     (1, "weighted-model reading", "WindowEvaluator._readings"),
 )
 
@@ -106,7 +107,7 @@ def main() -> int:
     total = root.time if root is not None else 0.0
     times = stage_times(root) if root is not None else {}
     frames = plain.frames
-    print(f"# profile_replay: one position, {args.minutes:g} min, {frames:,d} frames "
+    print(f"# bench_profile: one position, {args.minutes:g} min, {frames:,d} frames "
           f"({info.frames:,d} written), {plain.windows} windows; load average {os.getloadavg()[0]:.2f}\n")
     print(f"replay without the profiler: {cpu_plain:.2f} s CPU ({frames / cpu_plain / 1e6:.3f} M frames/s); "
           f"baseline (LogReader + decode_message, {n_base:,d} frames): {cpu_base:.2f} s CPU "

@@ -15,6 +15,10 @@ one process) plays four simulated positions with their recorded timestamps
    (``time.thread_time`` inside it), over the wall time. Target: < 10 % of one core.
 3. Alarm (window) latency: for every window, the wall time from sending the last frame
    inside it (timestamp <= window_end) to its JSON line being written. Target: <= 100 ms.
+4. Where the real-load CPU goes (``--parts-s`` seconds each, 0 skips): the same four
+   positions received by python-can alone (a ``Notifier`` with a listener that does
+   nothing: the baseline), then by ``BusSource`` with a loop that only drains its batches
+   (no pipeline); the pipeline's own share is ``bench_live_batching.py``'s.
 """
 
 from __future__ import annotations
@@ -66,8 +70,9 @@ class TimedLines(io.TextIOBase):
 
 
 def sender(channel: str, frames: FrameBatch, rate: float | None, sent_wall: np.ndarray,
-           ready: threading.Event, done: threading.Event, cpu: list[float], built: threading.Event) -> None:
-    """Send ``frames`` at ``rate`` frames/s (None: at their recorded pace)."""
+           ready: threading.Event, done: threading.Event, cpu: list[float], built: threading.Event,
+           chunk_s: float = CHUNK_S) -> None:
+    """Send ``frames`` at ``rate`` frames/s (None: at their recorded pace), ``chunk_s`` at a time."""
     import can
 
     c_start = time.thread_time()
@@ -75,7 +80,7 @@ def sender(channel: str, frames: FrameBatch, rate: float | None, sent_wall: np.n
     try:
         ts = frames.timestamp
         offsets = (np.arange(len(frames)) / rate) if rate else (ts - ts[0])
-        chunk = np.floor(offsets / CHUNK_S).astype(np.int64)
+        chunk = np.floor(offsets / chunk_s).astype(np.int64)
         cuts = np.flatnonzero(np.diff(chunk)) + 1
         bounds = np.concatenate([[0], cuts, [len(frames)]])
         # Messages built before the clock starts: the sender shares the GIL with the
@@ -149,6 +154,53 @@ def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0
             "achieved_rate": len(frames) / wall_send if wall_send > 0 else float("nan")}
 
 
+def _receive_only(channel: str, done: threading.Event, *, ours: bool) -> float:
+    """Receive until the sender is done; returns the consumer thread's CPU (ours) or 0."""
+    import can
+
+    if not ours:
+        bus = can.Bus(interface="virtual", channel=channel)
+
+        class Nothing(can.Listener):  # type: ignore[misc]
+            def on_message_received(self, msg: can.Message) -> None:
+                pass
+
+        notifier = can.Notifier(bus, [Nothing()], timeout=1.0)
+        done.wait()
+        notifier.stop()
+        bus.shutdown()
+        return 0.0
+    from service.canio.bus import BusSource
+
+    base = load_config()
+    source = BusSource(base.bus.model_copy(update={"interface": "virtual", "channel": channel}), stats=InputStats())
+    c0 = time.thread_time()
+    for _ in source.batches(0.05):
+        if done.is_set():
+            break
+    consumer = time.thread_time() - c0
+    source.close()
+    return consumer
+
+
+def receive_share(frames: FrameBatch, *, ours: bool, chunk_s: float) -> tuple[float, float]:
+    """(CPU share of the receiving side, the consumer thread's share) over the sending time."""
+    channel = f"bench-{uuid.uuid4().hex[:8]}"
+    sent_wall = np.zeros(len(frames))
+    ready, done, built = threading.Event(), threading.Event(), threading.Event()
+    send_cpu: list[float] = []
+    th = threading.Thread(target=sender, args=(channel, frames, None, sent_wall, ready, done, send_cpu, built),
+                          kwargs={"chunk_s": chunk_s}, daemon=True)
+    th.start()
+    built.wait(120.0)
+    c0, w0 = time.process_time(), time.perf_counter()
+    ready.set()
+    consumer = _receive_only(channel, done, ours=ours)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    th.join(5.0)
+    return (cpu - send_cpu[0]) / wall, consumer / wall
+
+
 def latencies(frames: FrameBatch, sent_wall: np.ndarray, lines: TimedLines) -> np.ndarray:
     import json
 
@@ -166,6 +218,7 @@ def main() -> int:
     ap.add_argument("--flood-s", type=float, default=10.0, help="seconds of sending at --rate")
     ap.add_argument("--rate", type=float, default=TARGET_RATE)
     ap.add_argument("--real-s", type=float, default=90.0, help="seconds of four positions in real time")
+    ap.add_argument("--parts-s", type=float, default=40.0, help="seconds of each receive-only run (0 skips)")
     args = ap.parse_args()
     print(f"# bench_live: {' '.join(sys.argv[1:]) or '(defaults)'}; load average {os.getloadavg()[0]:.2f} "
           f"on {os.cpu_count()} cores")
@@ -204,6 +257,18 @@ def main() -> int:
                   f"<= 100 ms | {'yes' if lat.max() <= TARGET_LATENCY_S else 'NO'} |")  # type: ignore[union-attr]
         else:
             print("\n(no window completed: --real-s must exceed the 60 s window plus clock settling)")
+    if args.parts_s > 0:
+        f = frames_of(4, args.parts_s)
+        print(f"\n## Where the real-load CPU goes: four positions received for {args.parts_s:g} s, no pipeline\n")
+        print("| sender pacing | receiver | CPU share of one core | of which the consumer thread | vs baseline |\n"
+              "|---|---|---|---|---|")
+        for chunk_s in (CHUNK_S, 0.001):  # bursts of 5 ms (as above), and frames spread as on a bus
+            base, _ = receive_share(f, ours=False, chunk_s=chunk_s)
+            share, consumer = receive_share(f, ours=True, chunk_s=chunk_s)
+            pace = f"{1e3 * chunk_s:g} ms"
+            print(f"| {pace} | baseline: python-can Notifier + a listener that does nothing | {100 * base:.1f} % | – | |")
+            print(f"| {pace} | ours: BusSource (listener, queue, watchdog) + a loop draining its batches | "
+                  f"{100 * share:.1f} % | {100 * consumer:.1f} % | +{100 * (share - base):.1f} points |")
     return 0
 
 

@@ -107,6 +107,7 @@ class BusSource:
         self._notifier_timeout = notifier_timeout_s
         self._interval = watchdog_interval_s
         self._closed = threading.Event()
+        self._hold_until = 0.0  # (monotonic) the next batch not before: ``hold``
         self._fault = threading.Event()
         self._swap = threading.Lock()
         self._bus: Any = None
@@ -256,10 +257,20 @@ class BusSource:
         data = np.frombuffer(b"".join(p.ljust(8, b"\0") for p in payload), np.uint8).reshape(n, 8).copy()
         return FrameBatch(np.asarray(ts, np.float64), np.asarray(aid, np.uint32), np.asarray(ext, bool), dlc, data)
 
+    def hold(self, seconds: float) -> None:
+        """Let frames gather in the queue for ``seconds`` before the next batch: a caller
+        that would only queue them (the live loop away from a window end) saves the drains,
+        which cost about the same for a dozen frames as for a hundred."""
+        self._hold_until = time.monotonic() + max(0.0, float(seconds))
+
     def batches(self, timeout_s: float, *, max_frames: int = 65536) -> Iterator[FrameBatch]:
-        """Yield what arrived, as soon as something did; an empty batch after ``timeout_s``
-        of silence (so the caller can do housekeeping). Ends when ``close`` is called."""
+        """Yield what arrived, as soon as something did (and any ``hold`` is over); an empty
+        batch after ``timeout_s`` of silence (so the caller can do housekeeping). Ends when
+        ``close`` is called."""
         while not self._closed.is_set():
+            wait = self._hold_until - time.monotonic()
+            if wait > 0:
+                self._closed.wait(wait)
             deadline = time.monotonic() + timeout_s
             while not self._q and time.monotonic() < deadline and not self._closed.is_set():
                 time.sleep(POLL_S)

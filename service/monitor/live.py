@@ -37,6 +37,11 @@ WINDOW_BURST_EVERY_S = 0.005
 # What has gathered is also handed over this long before a window end, so that the batch
 # crossing it is small (a whole coalescing period of frames costs ~10 ms at four positions).
 WINDOW_PREFEED_S = 0.1
+# Away from a window end the coalescer only queues what arrives, so a source that can let
+# frames gather (``BusSource.hold``) is asked to, for up to this long: a drain costs the
+# same ~0.1 ms for a dozen frames as for a hundred, and it drained ~200 times a second.
+IDLE_MAX_S = 0.05
+IDLE_MARGIN_S = 0.01  # the gathering ends this long (frame time) before the pre-feed
 
 
 class _Coalescer:
@@ -51,6 +56,7 @@ class _Coalescer:
         self._burst_end = -math.inf  # the window end of the latest burst (frame time): batches go quickly
         self._in_burst = False
         self._prefed = -math.inf  # the edge whose pre-feed was handed over
+        self._newest = -math.inf  # the newest stamp seen
 
     def add(self, batch: FrameBatch, now: float) -> FrameBatch | None:
         """Queue ``batch``; return what should be fed now (or None)."""
@@ -59,6 +65,7 @@ class _Coalescer:
             if self._since is None:
                 self._since = now
             newest = float(batch.timestamp.max())
+            self._newest = max(self._newest, newest)
             if not math.isfinite(self._edge) and math.isfinite(newest):
                 self._edge = (math.floor(newest / self._hop) + 1) * self._hop + WINDOW_EDGE_S
             if newest >= self._edge:
@@ -74,6 +81,17 @@ class _Coalescer:
             return None
         wait = WINDOW_BURST_EVERY_S if self._in_burst else self._max_wait
         return self.take() if now - self._since >= wait else None
+
+    def idle_s(self) -> float:
+        """How long the next frames may wait in the source without changing what is fed
+        when: none from the pre-feed until the burst after the window end is over (or
+        before a stamp has been seen), else up to ``IDLE_MAX_S``, ending ``IDLE_MARGIN_S``
+        before the pre-feed (stamps and wall time advance together on a live bus; where
+        they do not, the wait is still at most ``IDLE_MAX_S``)."""
+        if math.isfinite(self._burst_end) or not (math.isfinite(self._edge) and math.isfinite(self._newest)):
+            return 0.0
+        to_prefeed = self._edge - WINDOW_PREFEED_S - self._newest
+        return min(IDLE_MAX_S, max(0.0, to_prefeed - IDLE_MARGIN_S))
 
     @property
     def burst_for(self) -> float | None:
@@ -149,7 +167,9 @@ def run_live(
     frames pass a window end (a multiple of ``window.hop_s``) by ``WINDOW_EDGE_S`` (and
     ``WINDOW_PREFEED_S`` before, so that batch is small), and after it batches go every
     ``WINDOW_BURST_EVERY_S`` until the windows ending there are out (at most
-    ``WINDOW_BURST_S``), so window lines are not delayed.
+    ``WINDOW_BURST_S``), so window lines are not delayed. Away from a window end a source
+    with ``hold`` (``BusSource``) lets frames gather for up to ``IDLE_MAX_S``: 12 % -> 8 % of
+    a core at four positions, the latency unchanged (BENCHMARKS.md, "Live").
 
     Pass ``stats`` when passing a ``source`` that counts into it (so health sees frames).
     """
@@ -161,6 +181,7 @@ def run_live(
     t0 = time.monotonic()
     next_health = t0 + health_every_s
     pending = _Coalescer(config.window.hop_s, coalesce_s)
+    hold: Callable[[float], None] | None = getattr(src, "hold", None)  # a source that can gather (BusSource)
     try:
         for batch in src.batches(poll_s):
             now = time.monotonic()
@@ -170,6 +191,8 @@ def run_live(
                 burst = pending.burst_for
                 if burst is not None and not pipe.window_pending(burst):
                     pending.end_burst()
+            if hold is not None:
+                hold(pending.idle_s())
             if now >= next_health:
                 sink.health({**pipe.health(), "bus": src.health()})
                 next_health = now + health_every_s

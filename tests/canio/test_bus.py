@@ -216,3 +216,31 @@ def test_close_is_idempotent_ends_batches_and_accounts_for_unread_frames() -> No
     src.close()
     assert list(it) == [] and not src.health()["connected"]
     assert stats.lines == 30 and stats.skipped["unread_at_close"] == 30 and stats.frames == 0
+
+
+def test_hold_gathers_frames_into_one_batch_and_close_ends_it() -> None:
+    """The live loop away from a window end asks the source to let frames gather: they come
+    in one batch once the hold is over, none lost; ``close`` ends a hold at once."""
+    cfg = _config()
+    stats = InputStats()
+    src = BusSource(cfg, stats=stats)
+    it = src.batches(0.01)
+    assert len(next(it)) == 0
+    with can.Bus(interface="virtual", channel=cfg.channel) as tx:
+        t0 = time.monotonic()
+        src.hold(0.3)
+        for k in range(20):
+            tx.send(can.Message(arbitration_id=0x110, data=bytes([k] * 8), is_extended_id=False))
+            time.sleep(0.005)
+        b = next(it)
+        assert time.monotonic() - t0 >= 0.3
+        assert len(b) == 20 and b.data[:, 0].tolist() == list(range(20))
+    src.hold(30.0)
+    closer = threading.Timer(0.2, src.close)
+    closer.start()
+    t1 = time.monotonic()
+    rest = list(it)  # ends with the close, not after the 30 s hold
+    assert time.monotonic() - t1 < 5.0
+    assert all(len(r) == 0 for r in rest)
+    closer.join()
+    assert stats.frames == 20

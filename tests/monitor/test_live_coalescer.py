@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 
 from service.canio.frames import FrameBatch
-from service.monitor.live import WINDOW_BURST_EVERY_S, WINDOW_BURST_S, WINDOW_EDGE_S, WINDOW_PREFEED_S, _Coalescer
+from service.monitor.live import (
+    IDLE_MARGIN_S,
+    IDLE_MAX_S,
+    WINDOW_BURST_EVERY_S,
+    WINDOW_BURST_S,
+    WINDOW_EDGE_S,
+    WINDOW_PREFEED_S,
+    _Coalescer,
+)
 
 
 def _batch(t: float) -> FrameBatch:
@@ -64,3 +72,22 @@ def test_what_gathered_is_handed_over_just_before_a_window_end() -> None:
     assert c.add(_batch(9.95), now=0.15) is None  # once per edge
     out = c.add(_batch(10.0 + WINDOW_EDGE_S), now=0.2)
     assert out is not None and len(out) == 2
+
+
+def test_frames_may_gather_in_the_source_only_away_from_a_window_end() -> None:
+    """``idle_s``: how long the next frames may wait in the source. Never before a stamp
+    is known, from the pre-feed until the burst after the end is over; else up to
+    IDLE_MAX_S, ending IDLE_MARGIN_S before the pre-feed."""
+    c = _Coalescer(hop_s=10.0, coalesce_s=0.5)
+    assert c.idle_s() == 0.0
+    c.add(_batch(5.0), now=0.0)  # edge at 10.02, pre-feed from 9.92
+    assert c.idle_s() == IDLE_MAX_S
+    c.add(_batch(9.90), now=0.1)
+    assert abs(c.idle_s() - (10.0 + WINDOW_EDGE_S - WINDOW_PREFEED_S - 9.90 - IDLE_MARGIN_S)) < 1e-9
+    c.add(_batch(9.95), now=0.2)  # in the pre-feed: every batch as it comes
+    assert c.idle_s() == 0.0
+    assert c.add(_batch(10.0 + WINDOW_EDGE_S), now=0.3) is not None  # the end passed: a burst
+    c.add(_batch(10.1), now=0.4)
+    assert c.idle_s() == 0.0
+    c.end_burst()  # the windows are out
+    assert c.idle_s() == IDLE_MAX_S

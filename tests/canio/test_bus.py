@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+from collections.abc import Iterator
 from typing import Any
 
 import can
@@ -202,12 +203,18 @@ def test_flood_of_unrelated_ids_at_high_rate() -> None:
         assert len(b) == want and np.all(b.arbitration_id == 0x111)
 
 
-def test_close_is_idempotent_ends_batches_and_accounts_for_unread_frames() -> None:
-    cfg = _config()
-    stats = InputStats()
+def _started(cfg: BusConfig, stats: InputStats) -> tuple[BusSource, Iterator[FrameBatch]]:
+    """A source whose batches have begun (the first, empty: nothing was sent yet)."""
     src = BusSource(cfg, stats=stats)
     it = src.batches(0.01)
     assert len(next(it)) == 0
+    return src, it
+
+
+def test_close_is_idempotent_ends_batches_and_accounts_for_unread_frames() -> None:
+    cfg = _config()
+    stats = InputStats()
+    src, it = _started(cfg, stats)
     with can.Bus(interface="virtual", channel=cfg.channel) as tx:
         for _ in range(30):
             tx.send(can.Message(arbitration_id=0x110, data=bytes(8), is_extended_id=False))
@@ -223,9 +230,7 @@ def test_hold_gathers_frames_into_one_batch_and_close_ends_it() -> None:
     in one batch once the hold is over, none lost; ``close`` ends a hold at once."""
     cfg = _config()
     stats = InputStats()
-    src = BusSource(cfg, stats=stats)
-    it = src.batches(0.01)
-    assert len(next(it)) == 0
+    src, it = _started(cfg, stats)
     with can.Bus(interface="virtual", channel=cfg.channel) as tx:
         t0 = time.monotonic()
         src.hold(0.3)

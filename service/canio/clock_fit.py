@@ -289,13 +289,20 @@ class ClockFit:
         return (1.0 / (self.period * fs_nominal) - 1.0) * 1e6
 
 
-@lru_cache(maxsize=64)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.triu_indices(n, 1)``, read-only: a refit per closed bin asked for the same few
-    sizes (the bins of a fit span) and built them anew each time."""
+_CACHED_PAIRS_MAX = 128  # bins: a 60 s fit span has ~60; grown spans (up to 10x) are not kept
+
+
+@lru_cache(maxsize=16)  # at most 16 sizes of <= 128 bins: ~2 MB
+def _cached_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     i, j = np.triu_indices(n, 1)
     i.flags.writeable = j.flags.writeable = False
     return i, j
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``: a refit per closed bin asks for the same few sizes (the
+    bins of a fit span), which are kept, read-only, rather than built anew each time."""
+    return _cached_pairs(n) if n <= _CACHED_PAIRS_MAX else np.triu_indices(n, 1)
 
 
 def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:

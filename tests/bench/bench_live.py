@@ -30,6 +30,7 @@ import sys
 import threading
 import time
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -41,7 +42,7 @@ import numpy as np  # noqa: E402
 
 from bench_inputs import simulated_batches  # noqa: E402
 from service.canio.frames import FrameBatch, InputStats  # noqa: E402
-from service.config import load_config  # noqa: E402
+from service.config import Config, load_config  # noqa: E402
 
 TARGET_RATE = 20_000
 TARGET_CPU_SHARE = 0.10
@@ -106,6 +107,32 @@ def sender(channel: str, frames: FrameBatch, rate: float | None, sent_wall: np.n
         done.set()
 
 
+@dataclass(frozen=True)
+class Playback:
+    """A sender thread whose messages are built, waiting for ``ready``."""
+
+    thread: threading.Thread
+    sent_wall: np.ndarray  # perf_counter when each frame was sent
+    ready: threading.Event
+    done: threading.Event
+    cpu: list[float]  # the sender thread's own CPU, once done
+
+
+def start_sender(channel: str, frames: FrameBatch, rate: float | None, *, chunk_s: float = CHUNK_S) -> Playback:
+    sent_wall, ready, done, cpu, built = np.zeros(len(frames)), threading.Event(), threading.Event(), [], threading.Event()
+    th = threading.Thread(target=sender, args=(channel, frames, rate, sent_wall, ready, done, cpu, built),
+                          kwargs={"chunk_s": chunk_s}, daemon=True)
+    th.start()
+    built.wait(120.0)
+    return Playback(th, sent_wall, ready, done, cpu)
+
+
+def virtual_config(channel: str) -> Config:
+    """The default config on python-can's virtual bus ``channel``."""
+    base = load_config()
+    return base.model_copy(update={"bus": base.bus.model_copy(update={"interface": "virtual", "channel": channel})})
+
+
 def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0) -> dict[str, object]:
     from service.canio.bus import BusSource
     from service.monitor.live import run_live
@@ -113,24 +140,18 @@ def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0
     from service.sinks.jsonlines import JsonLinesSink
 
     channel = f"bench-{uuid.uuid4().hex[:8]}"
-    base = load_config()
-    config = base.model_copy(update={"bus": base.bus.model_copy(update={"interface": "virtual",
-                                                                        "channel": channel})})
+    config = virtual_config(channel)
     stats = InputStats()
     source = BusSource(config.bus, stats=stats)
     lines = TimedLines()
     sink = FanOut([JsonLinesSink(lines)])  # type: ignore[arg-type]
-    sent_wall = np.zeros(len(frames))
-    stop, ready, done = threading.Event(), threading.Event(), threading.Event()
-    send_cpu: list[float] = []
-    built = threading.Event()
-    th = threading.Thread(target=sender, args=(channel, frames, rate, sent_wall, ready, done, send_cpu, built),
-                          daemon=True)
-    th.start()
+    stop = threading.Event()
+    pb = start_sender(channel, frames, rate)
+    sent_wall, send_cpu = pb.sent_wall, pb.cpu
     drained = {"at": 0.0}
 
     def stopper() -> None:
-        done.wait()
+        pb.done.wait()
         deadline = time.monotonic() + drain_timeout_s
         while stats.frames + source.health()["queue_drops"] < len(frames) and time.monotonic() < deadline:  # type: ignore[operator]
             time.sleep(0.01)
@@ -138,12 +159,11 @@ def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0
         stop.set()
 
     threading.Thread(target=stopper, daemon=True).start()
-    built.wait(120.0)
     c0, w0 = time.process_time(), time.perf_counter()
-    ready.set()
+    pb.ready.set()
     summary = run_live(config, sink, stop, source=source, stats=stats, poll_s=0.05)
     cpu = time.process_time() - c0
-    th.join(5.0)
+    pb.thread.join(5.0)
     wall_send = float(sent_wall.max() - w0)
     bus = summary.health["bus"]
     lat = latencies(frames, sent_wall, lines)
@@ -172,8 +192,7 @@ def _receive_only(channel: str, done: threading.Event, *, ours: bool) -> float:
         return 0.0
     from service.canio.bus import BusSource
 
-    base = load_config()
-    source = BusSource(base.bus.model_copy(update={"interface": "virtual", "channel": channel}), stats=InputStats())
+    source = BusSource(virtual_config(channel).bus, stats=InputStats())
     c0 = time.thread_time()
     for _ in source.batches(0.05):
         if done.is_set():
@@ -186,19 +205,13 @@ def _receive_only(channel: str, done: threading.Event, *, ours: bool) -> float:
 def receive_share(frames: FrameBatch, *, ours: bool, chunk_s: float) -> tuple[float, float]:
     """(CPU share of the receiving side, the consumer thread's share) over the sending time."""
     channel = f"bench-{uuid.uuid4().hex[:8]}"
-    sent_wall = np.zeros(len(frames))
-    ready, done, built = threading.Event(), threading.Event(), threading.Event()
-    send_cpu: list[float] = []
-    th = threading.Thread(target=sender, args=(channel, frames, None, sent_wall, ready, done, send_cpu, built),
-                          kwargs={"chunk_s": chunk_s}, daemon=True)
-    th.start()
-    built.wait(120.0)
+    pb = start_sender(channel, frames, None, chunk_s=chunk_s)
     c0, w0 = time.process_time(), time.perf_counter()
-    ready.set()
-    consumer = _receive_only(channel, done, ours=ours)
+    pb.ready.set()
+    consumer = _receive_only(channel, pb.done, ours=ours)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    th.join(5.0)
-    return (cpu - send_cpu[0]) / wall, consumer / wall
+    pb.thread.join(5.0)
+    return (cpu - pb.cpu[0]) / wall, consumer / wall
 
 
 def latencies(frames: FrameBatch, sent_wall: np.ndarray, lines: TimedLines) -> np.ndarray:

@@ -12,8 +12,8 @@ from matplotlib.figure import Figure
 
 from service.physics.calibration import PAPER_EQ18, SignedMapping
 from service.reproduce.paper import (
-    NOTES_ID_FRF,
-    NOTES_ID_WHITE_NOISE,
+    REFERENCE_ID_FRF,
+    REFERENCE_ID_WHITE_NOISE,
     PAPER_CHECK_ID,
     PAPER_CHECK_ZETA2,
     Reproduction,
@@ -74,8 +74,8 @@ def fig6(rep: Reproduction, path: Path) -> Path:
     for i, w in enumerate(c.omega_grid):
         ax.plot(c.zeta2_fine, c.id_grid[:, i], color=cm.plasma(norm(w)), lw=0.8, alpha=0.8)
     ax.plot(c.zeta2_fine, c.average, color="k", lw=2.5, label="average over 20 frequencies (eq. 16)")
-    ax.plot(c.zeta2, NOTES_ID_FRF, ls="none", marker="s", mfc="none", mec="tab:red", ms=7,
-            label="reference table (NOTES §2)")
+    ax.plot(c.zeta2, REFERENCE_ID_FRF, ls="none", marker="s", mfc="none", mec="tab:red", ms=7,
+            label="reference table (docs/method.md)")
     bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap="plasma"), ax=ax, pad=0.01)
     bar.set_label("ω of the thin curves [rad/s]")
     return _finish_zeta2_plot(fig, ax, path, ylabel="Id [-]",
@@ -110,8 +110,8 @@ def fig9(rep: Reproduction, path: Path) -> Path:
     for i, (z1, mk) in enumerate(zip(t.zeta1, "os^")):
         ax.errorbar(t.zeta2, np.abs(t.rho[i]), yerr=1.645 * t.stderr[i], marker=mk, ms=5, lw=1, capsize=2,
                     label=f"eq. 17, ζ1 = {z1:.2f}")
-    ax.plot(t.zeta2, NOTES_ID_WHITE_NOISE, ls="none", marker="x", color="tab:red", ms=8,
-            label="reference (NOTES §2, ζ1 = 0.1)")
+    ax.plot(t.zeta2, REFERENCE_ID_WHITE_NOISE, ls="none", marker="x", color="tab:red", ms=8,
+            label="reference (docs/method.md, ζ1 = 0.1)")
     return _finish_zeta2_plot(fig, ax, path, ylabel="Id = |ρ| (eq. 17, 5–12 Hz band-pass) [-]",
                               title=f"Fig. 9 — time domain, {t.input_name}, {t.duration_s:.0f} s, 90 % error bars", xlim=(0.08, 0.47))
 

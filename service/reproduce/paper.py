@@ -5,7 +5,8 @@ and its 20-point average.  Time domain (Fig. 8, 9, 10): an axle input through th
 integrator, both outputs band-passed 5-12 Hz zero-phase, eq. 17.  The paper's Fig. 8 used
 a measured axle signal we do not have; a synthesised German low-disturbance track at the
 paper's 128 km/h stands in for it.  Fig. 11: eq. 18 (paper constants and our own fit).
-Reference values are from the paper and NOTES §2 (computed independently of this code).
+Reference values are the paper's and those of a computation independent of this code
+(docs/method.md#numerical-checks).
 """
 
 from __future__ import annotations
@@ -23,10 +24,11 @@ from service.physics.track import axle_acceleration, synthesise_profile
 from service.physics.twodof import TwoDof, frf_x2x1, simulate
 
 # --- reference values -------------------------------------------------------------------
-NOTES_ID_FRF = (0.5997, 0.4334, 0.3175, 0.2325, 0.1667, 0.1132, 0.0680, 0.0288)
-NOTES_ID_EQ18_INVERTED = (0.6027, 0.4292, 0.3179, 0.2358, 0.1707, 0.1167, 0.0706, 0.0304)
-NOTES_ID_WHITE_NOISE = (0.607, 0.451, 0.336, 0.249, 0.180, 0.123, 0.075, 0.032)
-NOTES_FIT = Eq18(0.0354, 0.4539, 0.3112)
+# Computed independently of this code; docs/method.md#numerical-checks lists them.
+REFERENCE_ID_FRF = (0.5997, 0.4334, 0.3175, 0.2325, 0.1667, 0.1132, 0.0680, 0.0288)
+REFERENCE_ID_EQ18_INVERTED = (0.6027, 0.4292, 0.3179, 0.2358, 0.1707, 0.1167, 0.0706, 0.0304)
+REFERENCE_ID_WHITE_NOISE = (0.607, 0.451, 0.336, 0.249, 0.180, 0.123, 0.075, 0.032)
+REFERENCE_FIT = Eq18(0.0354, 0.4539, 0.3112)
 PAPER_CHECK_ID = 0.247
 PAPER_CHECK_ZETA2 = 0.242
 PAPER_SPEED_M_S = 128.0 / 3.6
@@ -170,9 +172,9 @@ def reproduce(*, duration_s: float = 600.0, fs: float = 200.0, seed: int = 0, wi
     rows = []
     for j, z in enumerate(FIT_ZETA2):
         rows.append(TableRow(
-            zeta2=float(z), id=float(ids[j]), id_notes=NOTES_ID_FRF[j],
-            id_eq18_paper=float(PAPER_EQ18.id(float(z))), id_eq18_notes=NOTES_ID_EQ18_INVERTED[j],
-            id_white=float(abs(white.rho[0, j])), id_white_notes=NOTES_ID_WHITE_NOISE[j],
+            zeta2=float(z), id=float(ids[j]), id_notes=REFERENCE_ID_FRF[j],
+            id_eq18_paper=float(PAPER_EQ18.id(float(z))), id_eq18_notes=REFERENCE_ID_EQ18_INVERTED[j],
+            id_white=float(abs(white.rho[0, j])), id_white_notes=REFERENCE_ID_WHITE_NOISE[j],
             id_track=None if track is None else float(abs(track.rho[0, j])),
         ))
     return Reproduction(
@@ -198,7 +200,7 @@ def to_json_dict(rep: Reproduction) -> dict:
     return {
         "eq18_fit": eq(rep.fit),
         "eq18_paper": eq(PAPER_EQ18),
-        "eq18_fit_notes": eq(NOTES_FIT),
+        "eq18_fit_notes": eq(REFERENCE_FIT),
         "eq18_fit_white_noise": eq(rep.fit_white),
         "id_table": [
             {"zeta2": r.zeta2, "id": round(r.id, 5), "id_notes": r.id_notes,
@@ -216,9 +218,9 @@ def to_json_dict(rep: Reproduction) -> dict:
 
 
 def format_table(rep: Reproduction) -> str:
-    """Plain-text table of our values beside the paper's / NOTES' values."""
+    """Plain-text table of our values beside the paper's and the independent reference values."""
     lines = [
-        "Damping efficiency index Id(ζ2): ours vs reference (NOTES §2 / paper)",
+        "Damping efficiency index Id(ζ2): ours vs reference (docs/method.md#numerical-checks / paper)",
         f"{'ζ2':>5} | {'Id FRF':>7} {'ref':>7} | {'eq18⁻¹':>7} {'ref':>7} | {'white':>7} {'ref':>7} | {'track':>7}",
         "-" * 74,
     ]
@@ -226,12 +228,12 @@ def format_table(rep: Reproduction) -> str:
         track = "   -   " if r.id_track is None else f"{r.id_track:7.4f}"
         lines.append(f"{r.zeta2:5.2f} | {r.id:7.4f} {r.id_notes:7.4f} | {r.id_eq18_paper:7.4f} "
                      f"{r.id_eq18_notes:7.4f} | {r.id_white:7.4f} {r.id_white_notes:7.3f} | {track}")
-    f, p, nf = rep.fit, PAPER_EQ18, NOTES_FIT
+    f, p, nf = rep.fit, PAPER_EQ18, REFERENCE_FIT
     lines += [
         "",
         "eq. 18  ζ2 = a + b·exp(-Id/r)      a        b        r",
         f"  own fit to Id FRF           {f.a:8.5f} {f.b:8.5f} {f.r:8.5f}",
-        f"  NOTES fit                   {nf.a:8.4f} {nf.b:8.4f} {nf.r:8.4f}",
+        f"  reference fit               {nf.a:8.4f} {nf.b:8.4f} {nf.r:8.4f}",
         f"  paper                       {p.a:8.5f} {p.b:8.5f} {p.r:8.5f}",
         f"  own fit to white-noise Id   {rep.fit_white.a:8.5f} {rep.fit_white.b:8.5f} {rep.fit_white.r:8.5f}",
         "",

@@ -8,18 +8,18 @@ from pathlib import Path
 import pytest
 
 from service.cli import main
-from service.reproduce.paper import NOTES_FIT, NOTES_ID_FRF
+from service.reproduce.paper import REFERENCE_FIT, REFERENCE_ID_FRF
 
 
 def test_json_contract_and_numbers(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["reproduce", "--json", "--no-figures", "--no-track", "--duration-s", "60"]) == 0
     obj = json.loads(capsys.readouterr().out)
     fit = obj["eq18_fit"]
-    for key, want in zip("abr", (NOTES_FIT.a, NOTES_FIT.b, NOTES_FIT.r)):
+    for key, want in zip("abr", (REFERENCE_FIT.a, REFERENCE_FIT.b, REFERENCE_FIT.r)):
         assert fit[key] == pytest.approx(want, rel=0.05)
     table = obj["id_table"]
     assert [row["zeta2"] for row in table] == pytest.approx([0.10, 0.15, 0.20, 0.25, 0.30, 0.35, 0.40, 0.45])
-    for row, want in zip(table, NOTES_ID_FRF):
+    for row, want in zip(table, REFERENCE_ID_FRF):
         assert row["id"] == pytest.approx(want, abs=0.003)
         assert 0 < row["id_white_noise"] < 1
     assert obj["paper_check"]["id"] == 0.247

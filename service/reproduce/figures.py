@@ -12,10 +12,10 @@ from matplotlib.figure import Figure
 
 from service.physics.calibration import PAPER_EQ18, SignedMapping
 from service.reproduce.paper import (
-    REFERENCE_ID_FRF,
-    REFERENCE_ID_WHITE_NOISE,
     PAPER_CHECK_ID,
     PAPER_CHECK_ZETA2,
+    REFERENCE_ID_FRF,
+    REFERENCE_ID_WHITE_NOISE,
     Reproduction,
 )
 

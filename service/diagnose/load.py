@@ -1,8 +1,9 @@
 """Recording -> aligned axle/bogie/body arrays, through the service's own input path.
 
-The log is read (``canio.logs.iter_log``: candump and every python-can format, tolerant),
-decoded through the DBC, each node's sample clock is recovered (``canio.clock.NodeClock``:
-counters + reception times, crystal drift and jitter removed), and the three channels of
+The log is read (``canio.logs.iter_log``: candump and every python-can format, tolerant)
+and goes through the monitor's input stage (``service.ingest.Ingest``: corrupt stamps
+screened out, DBC decoding, each node's sample clock recovered from counters + reception
+times, crystal drift and jitter removed, flushed at the end), and the three channels of
 one damper position are interpolated onto one grid with the monitor's own
 ``align_channel`` (cubic Lagrange, measured sub-µs skew). A diagnosis needs a contiguous
 record (it filters the whole axle record through each model), so the longest run in which
@@ -18,14 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from service.canio.clock import NodeClock, TimedSamples, clock_factory
-from service.canio.decode import DbcDecoder
 from service.canio.frames import InputStats
 from service.canio.logs import iter_log
 from service.config import ROLES, Config, PositionConfig
 from service.errors import InputError
+from service.ingest import ChannelSamples, Ingest, TimedBatch
 from service.monitor.ring import RingSlice
-from service.monitor.time_outliers import ForwardJumpFilter
 from service.monitor.window import align_channel, window_grid
 
 # Lost frames up to this many in a row are bridged by interpolation (the monitor bridges 2).
@@ -48,7 +47,7 @@ class Recording:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _join(parts: list[TimedSamples]) -> RingSlice:
+def _join(parts: list[ChannelSamples]) -> RingSlice:
     parts = [p for p in parts if len(p)]
     if not parts:
         e = np.empty(0)
@@ -75,35 +74,25 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
 
 def load_recording(path: str | Path, config: Config, *, position: str | None = None) -> Recording:
     """Read, decode, re-clock and align one position of a recorded log."""
-    stats = InputStats()
-    decoder = DbcDecoder.from_file(config.can.dbc, speed_message=config.can.speed_message)
     wanted = {p.name: p for p in config.can.positions}
     if position is not None and position not in wanted:
         raise InputError(f"position {position!r} is not configured (have {sorted(wanted)})")
-    messages = {getattr(p, r) for p in wanted.values() for r in ROLES}
-    make_clock = clock_factory(config)
-    clocks: dict[str, NodeClock] = {}
-    timed: dict[str, list[TimedSamples]] = {}
+    stats = InputStats()
+    ingest = Ingest(config, stats)
+    timed: dict[str, list[ChannelSamples]] = {}
     speed_t: list[np.ndarray] = []
     speed_v: list[np.ndarray] = []
-    jumps = ForwardJumpFilter(stats)  # a corrupt stamp far ahead would reset a node's clock
+
+    def collect(got: TimedBatch) -> None:
+        for name, ch in got.channels.items():
+            timed.setdefault(name, []).append(ch)
+        if got.speed is not None:
+            speed_t.append(got.speed.timestamp)
+            speed_v.append(got.speed.speed_kmh)
+
     for raw in iter_log(path, stats):
-        batch = jumps.push(raw)
-        queued = make_clock.note_stream(batch.timestamp, batch.arbitration_id)
-        dec = decoder.decode(batch, stats, queued)
-        for name, sb in dec.samples.items():
-            if name not in messages:
-                continue
-            if name not in clocks:
-                clocks[name] = make_clock(name)
-                timed[name] = []
-            timed[name].append(clocks[name].update(sb))
-        if dec.speed is not None:
-            speed_t.append(dec.speed.timestamp)
-            speed_v.append(dec.speed.speed_kmh)
-    jumps.flush()
-    for name, clk in clocks.items():
-        timed[name].append(clk.flush())
+        collect(ingest.feed(raw))
+    collect(ingest.flush())
     if stats.reader_errors:  # a diagnosis of part of the record would not say it is one
         raise InputError(f"{path}: the reader stopped at {stats.reader_errors[0]}; the rest of the file was not "
                          f"read ({stats.frames} frames before it)")
@@ -137,7 +126,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
             speed = float(np.median(sv[inside]))
     info = {
         "log": str(path), "position": pos.name, "input": stats.as_dict(),
-        "clock": {r: clocks[getattr(pos, r)].stats.as_dict() for r in ROLES},
+        "clock": {r: ingest.clocks[getattr(pos, r)].stats.as_dict() for r in ROLES},
         "grid_samples": int(grid.size), "used_samples": int(b - a), "used_from_s": float(grid[a] - grid[0]) if b > a else 0.0,
         "speed_source": "log" if speed is not None else None,
         "bridged_samples": lost,  # lost samples filled by interpolation, whole record
@@ -148,7 +137,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     )
 
 
-def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[TimedSamples]], position: str | None,
+def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[ChannelSamples]], position: str | None,
                    path: object, stats: InputStats) -> PositionConfig:
     def complete(p: PositionConfig) -> bool:
         return all(sum(len(t) for t in timed.get(getattr(p, r), [])) > 0 for r in ROLES)

@@ -207,8 +207,8 @@ def run_live(
     h = {**pipe.health(), "bus": src.health()}
     return LiveSummary(
         frames=stats.frames,
-        windows=int(h["windows"]),  # type: ignore[arg-type]
-        alarms=int(h["alarms"]),  # type: ignore[arg-type]
+        windows=pipe.windows_emitted,
+        alarms=pipe.alarms_emitted,
         elapsed_s=time.monotonic() - t0,
         health=h,
     )

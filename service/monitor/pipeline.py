@@ -1,7 +1,7 @@
 """The monitor: frames in, window results and alarm events out to a sink.
 
-``feed(batch)`` -> decode (DBC) -> per-node clock recovery -> per-channel rings -> due
-windows (ends at multiples of ``window.hop_s`` on the receiver's time base) -> align ->
+``feed(batch)`` -> input stage (``service.ingest.Ingest``: screening, DBC decoding,
+per-node clock recovery) -> per-channel rings -> due windows (ends at multiples of ``window.hop_s`` on the receiver's time base) -> align ->
 quality gates -> estimate -> alarm state machine -> ``sink.window`` / ``sink.alarm``.
 
 When is a window due? When every channel of the position has a sample past its end, or,
@@ -19,49 +19,23 @@ from __future__ import annotations
 import math
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.canio.frames import FrameBatch, InputStats
 from service.config import ROLES, Config, PositionConfig
+from service.ingest import ClockSource, DecoderLike, Ingest, TimedBatch
 from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.records import RestoredAlarm, WindowResult
 from service.monitor.ring import ChannelRing, ring_capacity
-from service.monitor.time_outliers import ForwardJumpFilter
 from service.sinks.base import Sink
 
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
 START_SLACK_S = 0.5  # the first window may start this much before the first sample
-
-
-class _Timed(Protocol):
-    index: np.ndarray
-    t: np.ndarray
-    value: np.ndarray
-    status: np.ndarray
-    resets: int
-
-
-class NodeClockLike(Protocol):
-    def update(self, batch: SampleBatch) -> _Timed: ...
-
-
-class DecoderLike(Protocol):
-    def decode(self, batch: FrameBatch, stats: InputStats) -> object: ...
-
-
-@dataclass
-class _NodeStats:
-    samples: int = 0
-    lost: int = 0
-    resets: int = 0
-    last_index: int | None = None
-    last_segment: int | None = None
 
 
 @dataclass
@@ -75,20 +49,9 @@ class _PositionState:
     compute_ms: list[float] = field(default_factory=list)
 
 
-def _default_decoder(config: Config) -> DecoderLike:
-    from service.canio.decode import DbcDecoder
-
-    return DbcDecoder.for_config(config.can)
-
-
-def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
-    from service.canio.clock import clock_factory
-
-    return clock_factory(config)
-
-
 class Pipeline:
-    """Stateful monitor of every configured position; see the module docstring."""
+    """Stateful monitor of every configured position; see the module docstring. ``decoder``
+    and ``clocks`` replace the configured DBC decoder and node clocks (``Ingest``)."""
 
     def __init__(
         self,
@@ -96,18 +59,14 @@ class Pipeline:
         sinks: Sink,
         *,
         decoder: DecoderLike | None = None,
-        clock: Callable[[str], NodeClockLike] | None = None,
+        clocks: ClockSource | None = None,
         alarm_state: Mapping[str, Mapping[str, bool | RestoredAlarm]] | None = None,
         stats: InputStats | None = None,
     ) -> None:
         self.config = config
         self.sink = sinks
         self.stats = stats if stats is not None else InputStats()
-        self.decoder = decoder if decoder is not None else _default_decoder(config)
-        self._make_clock = clock if clock is not None else _default_clock_factory(config)
-        # the receiver's stamps of every frame, for a factory that watches them (ClockFactory)
-        self._note_stream: Callable[[np.ndarray, np.ndarray], np.ndarray | None] | None = getattr(
-            self._make_clock, "note_stream", None)
+        self.ingest = Ingest(config, self.stats, decoder=decoder, clocks=clocks)
         self.fs = config.can.sample_rate_hz
         w = config.window
         self._hold_s = 2.0 * w.hop_s + 5.0
@@ -124,39 +83,28 @@ class Pipeline:
             )
             for role in ROLES:
                 self._channel[getattr(p, role)] = (p.name, role)
-        require = getattr(decoder, "require", None)  # (the default one checked itself: for_config)
-        if require is not None:  # fail at start, naming the message, not at the first frame
-            require([*self._channel, config.can.speed_message])
-        self._clocks: dict[str, NodeClockLike] = {}
-        self._nodes: dict[str, _NodeStats] = {m: _NodeStats() for m in self._channel}
         self._speed = ChannelRing(int(self._hold_s + w.buffer_s) * 100 + 16)
         self._speed_n = 0
         self._bus_time = -math.inf
-        self._jumps = ForwardJumpFilter(self.stats)
         self._bus_gaps: deque[tuple[float, float]] = deque(maxlen=256)
         self._windows_emitted = 0
         self._invalid_reasons: Counter[str] = Counter()  # invalid windows, by reason
         self._windows_skipped = 0
         self._alarms_emitted = 0
-        self._unmapped = 0
         self._last_emit_wall: float | None = None
 
     # -- input -------------------------------------------------------------------------
     def feed(self, batch: FrameBatch) -> None:
-        """Decode and process one batch of frames (any size, reception order)."""
-        batch = self._jumps.push(batch)  # a stamp years ahead would close every window (time_outliers)
+        """Process one batch of frames (any size, reception order)."""
+        self.feed_screened(self.ingest.screen(batch))
+
+    def feed_screened(self, batch: FrameBatch) -> None:
+        """Process frames that came out of ``self.ingest.screen`` (a caller that paces on
+        them screens first, so that each frame is screened once)."""
         n = len(batch)
         if n == 0:
             return
         ts = batch.timestamp
-        finite = np.isfinite(ts)
-        if not finite.all():
-            self.stats.skip("non_finite_timestamp", int((~finite).sum()))
-            batch = batch.take(finite)
-            ts = batch.timestamp
-            n = len(batch)
-            if n == 0:
-                return
         # Cut by reception time so rings never overrun between window computations.
         edges = [0]
         if ts[-1] - ts[0] > self._slice_s or not np.all(np.diff(ts) >= 0):
@@ -165,29 +113,9 @@ class Pipeline:
         edges.append(n)
         for a, b in zip(edges[:-1], edges[1:]):
             part = batch if (a == 0 and b == n) else batch.take(slice(a, b))
-            self._feed_slice(part)
-
-    def _feed_slice(self, batch: FrameBatch) -> None:
-        ts = batch.timestamp
-        self._note_bus_time(ts)
-        queued = self._note_stream(ts, batch.arbitration_id) if self._note_stream is not None else None
-        decoded = self.decoder.decode(batch, self.stats, queued)
-        samples: Mapping[str, SampleBatch] = getattr(decoded, "samples", {})
-        for message, sb in samples.items():
-            if len(sb) == 0:
-                continue
-            where = self._channel.get(message)
-            if where is None:
-                self._unmapped += len(sb)
-                continue
-            self._add_samples(message, where, sb)
-        speed: SpeedBatch | None = getattr(decoded, "speed", None)
-        if speed is not None and len(speed.timestamp):
-            k = len(speed.timestamp)
-            idx = np.arange(self._speed_n, self._speed_n + k, dtype=np.int64)
-            self._speed_n += k
-            self._speed.append(idx, speed.timestamp, speed.speed_kmh, np.zeros(k, np.uint8))
-        self._process(final=False)
+            self._note_bus_time(part.timestamp)
+            self._store(self.ingest.feed_screened(part))
+            self._process(final=False)
 
     def _note_bus_time(self, ts: np.ndarray) -> None:
         prev = self._bus_time
@@ -204,46 +132,23 @@ class Pipeline:
             self.stats.out_of_order_max_s = max(self.stats.out_of_order_max_s, float(lag.max()))
         self._bus_time = max(prev, float(ts.max()))
 
-    def _add_samples(self, message: str, where: tuple[str, str], sb: SampleBatch) -> None:
-        clock = self._clocks.get(message)
-        if clock is None:
-            clock = self._clocks[message] = self._make_clock(message)
-        self._store_timed(message, where, clock.update(sb))
-
-    def _store_timed(self, message: str, where: tuple[str, str], timed: _Timed) -> None:
-        idx = np.asarray(timed.index, np.int64)
-        if idx.shape[0] == 0:
-            return
-        node = self._nodes[message]
-        resets = int(getattr(timed, "resets", 0) or 0)
-        prev = node.last_index
-        steps = np.diff(idx if prev is None else np.concatenate([[prev], idx]))
-        node.lost += int(np.clip(steps - 1, 0, None).sum())
-        node.samples += int(idx.shape[0])
-        node.resets += resets
-        node.last_index = int(idx[-1])
-        seg = getattr(timed, "segment", None)
-        breaks = None
-        if seg is not None:
-            seg = np.asarray(seg, np.int64)
-            prev_seg = seg[0] if node.last_segment is None else node.last_segment
-            breaks = np.diff(np.concatenate([[prev_seg], seg])) != 0
-            node.last_segment = int(seg[-1])
-            resets = 0  # the per-sample segments say where; no need to guess
-        settled = getattr(timed, "settled", None)
-        t_stderr = getattr(timed, "t_stderr", None)
-        if t_stderr is not None:  # inf before a fit exists: such samples are unsettled anyway
-            t_stderr = np.where(np.isfinite(t_stderr), t_stderr, 0.0)
-        pos, role = where
-        self._positions[pos].rings[role].append(
-            idx, timed.t, timed.value, timed.status, reset=resets > 0, breaks=breaks, usable=settled,
-            t_stderr=t_stderr,
-        )
+    def _store(self, timed: TimedBatch) -> None:
+        """Put timed samples into their rings (and the speed into its own)."""
+        for message, ch in timed.channels.items():
+            pos, role = self._channel[message]
+            self._positions[pos].rings[role].append(
+                ch.index, ch.t, ch.value, ch.status, breaks=ch.breaks, usable=ch.settled, t_stderr=ch.t_stderr)
+        speed = timed.speed
+        if speed is not None:
+            k = len(speed.timestamp)
+            idx = np.arange(self._speed_n, self._speed_n + k, dtype=np.int64)
+            self._speed_n += k
+            self._speed.append(idx, speed.timestamp, speed.speed_kmh, np.zeros(k, np.uint8))
 
     # -- windows -----------------------------------------------------------------------
     def flush(self) -> None:
         """End of input: compute every window whose end the data has reached."""
-        self._jumps.flush()
+        self.ingest.flush()
         self._process(final=True)
         self.sink.health(self.health())
 
@@ -342,12 +247,20 @@ class Pipeline:
         self._last_emit_wall = time.time()
 
     # -- health ------------------------------------------------------------------------
+    @property
+    def windows_emitted(self) -> int:
+        return self._windows_emitted
+
+    @property
+    def alarms_emitted(self) -> int:
+        return self._alarms_emitted
+
     def alarm_state(self) -> dict[str, dict[str, bool]]:
         return {name: st.alarms.active for name, st in self._positions.items()}
 
     def health(self) -> dict[str, object]:
         nodes: dict[str, dict[str, object]] = {}
-        for m, s in self._nodes.items():
+        for m, s in self.ingest.nodes.items():
             if not s.samples:
                 continue
             pos, role = self._channel[m]
@@ -355,9 +268,9 @@ class Pipeline:
                 "samples": s.samples, "lost": s.lost, "resets": s.resets,
                 "dropped_non_monotonic": self._positions[pos].rings[role].dropped_non_monotonic,
             }
-            clock_stats = getattr(self._clocks.get(m), "stats", None)
-            if clock_stats is not None and hasattr(clock_stats, "as_dict"):
-                entry["clock"] = clock_stats.as_dict()
+            clock = self.ingest.clocks.get(m)
+            if clock is not None:
+                entry["clock"] = clock.stats.as_dict()
             nodes[m] = entry
         compute = {
             name: {"mean_ms": float(np.mean(st.compute_ms)), "max_ms": float(np.max(st.compute_ms))}
@@ -366,7 +279,7 @@ class Pipeline:
         }
         out: dict[str, object] = {
             **self.stats.as_dict(),
-            "unmapped_samples": self._unmapped,
+            "unmapped_samples": self.ingest.unmapped,
             "nodes": nodes,
             "windows": self._windows_emitted,
             "invalid_reasons": dict(self._invalid_reasons.most_common()),
@@ -377,7 +290,5 @@ class Pipeline:
             "compute": compute,
             "alarm_state": self.alarm_state(),
         }
-        receiver = getattr(self._make_clock, "receiver", None)  # ClockFactory's evidence of the receiver
-        if hasattr(receiver, "as_dict"):
-            out["receiver"] = receiver.as_dict()
+        out["receiver"] = self.ingest.receiver.as_dict()
         return out

@@ -22,7 +22,6 @@ from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
 from service.monitor.records import RestoredAlarm
-from service.monitor.time_outliers import ForwardJumpFilter
 from service.sinks.base import Sink
 
 PACE_SLICE_S = 0.05  # realtime pacing granularity
@@ -77,11 +76,9 @@ def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
             yield batch.take(slice(a, b))
 
 
-def _without_jumps(batches: Iterator[FrameBatch], stats: InputStats) -> Iterator[FrameBatch]:
-    jumps = ForwardJumpFilter(stats)
+def _screened(batches: Iterator[FrameBatch], pipe: Pipeline) -> Iterator[FrameBatch]:
     for batch in batches:
-        yield jumps.push(batch)
-    jumps.flush()
+        yield pipe.ingest.screen(batch)
 
 
 SORTED_BATCH = 65_536  # frames per batch when a sorted log is fed
@@ -137,17 +134,18 @@ def replay(
                 verdicts.append(v)
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
-    # Paced on stamps without corrupt ones (the pipeline drops them again, but a stamp
-    # years ahead would have the pacing sleep for years first).
-    source = _paced(_without_jumps(batches, stats), clock, sleep) if realtime else batches
-    for batch in source:
-        pipe.feed(batch)
+    if realtime:  # paced on screened stamps: one years ahead would have the pacing sleep for years
+        for batch in _paced(_screened(batches, pipe), clock, sleep):
+            pipe.feed_screened(batch)
+    else:
+        for batch in batches:
+            pipe.feed(batch)
     pipe.flush()
     h = pipe.health()
     return ReplaySummary(
         frames=stats.frames,
-        windows=int(h["windows"]),  # type: ignore[arg-type]
-        alarms=int(h["alarms"]),  # type: ignore[arg-type]
+        windows=pipe.windows_emitted,
+        alarms=pipe.alarms_emitted,
         elapsed_s=time.perf_counter() - t0,
         health=h,
         verdicts=tuple(verdicts),

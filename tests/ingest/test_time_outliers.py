@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from service.canio.frames import FrameBatch, InputStats
-from service.monitor.time_outliers import MAX_RUN, SKIP_REASON, ForwardJumpFilter
+from service.ingest.time_outliers import MAX_RUN, SKIP_REASON, ForwardJumpFilter
 
 T0 = 1.7e9
 YEARS = 3 * 365 * 86400.0

@@ -22,6 +22,7 @@ node clocks and ``InputStats.out_of_order`` deal with them).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -79,7 +80,8 @@ class ForwardJumpFilter:
                 if not math.isfinite(t):
                     i += 1
                     continue
-                j = self._run_end(ts, i, lambda x, t0=t: not x < t0 - self.jump_s)
+                floor = t - self.jump_s
+                j = self._run_end(ts, i, lambda x: not x < floor)
                 if j is None:
                     return self._hold(b, keep, i, newest)
                 if j - i <= self.max_run:  # the stream goes on far below: those above it are corrupt
@@ -100,7 +102,7 @@ class ForwardJumpFilter:
             k = i + int(hit[0])
             newest = float(before[hit[0]])
             limit = newest + self.jump_s
-            j = self._run_end(ts, k, lambda x, lim=limit: x > lim)
+            j = self._run_end(ts, k, lambda x: x > limit)
             if j is None:
                 return self._hold(b, keep, k, newest)
             if j - k <= self.max_run:  # came back: the run was corrupt
@@ -112,7 +114,7 @@ class ForwardJumpFilter:
         self._newest = newest
         return b if keep.all() else b.take(keep)
 
-    def _run_end(self, ts: np.ndarray, i: int, ahead) -> int | None:  # type: ignore[no-untyped-def]
+    def _run_end(self, ts: np.ndarray, i: int, ahead: Callable[[float], bool]) -> int | None:
         """First index after ``i`` whose frame is not ``ahead``, or past ``max_run`` frames;
         None if the batch ends first (undecided)."""
         n = ts.shape[0]

@@ -1,0 +1,209 @@
+"""Frames in, clock-recovered samples out: the input stage the monitor and ``diagnose`` share.
+
+Per batch of frames, in reception order:
+
+1. **Screen** (``Ingest.screen``): stamps far ahead of the stream (``ForwardJumpFilter``)
+   are held or dropped, and frames with a non-finite stamp are dropped; both counted in
+   ``stats.skipped``. A caller that must see the screened frames before they are decoded
+   (a realtime replay paces on them) screens first and hands them to ``feed_screened``;
+   everyone else calls ``feed``. Either way each frame is screened once.
+2. **Stream evidence**: every frame's stamp and ID go to the clock source
+   (``ClockSource.note_stream``), which watches the receiver as a whole (a poll lattice, a
+   serial bus) and says which frames waited for the bus.
+3. **Decode** through the DBC: one ``SampleBatch`` per accelerometer message present, and
+   the speed samples.
+4. **Clocks**: each configured node message has its own clock (made at its first sample),
+   which numbers the samples and puts them on the receiver's time base. Samples of sample
+   messages no position uses are counted (``unmapped``), not clocked.
+
+``flush`` ends the input: a held run of far-ahead frames is dropped (counted) and every
+clock releases the samples it held back, so the last samples of the input are not lost.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from service.canio.clock import TimedSamples, clock_factory
+from service.canio.decode import DbcDecoder, Decoded
+from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.config import Config
+from service.ingest.time_outliers import ForwardJumpFilter
+
+NON_FINITE_REASON = "non_finite_timestamp"
+
+
+class DecoderLike(Protocol):
+    """What the stage asks of a decoder (``DbcDecoder`` is one)."""
+
+    def decode(self, batch: FrameBatch, stats: InputStats, queued: np.ndarray | None = None) -> Decoded: ...
+
+    def require(self, names: Iterable[str]) -> None: ...
+
+
+class StatsLike(Protocol):
+    def as_dict(self) -> Mapping[str, object]: ...
+
+
+class NodeClockLike(Protocol):
+    """One node's clock (``NodeClock`` is one): ``update`` takes its frames in reception
+    order and returns the samples now ready; ``flush`` returns those it still holds."""
+
+    @property
+    def stats(self) -> StatsLike: ...
+
+    def update(self, batch: SampleBatch) -> TimedSamples: ...
+
+    def flush(self) -> TimedSamples: ...
+
+
+class ClockSource(Protocol):
+    """Makes the clocks of one receiver's nodes and watches all of its stamps
+    (``ClockFactory`` is one): ``note_stream`` gets every frame's stamp and ID and returns
+    which frames waited for the bus (``SampleBatch.queued``), ``receiver`` is what the
+    stamps revealed about the receiver."""
+
+    @property
+    def receiver(self) -> StatsLike: ...
+
+    def __call__(self, message: str, /) -> NodeClockLike: ...
+
+    def note_stream(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class ChannelSamples:
+    """One node's samples after clock recovery, in index order."""
+
+    index: np.ndarray  # int64 absolute sample number (gaps kept as jumps)
+    t: np.ndarray  # float64 recovered sampling instant on the receiver's time base, s
+    value: np.ndarray  # float64, m/s²
+    status: np.ndarray  # uint8 status byte of the node (0 = ok)
+    segment: np.ndarray  # int64 clock segment of each sample (changes at a node reset)
+    breaks: np.ndarray  # bool: a new clock segment starts at this sample (vs the node's sample before it)
+    settled: np.ndarray  # bool: the clock trusts this instant enough to interpolate from it
+    t_stderr: np.ndarray  # float64 standard error of t, s; 0 where no fit existed yet (those are not settled)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+
+@dataclass(frozen=True)
+class TimedBatch:
+    """What one ``feed`` or ``flush`` gave: samples per node message (only messages with
+    samples, in decoding order) and the speed samples (stamped on reception, km/h)."""
+
+    channels: Mapping[str, ChannelSamples]
+    speed: SpeedBatch | None = None
+
+    @staticmethod
+    def empty() -> TimedBatch:
+        return TimedBatch({})
+
+
+@dataclass
+class NodeStats:
+    """What one node's clock gave so far. Mutable: the stage counts into it."""
+
+    samples: int = 0
+    lost: int = 0  # numbers skipped between consecutive samples (frames lost on the way)
+    resets: int = 0  # clock segments started
+    last_index: int | None = None  # of the newest sample
+    last_segment: int | None = None  # clock segment of the newest sample
+
+
+class Ingest:
+    """Screen, decode and re-clock frames of the configured node messages; see the module
+    docstring. ``stats`` is counted into (the readers count into the same one)."""
+
+    def __init__(self, config: Config, stats: InputStats, *, decoder: DecoderLike | None = None,
+                 clocks: ClockSource | None = None) -> None:
+        self.stats = stats
+        channels = config.can.node_messages()
+        if decoder is None:
+            decoder = DbcDecoder.for_config(config.can)  # checks the configured messages itself
+        else:  # fail at start, naming the message, not at the first frame
+            decoder.require([*channels, config.can.speed_message])
+        self._decoder = decoder
+        self._source: ClockSource = clocks if clocks is not None else clock_factory(config)
+        self._jumps = ForwardJumpFilter(stats)  # a stamp years ahead would close every window
+        self._clocks: dict[str, NodeClockLike] = {}
+        self.nodes: dict[str, NodeStats] = {m: NodeStats() for m in channels}
+        self.unmapped = 0  # samples of sample messages that no position uses
+
+    @property
+    def clocks(self) -> Mapping[str, NodeClockLike]:
+        """The clocks made so far, by node message."""
+        return self._clocks
+
+    @property
+    def receiver(self) -> StatsLike:
+        return self._source.receiver
+
+    def screen(self, batch: FrameBatch) -> FrameBatch:
+        """The frames of ``batch`` (and of any held before) that may go on now; see step 1."""
+        batch = self._jumps.push(batch)
+        finite = np.isfinite(batch.timestamp)
+        if finite.all():
+            return batch
+        self.stats.skip(NON_FINITE_REASON, int((~finite).sum()))
+        return batch.take(finite)
+
+    def feed(self, batch: FrameBatch) -> TimedBatch:
+        """Screen, decode and re-clock ``batch`` (any size, reception order)."""
+        return self.feed_screened(self.screen(batch))
+
+    def feed_screened(self, batch: FrameBatch) -> TimedBatch:
+        """Decode and re-clock frames that came out of ``screen``."""
+        if len(batch) == 0:
+            return TimedBatch.empty()
+        queued = self._source.note_stream(batch.timestamp, batch.arbitration_id)
+        decoded = self._decoder.decode(batch, self.stats, queued)
+        channels: dict[str, ChannelSamples] = {}
+        for message, sb in decoded.samples.items():
+            if len(sb) == 0:
+                continue
+            if message not in self.nodes:
+                self.unmapped += len(sb)
+                continue
+            clock = self._clocks.get(message)
+            if clock is None:
+                clock = self._clocks[message] = self._source(message)
+            self._collect(channels, message, clock.update(sb))
+        speed = decoded.speed if decoded.speed is not None and len(decoded.speed.timestamp) else None
+        return TimedBatch(channels, speed)
+
+    def flush(self) -> TimedBatch:
+        """End of input: drop a held run of far-ahead frames (counted) and return every
+        sample the clocks still hold."""
+        self._jumps.flush()
+        channels: dict[str, ChannelSamples] = {}
+        for message, clock in self._clocks.items():
+            self._collect(channels, message, clock.flush())
+        return TimedBatch(channels)
+
+    def _collect(self, into: dict[str, ChannelSamples], message: str, timed: TimedSamples) -> None:
+        """Count ``timed`` into the node's statistics and add it to ``into`` (if not empty)."""
+        idx = np.asarray(timed.index, np.int64)
+        if idx.shape[0] == 0:
+            return
+        node = self.nodes[message]
+        prev = node.last_index
+        steps = np.diff(idx if prev is None else np.concatenate([[prev], idx]))
+        node.lost += int(np.clip(steps - 1, 0, None).sum())
+        node.samples += int(idx.shape[0])
+        node.resets += int(timed.resets)
+        node.last_index = int(idx[-1])
+        seg = np.asarray(timed.segment, np.int64)
+        prev_seg = seg[0] if node.last_segment is None else node.last_segment
+        breaks = np.diff(np.concatenate([[prev_seg], seg])) != 0
+        node.last_segment = int(seg[-1])
+        t_stderr = np.where(np.isfinite(timed.t_stderr), timed.t_stderr, 0.0)  # inf before a fit exists
+        into[message] = ChannelSamples(idx, timed.t, timed.value, timed.status, seg, breaks, timed.settled, t_stderr)
+
+
+__all__ = ["ChannelSamples", "ClockSource", "DecoderLike", "Ingest", "NodeClockLike", "NodeStats", "TimedBatch"]

@@ -147,8 +147,9 @@ class Pipeline:
 
     # -- windows -----------------------------------------------------------------------
     def flush(self) -> None:
-        """End of input: compute every window whose end the data has reached."""
-        self.ingest.flush()
+        """End of input: the samples the clocks held back go to the rings, then every
+        window whose end the data has reached is computed."""
+        self._store(self.ingest.flush())
         self._process(final=True)
         self.sink.health(self.health())
 

@@ -225,3 +225,23 @@ def test_a_speed_message_missing_from_the_dbc_is_refused_at_start() -> None:
     bad = CONFIG.model_copy(update={"can": CONFIG.can.model_copy(update={"speed_message": "NOPE"})})
     with pytest.raises(DbcError, match="NOPE"):
         Pipeline(bad, MemorySink())
+
+
+def test_samples_the_clocks_held_back_reach_the_last_window_at_the_end_of_input() -> None:
+    """The clocks hold their newest samples back (a late frame may still land before them):
+    input ending just past a window end has them all behind it until ``flush`` lets them go;
+    the window is computed from them, not lost."""
+    frames, t0 = simulated(0.3, 120.0)
+    end = np.floor((t0 + 110.0) / CONFIG.window.hop_s) * CONFIG.window.hop_s
+    sink = MemorySink()
+    pipe = Pipeline(CONFIG, sink)
+    for b in split(frames.take(frames.timestamp <= end + 0.01), 5000):
+        pipe.feed(b)
+    rings = pipe._positions["1"].rings.values()
+    assert all(r.latest_t is not None and r.latest_t < end for r in rings)  # held back
+    assert end not in {w.window_end for w in sink.windows}
+    pipe.flush()
+    assert all(r.latest_t is not None and r.latest_t >= end for r in rings)
+    assert sink.windows[-1].window_end == end and sink.windows[-1].status != "invalid"
+    nodes = pipe.health()["nodes"]
+    assert all(n["samples"] == n["clock"]["emitted"] for n in nodes.values())  # type: ignore[attr-defined]

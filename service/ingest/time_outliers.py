@@ -22,7 +22,6 @@ node clocks and ``InputStats.out_of_order`` deal with them).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -80,8 +79,7 @@ class ForwardJumpFilter:
                 if not math.isfinite(t):
                     i += 1
                     continue
-                floor = t - self.jump_s
-                j = self._run_end(ts, i, lambda x: not x < floor)
+                j = self._run_end(ts, i, ~(self._after(ts, i) < t - self.jump_s))
                 if j is None:
                     return self._hold(b, keep, i, newest)
                 if j - i <= self.max_run:  # the stream goes on far below: those above it are corrupt
@@ -101,8 +99,7 @@ class ForwardJumpFilter:
                 break
             k = i + int(hit[0])
             newest = float(before[hit[0]])
-            limit = newest + self.jump_s
-            j = self._run_end(ts, k, lambda x: x > limit)
+            j = self._run_end(ts, k, self._after(ts, k) > newest + self.jump_s)
             if j is None:
                 return self._hold(b, keep, k, newest)
             if j - k <= self.max_run:  # came back: the run was corrupt
@@ -114,14 +111,17 @@ class ForwardJumpFilter:
         self._newest = newest
         return b if keep.all() else b.take(keep)
 
-    def _run_end(self, ts: np.ndarray, i: int, ahead: Callable[[float], bool]) -> int | None:
-        """First index after ``i`` whose frame is not ``ahead``, or past ``max_run`` frames;
-        None if the batch ends first (undecided)."""
-        n = ts.shape[0]
-        for j in range(i + 1, min(n, i + self.max_run + 2)):
-            if not ahead(ts[j]):
-                return j
-        return i + self.max_run + 1 if n >= i + self.max_run + 2 else None
+    def _after(self, ts: np.ndarray, i: int) -> np.ndarray:
+        """The stamps that may end a run from ``i``: up to ``max_run + 1`` after it."""
+        return ts[i + 1:i + self.max_run + 2]
+
+    def _run_end(self, ts: np.ndarray, i: int, ahead: np.ndarray) -> int | None:
+        """First index after ``i`` whose frame is not ``ahead`` (bool per stamp of
+        ``_after(ts, i)``), or past ``max_run`` frames; None if the batch ends first (undecided)."""
+        back = np.flatnonzero(~ahead)
+        if back.size:
+            return i + 1 + int(back[0])
+        return i + self.max_run + 1 if ts.shape[0] >= i + self.max_run + 2 else None
 
     def _hold(self, b: FrameBatch, keep: np.ndarray, i: int, newest: float) -> FrameBatch:
         self._held = b.take(slice(i, None))

@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
@@ -118,6 +118,13 @@ class FrameSource(Protocol):
     def close(self) -> None: ...
 
 
+@runtime_checkable
+class GatheringSource(FrameSource, Protocol):
+    """A source that can let frames gather before its next batch (``BusSource``)."""
+
+    def hold(self, seconds: float) -> None: ...
+
+
 @dataclass(frozen=True)
 class LiveSummary:
     frames: int
@@ -181,7 +188,7 @@ def run_live(
     t0 = time.monotonic()
     next_health = t0 + health_every_s
     pending = _Coalescer(config.window.hop_s, coalesce_s)
-    hold: Callable[[float], None] | None = getattr(src, "hold", None)  # a source that can gather (BusSource)
+    hold = src.hold if isinstance(src, GatheringSource) else None
     try:
         for batch in src.batches(poll_s):
             now = time.monotonic()

@@ -11,8 +11,7 @@ import pytest
 from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import write_candump
 from service.config import load_config
-from service.ingest import ChannelSamples, Ingest, TimedBatch
-from service.ingest import time_outliers
+from service.ingest import ChannelSamples, Ingest, TimedBatch, time_outliers
 from service.ingest.stage import NON_FINITE_REASON
 from service.monitor.replay import replay
 from service.sim.recording import RecordingRun, Scenario

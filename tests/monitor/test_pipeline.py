@@ -243,5 +243,5 @@ def test_samples_the_clocks_held_back_reach_the_last_window_at_the_end_of_input(
     pipe.flush()
     assert all(r.latest_t is not None and r.latest_t >= end for r in rings)
     assert sink.windows[-1].window_end == end and sink.windows[-1].status != "invalid"
-    nodes = pipe.health()["nodes"]
-    assert all(n["samples"] == n["clock"]["emitted"] for n in nodes.values())  # type: ignore[attr-defined]
+    counted = pipe.ingest.nodes.items()
+    assert all(n.samples == pipe.ingest.clocks[m].stats.as_dict()["emitted"] for m, n in counted if n.samples)

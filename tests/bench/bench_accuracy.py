@@ -31,13 +31,14 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service.canio.clock import NodeClock, unwrap_counter  # noqa: E402
+from service.canio.clock import ClockStats, NodeClock, ReceiverEvidence, TimedSamples, unwrap_counter  # noqa: E402
 from service.canio.frames import SampleBatch  # noqa: E402
 from service.config import Config, EstimateConfig, load_config  # noqa: E402
 from service.monitor.pipeline import Pipeline  # noqa: E402
@@ -53,6 +54,7 @@ class ReceptionClock:
     def __init__(self, fs: float) -> None:
         self.fs = fs
         self._last: tuple[int, float] | None = None  # (unwrapped index, timestamp) of the last sample
+        self.stats = ClockStats()
 
     def update(self, batch: SampleBatch):  # type: ignore[no-untyped-def]
         from service.canio.clock import TimedSamples
@@ -67,15 +69,35 @@ class ReceptionClock:
         if idx.size:
             self._last = (int(idx[-1]), float(batch.timestamp[-1]))
         n = idx.shape[0]
+        self.stats.emitted += n
         return TimedSamples(index=idx, t=batch.timestamp.copy(), value=batch.value, status=batch.status, resets=0,
                             segment=np.zeros(n, np.int64), t_stderr=np.zeros(n), settled=np.ones(n, bool))
+
+    def flush(self) -> TimedSamples:
+        """Nothing is held back."""
+        e = np.empty(0)
+        return TimedSamples(e.astype(np.int64), e, e, e.astype(np.uint8), 0, e.astype(np.int64), e, e.astype(bool))
+
+
+@dataclass
+class ReceptionClocks:
+    """A ``ClockSource`` of ``ReceptionClock``s: no stream evidence, no queueing seen."""
+
+    fs: float
+    receiver: ReceiverEvidence = field(default_factory=ReceiverEvidence)
+
+    def __call__(self, _message: str, /) -> ReceptionClock:
+        return ReceptionClock(self.fs)
+
+    def note_stream(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        return np.zeros(ts.shape[0], bool)
 
 
 def run_variant(config: Config, batches: list, variant: str) -> MemorySink:  # type: ignore[type-arg]
     sink = MemorySink()
     fs = config.can.sample_rate_hz
     if variant == "naive":
-        pipe = Pipeline(config, sink, clock=lambda _m: ReceptionClock(fs))
+        pipe = Pipeline(config, sink, clocks=ReceptionClocks(fs))
     else:
         est = {"recovered": EstimateConfig(), "model": EstimateConfig(mapping="model"),
                "weighted": EstimateConfig(mapping="weighted"),

@@ -106,8 +106,8 @@ def test_bad_inputs_exit_2_naming_them(tmp_path: Path, worn_log: Path, capsys: p
 def test_demo_shows_the_low_damping_alarm(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--duration", "150"]) == 0
     captured = capsys.readouterr()
-    out = _lines(captured.out)
-    assert any(x["type"] == "window" for x in out)
+    rows = [x.split() for x in captured.out.splitlines()]
+    assert any(r[:1] == ["1"] and "low" in r for r in rows)  # a window row of position 1 (the table)
     assert "ALARM low_damping raised" in captured.err
 
 

@@ -1,7 +1,10 @@
 """`dampwatch replay LOG... [--config FILE] [--store PATH] [--realtime]`: the monitor over logs.
 
 Prints one JSON line per window and alarm (after the store, if any, has committed it) and
-exits 0 after the last window. A one-line summary goes to stderr. A log of the wrong format
+exits 0 after the last window. A one-line summary goes to stderr. When stderr is a terminal
+(and not with ``--realtime``, whose output paces itself) a progress line is drawn there while
+the logs are read and erased at the end (``service.commands.progress``); a pipe or a file
+gets exactly the same bytes as without it. A log of the wrong format
 (lines but not one frame), of only CAN FD frames, or whose reader stopped before its end
 (python-can readers cannot resume after a bad record) is named and the exit status is 2,
 after the other logs were replayed; an empty recording is named in a note.
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Mapping
 from pathlib import Path
 
 
@@ -27,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from service.commands.progress import ProgressLine
     from service.config import load_config
     from service.errors import InputError
     from service.monitor.replay import replay
@@ -37,10 +42,14 @@ def main(args: argparse.Namespace) -> int:
         if not p.is_file():
             raise InputError(f"log file {p} does not exist or is not a regular file")
     opened = open_sinks(config, store_path=args.store, json_health=args.health)
+    meter = ProgressLine(args.logs, sys.stderr) if sys.stderr.isatty() and not args.realtime else None
+    sink = meter.wrap(opened.fanout, erase_before_records=sys.stdout.isatty()) if meter else opened.fanout
     try:
-        summary = replay(args.logs, config, opened.fanout, realtime=args.realtime, strict=args.strict,
-                         sort=args.sort, alarm_state=opened.initial_alarm_state)
+        summary = replay(args.logs, config, sink, realtime=args.realtime, strict=args.strict, sort=args.sort,
+                         alarm_state=opened.initial_alarm_state, progress=meter.update if meter else None)
     finally:
+        if meter is not None:
+            meter.clear()
         opened.close()
     h = summary.health
     dropped = "".join(f", {name} {h[key]}" for key, name in (("short_frames", "short frames"),
@@ -57,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
               f"{h.get('out_of_order_max_s')} s): the log is not in time order and windows may be missing; "
               f"--sort replays it in time order", file=sys.stderr)
     if summary.windows == 0 and summary.frames:
-        decoded = sum(int(n.get("samples", 0)) for n in (h.get("nodes") or {}).values())  # type: ignore[union-attr]
+        decoded = _decoded_samples(h.get("nodes"))
         why = (f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)" if decoded else
                f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
                f"{h.get('unknown_ids')}, short frames {h.get('short_frames')})")
@@ -68,3 +77,10 @@ def main(args: argparse.Namespace) -> int:
     for v in summary.verdicts:  # refused ones after the others were replayed in full
         print(f"dampwatch replay: {'error' if v.refused else 'note'}: {v.path}: {v.message}", file=sys.stderr)
     return 2 if summary.refused else 0
+
+
+def _decoded_samples(nodes: object) -> int:
+    """Samples decoded over all nodes of the health's ``nodes`` (a mapping per node name)."""
+    if not isinstance(nodes, Mapping):
+        return 0
+    return sum(int(n.get("samples", 0)) for n in nodes.values() if isinstance(n, Mapping))

@@ -106,11 +106,13 @@ def replay(
     pipeline: Pipeline | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    progress: Callable[[InputStats], None] | None = None,
 ) -> ReplaySummary:
     """Feed every log in order into one pipeline, flush at the end; the sink is not closed.
 
     ``sort``: read everything first and replay it in time order (stable), for logs that are
-    not (written node by node, or concatenated): memory grows with the log."""
+    not (written node by node, or concatenated): memory grows with the log. ``progress`` is
+    called with the input counts after every batch fed (a progress display)."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("replay needs at least one log file")
@@ -142,6 +144,8 @@ def replay(
     source = _paced(_without_jumps(batches, stats), clock, sleep) if realtime else batches
     for batch in source:
         pipe.feed(batch)
+        if progress is not None:
+            progress(stats)
     pipe.flush()
     h = pipe.health()
     return ReplaySummary(

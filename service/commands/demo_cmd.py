@@ -113,8 +113,7 @@ def main(args: argparse.Namespace) -> int:
         info = simulate_recording(scenario, log)
         store = _fresh_store(folder / STORE_NAME)
         run = _monitor(log, store, config, origin=info.start_epoch, live=args.live, speedup=args.speedup)
-        report = folder / REPORT_FOLDER if keep else Path(tempfile.mkdtemp(prefix="dampwatch-demo-report-"))
-        files = _report(store, report, config) if run.windows else None
+        files = _report(store, folder / REPORT_FOLDER if keep else None, config) if run.windows else None
     mean = f"{run.mean_zeta2:.3f}" if run.mean_zeta2 is not None else "none (no valid window)"
     lines = [
         "",
@@ -234,11 +233,14 @@ def _play_live(log: Path, config: Config, sink: Sink, speedup: float) -> tuple[f
     return summary.elapsed_s, (caught[0] if caught else None)
 
 
-def _report(store_path: Path, out_dir: Path, config: Config) -> ReportFiles:
-    """``dampwatch report``'s PNG + HTML of everything in the demo's store."""
+def _report(store_path: Path, out_dir: Path | None, config: Config) -> ReportFiles:
+    """``dampwatch report``'s PNG + HTML of everything in the demo's store, into ``out_dir``
+    or else a new folder under the system's temporary one that outlives the run (the log and
+    the store do not: they are the bulk, the report is what one opens afterwards)."""
     from service.report.build import build_report
     from service.sinks.store_reader import StoreReader
 
+    out_dir = out_dir if out_dir is not None else Path(tempfile.mkdtemp(prefix="dampwatch-demo-report-"))
     reader = StoreReader(store_path)
     try:
         return build_report(reader, out_dir, limits=(config.alarms.zeta2_low, config.alarms.zeta2_high),

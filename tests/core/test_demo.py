@@ -8,6 +8,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -61,10 +62,17 @@ def test_demo_keep_starts_a_fresh_store_each_run(tmp_path: Path, capsys: pytest.
         reader.close()
 
 
-def test_demo_live_over_a_virtual_bus_gives_the_replay_windows(tmp_path: Path,
+def test_demo_live_over_a_virtual_bus_gives_the_replay_windows(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where a demo without --keep writes
     assert main(["demo", "--duration", "100"]) == 0
-    replayed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    replayed = captured.out
+    report = Path(re.findall(r"report: (\S+) ", captured.err)[0])
+    assert report.is_file() and report.parent.parent == scratch  # the report outlives the run ...
+    assert [p.name for p in scratch.iterdir()] == [report.parent.name]  # ... the log and store do not
     assert main(["demo", "--duration", "100", "--live", "--speedup", "25", "--keep", str(tmp_path)]) == 0
     captured = capsys.readouterr()
     assert "virtual bus" in captured.err and "live run took" in captured.err

@@ -29,6 +29,7 @@ if TYPE_CHECKING:
     from service.config import Config, WindowConfig
     from service.monitor.records import AlarmEvent
     from service.report.build import ReportFiles
+    from service.sim.recording import RecordingInfo
     from service.sinks.base import Sink
 
 # Measured: the demo's node clocks (±50 ppm, 1 ms jitter) settle 9.5-10.5 s into the run, so
@@ -114,6 +115,13 @@ def main(args: argparse.Namespace) -> int:
         store = _fresh_store(folder / STORE_NAME)
         run = _monitor(log, store, config, origin=info.start_epoch, live=args.live, speedup=args.speedup)
         files = _report(store, folder / REPORT_FOLDER if keep else None, config) if run.windows else None
+    print("\n".join(_summary(args, info, config, run, files)), file=sys.stderr)
+    return 0 if run.signal is None else 128 + run.signal
+
+
+def _summary(args: argparse.Namespace, info: RecordingInfo, config: Config, run: MonitorRun,
+             files: ReportFiles | None) -> list[str]:
+    """The closing lines on stderr: truth, estimate, alarms, where the report is."""
     mean = f"{run.mean_zeta2:.3f}" if run.mean_zeta2 is not None else "none (no valid window)"
     lines = [
         "",
@@ -136,8 +144,7 @@ def main(args: argparse.Namespace) -> int:
         lines.append("  report: none (no window was complete)")
     if run.signal is not None:
         lines.append("dampwatch demo: interrupted")
-    print("\n".join(lines), file=sys.stderr)
-    return 0 if run.signal is None else 128 + run.signal
+    return lines
 
 
 @dataclass(frozen=True)
@@ -217,8 +224,8 @@ def _play_live(log: Path, config: Config, sink: Sink, speedup: float) -> tuple[f
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     first = _min_duration_s(config.window) - 1.0
     print(f"dampwatch demo: playing {log.name} onto virtual bus {bus.channel} at {speedup:g}x recorded speed; "
-          f"a row appears as each window completes (the first after about {first:g} s of recording, "
-          f"{first / speedup:.0f} s at this speed); Ctrl-C stops", file=sys.stderr, flush=True)
+          f"a row appears as each window completes (the first after {first:g} to {first + config.window.hop_s:g} s "
+          f"of recording, {first / speedup:.0f} s or more at this speed); Ctrl-C stops", file=sys.stderr, flush=True)
     try:
         threading.Thread(target=stop_when_delivered, name="dampwatch-demo-stopper", daemon=True).start()
         player.start()

@@ -4,6 +4,7 @@ changed result, never a half-written output file."""
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -118,7 +119,9 @@ def test_demo_refuses_durations_without_a_window(capsys: pytest.CaptureFixture[s
     assert "[71, 86400]" in _refused(["demo", "--duration", duration], capsys, "--duration")
 
 
-def test_demo_minimum_duration_yields_a_valid_window(capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_minimum_duration_yields_a_valid_window(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # the report it writes, not under /tmp
     assert main(["demo", "--duration", "71"]) == 0
     err = capsys.readouterr().err
     assert "windows: 1 (1 valid)" in err and "nan" not in err

@@ -6,6 +6,7 @@ import json
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -103,7 +104,9 @@ def test_bad_inputs_exit_2_naming_them(tmp_path: Path, worn_log: Path, capsys: p
     assert "nowhere.dbc" in capsys.readouterr().err
 
 
-def test_demo_shows_the_low_damping_alarm(capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_shows_the_low_damping_alarm(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # the report it writes, not under /tmp
     assert main(["demo", "--duration", "150"]) == 0
     captured = capsys.readouterr()
     rows = [x.split() for x in captured.out.splitlines()]

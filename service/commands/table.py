@@ -8,6 +8,7 @@ transition where it happens. Times are shown as UTC time of day and as seconds f
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from typing import TextIO
@@ -19,15 +20,16 @@ COLUMNS = (("pos", 4), ("window end", 10), ("t [s]", 6), ("zeta2 [{pct} interval
 
 
 def time_of_day(epoch_s: float) -> str:
-    """``HH:MM:SSZ``: the UTC time of day of an epoch time (the date is left out: a demo spans hours)."""
+    """``HH:MM:SSZ``: the UTC time of day of an epoch time (no date: a demo spans at most a
+    day, and the seconds column orders the rows)."""
     return datetime.fromtimestamp(epoch_s, UTC).strftime("%H:%M:%S") + "Z"
 
 
 def format_zeta2(value: float | None, low: float | None, high: float | None) -> str:
-    """``0.118 [0.112, 0.124]``; ``-`` without an estimate, the bare value without an interval."""
-    if value is None:
+    """``0.118 [0.112, 0.124]``; ``-`` without a (finite) estimate, the bare value without an interval."""
+    if value is None or not math.isfinite(value):
         return "-"
-    if low is None or high is None:
+    if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
         return f"{value:.3f}"
     return f"{value:.3f} [{low:.3f}, {high:.3f}]"
 

@@ -121,6 +121,7 @@ def test_table_cells() -> None:
     assert format_zeta2(0.1184, 0.1121, 0.1236) == "0.118 [0.112, 0.124]"
     assert format_zeta2(None, None, None) == "-"
     assert format_zeta2(0.3, None, None) == "0.300"
+    assert format_zeta2(float("nan"), 0.1, 0.2) == "-" and format_zeta2(0.3, float("nan"), 0.4) == "0.300"
     assert "zeta2 [95 % interval]" in header(0.95)
     w = WindowResult(position="2", window_start=1767225610.0, window_end=1767225670.0, rho=None, id=None,
                      zeta2=None, zeta2_low=None, zeta2_high=None, status="invalid", reasons=("speed_low", "gap"))

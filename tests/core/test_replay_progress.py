@@ -35,7 +35,7 @@ def _replay(log: Path, *, stderr_on_tty: bool) -> tuple[bytes, bytes, int]:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "service", "replay", str(log)]
     if not stderr_on_tty:
-        done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, timeout=300)
+        done = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, timeout=300, check=False)
         return done.stdout, done.stderr, done.returncode
     controller, terminal = pty.openpty()
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=terminal)

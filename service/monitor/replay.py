@@ -103,11 +103,13 @@ def replay(
     pipeline: Pipeline | None = None,
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
+    progress: Callable[[InputStats], None] | None = None,
 ) -> ReplaySummary:
     """Feed every log in order into one pipeline, flush at the end; the sink is not closed.
 
     ``sort``: read everything first and replay it in time order (stable), for logs that are
-    not (written node by node, or concatenated): memory grows with the log."""
+    not (written node by node, or concatenated): memory grows with the log. ``progress`` is
+    called with the input counts after every batch fed (a progress display)."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("replay needs at least one log file")
@@ -137,9 +139,13 @@ def replay(
     if realtime:  # paced on screened stamps: one years ahead would have the pacing sleep for years
         for batch in _paced(_screened(batches, pipe), clock, sleep):
             pipe.feed_screened(batch)
+            if progress is not None:
+                progress(stats)
     else:
         for batch in batches:
             pipe.feed(batch)
+            if progress is not None:
+                progress(stats)
     pipe.flush()
     h = pipe.health()
     return ReplaySummary(

@@ -9,5 +9,7 @@
     pipeline.py  Pipeline: frames -> decode -> clocks -> rings -> windows -> sink
     replay.py    replay(paths, config, sink, realtime=...) -> ReplaySummary
     live.py      run_live(config, sink, stop, ...) -> LiveSummary
-    records.py   WindowResult, AlarmEvent and their JSON-lines form
+
+The records it produces (``WindowResult``, ``AlarmEvent``) live in ``service.records``, which
+the sinks share without importing the monitor.
 """

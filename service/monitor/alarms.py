@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from service.config import AlarmConfig
-from service.monitor.records import AlarmEvent, AlarmKind, RestoredAlarm, WindowResult
+from service.records import AlarmEvent, AlarmKind, RestoredAlarm, WindowResult
 
 KINDS: tuple[AlarmKind, ...] = ("low_damping", "high_damping", "sensor_fault")
 

@@ -30,9 +30,9 @@ from service.monitor.estimate import (
     rho_skew_slope,
     weighted_zeta2,
 )
-from service.monitor.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra
 from service.monitor.ring import RingSlice
 from service.monitor.window import align_window
+from service.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra
 
 MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estimate at all
 

@@ -21,7 +21,7 @@ from typing import Protocol
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import RestoredAlarm
+from service.records import RestoredAlarm
 from service.sinks.base import Sink
 
 

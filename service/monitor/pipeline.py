@@ -29,9 +29,9 @@ from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import ROLES, Config, PositionConfig
 from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
-from service.monitor.records import RestoredAlarm, WindowResult
 from service.monitor.ring import ChannelRing, ring_capacity
 from service.monitor.time_outliers import ForwardJumpFilter
+from service.records import RestoredAlarm, WindowResult
 from service.sinks.base import Sink
 
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order

@@ -21,8 +21,8 @@ from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import RestoredAlarm
 from service.monitor.time_outliers import ForwardJumpFilter
+from service.records import RestoredAlarm
 from service.sinks.base import Sink
 
 PACE_SLICE_S = 0.05  # realtime pacing granularity

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from service.errors import InputError
-from service.monitor.records import AlarmEvent
+from service.records import AlarmEvent
 from service.report.plots import overview_png, rolling_median, spectra_png, trend_png
 from service.report.summary import PositionSummary, format_age, summarise
 from service.sinks.store_reader import StoreReader, StoreStats

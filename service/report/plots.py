@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from service.monitor.records import AlarmEvent  # noqa: E402
+from service.records import AlarmEvent  # noqa: E402
 from service.sinks.store_reader import WindowSeries  # noqa: E402
 
 HEALTHY = "#2e7d32"

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Protocol, runtime_checkable
 
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 
 
 @runtime_checkable

@@ -15,9 +15,9 @@ from typing import TYPE_CHECKING, TextIO
 
 from service.config import Config
 from service.errors import ConfigError
+from service.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.base import FanOut, Sink
 from service.sinks.jsonlines import JsonLinesSink
-from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.store import StoreSink
 
 if TYPE_CHECKING:

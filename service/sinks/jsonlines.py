@@ -6,7 +6,7 @@ import sys
 from collections.abc import Mapping
 from typing import TextIO
 
-from service.monitor.records import AlarmEvent, WindowResult, to_json_line
+from service.records import AlarmEvent, WindowResult, to_json_line
 
 
 class JsonLinesSink:

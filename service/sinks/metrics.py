@@ -27,7 +27,7 @@ from prometheus_client.registry import Collector
 
 from service.config import MetricsConfig
 from service.errors import ConfigError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.health import HealthSnapshot, parse_health
 
 ALARM_KINDS = ("low_damping", "high_damping", "sensor_fault")

@@ -35,7 +35,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode
 
 from service.config import MqttConfig
 from service.errors import ConfigError, UplinkError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.outbox import Outbox, OutboxMessage
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics, topic_segment
 

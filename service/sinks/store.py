@@ -23,7 +23,7 @@ from pathlib import Path
 from service import __version__
 from service.config import StoreConfig
 from service.errors import StoreError
-from service.monitor.records import AlarmEvent, WindowResult, WindowSpectra
+from service.records import AlarmEvent, WindowResult, WindowSpectra
 from service.sinks.health import HealthSnapshot, parse_health
 from service.sinks.store_reader import WINDOW_COLUMNS, StoreReader, load_alarm_state
 from service.sinks.store_schema import Synchronous, connect

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from service.errors import StoreError
-from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
+from service.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.health import NodeHealth
 from service.sinks.store_schema import connect
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from service.config import MqttConfig
-from service.monitor.records import AlarmEvent, WindowResult, to_json_line
+from service.records import AlarmEvent, WindowResult, to_json_line
 
 
 def topic_segment(name: str) -> str:

@@ -16,7 +16,7 @@ import numpy as np
 from service.canio.frames import FrameBatch
 from service.config import DEFAULT_DBC_PATH, CanConfig, Config, PositionConfig, WindowConfig, load_config
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 
 SHIPPED_POSITIONS = 4
 EXTRA_ID_BASE = 0x400  # IDs of the replicated positions 5..N: 0x400 + 16·k + role

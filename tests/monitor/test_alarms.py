@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from service.config import AlarmConfig
 from service.monitor.alarms import AlarmMachine
-from service.monitor.records import RestoredAlarm, WindowResult
+from service.records import RestoredAlarm, WindowResult
 
 CFG = AlarmConfig()  # 0.20 / 0.45, hysteresis 0.02, 3 windows to raise and clear, 2 for faults
 

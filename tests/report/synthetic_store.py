@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink
 
 T0 = 1_797_000_000.0 - (1_797_000_000.0 % 86400)  # a midnight UTC

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from service.cli import main as cli_main
-from service.monitor.records import AlarmEvent
+from service.records import AlarmEvent
 from service.report.build import build_report
 from service.report.plots import alarm_spans, rolling_median
 from service.report.summary import format_age, summarise

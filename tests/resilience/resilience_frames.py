@@ -10,7 +10,7 @@ import numpy as np
 from service.canio.frames import FrameBatch
 from service.config import Config, load_config
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import WindowResult
+from service.records import WindowResult
 from service.sim.recording import RecordingRun, Scenario
 from service.sinks.base import MemorySink
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service.monitor.records import AlarmEvent, WindowResult, to_json_line  # noqa: E402
+from service.records import AlarmEvent, WindowResult, to_json_line  # noqa: E402
 from service.sinks.store import StoreSink  # noqa: E402
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from service.config import Config
 from service.errors import ConfigError
-from service.monitor.records import AlarmEvent, RestoredAlarm, WindowResult
+from service.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.factory import open_sinks
 from service.sinks.jsonlines import JsonLinesSink
 from service.sinks.metrics import MetricsSink

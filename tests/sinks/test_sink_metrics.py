@@ -12,7 +12,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.config import MetricsConfig
 from service.errors import ConfigError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.metrics import MetricsSink
 
 

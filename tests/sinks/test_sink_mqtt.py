@@ -22,7 +22,7 @@ from paho.mqtt.enums import CallbackAPIVersion
 from mosquitto_broker import MOSQUITTO_PASSWD, Broker
 from service.config import MqttConfig, load_config
 from service.errors import ConfigError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.mqtt import MqttSink, topic_segment
 from service.sinks.outbox import Outbox
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from service.errors import InputError, StoreError
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink, load_alarm_state
 from service.sinks.store_reader import StoreReader
 

@@ -1,4 +1,4 @@
-"""Frozen result records of the monitor and their JSON-lines form (the output contract).
+"""Frozen result records of the monitor, shared with the sinks, and their JSON-lines form.
 
 ``{"type": "window", "position", "window_end", "rho", "id", "zeta2", "zeta2_low",
 "zeta2_high", "status", "reasons", ...}`` and ``{"type": "alarm", "position", "state",

@@ -34,17 +34,17 @@ bogie (:func:`coherent_share`, from the window's Welch spectra; exact for noise 
 first-order for noise on the bogie). ``rho``/``id`` stay the measured eq. 17 values; ζ2,
 its interval and ``zeta2_weighted`` come from the corrected ρ.
 
-Window status is decided on the point estimate: ``low`` below ``alarms.zeta2_low``,
-``high`` above ``alarms.zeta2_high``. A single window is a measurement, not a verdict;
-the alarm state machine (alarms.py) asks for evidence over consecutive windows and looks
-at the interval as well.
+Stage 2 of a window. ``estimate_window`` takes the aligned channels of stage 1
+(``gate.WindowInputs``) and makes every choice between readings here, and only here: the
+mapping (``EstimateSettings.mapping``, from ``mapping_from_config``), whether the weighted
+model gives the point estimate, the coherence correction and how wide the interval is.
+Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -52,6 +52,7 @@ from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
+from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
 
@@ -260,9 +261,94 @@ def band_transfer(
     return BandTransfer(float(np.mean(coh)), gain, lead, sigma, est)
 
 
-def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low", "high"]:
-    if zeta2 < low:
-        return "low"
-    if zeta2 > high:
-        return "high"
-    return "ok"
+@dataclass(frozen=True)
+class EstimateSettings:
+    """What estimating a window needs, fixed for a run: the one place the mapping is chosen."""
+
+    fs: float  # Hz, the window grid's sample rate
+    band: tuple[float, float]  # Hz, the eq. 17 band-pass
+    order: int  # of the band-pass
+    nperseg: int  # Welch segment length of the window's spectra
+    mapping: SignedMapping  # ρ -> ζ2 (eq. 18 with the sign rule, or the vehicle's curve)
+    omega2: float  # rad/s, the vehicle's body mode: the weighted model's 2DOF
+    confidence: float  # of the interval
+    coherence_correction: bool  # read ζ2 from ρ/sqrt(coherent share)
+    weighted_point: bool  # the weighted-model reading is the point estimate and interval
+    interval_spans_both: bool  # the interval also spans the other reading's random interval
+
+    @classmethod
+    def from_config(cls, config: Config) -> EstimateSettings:
+        fs = config.can.sample_rate_hz
+        est = config.estimate
+        return cls(
+            fs=fs,
+            band=(config.band.low_hz, config.band.high_hz),
+            order=config.band.order,
+            nperseg=int(2 ** math.ceil(math.log2(fs))),
+            mapping=mapping_from_config(config),
+            omega2=config.vehicle.omega2_rad_s,
+            confidence=est.confidence,
+            coherence_correction=est.coherence_correction,
+            weighted_point=est.mapping == "weighted",
+            interval_spans_both=est.interval == "random+mapping",
+        )
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One window's damping estimate after every reading choice (stage 2's result).
+
+    ``rho``/``id`` are the measured eq. 17 values; ``zeta2`` and its interval the chosen
+    reading (see the module docstring); ``zeta2_weighted`` the weighted model's point
+    reading whichever is chosen, None when this window's excitation gives it no weight.
+    """
+
+    rho: float
+    id: float
+    zeta2: float
+    zeta2_low: float
+    zeta2_high: float
+    zeta2_weighted: float | None
+    n_eff: float  # equivalent independent samples behind rho
+    bogie_band_rms: float  # m/s², band-passed
+    rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
+    transfer: BandTransfer  # in-band H1 body/bogie: the wiring and coherence gates, the spectra
+
+
+def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tuple[float, float, float, float | None]:
+    """Point ζ2, interval and the weighted-model reading (the module docstring says why both)."""
+    weight = excitation_weight(tr.f, tr.gxx, s.band, s.fs, s.order)
+    zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), s.omega2, tr.f, weight)
+    have_w = bool(np.all(np.isfinite(zw)))
+    if s.weighted_point and have_w:
+        z, lo, hi = float(zw[0]), float(zw[1]), float(zw[2])
+        other = (est.zeta2_low, est.zeta2_high)
+    else:
+        z, lo, hi = est.zeta2, est.zeta2_low, est.zeta2_high
+        other = (float(zw[1]), float(zw[2])) if have_w else (lo, hi)
+    if s.interval_spans_both:
+        lo, hi = min(lo, other[0]), max(hi, other[1])
+    return z, lo, hi, (float(zw[0]) if have_w else None)
+
+
+def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings) -> Estimate:
+    """ρ, its interval with the timing error, and ζ2 of one aligned window.
+
+    ``timing_stderr_s``: standard error of the bogie/body skew, scaled by ``rho_skew_slope``
+    into ρ's error. Raises ``EstimationError`` when the window gives no estimate (e.g. a
+    channel all zero in band).
+    """
+    bogie = aligned.channels["bogie"].value
+    body = aligned.channels["body"].value
+    tr = band_transfer(bogie, body, s.fs, band=s.band, nperseg=s.nperseg)
+    slope = rho_skew_slope(tr.frf, s.band, s.fs, s.order)
+    share = coherent_share(tr.frf, s.band, s.fs, s.order) if s.coherence_correction else None
+    est = estimate_damping(
+        bogie, body, s.fs, aligned.valid, mapping=s.mapping, band=s.band, order=s.order,
+        confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
+    )
+    z, lo, hi, zw = _readings(est, tr, s)
+    return Estimate(
+        rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
+        n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
+    )

@@ -18,10 +18,12 @@ window edges are treated as gaps for the same reason.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+
 from service.monitor.ring import RingSlice
 
 Interpolation = Literal["linear", "cubic"]
@@ -182,7 +184,7 @@ def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:
 
 
 def align_window(
-    slices: dict[str, RingSlice],
+    slices: Mapping[str, RingSlice],
     start: float,
     length_s: float,
     fs: float,

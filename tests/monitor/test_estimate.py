@@ -10,12 +10,12 @@ from service.config import load_config
 from service.monitor.estimate import (
     band_transfer,
     coherent_share,
-    damping_status,
     estimate_damping,
     excitation_weight,
     mapping_from_config,
     weighted_zeta2,
 )
+from service.monitor.evaluate import damping_status
 from service.physics.efficiency import rho_weighted
 from service.physics.twodof import TwoDof, frf_secondary, simulate
 

@@ -1,0 +1,162 @@
+"""Stage 1 of a window: align its channels and gate them, before anything is estimated.
+
+``gate_window`` puts the bogie and body channels of one position on the window's grid
+(``window.align_window``) and judges every channel and the speed (``quality``): what it
+returns, a ``WindowInputs``, is all the later stages need. It is a pure function of the
+window's ring slices and of ``GateSettings``, which hold what is fixed for a run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from service.config import Config, PositionConfig, QualityConfig
+from service.dsp.bandpass import settling_samples
+from service.errors import DbcError
+from service.monitor import quality
+from service.monitor.ring import RingSlice
+from service.monitor.window import AlignedWindow, Interpolation, align_window
+
+MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estimate at all
+
+
+def dbc_value_limits(dbc: Path, messages: list[str]) -> dict[str, tuple[float, float]]:
+    """The value signal's range per message (a sample at a limit is saturated)."""
+    import cantools
+
+    try:
+        db = cantools.database.load_file(str(dbc))
+    except Exception as exc:  # cantools raises many types for a bad file
+        raise DbcError(f"cannot load DBC {dbc}: {exc}") from exc
+    out: dict[str, tuple[float, float]] = {}
+    for name in messages:
+        try:
+            msg = db.get_message_by_name(name)
+        except KeyError as exc:
+            raise DbcError(f"DBC {dbc} has no message {name!r} (named in can.positions)") from exc
+        for sig in msg.signals:
+            if sig.name.lower() not in ("counter", "status") and sig.minimum is not None and sig.maximum is not None:
+                out[name] = (float(sig.minimum), float(sig.maximum))
+                break
+    return out
+
+
+@dataclass(frozen=True)
+class GateSettings:
+    """What aligning and gating a window need, fixed for a run."""
+
+    fs: float  # Hz, nominal sample rate: the window grid's
+    settle: int  # samples the band-pass needs to settle after a gap (valid-mask dilation)
+    interpolation: Interpolation
+    max_gap: int  # sample steps one interpolation may bridge
+    hop_s: float  # a channel without a sample in the window's last hop is silent
+    quality: QualityConfig
+    value_limits: Mapping[str, tuple[float, float]]  # per CAN message, the DBC range of its value
+
+    @classmethod
+    def from_config(cls, config: Config) -> GateSettings:
+        """Reads the DBC once, for the value ranges of every configured message."""
+        b = config.band
+        fs = config.can.sample_rate_hz
+        messages = [getattr(p, r) for p in config.can.positions for r in ("axle", "bogie", "body")]
+        return cls(
+            fs=fs,
+            settle=settling_samples(b.low_hz, b.high_hz, fs, b.order),
+            interpolation=config.window.interpolation,
+            max_gap=config.window.max_gap_samples,
+            hop_s=config.window.hop_s,
+            quality=config.quality,
+            value_limits=dbc_value_limits(config.can.dbc, messages),
+        )
+
+
+@dataclass(frozen=True)
+class WindowInputs:
+    """One window after stage 1: aligned channels and the reasons found so far.
+
+    ``estimable`` is false when bogie or body fell silent or too few grid points are valid:
+    then no estimate is attempted, and ``reasons`` says why (a bogie/body fault, or
+    ``insufficient_data`` when none names it).
+    """
+
+    position: str
+    start: float  # epoch s, the window's grid starts here
+    end: float  # epoch s
+    aligned: AlignedWindow
+    reasons: tuple[str, ...]  # channel faults and conditions, then the speed's, in that order
+    missing_fraction: float  # the worst channel's share of uncovered grid points
+    speed_kmh: float | None  # median speed over the window, None without speed samples
+    timing_stderr_s: float  # standard error of the bogie/body skew from the clock recovery
+    estimable: bool
+
+
+def _mean_square_stderr(s: RingSlice, inside: np.ndarray) -> float:
+    """Mean square standard error of the trusted sample instants of one channel in the window."""
+    if s.t_stderr is None:
+        return 0.0
+    sel = inside if s.usable is None else inside & s.usable
+    se = s.t_stderr[sel]
+    return float(np.mean(np.square(se, dtype=np.float64))) if se.size else 0.0
+
+
+def gate_window(
+    settings: GateSettings,
+    pos: PositionConfig,
+    slices: Mapping[str, RingSlice],
+    start: float,
+    end: float,
+    speed_kmh: np.ndarray,
+    bus_time: float,
+) -> WindowInputs:
+    """Align the window ``[start, end)`` of ``pos`` and run the channel and speed gates.
+
+    ``slices``: each role's ring samples around the window; ``speed_kmh``: the speed
+    samples inside it; ``bus_time``: the newest frame stamp, which tells a silent node
+    (no sample in the last hop although the bus has passed the end) from a late one.
+    """
+    q = settings.quality
+    aligned = align_window(
+        slices, start, end - start, settings.fs, settle=settings.settle,
+        method=settings.interpolation, max_gap=settings.max_gap,
+    )
+    reasons: list[str] = []
+    worst_missing = 0.0
+    silent: dict[str, bool] = {}
+    timing_var = 0.0  # variance of the bogie/body skew: the two clocks' errors add
+    for role, s in slices.items():
+        inside = (s.t >= start) & (s.t < end)
+        if role in ("bogie", "body"):
+            timing_var += _mean_square_stderr(s, inside)
+        v, st = s.value[inside], s.status[inside]
+        missing = 1.0 - float(aligned.covered[role].mean())
+        worst_missing = max(worst_missing, missing)
+        silent[role] = not bool(np.any(s.t[inside] >= end - settings.hop_s)) and bus_time >= end
+        unsettled = 0.0
+        if s.usable is not None and aligned.n:
+            unsettled = min(missing, float(np.count_nonzero(~s.usable[inside])) / aligned.n)
+        reasons += quality.channel_reasons(
+            role,
+            missing_fraction=missing,
+            unsettled_fraction=unsettled,
+            std=float(np.std(v)) if v.shape[0] > 1 else float("nan"),
+            saturated_fraction=quality.saturated_fraction(v, st, settings.value_limits.get(getattr(pos, role))),
+            self_test_fraction=quality.self_test_fraction(st),
+            silent=silent[role],
+            cfg=q,
+        )
+    speed = float(np.median(speed_kmh)) if speed_kmh.shape[0] else None
+    reasons += quality.speed_reasons(speed, q)
+    n_valid = int(aligned.valid.sum())
+    estimable = not (silent.get("bogie") or silent.get("body")) and n_valid >= MIN_VALID_FRACTION * aligned.n
+    if not estimable and not any(r.endswith((":bogie", ":body")) for r in reasons):
+        reasons.append("insufficient_data")
+    return WindowInputs(
+        position=pos.name, start=start, end=end, aligned=aligned, reasons=tuple(reasons),
+        missing_fraction=worst_missing, speed_kmh=speed, timing_stderr_s=math.sqrt(timing_var),
+        estimable=estimable,
+    )

@@ -71,7 +71,7 @@ class WindowResult:
         d: dict[str, object] = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "spectra"}
         for k in ("rho", "id", "zeta2", "zeta2_low", "zeta2_high", "coherence", "bogie_band_rms",
                   "missing_fraction", "speed_kmh", "zeta2_weighted", "n_eff", "timing_stderr_s"):
-            d[k] = _finite_or_none(d[k])
+            d[k] = _finite_or_none(getattr(self, k))
         d["reasons"] = list(self.reasons)
         d["faults"] = list(self.faults)
         return {"type": "window", **d}

@@ -63,7 +63,7 @@ class AlarmMachine:
 
     @property
     def active(self) -> dict[str, bool]:
-        return dict(self._active)
+        return dict(self._active.items())
 
     def update(self, w: WindowResult) -> list[AlarmEvent]:
         """Feed one window (in time order); return the transitions it caused."""

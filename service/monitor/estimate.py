@@ -147,7 +147,7 @@ def excitation_weight(f: np.ndarray, gxx: np.ndarray, band: tuple[float, float],
                       order: int = 4) -> np.ndarray:
     """What eq. 17 weights each frequency with: bogie PSD × |H_bp|⁴ of the zero-phase filter."""
     w = np.where(np.isfinite(gxx), gxx, 0.0) * power_response(f, band[0], band[1], fs, order)
-    return np.maximum(w, 0.0)
+    return np.asarray(np.maximum(w, 0.0))
 
 
 def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -166,7 +166,7 @@ def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.nda
     h = frf_secondary(omega2, _WEIGHT_ZETA2[:, None], om[None, :])
     curve = (h.real @ w) / np.sqrt(w.sum() * ((np.abs(h) ** 2) @ w))
     curve = np.maximum.accumulate(curve)  # guard: strictly the theory says monotone
-    return np.interp(rho, curve, _WEIGHT_ZETA2)
+    return np.asarray(np.interp(rho, curve, _WEIGHT_ZETA2))
 
 
 def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> float:

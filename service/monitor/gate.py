@@ -33,6 +33,8 @@ def dbc_value_limits(dbc: Path, messages: list[str]) -> dict[str, tuple[float, f
         db = cantools.database.load_file(str(dbc))
     except Exception as exc:  # cantools raises many types for a bad file
         raise DbcError(f"cannot load DBC {dbc}: {exc}") from exc
+    if not isinstance(db, cantools.database.can.Database):
+        raise DbcError(f"{dbc} is not a CAN database")
     out: dict[str, tuple[float, float]] = {}
     for name in messages:
         try:

@@ -66,7 +66,7 @@ def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u
     Lagrange's is 0.34 µs.
     """
     um, u1, u2 = u + 1.0, u - 1.0, u - 2.0
-    return (
+    return np.asarray(
         -u * u1 * u2 / 6.0 * p0
         + um * u1 * u2 / 2.0 * p1
         - um * u * u2 / 2.0 * p2
@@ -180,7 +180,7 @@ def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:
     c = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
     w = 2 * half_width + 1
     counts = c[w:] - c[:-w]  # number of bad points in each centred window
-    return counts[:n] == 0
+    return np.asarray(counts[:n] == 0)
 
 
 def align_window(

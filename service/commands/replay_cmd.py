@@ -43,26 +43,26 @@ def main(args: argparse.Namespace) -> int:
     finally:
         opened.close()
     h = summary.health
-    dropped = "".join(f", {name} {h[key]}" for key, name in (("short_frames", "short frames"),
-                                                             ("decode_errors", "decode errors")) if h.get(key))
+    dropped = "".join(f", {name} {n}" for n, name in ((h.short_frames, "short frames"),
+                                                      (h.decode_errors, "decode errors")) if n)
     print(f"dampwatch replay: {summary.frames} frames, {summary.windows} windows, {summary.alarms} alarm events, "
-          f"skipped {h.get('skipped')}, unknown ids {h.get('unknown_ids')}{dropped} in {summary.elapsed_s:.2f} s",
+          f"skipped {dict(h.skipped)}, unknown ids {h.unknown_ids}{dropped} in {summary.elapsed_s:.2f} s",
           file=sys.stderr)
-    if h.get("short_frames"):
-        print(f"dampwatch replay: {h['short_frames']} frames were shorter than their DBC message and not decoded",
+    if h.short_frames:
+        print(f"dampwatch replay: {h.short_frames} frames were shorter than their DBC message and not decoded",
               file=sys.stderr)
-    late = int(h.get("out_of_order") or 0)  # type: ignore[call-overload]
+    late = h.out_of_order
     if late:
         print(f"dampwatch replay: {late} frames were stamped more than 1 s before frames read earlier (by up to "
-              f"{h.get('out_of_order_max_s')} s): the log is not in time order and windows may be missing; "
+              f"{h.out_of_order_max_s} s): the log is not in time order and windows may be missing; "
               f"--sort replays it in time order", file=sys.stderr)
     if summary.windows == 0 and summary.frames:
-        decoded = sum(int(n.get("samples", 0)) for n in (h.get("nodes") or {}).values())  # type: ignore[union-attr]
+        decoded = sum(n.samples for n in h.nodes.values())
         why = (f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)" if decoded else
                f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
-               f"{h.get('unknown_ids')}, short frames {h.get('short_frames')})")
+               f"{h.unknown_ids}, short frames {h.short_frames})")
         print(f"dampwatch replay: no window was complete: {why}", file=sys.stderr)
-    invalid = h.get("invalid_reasons") or {}
+    invalid = dict(h.invalid_reasons)
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)
     for v in summary.verdicts:  # refused ones after the others were replayed in full

@@ -20,6 +20,7 @@ from typing import Protocol
 
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
+from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
 from service.records import RestoredAlarm
 from service.sinks.base import Sink
@@ -124,7 +125,7 @@ class LiveSummary:
     windows: int
     alarms: int
     elapsed_s: float
-    health: dict[str, object]
+    health: InputHealth
 
 
 def install_stop_signals(stop: threading.Event) -> dict[int, object]:
@@ -194,7 +195,7 @@ def run_live(
             if hold is not None:
                 hold(pending.idle_s())
             if now >= next_health:
-                sink.health({**pipe.health(), "bus": src.health()})
+                sink.health(pipe.health().with_bus(src.health()))
                 next_health = now + health_every_s
             if stop.is_set():
                 break
@@ -204,11 +205,11 @@ def run_live(
     if rest is not None:
         pipe.feed(rest)
     pipe.flush()
-    h = {**pipe.health(), "bus": src.health()}
+    h = pipe.health().with_bus(src.health())
     return LiveSummary(
         frames=stats.frames,
-        windows=int(h["windows"]),  # type: ignore[arg-type]
-        alarms=int(h["alarms"]),  # type: ignore[arg-type]
+        windows=h.windows,
+        alarms=h.alarms,
         elapsed_s=time.monotonic() - t0,
         health=h,
     )

@@ -10,7 +10,7 @@ then computed with that channel flagged ``silent``. Windows of all positions are
 in order of their end time. The first window of a position starts at its first settled
 sample (at most ``START_SLACK_S`` before it: no half-empty start-up windows); if the whole
 bus falls silent over a window, the window is skipped (counted in
-``health()["windows_skipped"]``) and the position restarts after the gap. Large batches (a log chunk may hold minutes) are cut into slices of
+``health().windows_skipped``) and the position restarts after the gap. Large batches (a log chunk may hold minutes) are cut into slices of
 reception time so that no ring overruns before its windows are computed.
 """
 
@@ -27,6 +27,7 @@ import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import ROLES, Config, PositionConfig
+from service.input_health import ComputeTime, InputHealth, NodeInputHealth
 from service.monitor.alarms import AlarmMachine
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.ring import ChannelRing, ring_capacity
@@ -345,39 +346,38 @@ class Pipeline:
     def alarm_state(self) -> dict[str, dict[str, bool]]:
         return {name: st.alarms.active for name, st in self._positions.items()}
 
-    def health(self) -> dict[str, object]:
-        nodes: dict[str, dict[str, object]] = {}
+    def health(self) -> InputHealth:
+        nodes: dict[str, NodeInputHealth] = {}
         for m, s in self._nodes.items():
             if not s.samples:
                 continue
             pos, role = self._channel[m]
-            entry: dict[str, object] = {
-                "samples": s.samples, "lost": s.lost, "resets": s.resets,
-                "dropped_non_monotonic": self._positions[pos].rings[role].dropped_non_monotonic,
-            }
             clock_stats = getattr(self._clocks.get(m), "stats", None)
-            if clock_stats is not None and hasattr(clock_stats, "as_dict"):
-                entry["clock"] = clock_stats.as_dict()
-            nodes[m] = entry
+            nodes[m] = NodeInputHealth(
+                samples=s.samples, lost=s.lost, resets=s.resets,
+                dropped_non_monotonic=self._positions[pos].rings[role].dropped_non_monotonic,
+                clock=clock_stats.as_dict() if clock_stats is not None and hasattr(clock_stats, "as_dict") else None,
+            )
         compute = {
-            name: {"mean_ms": float(np.mean(st.compute_ms)), "max_ms": float(np.max(st.compute_ms))}
+            name: ComputeTime(mean_ms=float(np.mean(st.compute_ms)), max_ms=float(np.max(st.compute_ms)))
             for name, st in self._positions.items()
             if st.compute_ms
         }
-        out: dict[str, object] = {
-            **self.stats.as_dict(),
-            "unmapped_samples": self._unmapped,
-            "nodes": nodes,
-            "windows": self._windows_emitted,
-            "invalid_reasons": dict(self._invalid_reasons.most_common()),
-            "windows_skipped": self._windows_skipped,
-            "alarms": self._alarms_emitted,
-            "bus_gaps": len(self._bus_gaps),
-            "bus_time": self._bus_time if math.isfinite(self._bus_time) else None,
-            "compute": compute,
-            "alarm_state": self.alarm_state(),
-        }
         receiver = getattr(self._make_clock, "receiver", None)  # ClockFactory's evidence of the receiver
-        if hasattr(receiver, "as_dict"):
-            out["receiver"] = receiver.as_dict()
-        return out
+        i = self.stats
+        return InputHealth(
+            lines=i.lines, frames=i.frames, unknown_ids=i.unknown_ids, short_frames=i.short_frames,
+            decode_errors=i.decode_errors, capture_drops=i.capture_drops, out_of_order=i.out_of_order,
+            out_of_order_max_s=round(i.out_of_order_max_s, 6), skipped=dict(sorted(i.skipped.items())),
+            unmapped_samples=self._unmapped,
+            nodes=nodes,
+            windows=self._windows_emitted,
+            invalid_reasons=dict(self._invalid_reasons.most_common()),
+            windows_skipped=self._windows_skipped,
+            alarms=self._alarms_emitted,
+            bus_gaps=len(self._bus_gaps),
+            bus_time=self._bus_time if math.isfinite(self._bus_time) else None,
+            compute=compute,
+            alarm_state=self.alarm_state(),
+            receiver=receiver.as_dict() if hasattr(receiver, "as_dict") else None,
+        )

@@ -20,6 +20,7 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
+from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
 from service.monitor.time_outliers import ForwardJumpFilter
 from service.records import RestoredAlarm
@@ -50,7 +51,7 @@ class ReplaySummary:
     windows: int
     alarms: int
     elapsed_s: float
-    health: dict[str, object]
+    health: InputHealth
     verdicts: tuple[LogVerdict, ...] = ()
 
     @property
@@ -146,8 +147,8 @@ def replay(
     h = pipe.health()
     return ReplaySummary(
         frames=stats.frames,
-        windows=int(h["windows"]),  # type: ignore[arg-type]
-        alarms=int(h["alarms"]),  # type: ignore[arg-type]
+        windows=h.windows,
+        alarms=h.alarms,
         elapsed_s=time.perf_counter() - t0,
         health=h,
         verdicts=tuple(verdicts),

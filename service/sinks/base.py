@@ -1,16 +1,17 @@
 """The one small interface between the monitor and its outputs.
 
 The pipeline calls ``window`` for every window result, ``alarm`` for every alarm
-transition, ``health`` now and then with input statistics, and ``close`` once at the end.
+transition, ``health`` now and then with its ``InputHealth``, and ``close`` once at the end.
 Order matters for durability: the pipeline hands a record to the sinks in the order they
 were configured, so a store placed first commits a window before a later sink prints it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult
 
 
@@ -20,7 +21,7 @@ class Sink(Protocol):
 
     def alarm(self, event: AlarmEvent) -> None: ...
 
-    def health(self, stats: Mapping[str, object]) -> None: ...
+    def health(self, health: InputHealth) -> None: ...
 
     def close(self) -> None: ...
 
@@ -39,9 +40,9 @@ class FanOut:
         for s in self.sinks:
             s.alarm(event)
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         for s in self.sinks:
-            s.health(stats)
+            s.health(health)
 
     def close(self) -> None:
         for s in self.sinks:
@@ -54,7 +55,7 @@ class MemorySink:
     def __init__(self) -> None:
         self.windows: list[WindowResult] = []
         self.alarms: list[AlarmEvent] = []
-        self.healths: list[dict[str, object]] = []
+        self.healths: list[InputHealth] = []
         self.closed = False
 
     def window(self, result: WindowResult) -> None:
@@ -63,8 +64,8 @@ class MemorySink:
     def alarm(self, event: AlarmEvent) -> None:
         self.alarms.append(event)
 
-    def health(self, stats: Mapping[str, object]) -> None:
-        self.healths.append(dict(stats))
+    def health(self, health: InputHealth) -> None:
+        self.healths.append(health)
 
     def close(self) -> None:
         self.closed = True

@@ -8,13 +8,13 @@ neither raises an active alarm twice nor loses a clear.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from service.config import Config
 from service.errors import ConfigError
+from service.input_health import InputHealth
 from service.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.base import FanOut, Sink
 from service.sinks.jsonlines import JsonLinesSink
@@ -95,8 +95,8 @@ class _OwningSink:
     def alarm(self, event: AlarmEvent) -> None:
         self.inner.alarm(event)
 
-    def health(self, stats: Mapping[str, object]) -> None:
-        self.inner.health(stats)
+    def health(self, health: InputHealth) -> None:
+        self.inner.health(health)
 
     def close(self) -> None:
         try:

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Mapping
 from typing import TextIO
 
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult, to_json_line
 
 
@@ -24,11 +24,11 @@ class JsonLinesSink:
     def alarm(self, event: AlarmEvent) -> None:
         self._write(to_json_line(event))
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         if self._health:
             import json
 
-            self._write(json.dumps({"type": "health", **stats}, separators=(",", ":"), default=str))
+            self._write(json.dumps({"type": "health", **health.as_dict()}, separators=(",", ":"), default=str))
 
     def close(self) -> None:
         self.stream.flush()

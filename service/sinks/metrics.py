@@ -27,8 +27,9 @@ from prometheus_client.registry import Collector
 
 from service.config import MetricsConfig
 from service.errors import ConfigError
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult
-from service.sinks.health import HealthSnapshot, parse_health
+from service.sinks.health import HealthSnapshot, health_counters
 
 ALARM_KINDS = ("low_damping", "high_damping", "sensor_fault")
 STATUSES = ("ok", "low", "high", "invalid")
@@ -177,8 +178,8 @@ class MetricsSink:
             s.alarms[key] = event.state == "raised"
             s.alarm_events[key] = s.alarm_events.get(key, 0) + 1
 
-    def health(self, stats: Mapping[str, object]) -> None:
-        snap = parse_health(stats)
+    def health(self, health: InputHealth) -> None:
+        snap = health_counters(health)
         now = time.monotonic()
         s = self._state
         with s.lock:

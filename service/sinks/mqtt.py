@@ -27,7 +27,6 @@ import logging
 import ssl
 import threading
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import paho.mqtt.client as mqtt
@@ -35,6 +34,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode
 
 from service.config import MqttConfig
 from service.errors import ConfigError, UplinkError
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.outbox import Outbox, OutboxMessage
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics, topic_segment
@@ -119,13 +119,13 @@ class MqttSink:
     def alarm(self, event: AlarmEvent) -> None:
         self._queue(self.topics.alarm(event))
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         """Latest health, retained, when connected: stale health is not worth queueing."""
         now = time.monotonic()
         if not self._connected.is_set() or now - self._last_health < self.config.health_interval_s:
             return
         self._last_health = now
-        payload = json.dumps({"type": "health", **self.status(), **stats},
+        payload = json.dumps({"type": "health", **self.status(), **health.as_dict()},
                              separators=(",", ":"), default=str)
         info = self._client.publish(self.topic(None, "health"), payload, qos=self.config.qos, retain=True)
         self._register(info.mid, None)

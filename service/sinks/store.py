@@ -23,8 +23,9 @@ from pathlib import Path
 from service import __version__
 from service.config import StoreConfig
 from service.errors import StoreError
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult, WindowSpectra
-from service.sinks.health import HealthSnapshot, parse_health
+from service.sinks.health import HealthSnapshot, health_counters
 from service.sinks.store_reader import WINDOW_COLUMNS, StoreReader, load_alarm_state
 from service.sinks.store_schema import Synchronous, connect
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics
@@ -172,10 +173,10 @@ class StoreSink(StoreReader):
             if self._uplink is not None:
                 self._enqueue(c, self._uplink.alarm(event))
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         """Keep the latest snapshot; written at most every ``health_flush_s`` (and with windows)."""
-        payload = json.dumps(dict(stats), separators=(",", ":"), default=str)
-        self._pending_health = (parse_health(stats), payload)
+        payload = json.dumps(health.as_dict(), separators=(",", ":"), default=str)
+        self._pending_health = (health_counters(health), payload)
         if time.monotonic() - self._last_health_flush >= self._health_flush_s:
             with self._tx() as c:
                 self._write_health(c)

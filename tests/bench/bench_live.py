@@ -165,7 +165,7 @@ def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0
     cpu = time.process_time() - c0
     pb.thread.join(5.0)
     wall_send = float(sent_wall.max() - w0)
-    bus = summary.health["bus"]
+    bus = summary.health.bus
     lat = latencies(frames, sent_wall, lines)
     return {"sent": len(frames), "received": int(bus["received"]), "frames": summary.frames,  # type: ignore[index]
             "drops": int(bus["queue_drops"]), "windows": summary.windows, "alarms": summary.alarms,  # type: ignore[index]

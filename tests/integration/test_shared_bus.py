@@ -24,7 +24,7 @@ def test_four_positions_on_a_shared_bus_give_estimates() -> None:
     for b in RecordingRun(sc).batches():
         pipe.feed(b)
     pipe.flush()
-    receiver = pipe.health()["receiver"]
+    receiver = pipe.health().receiver
     assert receiver["serial_bus"] and 240 < receiver["bus_frame_us"] < 260, receiver
     ok = [w for w in sink.windows if w.status != "invalid"]
     assert len(ok) >= 25, [w.reasons for w in sink.windows]

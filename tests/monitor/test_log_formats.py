@@ -96,7 +96,7 @@ def test_one_stamp_years_ahead_changes_nothing_and_does_not_stall_realtime(tmp_p
     ref, got = MemorySink(), MemorySink()
     replay([clean], CONFIG, ref)
     s = replay([bad], CONFIG, got)
-    assert s.health["skipped"] == {"time_outlier": 1}
+    assert s.health.skipped == {"time_outlier": 1}
     assert len(ref.windows) >= 4
     assert [a.kind for a in got.alarms] == [a.kind for a in ref.alarms]
     assert_same_windows(ref.windows, got.windows, tol=2e-3)  # one sample fewer of one node

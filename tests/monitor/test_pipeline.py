@@ -36,9 +36,9 @@ def test_healthy_damper_windows_aligned_valid_and_no_alarm() -> None:
     assert abs(z.mean() - 0.3) < 0.03, z
     assert sink.alarms == []
     h = pipe.health()
-    assert h["windows"] == len(sink.windows)
-    assert h["nodes"]["BOGIE_ACCEL"]["lost"] > 0  # 0.5 % loss is seen and counted
-    assert h["compute"]["1"]["mean_ms"] > 0
+    assert h.windows == len(sink.windows)
+    assert h.nodes["BOGIE_ACCEL"].lost > 0  # 0.5 % loss is seen and counted
+    assert h.compute["1"].mean_ms > 0
 
 
 def test_worn_damper_raises_low_damping_within_three_minutes() -> None:
@@ -154,7 +154,7 @@ def test_whole_bus_gap_skips_windows_and_resumes() -> None:
     frames, t0 = simulated(0.3, 360.0, seed=4)
     keep = ~((frames.timestamp > t0 + 100.0) & (frames.timestamp < t0 + 250.0))
     sink, pipe = _run(split(frames.take(keep), 10000))
-    assert pipe.health()["windows_skipped"] >= 1
+    assert pipe.health().windows_skipped >= 1
     ends = [w.window_end - t0 for w in sink.windows]
     assert any(e <= 100 for e in ends) and any(e >= 310 for e in ends)
     after = [w for w in sink.windows if w.window_end - t0 >= 310]
@@ -182,7 +182,7 @@ def test_garbage_frames_are_ignored_and_counted() -> None:
     n = 500
     junk = modified(frames.take(slice(0, n)), aid=np.full(n, 0x7AB, np.uint32))
     sink, pipe = _run([concat([junk, frames])])
-    assert pipe.health()["unknown_ids"] == n
+    assert pipe.health().unknown_ids == n
     assert sink.windows
 
 

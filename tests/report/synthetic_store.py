@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.input_health import InputHealth, NodeInputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink
 
@@ -127,10 +128,10 @@ def fill_store(path: Path, *, hours: float = 24.0, positions: tuple[str, ...] = 
                     store.alarm(AlarmEvent(pos, "cleared", kind, t, w.zeta2))
                     events += 1
         n_events[pos] = events
-    store.health({"lines": 84_600_000, "frames": 84_500_000, "unknown_ids": 1200,
-                  "skipped": {"garbage": 40, "error_frame": 12, "can_fd": 3},
-                  "nodes": {"BOGIE_ACCEL": {"lost": 2100, "samples": 17_280_000, "resets": 0},
-                            "BODY_ACCEL": {"lost": 1900, "samples": 17_280_000, "resets": 1}}})
+    store.health(InputHealth(lines=84_600_000, frames=84_500_000, unknown_ids=1200,
+                             skipped={"garbage": 40, "error_frame": 12, "can_fd": 3},
+                             nodes={"BOGIE_ACCEL": NodeInputHealth(lost=2100, samples=17_280_000, resets=0),
+                                    "BODY_ACCEL": NodeInputHealth(lost=1900, samples=17_280_000, resets=1)}))
     store.close()
     return n_events
 

@@ -56,7 +56,7 @@ def test_exact_one_second_bursts_lost_on_each_channel() -> None:
         b = _drop(b, role, t0 + at, t0 + at + 1.0)
     sink, pipe = run(b)
     assert_never_silently_wrong(sink.windows, TRUTH)
-    assert pipe.health()["nodes"]["BODY_ACCEL"]["lost"] >= 190  # the second is seen as lost samples
+    assert pipe.health().nodes["BODY_ACCEL"].lost >= 190  # the second is seen as lost samples
 
 
 def test_receiver_clock_stepping_back_half_a_second() -> None:

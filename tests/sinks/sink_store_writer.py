@@ -11,6 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult, to_json_line  # noqa: E402
 from service.sinks.store import StoreSink  # noqa: E402
 
@@ -33,7 +34,7 @@ def main() -> None:
             store.alarm(ev)
             state = not state
             print(to_json_line(ev), flush=True)
-        store.health({"lines": i, "frames": i, "skipped": {"garbage": i // 3}})
+        store.health(InputHealth(lines=i, frames=i, skipped={"garbage": i // 3}))
         i += 1
 
 

@@ -12,6 +12,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.config import MetricsConfig
 from service.errors import ConfigError
+from service.input_health import InputHealth, NodeInputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.metrics import MetricsSink
 
@@ -30,12 +31,12 @@ def test_scrape_shows_input_estimates_and_alarms() -> None:
     sink = MetricsSink(MetricsConfig(enabled=True, port=0), alarm_state={"2": {"low_damping": True}})
     try:
         assert sink._server.server_address[0] == "127.0.0.1"  # loopback unless configured
-        sink.health({"lines": 110, "frames": 100, "unknown_ids": 3, "skipped": {"garbage": 4, "can_fd": 1},
-                     "nodes": {"BOGIE_ACCEL": {"lost_samples": 9}}})
+        sink.health(InputHealth(lines=110, frames=100, unknown_ids=3, skipped={"garbage": 4, "can_fd": 1},
+                                nodes={"BOGIE_ACCEL": NodeInputHealth(lost=9)}))
         time.sleep(0.05)
-        sink.health({"lines": 220, "frames": 200, "unknown_ids": 3, "skipped": {"garbage": 4, "can_fd": 1},
-                     "nodes": {"BOGIE_ACCEL": {"lost": 9, "samples": 100}}, "capture_drops": 6,
-                     "decode_errors": 2})
+        sink.health(InputHealth(lines=220, frames=200, unknown_ids=3, skipped={"garbage": 4, "can_fd": 1},
+                                nodes={"BOGIE_ACCEL": NodeInputHealth(lost=9, samples=100)}, capture_drops=6,
+                                decode_errors=2))
         sink.window(WindowResult("1", 0.0, 60.0, -0.3, 0.3, 0.27, 0.25, 0.29, "ok", ()))
         sink.window(WindowResult("1", 10.0, 70.0, None, None, None, None, None, "invalid", ("standing",)))
         sink.alarm(AlarmEvent("1", "raised", "sensor_fault", 70.0, None))

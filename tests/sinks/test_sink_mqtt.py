@@ -22,6 +22,7 @@ from paho.mqtt.enums import CallbackAPIVersion
 from mosquitto_broker import MOSQUITTO_PASSWD, Broker
 from service.config import MqttConfig, load_config
 from service.errors import ConfigError
+from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.mqtt import MqttSink, topic_segment
 from service.sinks.outbox import Outbox
@@ -106,7 +107,7 @@ def test_topics_payloads_and_ack_clears_outbox(broker_factory, tmp_path: Path) -
         assert sink.wait_connected(10)
         sink.window(_w("1", 0))
         sink.alarm(AlarmEvent("1", "raised", "low_damping", 1.7e9, 0.15))
-        sink.health({"frames": 12})
+        sink.health(InputHealth(frames=12))
         assert sink.wait_drained(10)
         msgs = sub.wait_for(3)
         # every message id is settled: nothing leaks, no stale id could match a later message

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from service.errors import InputError, StoreError
+from service.input_health import InputHealth, NodeInputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink, load_alarm_state
 from service.sinks.store_reader import StoreReader
@@ -109,12 +110,10 @@ def test_health_stats_kept_per_run(tmp_path: Path) -> None:
     path = tmp_path / "s.db"
     for frames in (100, 40):
         s = StoreSink(path)
-        s.health({"lines": frames + 5, "frames": frames, "unknown_ids": 2,
-                  "skipped": {"garbage": 3, "can_fd": 2}, "nodes": {"BOGIE_ACCEL": {"lost_samples": 7}},
-                  "whatever": object(), "capture_drops": 4, "short_frames": 1})
-        s.health({"lines": "not a number", "frames": frames, "skipped": {"garbage": 3, "can_fd": 2},
-                  "lost_samples": {"BOGIE_ACCEL": 7}, "unknown_ids": 2, "capture_drops": 4,
-                  "short_frames": 1, "decode_errors": -3})
+        early = InputHealth(lines=frames + 5, frames=frames // 2, skipped={"garbage": 1})
+        s.health(early)  # a later snapshot of the same run replaces it
+        s.health(InputHealth(lines=frames + 5, frames=frames, unknown_ids=2, skipped={"garbage": 3, "can_fd": 2},
+                             nodes={"BOGIE_ACCEL": NodeInputHealth(lost=7)}, capture_drops=4, short_frames=1))
         s.close()
     stats = StoreReader(path).input_stats()
     assert [r.frames for r in stats.runs] == [100, 40]

@@ -379,5 +379,5 @@ class Pipeline:
             bus_time=self._bus_time if math.isfinite(self._bus_time) else None,
             compute=compute,
             alarm_state=self.alarm_state(),
-            receiver=receiver.as_dict() if hasattr(receiver, "as_dict") else None,
+            receiver=receiver.as_dict() if receiver is not None and hasattr(receiver, "as_dict") else None,
         )

@@ -56,7 +56,7 @@ def open_sinks(config: Config, *, store_path: Path | str | None = None,
         restored = store.restored_alarms() if store is not None else {}
         state = store.alarm_state() if store is not None else {}
         sinks.append(JsonLinesSink(stream, health=json_health))
-        if config.mqtt.enabled:
+        if config.mqtt.enabled and target is not None:  # (None was refused above)
             from service.sinks.mqtt import MqttSink
             from service.sinks.outbox import Outbox
 

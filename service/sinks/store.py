@@ -19,6 +19,8 @@ import time
 from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
+from types import TracebackType
+from typing import Literal
 
 from service import __version__
 from service.config import StoreConfig
@@ -50,7 +52,7 @@ def _sql_value(x: object) -> object:
     if x is None or isinstance(x, (bool, int, str)):
         return x
     if isinstance(x, float) or hasattr(x, "__float__"):  # numpy scalars too
-        f = float(x)  # type: ignore[arg-type]
+        f = float(x)
         return f if math.isfinite(f) else None
     return x
 
@@ -256,7 +258,8 @@ class _Transaction:
             raise StoreError(f"store {self._store.path}: cannot start a write: {exc}") from exc
         return conn
 
-    def __exit__(self, exc_type, exc, tb) -> bool:  # type: ignore[no-untyped-def]
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> Literal[False]:
         conn = self._store._conn
         try:
             assert conn is not None

@@ -3,8 +3,9 @@
     ring.py      ChannelRing: fixed-memory samples of one channel after clock recovery
     window.py    one window of a position on one time grid, with its validity mask
     quality.py   gates: sensor faults and conditions, as reasons
-    estimate.py  signed ρ (eq. 17), ζ2 via the signed mapping, interval, weighted cross-check
-    evaluate.py  WindowEvaluator: one window's data -> WindowResult
+    gate.py      stage 1 of a window: align + channel and speed gates -> WindowInputs
+    estimate.py  stage 2: signed ρ (eq. 17), ζ2 via the chosen mapping, interval -> Estimate
+    evaluate.py  stage 3 (decide -> WindowResult) and WindowEvaluator, which calls the three
     alarms.py    AlarmMachine: low/high damping and sensor-fault alarms per position
     pipeline.py  Pipeline: frames -> decode -> clocks -> rings -> windows -> sink
     replay.py    replay(paths, config, sink, realtime=...) -> ReplaySummary

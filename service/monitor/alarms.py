@@ -1,7 +1,8 @@
 """Per-position alarm state machine: ``low_damping``, ``high_damping``, ``sensor_fault``.
 
 Evidence, not single windows. Consecutive 60 s windows overlap (hop 10 s), so three of
-them hold 80 s of data, and one window near ζ2 = 0.45 is noisy (NOTES §3). The rules:
+them hold 80 s of data, and one window near the upper limit is noisy (the interval widens
+with ζ2). The rules:
 
 - ``low_damping`` is raised after ``raise_windows`` consecutive *valid* windows whose point
   estimate is below ``zeta2_low``, provided the latest window's whole interval also lies

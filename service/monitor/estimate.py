@@ -7,9 +7,9 @@ interval ends go through the signed mapping (``physics.calibration.SignedMapping
 is monotone in ρ, so the interval maps end to end: a seized damper (ρ > 0) is never read
 as healthy.
 
-Excitation shape (NOTES §3). Eq. 17 weights each frequency by the bogie's band-passed
-power, eq. 18 was fitted to a uniform average; on the simulated vehicle that alone reads
-ζ2 about 0.006 low at 0.2–0.3, more than the random error of a 60 s window. So every window
+Excitation shape. Eq. 17 weights each frequency by the bogie's band-passed power, eq. 18
+was fitted to a uniform average; on the simulated vehicle that alone biases ζ2 by more
+than the random error of a 60 s window. So every window
 also gets ``zeta2_weighted``: the ζ2 whose *expected* eq.-17 ρ under the 2DOF body/bogie
 transfer (which depends on Ω2 and ζ2 only) and this window's measured bogie spectrum equals
 the measured ρ. ``estimate.mapping: weighted`` makes it the point estimate; by default it
@@ -20,13 +20,12 @@ claim a precision the mapping does not have.
 Timing. The recovered sample instants of bogie and body each carry a standard error (the
 clock fit's); a relative skew τ between them moves ρ by dρ/dτ·τ, with dρ/dτ =
 −Σ 2πf·Im(Gxy)·|H_bp|⁴ / sqrt(Σ Gxx|H_bp|⁴ · Σ Gyy|H_bp|⁴) from the window's own spectra
-(:func:`rho_skew_slope`; 37-44 /s for ζ2 0.12-0.40 on the paper's vehicle, so 100 µs of
-skew moves ρ by about 0.004; tests/monitor/test_estimate.py checks it against an exact
-delay to 1 %). The pair's timing error times that slope is added in quadrature to ρ's
+(:func:`rho_skew_slope`; tests/monitor/test_estimate.py checks it against an exact
+delay). The pair's timing error times that slope is added in quadrature to ρ's
 random error before the interval is formed.
 
-Sensor noise. Noise on the body sensor (its band signal is ~0.02 m/s² RMS on a healthy car,
-about what a consumer-grade MEMS part adds) and body motion not driven by this bogie are
+Sensor noise. Noise on the body sensor (a consumer-grade MEMS part adds about as much as
+the body's band signal on a healthy car) and body motion not driven by this bogie are
 incoherent with the bogie and shrink |ρ| towards 0, i.e. towards *more* damping: a worn
 damper read as healthy. The 2DOF behind eq. 18 has no such content, so ρ is divided by
 sqrt(c), c the share of the body's eq.-17-weighted band power that is coherent with the
@@ -113,9 +112,9 @@ class CoherentShare:
 def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
     """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
 
-    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ of
-    5-10 ms in band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol
-    §9.1.4): with 1.28 s segments that alone read 1-1.5 % of the response as noise. τ comes
+    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ in
+    band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol §9.1.4):
+    uncorrected, part of the response would read as noise. τ comes
     from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
     γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
     sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
@@ -241,8 +240,8 @@ def band_transfer(
 ) -> BandTransfer:
     """H1 body/bogie in band: coherence, gain and phase lead with its standard error.
 
-    Segments without overlap: 46 averages in 60 s are plenty for gates and weights, at half
-    the cost of the usual 50 % overlap.
+    Segments without overlap: a window holds plenty of averages for gates and weights, at
+    half the cost of the usual 50 % overlap.
     """
     est = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
     f = np.asarray(est.f)

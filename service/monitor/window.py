@@ -4,10 +4,10 @@ Every node samples on its own crystal, so after clock recovery the bogie and bod
 sit at slightly different instants (up to half a sample apart, drifting with the ppm
 difference). Eq. 17 multiplies bogie and body sample by sample, so both are first
 interpolated at common instants ``start + k/fs``. Interpolation error is a phase error,
-and a phase error at 12 Hz is a time skew (NOTES §3: 1 ms moves ζ2 by 0.03–0.06). Measured
-(tests/monitor/test_window.py, 12 Hz sine, worst fractional offset): linear interpolation
-adds up to 11.4 µs of skew, the 4-point cubic Lagrange used by default 0.34 µs (a
-Catmull-Rom cubic, for the record, has exactly linear's phase error).
+and a phase error at 12 Hz is a time skew, to which ζ2 is sensitive. Linear interpolation
+adds far more skew than the 4-point cubic Lagrange used by default (tests/monitor/
+test_window.py measures both on a 12 Hz sine at the worst fractional offset); a Catmull-Rom
+cubic, for the record, has exactly linear's phase error.
 
 Grid points that the samples do not cover (a gap of more than ``max_gap`` sample steps,
 a numbering discontinuity, outside the data) are invalid. The band-pass filter smears
@@ -62,8 +62,8 @@ def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u
     """Cubic Lagrange through samples at −1, 0, 1, 2, evaluated at u ∈ [0, 1].
 
     Chosen over Catmull-Rom: both are exact for cubics' neighbours in amplitude terms, but
-    Catmull-Rom's phase error at 12 Hz/200 Hz equals linear interpolation's (11 µs), while
-    Lagrange's is 0.34 µs.
+    Catmull-Rom's phase error at 12 Hz/200 Hz equals linear interpolation's, while
+    Lagrange's is a small fraction of it.
     """
     um, u1, u2 = u + 1.0, u - 1.0, u - 2.0
     return np.asarray(

@@ -48,7 +48,7 @@ STAGES: tuple[tuple[int, str, str], ...] = (
     (1, "eq. 17 + Bartlett error + envelope + eq. 18", "estimate_damping"),
     (1, "H1, coherence (batched Welch)", "band_transfer"),
     (1, "coherent share (from H1)", "coherent_share"),
-    (1, "weighted-model reading", "WindowEvaluator._readings"),
+    (1, "weighted-model reading", "_readings"),
 )
 
 

@@ -78,15 +78,15 @@ def main() -> int:
     slices = {role: ring.extract(start, end, pad=2) for role, ring in st.rings.items()}
     ev = WindowEvaluator(config)
     fs = config.can.sample_rate_hz
-    aligned = align_window(slices, start, 60.0, fs, settle=ev.settle)
+    aligned = align_window(slices, start, 60.0, fs, settle=ev.gates.settle)
     bogie, body = aligned.channels["bogie"].value, aligned.channels["body"].value
     speed = np.array([128.0])
     rows = [
         ("baseline: scipy eq.17+sums+Welch", lambda: scipy_reference(bogie, body, aligned.valid, fs)),
         ("ours: same work (dsp/)", lambda: (band_correlation(bogie, body, fs, valid=aligned.valid),
                                             band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256))),
-        ("align bogie+body (cubic), axle coverage", lambda: align_window(slices, start, 60.0, fs, settle=ev.settle)),
-        ("align bogie+body (linear), axle coverage", lambda: align_window(slices, start, 60.0, fs, settle=ev.settle,
+        ("align bogie+body (cubic), axle coverage", lambda: align_window(slices, start, 60.0, fs, settle=ev.gates.settle)),
+        ("align bogie+body (linear), axle coverage", lambda: align_window(slices, start, 60.0, fs, settle=ev.gates.settle,
                                                            method="linear")),
         ("eq.17 + stderr", lambda: band_correlation(bogie, body, fs, valid=aligned.valid)),
         ("H1 transfer (frf_h1)", lambda: band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256)),

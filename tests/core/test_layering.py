@@ -1,11 +1,13 @@
 """The package layering of ``service``, read from the import statements (``ast``, no import).
 
-Two rules. No two top-level units of ``service`` (a subpackage such as ``service.monitor``,
-or a module such as ``service.records``) import each other, directly or through others: a
-cycle means neither can be understood, tested or replaced alone. And the pure numerics
-(``service.physics``, ``service.dsp``) import none of the stateful packages, so they stay
-functions of their arguments. Imports under ``if TYPE_CHECKING:`` count too: they are
-dependencies of the types, and a cycle there is still a cycle of concepts.
+Three rules. No two top-level units of ``service`` (a subpackage such as
+``service.monitor``, or a module such as ``service.records``) import each other, directly or
+through others: a cycle means neither can be understood, tested or replaced alone. The pure
+numerics (``service.physics``, ``service.dsp``) import none of the stateful packages, so
+they stay functions of their arguments. The records the monitor hands the sinks
+(``service.records``, ``service.input_health``) import no other unit at all. Imports under
+``if TYPE_CHECKING:`` count too: they are dependencies of the types, and a cycle there is
+still a cycle of concepts.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 
 SERVICE = Path(__file__).resolve().parents[2] / "service"
 PURE = ("physics", "dsp")
+SHARED_RECORDS = ("records", "input_health")  # what the monitor hands the sinks
 STATEFUL = ("canio", "monitor", "sinks", "commands", "diagnose", "report", "reproduce", "sim", "cli")
 
 
@@ -111,3 +114,9 @@ def test_pure_numerics_import_no_stateful_package() -> None:
     graph = unit_graph()
     for pure in PURE:
         assert graph[pure] & set(STATEFUL) == set(), pure
+
+
+def test_shared_records_import_no_other_unit() -> None:
+    graph = unit_graph()
+    for unit in SHARED_RECORDS:
+        assert graph[unit] == set(), unit

@@ -27,7 +27,7 @@ from service.commands import argtypes
 
 if TYPE_CHECKING:
     from service.config import Config, WindowConfig
-    from service.monitor.records import AlarmEvent
+    from service.records import AlarmEvent
     from service.report.build import ReportFiles
     from service.sim.recording import RecordingInfo
     from service.sinks.base import Sink

@@ -18,7 +18,8 @@ from typing import TextIO
 
 from service.canio.frames import InputStats
 from service.canio.logs import is_candump
-from service.monitor.records import AlarmEvent, WindowResult
+from service.input_health import InputHealth
+from service.records import AlarmEvent, WindowResult
 from service.sinks.base import Sink
 
 REDRAW_S = 0.1
@@ -126,9 +127,9 @@ class _CountingSink:
         self._before()
         self._inner.alarm(event)
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         self._before()
-        self._inner.health(stats)
+        self._inner.health(health)
 
     def close(self) -> None:
         self._inner.close()

@@ -9,11 +9,11 @@ transition where it happens. Times are shown as UTC time of day and as seconds f
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from datetime import UTC, datetime
 from typing import TextIO
 
-from service.monitor.records import AlarmEvent, WindowResult
+from service.input_health import InputHealth
+from service.records import AlarmEvent, WindowResult
 
 # (heading, width): the last column (reasons) is not padded
 COLUMNS = (("pos", 4), ("window end", 10), ("t [s]", 6), ("zeta2 [{pct} interval]", 22), ("status", 7))
@@ -83,7 +83,7 @@ class TableSink:
     def alarm(self, event: AlarmEvent) -> None:
         self._write(alarm_line(event, self._origin))
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         pass
 
     def close(self) -> None:

@@ -49,12 +49,16 @@ class StatsLike(Protocol):
     def as_dict(self) -> Mapping[str, object]: ...
 
 
+class CountsLike(Protocol):
+    def as_dict(self) -> Mapping[str, int]: ...
+
+
 class NodeClockLike(Protocol):
     """One node's clock (``NodeClock`` is one): ``update`` takes its frames in reception
     order and returns the samples now ready; ``flush`` returns those it still holds."""
 
     @property
-    def stats(self) -> StatsLike: ...
+    def stats(self) -> CountsLike: ...
 
     def update(self, batch: SampleBatch) -> TimedSamples: ...
 

@@ -1,7 +1,8 @@
 """Per-position alarm state machine: ``low_damping``, ``high_damping``, ``sensor_fault``.
 
 Evidence, not single windows. Consecutive 60 s windows overlap (hop 10 s), so three of
-them hold 80 s of data, and one window near ζ2 = 0.45 is noisy (NOTES §3). The rules:
+them hold 80 s of data, and one window near the upper limit is noisy (the interval widens
+with ζ2). The rules:
 
 - ``low_damping`` is raised after ``raise_windows`` consecutive *valid* windows whose point
   estimate is below ``zeta2_low``, provided the latest window's whole interval also lies
@@ -31,7 +32,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from service.config import AlarmConfig
-from service.monitor.records import AlarmEvent, AlarmKind, RestoredAlarm, WindowResult
+from service.records import AlarmEvent, AlarmKind, RestoredAlarm, WindowResult
 
 KINDS: tuple[AlarmKind, ...] = ("low_damping", "high_damping", "sensor_fault")
 
@@ -63,7 +64,7 @@ class AlarmMachine:
 
     @property
     def active(self) -> dict[str, bool]:
-        return dict(self._active)
+        return dict(self._active.items())
 
     def update(self, w: WindowResult) -> list[AlarmEvent]:
         """Feed one window (in time order); return the transitions it caused."""

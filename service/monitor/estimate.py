@@ -7,9 +7,9 @@ interval ends go through the signed mapping (``physics.calibration.SignedMapping
 is monotone in ρ, so the interval maps end to end: a seized damper (ρ > 0) is never read
 as healthy.
 
-Excitation shape (NOTES §3). Eq. 17 weights each frequency by the bogie's band-passed
-power, eq. 18 was fitted to a uniform average; on the simulated vehicle that alone reads
-ζ2 about 0.006 low at 0.2–0.3, more than the random error of a 60 s window. So every window
+Excitation shape. Eq. 17 weights each frequency by the bogie's band-passed power, eq. 18
+was fitted to a uniform average; on the simulated vehicle that alone biases ζ2 by more
+than the random error of a 60 s window. So every window
 also gets ``zeta2_weighted``: the ζ2 whose *expected* eq.-17 ρ under the 2DOF body/bogie
 transfer (which depends on Ω2 and ζ2 only) and this window's measured bogie spectrum equals
 the measured ρ. ``estimate.mapping: weighted`` makes it the point estimate; by default it
@@ -20,13 +20,12 @@ claim a precision the mapping does not have.
 Timing. The recovered sample instants of bogie and body each carry a standard error (the
 clock fit's); a relative skew τ between them moves ρ by dρ/dτ·τ, with dρ/dτ =
 −Σ 2πf·Im(Gxy)·|H_bp|⁴ / sqrt(Σ Gxx|H_bp|⁴ · Σ Gyy|H_bp|⁴) from the window's own spectra
-(:func:`rho_skew_slope`; 37-44 /s for ζ2 0.12-0.40 on the paper's vehicle, so 100 µs of
-skew moves ρ by about 0.004; tests/monitor/test_estimate.py checks it against an exact
-delay to 1 %). The pair's timing error times that slope is added in quadrature to ρ's
+(:func:`rho_skew_slope`; tests/monitor/test_estimate.py checks it against an exact
+delay). The pair's timing error times that slope is added in quadrature to ρ's
 random error before the interval is formed.
 
-Sensor noise. Noise on the body sensor (its band signal is ~0.02 m/s² RMS on a healthy car,
-about what a consumer-grade MEMS part adds) and body motion not driven by this bogie are
+Sensor noise. Noise on the body sensor (a consumer-grade MEMS part adds about as much as
+the body's band signal on a healthy car) and body motion not driven by this bogie are
 incoherent with the bogie and shrink |ρ| towards 0, i.e. towards *more* damping: a worn
 damper read as healthy. The 2DOF behind eq. 18 has no such content, so ρ is divided by
 sqrt(c), c the share of the body's eq.-17-weighted band power that is coherent with the
@@ -34,17 +33,17 @@ bogie (:func:`coherent_share`, from the window's Welch spectra; exact for noise 
 first-order for noise on the bogie). ``rho``/``id`` stay the measured eq. 17 values; ζ2,
 its interval and ``zeta2_weighted`` come from the corrected ρ.
 
-Window status is decided on the point estimate: ``low`` below ``alarms.zeta2_low``,
-``high`` above ``alarms.zeta2_high``. A single window is a measurement, not a verdict;
-the alarm state machine (alarms.py) asks for evidence over consecutive windows and looks
-at the interval as well.
+Stage 2 of a window. ``estimate_window`` takes the aligned channels of stage 1
+(``gate.WindowInputs``) and makes every choice between readings here, and only here: the
+mapping (``EstimateSettings.mapping``, from ``mapping_from_config``), whether the weighted
+model gives the point estimate, the coherence correction and how wide the interval is.
+Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -52,6 +51,7 @@ from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
+from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
 
@@ -112,9 +112,9 @@ class CoherentShare:
 def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
     """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
 
-    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ of
-    5-10 ms in band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol
-    §9.1.4): with 1.28 s segments that alone read 1-1.5 % of the response as noise. τ comes
+    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ in
+    band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol §9.1.4):
+    uncorrected, part of the response would read as noise. τ comes
     from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
     γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
     sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
@@ -146,7 +146,7 @@ def excitation_weight(f: np.ndarray, gxx: np.ndarray, band: tuple[float, float],
                       order: int = 4) -> np.ndarray:
     """What eq. 17 weights each frequency with: bogie PSD × |H_bp|⁴ of the zero-phase filter."""
     w = np.where(np.isfinite(gxx), gxx, 0.0) * power_response(f, band[0], band[1], fs, order)
-    return np.maximum(w, 0.0)
+    return np.asarray(np.maximum(w, 0.0))
 
 
 def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -165,7 +165,7 @@ def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.nda
     h = frf_secondary(omega2, _WEIGHT_ZETA2[:, None], om[None, :])
     curve = (h.real @ w) / np.sqrt(w.sum() * ((np.abs(h) ** 2) @ w))
     curve = np.maximum.accumulate(curve)  # guard: strictly the theory says monotone
-    return np.interp(rho, curve, _WEIGHT_ZETA2)
+    return np.asarray(np.interp(rho, curve, _WEIGHT_ZETA2))
 
 
 def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> float:
@@ -240,8 +240,8 @@ def band_transfer(
 ) -> BandTransfer:
     """H1 body/bogie in band: coherence, gain and phase lead with its standard error.
 
-    Segments without overlap: 46 averages in 60 s are plenty for gates and weights, at half
-    the cost of the usual 50 % overlap.
+    Segments without overlap: a window holds plenty of averages for gates and weights, at
+    half the cost of the usual 50 % overlap.
     """
     est = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
     f = np.asarray(est.f)
@@ -260,9 +260,94 @@ def band_transfer(
     return BandTransfer(float(np.mean(coh)), gain, lead, sigma, est)
 
 
-def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low", "high"]:
-    if zeta2 < low:
-        return "low"
-    if zeta2 > high:
-        return "high"
-    return "ok"
+@dataclass(frozen=True)
+class EstimateSettings:
+    """What estimating a window needs, fixed for a run: the one place the mapping is chosen."""
+
+    fs: float  # Hz, the window grid's sample rate
+    band: tuple[float, float]  # Hz, the eq. 17 band-pass
+    order: int  # of the band-pass
+    nperseg: int  # Welch segment length of the window's spectra
+    mapping: SignedMapping  # ρ -> ζ2 (eq. 18 with the sign rule, or the vehicle's curve)
+    omega2: float  # rad/s, the vehicle's body mode: the weighted model's 2DOF
+    confidence: float  # of the interval
+    coherence_correction: bool  # read ζ2 from ρ/sqrt(coherent share)
+    weighted_point: bool  # the weighted-model reading is the point estimate and interval
+    interval_spans_both: bool  # the interval also spans the other reading's random interval
+
+    @classmethod
+    def from_config(cls, config: Config) -> EstimateSettings:
+        fs = config.can.sample_rate_hz
+        est = config.estimate
+        return cls(
+            fs=fs,
+            band=(config.band.low_hz, config.band.high_hz),
+            order=config.band.order,
+            nperseg=int(2 ** math.ceil(math.log2(fs))),
+            mapping=mapping_from_config(config),
+            omega2=config.vehicle.omega2_rad_s,
+            confidence=est.confidence,
+            coherence_correction=est.coherence_correction,
+            weighted_point=est.mapping == "weighted",
+            interval_spans_both=est.interval == "random+mapping",
+        )
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One window's damping estimate after every reading choice (stage 2's result).
+
+    ``rho``/``id`` are the measured eq. 17 values; ``zeta2`` and its interval the chosen
+    reading (see the module docstring); ``zeta2_weighted`` the weighted model's point
+    reading whichever is chosen, None when this window's excitation gives it no weight.
+    """
+
+    rho: float
+    id: float
+    zeta2: float
+    zeta2_low: float
+    zeta2_high: float
+    zeta2_weighted: float | None
+    n_eff: float  # equivalent independent samples behind rho
+    bogie_band_rms: float  # m/s², band-passed
+    rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
+    transfer: BandTransfer  # in-band H1 body/bogie: the wiring and coherence gates, the spectra
+
+
+def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tuple[float, float, float, float | None]:
+    """Point ζ2, interval and the weighted-model reading (the module docstring says why both)."""
+    weight = excitation_weight(tr.f, tr.gxx, s.band, s.fs, s.order)
+    zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), s.omega2, tr.f, weight)
+    have_w = bool(np.all(np.isfinite(zw)))
+    if s.weighted_point and have_w:
+        z, lo, hi = float(zw[0]), float(zw[1]), float(zw[2])
+        other = (est.zeta2_low, est.zeta2_high)
+    else:
+        z, lo, hi = est.zeta2, est.zeta2_low, est.zeta2_high
+        other = (float(zw[1]), float(zw[2])) if have_w else (lo, hi)
+    if s.interval_spans_both:
+        lo, hi = min(lo, other[0]), max(hi, other[1])
+    return z, lo, hi, (float(zw[0]) if have_w else None)
+
+
+def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings) -> Estimate:
+    """ρ, its interval with the timing error, and ζ2 of one aligned window.
+
+    ``timing_stderr_s``: standard error of the bogie/body skew, scaled by ``rho_skew_slope``
+    into ρ's error. Raises ``EstimationError`` when the window gives no estimate (e.g. a
+    channel all zero in band).
+    """
+    bogie = aligned.channels["bogie"].value
+    body = aligned.channels["body"].value
+    tr = band_transfer(bogie, body, s.fs, band=s.band, nperseg=s.nperseg)
+    slope = rho_skew_slope(tr.frf, s.band, s.fs, s.order)
+    share = coherent_share(tr.frf, s.band, s.fs, s.order) if s.coherence_correction else None
+    est = estimate_damping(
+        bogie, body, s.fs, aligned.valid, mapping=s.mapping, band=s.band, order=s.order,
+        confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
+    )
+    z, lo, hi, zw = _readings(est, tr, s)
+    return Estimate(
+        rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
+        n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
+    )

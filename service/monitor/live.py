@@ -20,8 +20,9 @@ from typing import Protocol, runtime_checkable
 
 from service.canio.frames import FrameBatch, InputStats
 from service.config import Config
+from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import RestoredAlarm
+from service.records import RestoredAlarm
 from service.sinks.base import Sink
 
 
@@ -131,7 +132,7 @@ class LiveSummary:
     windows: int
     alarms: int
     elapsed_s: float
-    health: dict[str, object]
+    health: InputHealth
 
 
 def install_stop_signals(stop: threading.Event) -> dict[int, object]:
@@ -201,7 +202,7 @@ def run_live(
             if hold is not None:
                 hold(pending.idle_s())
             if now >= next_health:
-                sink.health({**pipe.health(), "bus": src.health()})
+                sink.health(pipe.health().with_bus(src.health()))
                 next_health = now + health_every_s
             if stop.is_set():
                 break
@@ -211,7 +212,7 @@ def run_live(
     if rest is not None:
         pipe.feed(rest)
     pipe.flush()
-    h = {**pipe.health(), "bus": src.health()}
+    h = pipe.health().with_bus(src.health())
     return LiveSummary(
         frames=stats.frames,
         windows=pipe.windows_emitted,

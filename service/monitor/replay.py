@@ -20,8 +20,9 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
+from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
-from service.monitor.records import RestoredAlarm
+from service.records import RestoredAlarm
 from service.sinks.base import Sink
 
 PACE_SLICE_S = 0.05  # realtime pacing granularity
@@ -49,7 +50,7 @@ class ReplaySummary:
     windows: int
     alarms: int
     elapsed_s: float
-    health: dict[str, object]
+    health: InputHealth
     verdicts: tuple[LogVerdict, ...] = ()
 
     @property

@@ -19,12 +19,15 @@ import time
 from collections.abc import Mapping
 from dataclasses import fields
 from pathlib import Path
+from types import TracebackType
+from typing import Literal
 
 from service import __version__
 from service.config import StoreConfig
 from service.errors import StoreError
-from service.monitor.records import AlarmEvent, WindowResult, WindowSpectra
-from service.sinks.health import HealthSnapshot, parse_health
+from service.input_health import InputHealth
+from service.records import AlarmEvent, WindowResult, WindowSpectra
+from service.sinks.health import HealthSnapshot, health_counters
 from service.sinks.store_reader import WINDOW_COLUMNS, StoreReader, load_alarm_state
 from service.sinks.store_schema import Synchronous, connect
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics
@@ -49,7 +52,7 @@ def _sql_value(x: object) -> object:
     if x is None or isinstance(x, (bool, int, str)):
         return x
     if isinstance(x, float) or hasattr(x, "__float__"):  # numpy scalars too
-        f = float(x)  # type: ignore[arg-type]
+        f = float(x)
         return f if math.isfinite(f) else None
     return x
 
@@ -172,10 +175,10 @@ class StoreSink(StoreReader):
             if self._uplink is not None:
                 self._enqueue(c, self._uplink.alarm(event))
 
-    def health(self, stats: Mapping[str, object]) -> None:
+    def health(self, health: InputHealth) -> None:
         """Keep the latest snapshot; written at most every ``health_flush_s`` (and with windows)."""
-        payload = json.dumps(dict(stats), separators=(",", ":"), default=str)
-        self._pending_health = (parse_health(stats), payload)
+        payload = json.dumps(health.as_dict(), separators=(",", ":"), default=str)
+        self._pending_health = (health_counters(health), payload)
         if time.monotonic() - self._last_health_flush >= self._health_flush_s:
             with self._tx() as c:
                 self._write_health(c)
@@ -255,7 +258,8 @@ class _Transaction:
             raise StoreError(f"store {self._store.path}: cannot start a write: {exc}") from exc
         return conn
 
-    def __exit__(self, exc_type, exc, tb) -> bool:  # type: ignore[no-untyped-def]
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> Literal[False]:
         conn = self._store._conn
         try:
             assert conn is not None

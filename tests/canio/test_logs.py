@@ -183,6 +183,7 @@ def test_trc_line_the_reader_drops_is_counted_or_refused_in_strict(tmp_path: Pat
         _read(p, strict=True)
 
 
+@pytest.mark.skipif(shutil.which("log2asc") is None, reason="can-utils not installed")
 def test_can_utils_log2asc_gives_the_same_frames(tmp_path: Path) -> None:
     ref = _frames(2000, seed=9)
     ref = FrameBatch(ref.timestamp + 0.25, ref.arbitration_id, ref.is_extended, ref.dlc, ref.data)

@@ -16,7 +16,7 @@ import pytest
 
 from service.cli import main
 from service.commands.table import alarm_line, format_zeta2, header, window_row
-from service.monitor.records import AlarmEvent, WindowResult
+from service.records import AlarmEvent, WindowResult
 from service.sim.player import BusPlayer, paced_slices
 from service.sinks.store_reader import StoreReader
 

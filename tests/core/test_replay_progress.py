@@ -15,7 +15,7 @@ import pytest
 
 from service.canio.frames import InputStats
 from service.commands.progress import ERASE, ProgressLine, estimated_lines, progress_text
-from service.monitor.records import WindowResult
+from service.records import WindowResult
 from service.sim.recording import Scenario, simulate_recording
 from service.sinks.base import MemorySink
 

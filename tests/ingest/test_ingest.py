@@ -113,6 +113,6 @@ def test_the_jump_filter_sees_every_frame_once(tmp_path: Path, monkeypatch: pyte
 
     summary = replay([log], CONFIG, MemorySink(), realtime=realtime, clock=lambda: now[0], sleep=sleep)
     assert sum(pushed) == len(frames)
-    assert summary.health["skipped"] == {"time_outlier": 1}
+    assert summary.health.skipped == {"time_outlier": 1}
     if realtime:
         assert now[0] == pytest.approx(float(frames.timestamp[-1] - frames.timestamp[0]), abs=0.06)

@@ -1,8 +1,7 @@
 # dampwatch default configuration. Every key is validated (service/config.py); unknown keys
 # are errors. Any value can be overridden from the environment, e.g.
 #   DAMPWATCH_BUS__CHANNEL=can1  DAMPWATCH_ALARMS__ZETA2_LOW=0.18
-# Relative paths are resolved against the parent of this file's folder (the repository root
-# for config/default.yaml).
+# Relative paths are resolved against this file's own folder.
 
 vehicle:            # nominal 2DOF parameters per wheelset share (paper eq. 14/15)
   m1_kg: 485.0      # bogie
@@ -21,7 +20,7 @@ bus:                # live input: any python-can interface
   reconnect_max_s: 30.0
 
 can:
-  dbc: dbc/dampwatch.dbc
+  dbc: ../dbc/dampwatch.dbc
   speed_message: VEHICLE_SPEED
   sample_rate_hz: 200.0
   positions:

@@ -10,21 +10,24 @@ message the fast path cannot express exactly (multiplexed, float signals, longer
 Frames whose DLC is shorter than their message are skipped and counted
 (``stats.short_frames``); frames of IDs not in the DBC are counted in ``stats.unknown_ids``
 (an ID is matched together with its frame format, 11 or 29 bit). Which messages become
-``SampleBatch``: those carrying the value/counter/status signals (``AccelZ``, ``Counter``,
-``Status`` by default); the speed message becomes ``SpeedBatch``; other DBC messages are
-known but not needed, and are passed over.
+``SampleBatch``: the configured nodes' (``RoleLayout``, checked by ``canio.layout``; one
+batch per node, so one multiplexed message may feed several) and any other message carrying
+the CAN contract's ``AccelZ``/``Counter``/``Status``; the speed message becomes
+``SpeedBatch``; other DBC messages are known but not needed, and are passed over.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.canio.layout import NodeSpec, node_spec
+from service.config import RoleLayout
 from service.errors import DbcError, InputError
 
 if TYPE_CHECKING:
@@ -154,22 +157,38 @@ def _message_layout(msg) -> MessageLayout:  # type: ignore[no-untyped-def]
 
 @dataclass(frozen=True)
 class Decoded:
-    samples: dict[str, SampleBatch]  # DBC message name -> samples, only messages present
+    samples: dict[str, SampleBatch]  # node name -> samples, only nodes present
     speed: SpeedBatch | None
 
 
-class DbcDecoder:
-    """Decode ``FrameBatch`` columns through a DBC; encode sample payloads for the simulator."""
+def _contract_layout(name: str) -> RoleLayout:
+    return RoleLayout(message=name)
 
-    def __init__(self, db, *, value_signal: str = "AccelZ", counter_signal: str = "Counter",  # type: ignore[no-untyped-def]
-                 status_signal: str = "Status", speed_message: str = "VEHICLE_SPEED",
-                 speed_signal: str = "Speed", source: str = "<dbc>") -> None:
+
+class DbcDecoder:
+    """Decode ``FrameBatch`` columns through a DBC; encode sample payloads for the simulator.
+
+    ``nodes`` (node name -> ``RoleLayout``) says where each configured node's samples sit;
+    every other message carrying the CAN contract's ``AccelZ``/``Counter``/``Status`` is a
+    sample message too, named by its message (its samples are counted as unmapped by the
+    stage). ``speed_message`` None: the bus carries no speed."""
+
+    def __init__(self, db, *, nodes: Mapping[str, RoleLayout] | None = None,  # type: ignore[no-untyped-def]
+                 speed_message: str | None = "VEHICLE_SPEED", speed_signal: str = "Speed",
+                 source: str = "<dbc>") -> None:
         self._db = db
         self._source = source
-        self.value_signal, self.counter_signal, self.status_signal = value_signal, counter_signal, status_signal
         self.speed_message, self.speed_signal = speed_message, speed_signal
         self._layouts = {m.name: _message_layout(m) for m in db.messages}
-        self._is_sample: dict[str, bool] = {}
+        self._configured: dict[str, RoleLayout] = dict(nodes or {})
+        self._specs: dict[str, list[NodeSpec]] = {}  # message -> its nodes (cached, lazily for unconfigured ones)
+        self._problems: dict[str, list[str]] = {}  # node -> why its layout is unusable
+        for node, lay in self._configured.items():
+            if lay.message in self._layouts:
+                spec, problems = node_spec(node, db.get_message_by_name(lay.message), lay)
+                if spec is not None:
+                    self._specs.setdefault(lay.message, []).append(spec)
+                self._problems[node] = problems
         self._names = list(self._layouts)
         self._std_lut = np.full(2048, -1, np.int32)
         ext: dict[int, int] = {}
@@ -182,7 +201,7 @@ class DbcDecoder:
         self._ext_codes = np.array([ext[i] for i in sorted(ext)], np.int32)
 
     @classmethod
-    def from_file(cls, path: str | Path, **kwargs: str) -> DbcDecoder:
+    def from_file(cls, path: str | Path, **kwargs: Any) -> DbcDecoder:
         import cantools
 
         path = Path(path)
@@ -196,15 +215,22 @@ class DbcDecoder:
 
     @classmethod
     def for_config(cls, can: CanConfig) -> DbcDecoder:
-        """The configured DBC, refused at once (naming them) if it lacks a configured
-        message: what ``run``/``replay`` start with and ``config --check`` checks."""
-        decoder = cls.from_file(can.dbc, speed_message=can.speed_message)
-        decoder.require([*can.node_messages(), can.speed_message])
+        """The configured DBC and layouts, refused at once (naming every problem) if a
+        configured message is absent or a layout unusable: what ``run``/``replay`` start
+        with and ``config --check`` checks."""
+        nodes = can.nodes()
+        decoder = cls.from_file(can.dbc, nodes=nodes, speed_message=can.speed_message)
+        decoder.require([*nodes, *([] if can.speed_message is None else [can.speed_message])])
         return decoder
 
     @property
     def message_names(self) -> list[str]:
         return list(self._names)
+
+    def dbc_message(self, name: str) -> Any:
+        """The cantools message ``name`` (``DbcError`` if the DBC has none)."""
+        self._layout(name)
+        return self._db.get_message_by_name(name)
 
     def fast_path(self, name: str) -> bool:
         """Whether ``name`` is decoded by the numpy path (else cantools per frame)."""
@@ -216,35 +242,56 @@ class DbcDecoder:
         except KeyError:
             raise DbcError(f"message {name!r} is not in DBC {self._source}") from None
 
-    def _sample_problem(self, name: str) -> str | None:
-        msg = self._db.get_message_by_name(name)
-        sigs = {s.name: s for s in msg.signals}
-        for want in (self.value_signal, self.counter_signal, self.status_signal):
-            if want not in sigs:
-                return f"message {name} lacks signal {want}"
-        for want in (self.counter_signal, self.status_signal):
-            s = sigs[want]
-            if s.is_float or s.is_signed or s.scale != 1 or s.offset != 0 or s.length > 8:
-                return f"signal {name}.{want} must be an unsigned integer of <= 8 bits, scale 1, offset 0"
-        return None
+    def node_specs(self, message: str) -> list[NodeSpec]:
+        """The sample nodes of ``message``: its configured ones, else the CAN contract's
+        (named by the message) if it carries the contract's signals, else none."""
+        if message not in self._specs:  # cached: asked for every batch
+            specs: list[NodeSpec] = []
+            if message in self._layouts and message != self.speed_message:
+                spec, _ = node_spec(message, self._db.get_message_by_name(message), _contract_layout(message))
+                if spec is not None and spec.is_contract:
+                    specs.append(spec)
+            self._specs[message] = specs
+        return self._specs[message]
+
+    def node_spec(self, node: str) -> NodeSpec:
+        """The spec of a configured node, or of a contract message named ``node``."""
+        lay = self._configured.get(node)
+        specs = self.node_specs(lay.message if lay is not None else node)
+        for spec in specs:
+            if spec.node == node:
+                return spec
+        problems = self._problems.get(node) or [f"message {node} is not a sample message"]
+        raise DbcError(f"DBC {self._source}: " + "; ".join(problems))
 
     def is_sample_message(self, name: str) -> bool:
-        if name not in self._is_sample:  # cached: asked for every batch
-            self._is_sample[name] = (name in self._layouts and name != self.speed_message
-                                     and self._sample_problem(name) is None)
-        return self._is_sample[name]
+        return bool(self.node_specs(name))
+
+    def value_limits(self) -> dict[str, tuple[float, float]]:
+        """Per configured node, the sample values at which it saturates (m/s²)."""
+        out: dict[str, tuple[float, float]] = {}
+        for specs in self._specs.values():
+            for spec in specs:
+                if spec.limits is not None:
+                    out[spec.node] = spec.limits
+        return out
 
     def require(self, names: Iterable[str]) -> None:
-        """Raise ``DbcError`` naming every required message that is absent or unusable."""
-        problems = []
+        """Raise ``DbcError`` naming every required node or message that is absent or
+        unusable (configured nodes by their layout, others as the CAN contract)."""
+        problems: list[str] = []
         for name in names:
-            if name not in self._layouts:
-                problems.append(f"message {name} is missing")
+            lay = self._configured.get(name)
+            message = lay.message if lay is not None else name
+            if message not in self._layouts:
+                problems.append(f"message {message} is missing")
             elif name == self.speed_message:
                 if self.speed_signal not in {s.name for s in self._db.get_message_by_name(name).signals}:
                     problems.append(f"message {name} lacks signal {self.speed_signal}")
-            elif (p := self._sample_problem(name)) is not None:
-                problems.append(p)
+            elif lay is not None:
+                problems += self._problems.get(name, [])
+            else:
+                problems += node_spec(name, self._db.get_message_by_name(name), _contract_layout(name))[1]
         if problems:
             raise DbcError(f"DBC {self._source}: " + "; ".join(problems))
 
@@ -308,17 +355,46 @@ class DbcDecoder:
                 if self._layouts[name].signals is None:  # per-frame path: NaN marks a failure
                     idx, v = idx[~np.isnan(v)], v[~np.isnan(v)]
                 speed = SpeedBatch(batch.timestamp[idx], v)
-            elif self.is_sample_message(name):
-                vals = self.decode_signals(name, batch.data[idx], stats)
-                if self._layouts[name].signals is None:  # per-frame path: NaN marks a failure
-                    good = ~np.isnan(vals[self.value_signal])
-                    idx, vals = idx[good], {key: v[good] for key, v in vals.items()}
-                samples[name] = SampleBatch(
-                    message=name, timestamp=batch.timestamp[idx],
-                    counter=vals[self.counter_signal].astype(np.int64),
-                    value=vals[self.value_signal], status=vals[self.status_signal].astype(np.uint8),
-                    queued=None if queued is None else queued[idx])
+                continue
+            specs = self.node_specs(name)
+            if not specs:
+                continue
+            vals = self.decode_signals(name, batch.data[idx], stats)
+            for spec in specs:
+                sb = self._samples(spec, vals, batch.timestamp[idx], None if queued is None else queued[idx])
+                if len(sb):
+                    samples[spec.node] = sb
         return Decoded(samples, speed)
+
+    def _samples(self, spec: NodeSpec, vals: dict[str, np.ndarray], ts: np.ndarray,
+                 queued: np.ndarray | None) -> SampleBatch:
+        """The samples of ``spec`` among one message's decoded frames ``vals``."""
+        if spec.is_contract and self._layouts[spec.message].signals is not None:  # the contract's fast path
+            return SampleBatch(message=spec.node, timestamp=ts, counter=vals[spec.counter or ""].astype(np.int64),
+                               value=vals[spec.values[0]], status=vals[spec.status or ""].astype(np.uint8),
+                               queued=queued)
+        good = np.ones(ts.shape[0], bool)
+        for name in spec.values:  # the per-frame path marks a failure (or another page) by NaN
+            good &= ~np.isnan(vals[name])
+        if spec.selector is not None:
+            good &= vals[spec.selector] == spec.mux
+        value = (vals[spec.values[0]][good] if spec.samples_per_frame == 1
+                 else np.stack([vals[n][good] for n in spec.values], axis=1))
+        n = value.shape[0]
+        counter = np.zeros(n, np.int64)
+        if spec.counter is not None:
+            counter = vals[spec.counter][good].astype(np.int64)
+            if not spec.counts_frames:
+                counter //= spec.samples_per_frame
+        status = np.zeros(n, np.uint8)
+        if spec.status is not None:
+            raw = vals[spec.status][good].astype(np.int64)
+            for out_bit, bit in enumerate(spec.status_bits):
+                if bit is not None:
+                    status |= (((raw >> bit) & 1) << out_bit).astype(np.uint8)
+        return SampleBatch(message=spec.node, timestamp=ts[good], counter=counter, value=value, status=status,
+                           queued=None if queued is None else queued[good],
+                           counter_modulus=spec.counter_modulus or 0)
 
     # ---------------------------------------------------------------- encoding
     def encode_signals(self, name: str, values: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -344,21 +420,52 @@ class DbcDecoder:
         out[:, lay.length:] = 0
         return out
 
-    def encode(self, message: str, value_ms2: np.ndarray, counter: np.ndarray, status: np.ndarray) -> np.ndarray:
-        """Payloads of a sample message. ``value_ms2`` saturates to the DBC range (a real
-        sensor clips too); ``counter`` wraps modulo 2**bits (it is a sequence counter);
-        ``status`` out of range is refused."""
-        lay = self._layout(message)
-        problem = self._sample_problem(message)
-        if problem is not None or lay.signals is None:
-            raise InputError(problem or f"message {message} cannot be encoded")
-        c_len = lay.signals[self.counter_signal].length
-        s_max = (1 << lay.signals[self.status_signal].length) - 1
+    def encode(self, node: str, value_ms2: np.ndarray, counter: np.ndarray, status: np.ndarray) -> np.ndarray:
+        """Payloads of a sample node (a configured one, or a contract message by its name).
+        ``value_ms2`` (n,) or (n, samples a frame) saturates to the DBC range (a real sensor
+        clips too); ``counter`` counts frames and wraps at the counter's modulus (it is a
+        sequence counter); ``status`` holds the contract's bits (0 saturated, 1 self test
+        failed), put where the layout says; out of range it is refused."""
+        spec = self.node_spec(node)
+        lay = self._layout(spec.message)
         st = np.asarray(status, np.int64)
-        if st.size and (st.min() < 0 or st.max() > s_max):
-            raise InputError(f"encode {message}: status outside 0..{s_max}")
-        return self.encode_signals(message, {
-            self.value_signal: np.asarray(value_ms2, np.float64),
-            self.counter_signal: np.asarray(counter, np.int64) % (1 << c_len),
-            self.status_signal: st,
-        })
+        if st.size and (st.min() < 0 or st.max() > 3):
+            raise InputError(f"encode {node}: status outside 0..3")
+        v = np.asarray(value_ms2, np.float64).reshape(st.shape[0], spec.samples_per_frame)
+        values: dict[str, np.ndarray] = {name: v[:, j] for j, name in enumerate(spec.values)}
+        if spec.counter is not None and spec.counter_modulus:
+            c = np.asarray(counter, np.int64) % spec.counter_modulus
+            values[spec.counter] = c if spec.counts_frames else c * spec.samples_per_frame
+        if spec.status is not None:
+            bits = np.zeros(st.shape, np.int64)
+            for in_bit, bit in enumerate(spec.status_bits):
+                if bit is not None:
+                    bits |= ((st >> in_bit) & 1) << bit
+            values[spec.status] = bits
+        if lay.signals is None:
+            return self._encode_per_frame(spec, values)
+        for name in lay.signals:  # signals the layout does not use (a node ID, spare bits): zero
+            values.setdefault(name, np.zeros(st.shape[0]))
+        return self.encode_signals(spec.message, values)
+
+    def _encode_per_frame(self, spec: NodeSpec, values: Mapping[str, np.ndarray]) -> np.ndarray:
+        """cantools, frame by frame, for what the vectorised encoder cannot express (a
+        multiplexed page, float signals); values are saturated to each signal's range."""
+        msg = self._db.get_message_by_name(spec.message)
+        page = [s for s in msg.signals if s.name != spec.selector
+                and (not s.multiplexer_ids or spec.mux in s.multiplexer_ids)]
+        n = next(iter(values.values())).shape[0] if values else 0
+        cols: dict[str, np.ndarray] = {}
+        for s in page:
+            v = np.asarray(values.get(s.name, np.zeros(n)), np.float64)
+            lo = -np.inf if s.minimum is None else s.minimum
+            hi = np.inf if s.maximum is None else s.maximum
+            cols[s.name] = np.clip(v, lo, hi)
+        out = np.zeros((n, 8), np.uint8)
+        for i in range(n):
+            row: dict[str, float] = {k: float(c[i]) for k, c in cols.items()}
+            if spec.selector is not None:
+                row[spec.selector] = float(spec.mux or 0)
+            data = msg.encode(row, scaling=True, padding=False, strict=False)
+            out[i, :len(data)] = np.frombuffer(data, np.uint8)
+        return out

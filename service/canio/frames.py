@@ -56,14 +56,25 @@ class FrameBatch:
 
 @dataclass(frozen=True)
 class SampleBatch:
-    """Samples of one accelerometer node (one DBC message), decoded."""
+    """Frames of one accelerometer node, decoded: one row per frame.
 
-    message: str  # DBC message name, e.g. "BOGIE_ACCEL"
+    ``counter`` is the node's frame counter as sent, in ``0..counter_modulus - 1`` (the
+    CAN contract's: 8 bits, one frame a sample); ``counter_modulus`` 0: the node sends no
+    counter (``counter`` is zeros). ``value`` is (n,) for one sample a frame, or (n, k) for
+    k samples a frame, oldest first.
+    """
+
+    message: str  # node name: the DBC message, e.g. "BOGIE_ACCEL" (with "[page]" if multiplexed)
     timestamp: np.ndarray  # float64 reception time, s
-    counter: np.ndarray  # int64, 0..255 as sent
+    counter: np.ndarray  # int64, 0..counter_modulus - 1 as sent
     value: np.ndarray  # float64, m/s²
     status: np.ndarray  # uint8, 0 = ok, bit 0 saturated, bit 1 self-test failed
     queued: np.ndarray | None = None  # bool: the frame waited for the bus (canio.bus_queueing)
+    counter_modulus: int = 256
+
+    @property
+    def samples_per_frame(self) -> int:
+        return 1 if self.value.ndim == 1 else int(self.value.shape[1])
 
     def __len__(self) -> int:
         return int(self.timestamp.shape[0])

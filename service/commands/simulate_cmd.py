@@ -25,7 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="FILE",
                         help="candump -l text log to write (name must end in .log)")
     parser.add_argument("--duration", type=float, default=600.0, metavar="S", help="seconds (default 600)")
-    parser.add_argument("--positions", default="1", metavar="LIST", help="damper positions, e.g. 1,2,3,4")
+    parser.add_argument("--positions", default=None, metavar="LIST",
+                        help="damper positions, e.g. 1,2,3,4 (default 1, or with --config all of its positions)")
+    parser.add_argument("--config", type=Path, default=None, metavar="FILE",
+                        help="write the frames through this config's DBC, node layouts (can.positions), "
+                             "speed message and sample rate, to test a layout before hardware")
     parser.add_argument("--zeta1", type=float, default=0.1, help="primary damping ratio (default 0.1)")
     z2 = parser.add_mutually_exclusive_group()
     z2.add_argument("--zeta2", type=argtypes.zeta2, default=None,
@@ -66,9 +70,18 @@ def _scenario(args: argparse.Namespace):  # -> Scenario (import kept inside main
         raise ConfigError("--zeta2-end needs --zeta2-start (linear wear from A to B)")
     if args.zeta2_start is not None and args.zeta2_end is None:
         raise ConfigError("--zeta2-start needs --zeta2-end")
-    positions = tuple(p.strip() for p in args.positions.split(",") if p.strip())
+    can = None
+    if args.config is not None:
+        from service.canio.decode import DbcDecoder
+        from service.config import load_config
+
+        can = load_config(args.config).can
+        DbcDecoder.for_config(can)  # every layout problem named now, as `config --check` does
+    listed = args.positions if args.positions is not None else (
+        "1" if can is None else ",".join(p.name for p in can.positions))
+    positions = tuple(p.strip() for p in listed.split(",") if p.strip())
     if len(set(positions)) != len(positions):
-        raise ConfigError(f"--positions lists a position twice: {args.positions}")
+        raise ConfigError(f"--positions lists a position twice: {listed}")
     start_epoch = DEFAULT_START_EPOCH if args.start_epoch is None else args.start_epoch
     for name, value, lo, hi in (("--duration", args.duration, 1e-3, 30 * 86400),
                                 ("--zeta1", args.zeta1, 0.0, 2.0), ("--speed", args.speed, 1.0, 500.0),
@@ -88,6 +101,7 @@ def _scenario(args: argparse.Namespace):  # -> Scenario (import kept inside main
         jitter_s=args.jitter_ms * 1e-3, loss=args.loss, noise=args.noise, seed=args.seed,
         start_epoch=start_epoch,
         bus_bitrate=args.bus_bitrate, ppm_drift_per_h=args.ppm_drift, noise_floor_ms2=args.noise_floor,
+        can=can,
     )
 
 

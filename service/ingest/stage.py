@@ -12,9 +12,11 @@ Per batch of frames, in reception order:
    serial bus) and says which frames waited for the bus.
 3. **Decode** through the DBC: one ``SampleBatch`` per accelerometer message present, and
    the speed samples.
-4. **Clocks**: each configured node message has its own clock (made at its first sample),
-   which numbers the samples and puts them on the receiver's time base. Samples of sample
-   messages no position uses are counted (``unmapped``), not clocked.
+4. **Clocks**: each configured node has its own clock (made at its first sample), which
+   numbers the samples and puts them on the receiver's time base. A node's frames are put
+   in the clock's terms first (``numbering``: one row per sample, an 8-bit counter), and
+   its frame rate is measured against ``can.sample_rate_hz`` (``NodeStats.rate_hz``).
+   Samples of sample messages no position uses are counted (``unmapped``), not clocked.
 
 ``flush`` ends the input: a held run of far-ahead frames is dropped (counted) and every
 clock releases the samples it held back, so the last samples of the input are not lost.
@@ -32,6 +34,7 @@ from service.canio.clock import TimedSamples, clock_factory
 from service.canio.decode import DbcDecoder, Decoded
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
+from service.ingest.numbering import NodeNumbering
 from service.ingest.time_outliers import ForwardJumpFilter
 
 NON_FINITE_REASON = "non_finite_timestamp"
@@ -109,6 +112,11 @@ class TimedBatch:
         return TimedBatch({})
 
 
+RATE_TOLERANCE = 0.2  # a node measured this far (relative) off can.sample_rate_hz: a rate mismatch
+RATE_MIN_SPAN_S = 2.0  # ... once this much time between its frames has been measured
+RATE_MAX_STEP = 8  # frame intervals above this many nominal periods (a loss, a gap) are not measured
+
+
 @dataclass
 class NodeStats:
     """What one node's clock gave so far. Mutable: the stage counts into it."""
@@ -118,6 +126,36 @@ class NodeStats:
     resets: int = 0  # clock segments started
     last_index: int | None = None  # of the newest sample
     last_segment: int | None = None  # clock segment of the newest sample
+    index_from_stamps: bool = False  # the node sends no counter: samples numbered from their stamps
+    rate_frames: int = 0  # frame intervals measured ...
+    rate_span_s: float = 0.0  # ... and the time they span
+    samples_per_frame: int = 1
+    last_stamp: float | None = None  # of the newest frame
+
+    def note_frames(self, ts: np.ndarray, samples_per_frame: int, fs: float) -> None:
+        """Measure the frame rate on the intervals between consecutive frames (reception
+        order) that are shorter than ``RATE_MAX_STEP`` nominal frame periods: losses and
+        gaps are left out, frames that share a poll's stamp are not (their spans add up)."""
+        self.samples_per_frame = samples_per_frame
+        seq = ts if self.last_stamp is None else np.concatenate([[self.last_stamp], ts])
+        d = np.diff(seq)
+        ok = (d >= 0) & (d < RATE_MAX_STEP * samples_per_frame / fs)
+        self.rate_frames += int(ok.sum())
+        self.rate_span_s += float(d[ok].sum())
+        if ts.shape[0]:
+            self.last_stamp = float(ts[-1])
+
+    @property
+    def rate_hz(self) -> float | None:
+        """The node's measured sample rate, None until ``RATE_MIN_SPAN_S`` is measured."""
+        if self.rate_span_s < RATE_MIN_SPAN_S:
+            return None
+        return self.rate_frames * self.samples_per_frame / self.rate_span_s
+
+    def rate_mismatch(self, fs: float) -> bool:
+        """Whether the node samples at another rate than the configured ``fs``."""
+        rate = self.rate_hz
+        return rate is not None and abs(rate / fs - 1.0) > RATE_TOLERANCE
 
 
 class Ingest:
@@ -131,11 +169,14 @@ class Ingest:
         if decoder is None:
             decoder = DbcDecoder.for_config(config.can)  # checks the configured messages itself
         else:  # fail at start, naming the message, not at the first frame
-            decoder.require([*channels, config.can.speed_message])
+            speed = config.can.speed_message
+            decoder.require([*channels, *([] if speed is None else [speed])])
+        self.fs = config.can.sample_rate_hz
         self._decoder = decoder
         self._source: ClockSource = clocks if clocks is not None else clock_factory(config)
         self._jumps = ForwardJumpFilter(stats)  # a stamp years ahead would close every window
         self._clocks: dict[str, NodeClockLike] = {}
+        self._numbering: dict[str, NodeNumbering] = {}
         self.nodes: dict[str, NodeStats] = {m: NodeStats() for m in channels}
         self.unmapped = 0  # samples of sample messages that no position uses
 
@@ -174,10 +215,14 @@ class Ingest:
             if message not in self.nodes:
                 self.unmapped += len(sb)
                 continue
+            node = self.nodes[message]
+            node.note_frames(sb.timestamp, sb.samples_per_frame, self.fs)
+            node.index_from_stamps = sb.counter_modulus == 0
             clock = self._clocks.get(message)
             if clock is None:
                 clock = self._clocks[message] = self._source(message)
-            self._collect(channels, message, clock.update(sb))
+                self._numbering[message] = NodeNumbering(self.fs)
+            self._collect(channels, message, clock.update(self._numbering[message].to_clock(sb)))
         speed = decoded.speed if decoded.speed is not None and len(decoded.speed.timestamp) else None
         return TimedBatch(channels, speed)
 

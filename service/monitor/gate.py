@@ -11,13 +11,11 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 
+from service.canio.decode import DbcDecoder
 from service.config import Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
-from service.errors import DbcError
 from service.monitor import quality
 from service.monitor.ring import RingSlice
 from service.monitor.window import AlignedWindow, Interpolation, align_window
@@ -25,27 +23,11 @@ from service.monitor.window import AlignedWindow, Interpolation, align_window
 MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estimate at all
 
 
-def dbc_value_limits(dbc: Path, messages: list[str]) -> dict[str, tuple[float, float]]:
-    """The value signal's range per message (a sample at a limit is saturated)."""
-    import cantools
-
-    try:
-        db = cantools.database.load_file(str(dbc))
-    except Exception as exc:  # cantools raises many types for a bad file
-        raise DbcError(f"cannot load DBC {dbc}: {exc}") from exc
-    if not isinstance(db, cantools.database.can.Database):
-        raise DbcError(f"{dbc} is not a CAN database")
-    out: dict[str, tuple[float, float]] = {}
-    for name in messages:
-        try:
-            msg = db.get_message_by_name(name)
-        except KeyError as exc:
-            raise DbcError(f"DBC {dbc} has no message {name!r} (named in can.positions)") from exc
-        for sig in msg.signals:
-            if sig.name.lower() not in ("counter", "status") and sig.minimum is not None and sig.maximum is not None:
-                out[name] = (float(sig.minimum), float(sig.maximum))
-                break
-    return out
+def value_limits(config: Config) -> dict[str, tuple[float, float]]:
+    """Per configured node, the sample values at which it saturates: the configured
+    ``limits``, else the range of the node's own value signal in the DBC (a sample at a
+    limit is saturated)."""
+    return DbcDecoder.for_config(config.can).value_limits()
 
 
 @dataclass(frozen=True)
@@ -58,14 +40,13 @@ class GateSettings:
     max_gap: int  # sample steps one interpolation may bridge
     hop_s: float  # a channel without a sample in the window's last hop is silent
     quality: QualityConfig
-    value_limits: Mapping[str, tuple[float, float]]  # per CAN message, the DBC range of its value
+    value_limits: Mapping[str, tuple[float, float]]  # per node, where its value saturates
 
     @classmethod
     def from_config(cls, config: Config) -> GateSettings:
         """Reads the DBC once, for the value ranges of every configured message."""
         b = config.band
         fs = config.can.sample_rate_hz
-        messages = [getattr(p, r) for p in config.can.positions for r in ("axle", "bogie", "body")]
         return cls(
             fs=fs,
             settle=settling_samples(b.low_hz, b.high_hz, fs, b.order),
@@ -73,7 +54,7 @@ class GateSettings:
             max_gap=config.window.max_gap_samples,
             hop_s=config.window.hop_s,
             quality=config.quality,
-            value_limits=dbc_value_limits(config.can.dbc, messages),
+            value_limits=value_limits(config),
         )
 
 
@@ -146,7 +127,7 @@ def gate_window(
             missing_fraction=missing,
             unsettled_fraction=unsettled,
             std=float(np.std(v)) if v.shape[0] > 1 else float("nan"),
-            saturated_fraction=quality.saturated_fraction(v, st, settings.value_limits.get(getattr(pos, role))),
+            saturated_fraction=quality.saturated_fraction(v, st, settings.value_limits.get(pos.node(role))),
             self_test_fraction=quality.self_test_fraction(st),
             silent=silent[role],
             cfg=q,

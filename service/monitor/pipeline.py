@@ -83,7 +83,7 @@ class Pipeline:
                 cfg=p, rings=rings, alarms=AlarmMachine(p.name, config.alarms, active=restored.get(p.name))
             )
             for role in ROLES:
-                self._channel[getattr(p, role)] = (p.name, role)
+                self._channel[p.node(role)] = (p.name, role)
         self._speed = ChannelRing(int(self._hold_s + w.buffer_s) * 100 + 16)
         self._speed_n = 0
         self._bus_time = -math.inf

@@ -9,6 +9,7 @@ end, and reception never precedes sampling).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,58 +17,65 @@ import numpy as np
 
 from service.canio.decode import DbcDecoder
 from service.canio.frames import FrameBatch
+from service.config import RoleLayout
 from service.errors import DbcError
 from service.sim.sensors import SensorScale
 
 
 @dataclass(frozen=True)
 class MessageInfo:
-    name: str
+    name: str  # node name (the message, with its page if multiplexed) or the speed message
     frame_id: int
-    scale: SensorScale  # of the message's value signal (AccelZ or Speed)
+    extended: bool
+    length: int  # bytes
+    scale: SensorScale  # of the node's value signal(s) (or the speed signal)
+    samples_per_frame: int = 1
 
 
 class FrameEncoder:
-    """DBC-driven encoding of sample arrays into 8-byte payloads (canio's DbcDecoder.encode);
+    """DBC-driven encoding of sample arrays into payloads (canio's ``DbcDecoder.encode``),
+    through the configured node layouts (``nodes``; default the CAN contract's messages);
     frame IDs and the value signals' resolution and range read from the same DBC."""
 
-    def __init__(self, dbc_path: Path | str) -> None:
-        self._decoder = DbcDecoder.from_file(dbc_path)
-        import cantools
-
-        try:
-            db = cantools.database.load_file(str(dbc_path), database_format="dbc")
-        except Exception as exc:  # cantools raises many types on a bad file
-            raise DbcError(f"cannot load DBC {dbc_path}: {exc}") from exc
+    def __init__(self, dbc_path: Path | str, nodes: Mapping[str, RoleLayout] | None = None,
+                 speed_message: str | None = "VEHICLE_SPEED") -> None:
+        self._decoder = DbcDecoder.from_file(dbc_path, nodes=nodes, speed_message=speed_message)
         self._info: dict[str, MessageInfo] = {}
-        for msg in db.messages:
-            wanted = (self._decoder.value_signal, self._decoder.speed_signal)
-            sig = next((s for s in msg.signals if s.name in wanted), None)
-            if sig is None:
-                continue
-            self._info[msg.name] = MessageInfo(
-                msg.name, int(msg.frame_id),
-                SensorScale(float(sig.scale), float(sig.minimum), float(sig.maximum)),
-            )
 
-    def info(self, message: str) -> MessageInfo:
-        try:
-            return self._info[message]
-        except KeyError:
-            raise DbcError(f"the DBC has no accelerometer/speed message {message!r}") from None
+    def info(self, node: str) -> MessageInfo:
+        """What the DBC says of ``node``; ``DbcError`` naming the problem if it is unusable."""
+        if node not in self._info:
+            dec = self._decoder
+            if node == dec.speed_message:
+                msg = dec.dbc_message(node)
+                sig = next((s for s in msg.signals if s.name == dec.speed_signal), None)
+                if sig is None:
+                    raise DbcError(f"the DBC's speed message {node} lacks signal {dec.speed_signal}")
+                k = 1
+            else:
+                spec = dec.node_spec(node)
+                msg = dec.dbc_message(spec.message)
+                sig = next(s for s in msg.signals if s.name == spec.values[0])
+                k = spec.samples_per_frame
+            lo = -np.inf if sig.minimum is None else float(sig.minimum)
+            hi = np.inf if sig.maximum is None else float(sig.maximum)
+            self._info[node] = MessageInfo(node, int(msg.frame_id), bool(msg.is_extended_frame), int(msg.length),
+                                           SensorScale(float(sig.scale), lo, hi), k)
+        return self._info[node]
 
-    def encode(self, message: str, value: np.ndarray, counter: np.ndarray, status: np.ndarray) -> FrameBatch:
-        """Payloads for one message; timestamps are filled in by the caller (zeros here)."""
+    def encode(self, node: str, value: np.ndarray, counter: np.ndarray, status: np.ndarray) -> FrameBatch:
+        """Frames of one node (or the speed message); timestamps are filled in by the caller (zeros here)."""
+        info = self.info(node)
         n = value.shape[0]
-        if message == self._decoder.speed_message:
-            data = self._decoder.encode_signals(message, {self._decoder.speed_signal: value})
+        if node == self._decoder.speed_message:
+            data = self._decoder.encode_signals(node, {self._decoder.speed_signal: value})
         else:
-            data = self._decoder.encode(message, value, counter, status)
+            data = self._decoder.encode(node, value, counter, status)
         return FrameBatch(
             timestamp=np.zeros(n),
-            arbitration_id=np.full(n, self.info(message).frame_id, np.uint32),
-            is_extended=np.zeros(n, bool),
-            dlc=np.full(n, 8, np.uint8),
+            arbitration_id=np.full(n, info.frame_id, np.uint32),
+            is_extended=np.full(n, info.extended, bool),
+            dlc=np.full(n, info.length, np.uint8),
             data=np.asarray(data, np.uint8).reshape(n, 8),
         )
 

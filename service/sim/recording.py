@@ -33,7 +33,7 @@ from service.sim.scenario import (
 )
 from service.sim.schedule import Schedule
 from service.sim.sensors import NodeTiming
-from service.sim.writer import SUPPORT_MARGIN, NodeTruth, RecordingWriter
+from service.sim.writer import SPEED_MESSAGE, SUPPORT_MARGIN, NodeTruth, RecordingWriter
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,8 @@ class RecordingRun:
     Iterate :meth:`batches` once; :meth:`info` afterwards holds the truth.
     """
 
-    def __init__(self, scenario: Scenario, *, dbc_path: Path | str = DEFAULT_DBC_PATH) -> None:
+    def __init__(self, scenario: Scenario, *, dbc_path: Path | str | None = None) -> None:
+        """``dbc_path`` default: the scenario's ``can.dbc``, else the CAN contract's DBC."""
         self._t_created = time.perf_counter()
         self.scenario = scenario
         seeds = np.random.SeedSequence(scenario.seed).spawn(3)
@@ -109,7 +110,11 @@ class RecordingRun:
             for p in sc.positions
         }
         speed_timing = None
-        if sc.speed_message_hz is not None:
+        can = sc.can
+        speed_message = SPEED_MESSAGE if can is None else can.speed_message
+        if dbc_path is None:
+            dbc_path = DEFAULT_DBC_PATH if can is None else can.dbc
+        if sc.speed_message_hz is not None and speed_message is not None:
             speed_timing = NodeTiming(fs_nominal=sc.speed_message_hz, offset_s=0.0,
                                       latency_s=sc.latency_s, jitter_s=sc.jitter_s, loss=sc.loss)
         self._writer = RecordingWriter(
@@ -117,6 +122,7 @@ class RecordingRun:
             start_epoch=sc.start_epoch,
             t_stop=sc.duration_s, speed_kmh=sc.speed() if speed_timing else None,
             speed_timing=speed_timing, dbc_path=dbc_path, bus_bitrate=sc.bus_bitrate,
+            layouts=None if can is None else can.nodes(), speed_message=speed_message or SPEED_MESSAGE,
         )
         self._frames = 0
         self._elapsed = 0.0  # wall time from construction to the last batch

@@ -27,9 +27,9 @@ _VEHICLE = VehicleConfig()
 
 
 def position_messages(can: CanConfig | None = None) -> dict[str, dict[str, str]]:
-    """position name -> {channel: DBC message}."""
+    """position name -> {channel: node} (the DBC message, with its page if multiplexed)."""
     can = can or CanConfig()
-    return {p.name: {"axle": p.axle, "bogie": p.bogie, "body": p.body} for p in can.positions}
+    return {p.name: {ch: p.node(ch) for ch in CHANNELS} for p in can.positions}
 
 
 @dataclass(frozen=True)
@@ -74,9 +74,10 @@ class Scenario:
     fs_fine: float = 1000.0
     bandwidth_hz: float = 80.0
     block_s: float = 10.0
+    can: CanConfig | None = None  # the user's positions, node layouts and rate; None: the CAN contract
 
     def __post_init__(self) -> None:
-        known = position_messages()
+        known = position_messages(self.can)
         bad = [p for p in self.positions if p not in known]
         if not self.positions or bad:
             raise ConfigError(f"positions must be among {sorted(known)}, got {list(self.positions)}")
@@ -117,6 +118,16 @@ class Scenario:
         return float(dict(self.offsets_m).get(position, 0.0))
 
 
+def _layout_timing(can: CanConfig | None, position: str, channel: str) -> dict[str, int | float]:
+    """The ``NodeTiming`` fields a node layout fixes: frame rate, samples a frame, and a
+    counter that wraps late enough for any layout (the encoder reduces it to the DBC's)."""
+    if can is None:
+        return {}
+    lay = next(p for p in can.positions if p.name == position).layout(channel)
+    k = len(lay.values)
+    return {"fs_nominal": can.sample_rate_hz / k, "samples_per_frame": k, "counter_modulus": 1 << 16}
+
+
 def draw_timings(scenario: Scenario, rng: np.random.Generator) -> dict[str, tuple[str, str, NodeTiming]]:
     """Per node: ppm uniform in ±scenario.ppm (unless fixed), phase offset uniform in one
     period, counter start uniform in 0..255; the rest from the scenario."""
@@ -128,14 +139,16 @@ def draw_timings(scenario: Scenario, rng: np.random.Generator) -> dict[str, tupl
     for m, kind, t0, t1 in scenario.faults:
         faults.setdefault((m, kind), []).append((float(t0), float(t1)))
     out = {}
-    msgs = position_messages()
+    can = scenario.can
+    msgs = position_messages(can)
     for pos in scenario.positions:
         for ch in CHANNELS:
             m = msgs[pos][ch]
             ppm = float(fixed[m]) if m in fixed else float(rng.uniform(-scenario.ppm, scenario.ppm))
-            base = NodeTiming(ppm=ppm)
+            layout = _layout_timing(can, pos, ch)
+            base = NodeTiming(ppm=ppm, **layout)
             drift = float(rng.uniform(-scenario.ppm_drift_per_h, scenario.ppm_drift_per_h))
-            out[m] = (pos, ch, NodeTiming(
+            out[m] = (pos, ch, NodeTiming(**layout,
                 ppm=ppm, ppm_drift_per_h=drift, offset_s=float(rng.uniform(0.0, base.period_s)),
                 latency_s=scenario.latency_s, jitter_s=scenario.jitter_s,
                 jitter_kind=scenario.jitter_kind,  # type: ignore[arg-type]

@@ -66,6 +66,8 @@ class NodeTiming:
     duplicate: float = 0.0  # probability a frame is received twice
     reorder: float = 0.0  # probability a frame arrives after its successor
     counter_start: int = 0
+    counter_modulus: int = 256  # the frame counter wraps here
+    samples_per_frame: int = 1  # k: a frame carries the k samples up to its instant (fs_nominal: frames/s)
     resets: tuple[NodeReset, ...] = ()
     self_test_failed: tuple[tuple[float, float], ...] = ()  # intervals with status bit 1
     stuck: tuple[tuple[float, float], ...] = ()  # intervals where the output freezes (status ok)
@@ -111,7 +113,9 @@ class NodeFrames:
     """One node's frames from one block, in the node's sending order (before merging).
 
     ``sample_time`` is the true sampling instant, ``truth`` the noiseless physical value
-    there; ``value`` is what the frame carries (noise, saturation, quantisation applied).
+    there; ``value`` is what the frame carries (noise, saturation, quantisation applied):
+    (n,), or (n, k) for k samples a frame (``NodeTiming.samples_per_frame``, oldest first,
+    the last at ``sample_time``).
     """
 
     sample_time: np.ndarray
@@ -129,8 +133,8 @@ class NodeFrames:
 
 @dataclass(frozen=True)
 class SampleInstants:
-    time: np.ndarray  # true sampling instants, s
-    counter: np.ndarray  # int64 0..255
+    time: np.ndarray  # true sampling instants, s (of a frame's last sample)
+    counter: np.ndarray  # int64 0..counter_modulus - 1
 
 
 def _segments(timing: NodeTiming) -> list[tuple[float, float, float, int]]:
@@ -180,7 +184,7 @@ def sample_instants(timing: NodeTiming, t_from: float, t_to: float) -> SampleIns
         k1 = int(np.ceil(fs * _node_time(hi - origin, rate0, slope))) if np.isfinite(hi) else k0
         k = np.arange(k0, k1, dtype=np.int64)
         times.append(origin + _true_time(k / fs, rate0, slope))
-        counters.append((c0 + k) % 256)
+        counters.append((c0 + k) % timing.counter_modulus)
     if not times:
         return SampleInstants(np.empty(0), np.empty(0, np.int64))
     return SampleInstants(np.concatenate(times), np.concatenate(counters))
@@ -267,13 +271,17 @@ class NodeStream:
         tm = self.timing
         inst = sample_instants(tm, t_from, t_to)
         n = inst.time.size
-        truth = interpolate_truth(t0, fs, values, inst.time)
-        noisy = truth + (self.rng.normal(0.0, self.noise_std, n) if self.noise_std > 0 else 0.0)
+        k = tm.samples_per_frame
+        at = inst.time if k == 1 else (inst.time[:, None] - np.arange(k - 1, -1, -1) * tm.period_s / k).ravel()
+        truth = interpolate_truth(t0, fs, values, at)
+        noisy = truth + (self.rng.normal(0.0, self.noise_std, at.size) if self.noise_std > 0 else 0.0)
         for j, (a, b) in enumerate(tm.stuck):  # a frozen sensor repeats its first frozen reading
-            mask = (inst.time >= a) & (inst.time < b)
+            mask = (at >= a) & (at < b)
             if mask.any():
                 noisy = np.where(mask, self._held.setdefault(j, float(noisy[np.argmax(mask)])), noisy)
         value, saturated = quantise(noisy, self.scale)
+        if k > 1:  # one row per frame: its samples, and saturated if any of them is
+            value, truth, saturated = value.reshape(n, k), truth.reshape(n, k), saturated.reshape(n, k).any(axis=1)
         status = np.where(saturated, STATUS_SATURATED, 0).astype(np.uint8)
         for a, b in tm.self_test_failed:
             status[(inst.time >= a) & (inst.time < b)] |= STATUS_SELF_TEST_FAILED
@@ -294,7 +302,7 @@ class NodeStream:
         return NodeFrames(
             sample_time=inst.time[idx], timestamp=stamp[idx] + extra, counter=inst.counter[idx],
             value=value[idx], truth=truth[idx], status=status[idx],
-            lost=int(n - keep.sum()), generated=n,
+            lost=int(n - keep.sum()), generated=int(at.size),
         )
 
 

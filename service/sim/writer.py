@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from service.canio.frames import FrameBatch
-from service.config import DEFAULT_DBC_PATH
+from service.config import DEFAULT_DBC_PATH, RoleLayout
 from service.errors import ConfigError
 from service.sim.arbitration import BusArbiter
 from service.sim.canpath import FrameEncoder, ReceptionMerger
@@ -57,7 +57,9 @@ class _Node:
 class RecordingWriter:
     """The CAN path: consecutive response blocks per position in, merged frames out.
 
-    ``nodes`` maps DBC message -> (position, channel, timing); noise is ``noise`` × the
+    ``nodes`` maps node (a DBC message, or a ``layouts`` node) -> (position, channel,
+    timing), a node with k samples a frame timed per frame (``NodeTiming.samples_per_frame``,
+    ``fs_nominal`` its frame rate); noise is ``noise`` × the
     RMS of each channel over the first block pushed, combined (in quadrature) with the
     absolute ``noise_floor`` (m/s² RMS, the sensor's own floor, which a standing train
     still shows). ``speed_kmh`` drives the 10 Hz speed
@@ -76,6 +78,8 @@ class RecordingWriter:
     speed_timing: NodeTiming | None = None
     dbc_path: Path | str = DEFAULT_DBC_PATH
     bus_bitrate: float | None = None
+    layouts: Mapping[str, RoleLayout] | None = None  # node -> its layout; None: the CAN contract's messages
+    speed_message: str = SPEED_MESSAGE
     _encoder: FrameEncoder = field(init=False)
     _bus: BusArbiter | None = field(init=False, default=None)
     _merger: ReceptionMerger = field(init=False, default_factory=ReceptionMerger)
@@ -85,13 +89,13 @@ class RecordingWriter:
     _speed_rng: np.random.Generator | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
-        self._encoder = FrameEncoder(self.dbc_path)
+        self._encoder = FrameEncoder(self.dbc_path, self.layouts, self.speed_message)
         if self.bus_bitrate is not None:
             self._bus = BusArbiter(self.bus_bitrate)
         for m in self.nodes:
             self._encoder.info(m)  # unknown message: DbcError now, not mid-run
         if self.speed_kmh is not None:
-            self._encoder.info(SPEED_MESSAGE)
+            self._encoder.info(self.speed_message)
             self._speed_rng = np.random.default_rng(self.rng.integers(2**63))
 
     def _node(self, message: str, first: VehicleResponse) -> _Node:
@@ -174,7 +178,7 @@ class RecordingWriter:
         t = inst.time[keep]
         kmh = np.clip(speed.value(t), 0.0, None)
         stamp = t + timing.latency_s + rng.uniform(0.0, timing.jitter_s, t.size)
-        enc = self._encoder.encode(SPEED_MESSAGE, kmh, inst.counter[keep], np.zeros(t.size, np.uint8))
+        enc = self._encoder.encode(self.speed_message, kmh, inst.counter[keep], np.zeros(t.size, np.uint8))
         return enc.with_timestamps(stamp)
 
     def _offset(self, batch: FrameBatch) -> FrameBatch:

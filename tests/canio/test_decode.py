@@ -10,7 +10,7 @@ import pytest
 
 from service.canio.decode import DbcDecoder
 from service.canio.frames import FrameBatch, InputStats
-from service.config import DEFAULT_DBC_PATH
+from service.config import DEFAULT_DBC_PATH, RoleLayout
 from service.errors import DbcError, InputError
 
 # A DBC exercising what the project DBC does not: Motorola signals, offsets, odd lengths,
@@ -158,7 +158,8 @@ def test_from_file_errors(tmp_path: Path, project: DbcDecoder) -> None:
     with pytest.raises(DbcError, match="NOPE_ACCEL is missing"):
         project.require(["AXLE_ACCEL", "NOPE_ACCEL"])
     with pytest.raises(DbcError, match="lacks signal"):
-        DbcDecoder.from_file(DEFAULT_DBC_PATH, value_signal="Accel").require(["AXLE_ACCEL"])
+        DbcDecoder.from_file(DEFAULT_DBC_PATH, nodes={"AXLE_ACCEL": RoleLayout(message="AXLE_ACCEL", value="Accel")}
+                             ).require(["AXLE_ACCEL"])
 
 
 def test_extended_id_sample_message_is_routed_by_id_and_frame_format(exotic) -> None:  # type: ignore[no-untyped-def]

@@ -16,11 +16,15 @@ def test_default_file_matches_model_defaults() -> None:
     assert loaded.model_dump() == Config().model_dump()
 
 
-def test_relative_dbc_resolves_against_repo(tmp_path: Path) -> None:
+def test_relative_paths_resolve_against_the_config_files_own_folder(tmp_path: Path) -> None:
     cfg_dir = tmp_path / "config"
     cfg_dir.mkdir()
     f = cfg_dir / "c.yaml"
-    f.write_text("can:\n  dbc: dbc/other.dbc\n")
+    f.write_text("can:\n  dbc: other.dbc\nstore:\n  path: ../var/store.db\n")
+    loaded = load_config(f)
+    assert loaded.can.dbc == cfg_dir / "other.dbc"
+    assert loaded.store.path == tmp_path / "var" / "store.db"  # normalised: no "config/.." left
+    f.write_text("can:\n  dbc: ../dbc/other.dbc\n")
     assert load_config(f).can.dbc == tmp_path / "dbc" / "other.dbc"
 
 

@@ -1,0 +1,156 @@
+"""Small DBCs of sensor-node layouts other than the CAN contract, and their configs.
+
+Each layout is one position (axle, bogie, body) written as DBC text and the ``can:``
+section that describes it; ``LAYOUTS`` is the matrix ``test_layouts`` runs end to end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+HEADER = 'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: NODE GATEWAY\n\n'
+SPEED = 'BO_ 512 VEHICLE_SPEED: 8 NODE\n SG_ Speed : 0|16@1+ (0.01,0) [0|655.35] "km/h" GATEWAY\n\n'
+RANGES = {"axle": (0.004, "-131.072|131.068"), "bogie": (0.001, "-32.768|32.767"), "body": (0.0005, "-16.384|16.3835")}
+ROLES = ("axle", "bogie", "body")
+
+
+def _value(name: str, start: int, role: str, mux: str = "") -> str:
+    scale, rng = RANGES[role]
+    return f' SG_ {name}{mux} : {start}|16@1- ({scale},0) [{rng}] "m/s^2" GATEWAY\n'
+
+
+def _uint(name: str, start: int, bits: int, mux: str = "") -> str:
+    return f' SG_ {name}{mux} : {start}|{bits}@1+ (1,0) [0|{(1 << bits) - 1}] "" GATEWAY\n'
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One layout: its DBC text, the ``can:`` YAML body and what it tests."""
+
+    name: str
+    dbc: str
+    can_yaml: str  # indented under ``can:``, without the dbc key
+    sample_rate_hz: float = 200.0
+
+    def write(self, folder: Path, *, sample_rate_hz: float | None = None) -> Path:
+        """The DBC and a config beside it (relative DBC path); returns the config file."""
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "nodes.dbc").write_text(self.dbc)
+        rate = self.sample_rate_hz if sample_rate_hz is None else sample_rate_hz
+        cfg = folder / "dampwatch.yaml"
+        cfg.write_text(f"can:\n  dbc: nodes.dbc\n  sample_rate_hz: {rate}\n{self.can_yaml}")
+        return cfg
+
+
+def _messages(body: str) -> str:
+    return HEADER + body
+
+
+def _per_role(make: str) -> str:
+    """One message per role, ``make`` formatted with id, role, name."""
+    return "".join(make.format(id=272 + i, role=r, name=f"{r.upper()}_ACCEL") for i, r in enumerate(ROLES))
+
+
+def _positions(role: str) -> str:
+    """``can.positions`` with the same mapping for every role; ``role`` formatted with role, name."""
+    rows = "".join(f"      {r}: {role.format(role=r, name=f'{r.upper()}_ACCEL')}\n" for r in ROLES)
+    return f"  positions:\n    - name: \"1\"\n{rows}"
+
+
+def _renamed() -> Layout:
+    """A value signal with its own name behind a SensorId in byte 0 (the lowest-bit signal):
+    its range must not be taken for the value's (every sample read as saturated)."""
+    body = "".join(
+        f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + _uint("SensorId", 0, 8) + _value("AccZ_mps2", 8, r)
+        + _uint("Counter", 24, 8) + _uint("Status", 32, 8) + "\n" for i, r in enumerate(ROLES))
+    return Layout("renamed_value_sensor_id", _messages(body + SPEED),
+                  _positions("{{message: {name}, value: AccZ_mps2, counter: Counter, status: Status}}"))
+
+
+def _counter(bits: int) -> Layout:
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + _value("AccelZ", 0, r) + _uint("Alive", 16, bits)
+                   + _uint("Status", 32, 8) + "\n" for i, r in enumerate(ROLES))
+    return Layout(f"counter_{bits}bit", _messages(body + SPEED),
+                  _positions("{{message: {name}, counter: Alive}}"))
+
+
+def _bare() -> Layout:
+    """No counter, no status, no speed message on the bus."""
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + _value("AccelZ", 0, r) + "\n"
+                   for i, r in enumerate(ROLES))
+    return Layout("no_counter_no_status_no_speed", _messages(body),
+                  "  speed_message: null\n" + _positions("{{message: {name}, counter: null, status: null}}"))
+
+
+def _packed() -> Layout:
+    """Four int16 samples a frame, no counter, no status (50 frames/s at 200 Hz)."""
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + "".join(_value(f"AccelZ_{j}", 16 * j, r) for j in range(4))
+                   + "\n" for i, r in enumerate(ROLES))
+    return Layout("packed_4_samples", _messages(body + SPEED), _positions(
+        "{{message: {name}, value: [AccelZ_0, AccelZ_1, AccelZ_2, AccelZ_3], counter: null, status: null}}"))
+
+
+def _packed_counted(counts: str) -> Layout:
+    """Three samples a frame and an 8-bit counter of frames or of samples (a multiple of 3
+    needs ``counts: frames``: 256 is not a multiple of 3, so samples are counted by 4 here)."""
+    k = 3 if counts == "frames" else 2
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + "".join(_value(f"A{j}", 16 * j, r) for j in range(k))
+                   + _uint("Counter", 48, 8) + "\n" for i, r in enumerate(ROLES))
+    values = ", ".join(f"A{j}" for j in range(k))
+    return Layout(f"packed_{k}_counting_{counts}", _messages(body + SPEED), _positions(
+        f"{{{{message: {{name}}, value: [{values}], counter: Counter, status: null, counts: {counts}}}}}"))
+
+
+def _multiplexed() -> Layout:
+    """One message carrying all three roles, a selector in byte 0 (page 1 axle, 2 bogie, 3 body)."""
+    sigs = _uint("Page", 0, 8, " M")
+    for page, r in enumerate(ROLES, start=1):
+        sigs += _value(f"AccelZ_{r}", 8, r, f" m{page}") + _uint(f"Counter_{r}", 24, 8, f" m{page}") \
+            + _uint(f"Status_{r}", 32, 8, f" m{page}")
+    rows = "".join(f"      {r}: {{message: ACCEL_MUX, mux: {p}, value: AccelZ_{r}, counter: Counter_{r}, "
+                   f"status: Status_{r}}}\n" for p, r in enumerate(ROLES, start=1))
+    return Layout("multiplexed_one_message", _messages(f"BO_ 300 ACCEL_MUX: 8 NODE\n{sigs}\n" + SPEED),
+                  f"  positions:\n    - name: \"1\"\n{rows}")
+
+
+def _big_endian_extended() -> Layout:
+    """Motorola signals on 29-bit IDs, a custom status bit map."""
+    body = "".join(
+        f"BO_ {0x80000000 | (0x18FF0000 + i)} {r.upper()}_ACCEL: 8 NODE\n"
+        + f' SG_ AccelZ : 7|16@0- ({RANGES[r][0]},0) [{RANGES[r][1]}] "m/s^2" GATEWAY\n'
+        + " SG_ Counter : 23|8@0+ (1,0) [0|255] \"\" GATEWAY\n SG_ Status : 31|8@0+ (1,0) [0|255] \"\" GATEWAY\n\n"
+        for i, r in enumerate(ROLES))
+    return Layout("big_endian_29bit_status_bits", _messages(body + SPEED),
+                  _positions("{{message: {name}, saturated_bit: 4, self_test_bit: 5}}"))
+
+
+LAYOUTS: tuple[Layout, ...] = (
+    _renamed(), _counter(16), _counter(4), _bare(), _packed(), _packed_counted("frames"),
+    _packed_counted("samples"), _multiplexed(), _big_endian_extended(),
+)
+
+# Layouts refused at start (exit 2), and what the message must name.
+UNCONFIGURED_SAMPLES = Layout(
+    "three_samples_one_named",
+    _messages(_per_role("BO_ {id} {name}: 8 NODE\n" + "".join(
+        f' SG_ AccelZ{s} : {16 * j}|16@1- (0.001,0) [-32.768|32.767] "m/s^2" GATEWAY\n'
+        for j, s in enumerate(("", "_1", "_2"))) + _uint("Counter", 48, 8) + _uint("Status", 56, 8) + "\n") + SPEED),
+    _positions("{name}"))
+FD_MESSAGE = Layout(
+    "fd_64_bytes",
+    _messages(_per_role("BO_ {id} {name}: 64 NODE\n" + _value("AccelZ", 0, "bogie") + _uint("Counter", 16, 8)
+                        + _uint("Status", 24, 8) + "\n") + SPEED),
+    _positions("{name}"))
+NESTED_MUX = Layout(
+    "nested_multiplexing",
+    _messages("BO_ 300 ACCEL_MUX: 8 NODE\n" + _uint("Page", 0, 8, " M") + _uint("Sub", 8, 8, " m1M")
+              + _value("AccelZ", 16, "bogie", " m1") + _uint("Counter", 32, 8, " m1") + _uint("Status", 40, 8, " m1")
+              + "\n" + SPEED),
+    "  positions:\n    - name: \"1\"\n" + "".join(f"      {r}: {{message: ACCEL_MUX, mux: {p}}}\n"
+                                                  for p, r in enumerate(ROLES, start=1)))
+REFUSED: tuple[tuple[Layout, str], ...] = (
+    (UNCONFIGURED_SAMPLES, "further samples AccelZ_1, AccelZ_2"),
+    (FD_MESSAGE, "CAN FD messages over 8 bytes are not supported"),
+    (NESTED_MUX, "nested or extended multiplexing"),
+)

@@ -24,12 +24,19 @@ class NodeInputHealth:
     resets: int = 0  # counter resets the clock recovery saw
     dropped_non_monotonic: int = 0  # samples the ring refused (instant not after the previous)
     clock: Mapping[str, int] | None = None  # the node clock's counters, by name
+    index_from_stamps: bool = False  # the node sends no counter: samples numbered from their stamps
+    rate_mismatch_hz: float | None = None  # the node's measured rate, when it is not the configured one
 
     def as_dict(self) -> dict[str, object]:
+        """The two layout notes appear only when they apply (a contract node's dict is unchanged)."""
         d: dict[str, object] = {"samples": self.samples, "lost": self.lost, "resets": self.resets,
                                 "dropped_non_monotonic": self.dropped_non_monotonic}
         if self.clock is not None:
             d["clock"] = dict(self.clock)
+        if self.index_from_stamps:
+            d["index_from_stamps"] = True
+        if self.rate_mismatch_hz is not None:
+            d["rate_mismatch_hz"] = self.rate_mismatch_hz
         return d
 
 
@@ -58,6 +65,7 @@ class InputHealth:
     out_of_order: int = 0  # frames stamped more than a second before one read earlier
     out_of_order_max_s: float = 0.0
     skipped: Mapping[str, int] = field(default_factory=dict)  # rejected lines or frames, by reason
+    fd_frames: Mapping[int, int] = field(default_factory=dict)  # CAN FD frames by ID (bit 31: 29-bit), skipped
     # the monitor
     unmapped_samples: int = 0  # decoded samples of a message no position names
     nodes: Mapping[str, NodeInputHealth] = field(default_factory=dict)
@@ -106,6 +114,8 @@ class InputHealth:
             "compute": {name: c.as_dict() for name, c in self.compute.items()},
             "alarm_state": {name: dict(kinds) for name, kinds in self.alarm_state.items()},
         }
+        if self.fd_frames:  # only when there were any: the contract of a classic bus is unchanged
+            d["fd_frames"] = {f"0x{k:X}": n for k, n in sorted(self.fd_frames.items())}
         if self.receiver is not None:
             d["receiver"] = dict(self.receiver)
         if self.bus is not None:

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from service.canio.candump_columns import ChunkColumns, parse_fixed_width
-from service.canio.frames import FrameBatch, InputStats
+from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats
 from service.errors import InputError, LogFormatError
 
 DEFAULT_CHUNK_BYTES = 4 << 20
@@ -111,6 +111,13 @@ def classify_line(line: bytes) -> ParsedFrame | str:
     if len(payload) > 8 or (b"_" in rest and len(payload) != 8):
         return "malformed"
     return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload)
+
+
+def fd_id(line: bytes) -> int:
+    """The ID of a line ``classify_line`` called ``canfd`` (``EXTENDED_FLAG`` set for 29 bits)."""
+    m = _LINE.fullmatch(line.strip())
+    id_s = m.group(4).partition(b"#")[0] if m else b"0"
+    return int(id_s, 16) | (EXTENDED_FLAG if len(id_s) == 8 else 0)
 
 
 def _line_number_error(path: Path, lineno: int, reason: str, line: bytes) -> LogFormatError:
@@ -203,6 +210,7 @@ def _parse_chunk(
     else:
         slow = parse_fixed_width(buf, starts, lengths, out)
     reasons: dict[str, int] = {}
+    fd: list[int] = []
     first_bad: tuple[int, str] | None = None
     for i in slow.tolist():
         line = body[starts[i] : starts[i] + lengths[i]]
@@ -214,6 +222,8 @@ def _parse_chunk(
                 first_bad = (i, res)
                 break
             reasons[res] = reasons.get(res, 0) + 1
+            if res == "canfd":
+                fd.append(fd_id(line))
             if res == "dropcount" and (m := _DROPS.match(line.strip())):
                 stats.capture_drops += int(m.group(1))  # the kernel lost these: report them
         else:
@@ -222,6 +232,9 @@ def _parse_chunk(
     upto = n if first_bad is None else first_bad[0]  # ``slow`` is sorted: reasons are all < upto
     for reason, k in out.skipped_before(upto).items():  # error/FD lines the vectorised pass saw
         reasons[reason] = reasons.get(reason, 0) + k
+    fd_ids = np.concatenate([out.fd_ids_before(upto).astype(np.int64), np.asarray(fd, np.int64)])
+    if fd_ids.size:
+        stats.note_fd(fd_ids, False)
     batch = out.batch(upto)
     stats.lines += upto + (first_bad is not None)
     stats.frames += len(batch)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.frames import FrameBatch
+from service.canio.frames import EXTENDED_FLAG, FrameBatch
 
 MIN_RUN = 64  # consecutive equal-length lines parsed as a zero-copy 2-D view
 MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-line parser
@@ -170,7 +170,7 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
         out.skip("error_frame", _rows_of(rows, err))
     if t.fd:
         if ok.any():
-            out.skip("canfd", _rows_of(rows, ok))
+            out.skip("canfd", _rows_of(rows, ok), ids=aid[ok] | np.uint32(EXTENDED_FLAG if t.extended else 0))
         return ~(ok | err)
     dv = _parse8(d.view("<u8"))
     whole = dv[:, 0].astype(np.int64) * 100_000_000 + dv[:, 1].astype(np.int64)
@@ -200,6 +200,7 @@ class ChunkColumns:
         self.n = n
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
+        self._fd: list[tuple[np.ndarray, np.ndarray]] = []  # (line indices, IDs) of CAN FD lines
         self._whole: tuple | None = None  # type: ignore[type-arg]
         self._cols: tuple[np.ndarray, ...] | None = None
 
@@ -213,8 +214,16 @@ class ChunkColumns:
                 self._store(slice(0, n), *w)
         return self._cols
 
-    def skip(self, reason: str, lines: np.ndarray) -> None:
+    def skip(self, reason: str, lines: np.ndarray, ids: np.ndarray | None = None) -> None:
+        """``ids``: the frames' IDs (``EXTENDED_FLAG`` set for 29-bit), kept for CAN FD lines."""
         self._skipped.setdefault(reason, []).append(lines)
+        if ids is not None:
+            self._fd.append((lines, ids))
+
+    def fd_ids_before(self, upto: int) -> np.ndarray:
+        """The IDs of the CAN FD lines before ``upto`` that this pass skipped."""
+        parts = [ids[lines < upto] for lines, ids in self._fd]
+        return np.concatenate(parts) if parts else np.empty(0, np.uint32)
 
     def skipped_before(self, upto: int) -> dict[str, int]:
         """Counts by reason of the lines before ``upto`` that this pass classified as skips."""

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.canio.layout import NodeSpec, node_spec
 from service.config import RoleLayout
 from service.errors import DbcError, InputError
@@ -226,6 +226,12 @@ class DbcDecoder:
     @property
     def message_names(self) -> list[str]:
         return list(self._names)
+
+    def message_by_id(self, key: int) -> str | None:
+        """The message of a frame ID as a DBC numbers it (bit 31 set for 29-bit), or None."""
+        ext = bool(key & EXTENDED_FLAG)
+        fid = key & ~EXTENDED_FLAG
+        return next((lay.name for lay in self._layouts.values() if lay.frame_id == fid and lay.extended == ext), None)
 
     def dbc_message(self, name: str) -> Any:
         """The cantools message ``name`` (``DbcError`` if the DBC has none)."""

@@ -10,6 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+EXTENDED_FLAG = 0x80000000  # a DBC's mark of a 29-bit ID (``BO_`` numbers)
+
 
 @dataclass(frozen=True)
 class FrameBatch:
@@ -100,6 +102,14 @@ class InputStats:
     out_of_order: int = 0  # frames stamped > 1 s before a frame read earlier (a log not in time order)
     out_of_order_max_s: float = 0.0  # ... by up to this much
     reader_errors: list[str] = field(default_factory=list)  # why a reader stopped early, per log
+    # CAN FD frames (skipped as ``canfd``) by ID, 29-bit IDs with bit 31 set as in a DBC: the
+    # replay names the configured messages among them
+    fd_ids: Counter[int] = field(default_factory=Counter)
+
+    def note_fd(self, ids: np.ndarray, extended: np.ndarray | bool) -> None:
+        keys = np.asarray(ids, np.int64) | np.where(np.asarray(extended, bool), EXTENDED_FLAG, 0)
+        for key, n in zip(*np.unique(keys, return_counts=True)):
+            self.fd_ids[int(key)] += int(n)
 
     def skip(self, reason: str, n: int = 1) -> None:
         self.skipped[reason] += n

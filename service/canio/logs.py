@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.canio.asc_classic import asc_reader
 from service.canio.candump import STRICT_REFUSED, iter_candump
 from service.canio.frames import FrameBatch, InputStats
 from service.errors import InputError, LogFormatError
@@ -64,9 +65,9 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     # to its first frame, so its windows ended at 70 s instead of the .asc's epoch times)
     try:
         if _suffix(path) == ".asc.gz":
-            reader = can.ASCReader(gzip.open(path, "rt"), relative_timestamp=False)
+            reader = asc_reader(gzip.open(path, "rt"))
         elif _suffix(path) == ".asc":
-            reader = can.ASCReader(path, relative_timestamp=False)
+            reader = asc_reader(path)
         else:
             reader = can.LogReader(path)
     except Exception as exc:  # unknown suffix, missing optional package (asammdf), bad header
@@ -101,6 +102,8 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
                       else "canfd" if msg.is_fd else "malformed" if len(msg.data) > 8 else None)
             if reason is not None:
                 stats.skip(reason)
+                if reason == "canfd":
+                    stats.note_fd(np.array([msg.arbitration_id]), bool(msg.is_extended_id))
                 continue
             ts.append(msg.timestamp)
             aid.append(msg.arbitration_id)

@@ -15,6 +15,11 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from service.config import Config
+    from service.input_health import InputHealth
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +32,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sort", action="store_true",
                         help="read all logs first and replay their frames in time order (logs not in time order)")
     parser.add_argument("--health", action="store_true", help="also print health lines")
+
+
+def layout_notes(config: Config, h: InputHealth) -> list[str]:
+    """What the input says of the configured layout: CAN FD frames of configured messages
+    (not decoded), nodes sampling at another rate than configured, nodes without a counter."""
+    from service.canio.decode import DbcDecoder
+
+    notes = []
+    if h.fd_frames:
+        decoder = DbcDecoder.for_config(config.can)
+        wanted = {lay.message for lay in config.can.nodes().values()} | {config.can.speed_message}
+        named: dict[str, int] = {}
+        for key, n in h.fd_frames.items():
+            msg = decoder.message_by_id(key)
+            if msg in wanted:
+                named[msg] = named.get(msg, 0) + n
+        if named:
+            notes.append(f"{sum(named.values())} CAN FD frames of configured messages were not decoded (CAN FD "
+                         f"frames are not supported, only classic ones): "
+                         + ", ".join(f"{m} {n}" for m, n in sorted(named.items())))
+    fs = config.can.sample_rate_hz
+    for node, n in h.nodes.items():
+        if n.rate_mismatch_hz is not None:
+            notes.append(f"node {node} sends {n.rate_mismatch_hz:g} samples/s but can.sample_rate_hz is {fs:g}: "
+                         f"its windows are invalid (rate_mismatch)")
+    stamped = [node for node, n in h.nodes.items() if n.index_from_stamps]
+    if stamped:
+        notes.append(f"nodes without a counter, samples numbered from their stamps: {', '.join(stamped)}")
+    return notes
 
 
 def main(args: argparse.Namespace) -> int:
@@ -70,6 +104,8 @@ def main(args: argparse.Namespace) -> int:
                f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
                f"{h.unknown_ids}, short frames {h.short_frames})")
         print(f"dampwatch replay: no window was complete: {why}", file=sys.stderr)
+    for line in layout_notes(config, h):
+        print(f"dampwatch replay: {line}", file=sys.stderr)
     invalid = dict(h.invalid_reasons)
     if invalid:  # why windows gave no estimate, so that a log that yields none says why
         print(f"dampwatch replay: invalid windows by reason {invalid}", file=sys.stderr)

@@ -25,7 +25,7 @@ clock releases the samples it held back, so the last samples of the input are no
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol
 
 import numpy as np
@@ -227,13 +227,17 @@ class Ingest:
         return TimedBatch(channels, speed)
 
     def flush(self) -> TimedBatch:
-        """End of input: drop a held run of far-ahead frames (counted) and return every
-        sample the clocks still hold."""
-        self._jumps.flush()
+        """End of input: decode what the time screen still held and may pass (a held run of
+        far-ahead frames is dropped, counted), and return every sample the clocks still hold."""
+        released = self.feed_screened(self._jumps.flush())
         channels: dict[str, ChannelSamples] = {}
         for message, clock in self._clocks.items():
             self._collect(channels, message, clock.flush())
-        return TimedBatch(channels)
+        for message, ch in released.channels.items():  # samples before those the clock held
+            later = channels.get(message)
+            channels[message] = ch if later is None else ChannelSamples(
+                *(np.concatenate([getattr(ch, f.name), getattr(later, f.name)]) for f in fields(ChannelSamples)))
+        return TimedBatch(channels, released.speed)
 
     def _collect(self, into: dict[str, ChannelSamples], message: str, timed: TimedSamples) -> None:
         """Count ``timed`` into the node's statistics and add it to ``into`` (if not empty)."""

@@ -14,8 +14,11 @@ until the next frame decides: back near the old time, and the held frames are dr
 and counted (``stats.skipped["time_outlier"]``); still ahead, and the jump is real and
 everything passes. A run longer than ``max_run`` is real. At the start of a stream the
 first frames are held the same way, against the frame that follows them. Held frames wait
-at most for the next batch; at the end of the input a run still held cannot be decided
-and is dropped, counted. Stamps that go back in time are not this filter's business (the
+at most for the next batch; at the end of the input a run still held after a jump cannot
+be decided and is dropped, counted. A stream that ends while its first frames are still
+held (an input of ``max_run + 1`` frames or fewer) has nothing before them to jump from:
+its frames are judged against their own median stamp, and only those ``jump_s`` above it
+are dropped. Stamps that go back in time are not this filter's business (the
 node clocks and ``InputStats.out_of_order`` deal with them).
 """
 
@@ -60,11 +63,21 @@ class ForwardJumpFilter:
         self._newest = max(self._newest, float(np.nanmax(ts)))
         return b
 
-    def flush(self) -> None:
-        """End of input: a run still held cannot be shown real; drop it, counted."""
-        if len(self._held):
-            self.stats.skip(SKIP_REASON, len(self._held))
-            self._held = FrameBatch.empty()
+    def flush(self) -> FrameBatch:
+        """End of input: the held frames that may still go on (see the module docstring);
+        the rest is dropped, counted."""
+        held, self._held = self._held, FrameBatch.empty()
+        if not len(held):
+            return held
+        keep = np.zeros(len(held), bool)
+        if not math.isfinite(self._newest):  # the whole stream is held: judged against itself
+            ts = held.timestamp
+            finite = np.isfinite(ts)
+            if finite.any():
+                keep = finite & ~(ts > float(np.median(ts[finite])) + self.jump_s)
+        if not keep.all():
+            self.stats.skip(SKIP_REASON, int((~keep).sum()))
+        return held.take(keep)
 
     def _decide(self, b: FrameBatch) -> FrameBatch:
         """The slow path, taken at a jump (rare): from each jump, its run decides."""

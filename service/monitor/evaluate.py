@@ -16,7 +16,7 @@ at the interval as well.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Literal
 
 import numpy as np
@@ -125,8 +125,10 @@ class WindowEvaluator:
         end: float,
         speed_kmh: np.ndarray,
         bus_time: float,
+        rate_mismatch: Collection[str] = (),
     ) -> WindowResult:
-        inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time)
+        """``rate_mismatch``: the roles whose node samples at another rate than configured."""
+        inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch)
         if not inputs.estimable:
             return decide(inputs, None, self.quality, self.alarms)
         try:

@@ -9,7 +9,7 @@ window's ring slices and of ``GateSettings``, which hold what is fixed for a run
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 import numpy as np
 
@@ -95,12 +95,16 @@ def gate_window(
     end: float,
     speed_kmh: np.ndarray,
     bus_time: float,
+    rate_mismatch: Collection[str] = (),
 ) -> WindowInputs:
     """Align the window ``[start, end)`` of ``pos`` and run the channel and speed gates.
 
     ``slices``: each role's ring samples around the window; ``speed_kmh``: the speed
     samples inside it; ``bus_time``: the newest frame stamp, which tells a silent node
     (no sample in the last hop although the bus has passed the end) from a late one.
+    ``rate_mismatch``: roles whose node samples at another rate than ``can.sample_rate_hz``:
+    their samples cannot be put on the window's grid, so the role is judged by that
+    condition alone (``rate_mismatch:<role>``), not by faults it would only seem to have.
     """
     q = settings.quality
     aligned = align_window(
@@ -119,6 +123,9 @@ def gate_window(
         missing = 1.0 - float(aligned.covered[role].mean())
         worst_missing = max(worst_missing, missing)
         silent[role] = not bool(np.any(s.t[inside] >= end - settings.hop_s)) and bus_time >= end
+        if role in rate_mismatch:
+            reasons.append(f"rate_mismatch:{role}")
+            continue
         unsettled = 0.0
         if s.usable is not None and aligned.n:
             unsettled = min(missing, float(np.count_nonzero(~s.usable[inside])) / aligned.n)
@@ -135,7 +142,8 @@ def gate_window(
     speed = float(np.median(speed_kmh)) if speed_kmh.shape[0] else None
     reasons += quality.speed_reasons(speed, q)
     n_valid = int(aligned.valid.sum())
-    estimable = not (silent.get("bogie") or silent.get("body")) and n_valid >= MIN_VALID_FRACTION * aligned.n
+    estimable = (not (silent.get("bogie") or silent.get("body")) and n_valid >= MIN_VALID_FRACTION * aligned.n
+                 and not {"bogie", "body"} & set(rate_mismatch))
     if not estimable and not any(r.endswith((":bogie", ":body")) for r in reasons):
         reasons.append("insufficient_data")
     return WindowInputs(

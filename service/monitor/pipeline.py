@@ -231,7 +231,8 @@ class Pipeline:
             return
         speed = self._speed.extract(start, end)
         t0 = time.perf_counter()
-        result = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time)
+        mismatch = [role for role in ROLES if self.ingest.nodes[st.cfg.node(role)].rate_mismatch(self.fs)]
+        result = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch)
         st.compute_ms.append((time.perf_counter() - t0) * 1e3)
         if len(st.compute_ms) > 1000:
             del st.compute_ms[:500]
@@ -271,6 +272,8 @@ class Pipeline:
                 samples=s.samples, lost=s.lost, resets=s.resets,
                 dropped_non_monotonic=self._positions[pos].rings[role].dropped_non_monotonic,
                 clock=clock.stats.as_dict() if clock is not None else None,
+                index_from_stamps=s.index_from_stamps,
+                rate_mismatch_hz=round(s.rate_hz or 0.0, 3) if s.rate_mismatch(self.fs) else None,
             )
         compute = {
             name: ComputeTime(mean_ms=float(np.mean(st.compute_ms)), max_ms=float(np.max(st.compute_ms)))
@@ -282,6 +285,7 @@ class Pipeline:
             lines=i.lines, frames=i.frames, unknown_ids=i.unknown_ids, short_frames=i.short_frames,
             decode_errors=i.decode_errors, capture_drops=i.capture_drops, out_of_order=i.out_of_order,
             out_of_order_max_s=round(i.out_of_order_max_s, 6), skipped=dict(sorted(i.skipped.items())),
+            fd_frames=dict(i.fd_ids),
             unmapped_samples=self.ingest.unmapped,
             nodes=nodes,
             windows=self._windows_emitted,

@@ -6,7 +6,9 @@ Two kinds of reason. *Faults* say a sensor, its wiring or its link is broken
 ``sensor_fault`` alarm and never a damping alarm. *Conditions* say the window cannot be
 judged although nothing is broken (``low_excitation``: train standing; ``speed_out_of_range``,
 ``no_speed``, ``low_coherence``, ``timing_unsettled:<role>``: samples arrived but the clock
-recovery could not pin their instants, e.g. unresolvable timestamp quantisation). A fault of a bogie or body channel, and every condition,
+recovery could not pin their instants, e.g. unresolvable timestamp quantisation;
+``rate_mismatch:<role>``: the node samples at another rate than ``can.sample_rate_hz``, a
+configuration to correct, not a broken sensor). A fault of a bogie or body channel, and every condition,
 makes the window invalid; an axle fault is reported but leaves the estimate alone, since
 eq. 17 uses bogie and body only.
 

@@ -30,7 +30,7 @@ def _run(ts: np.ndarray, cuts: list[int]) -> tuple[np.ndarray, InputStats]:
     edges = [0, *cuts, ts.shape[0]]
     for a, b in zip(edges[:-1], edges[1:]):
         out.append(f.push(_batch(ts[a:b])).timestamp)
-    f.flush()
+    out.append(f.flush().timestamp)
     return np.concatenate(out), stats
 
 
@@ -100,3 +100,17 @@ def test_a_second_receiver_a_few_seconds_off_is_left_alone() -> None:
     ts[1::2] += 3.0
     got, stats = _run(ts, [777])
     assert np.array_equal(got, ts) and not stats.skipped
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, MAX_RUN, MAX_RUN + 1])
+def test_an_input_of_max_run_plus_one_frames_or_fewer_passes(n: int) -> None:
+    """Such an input ends while its first frames are still held: there is nothing before
+    them to have jumped from, so they were all dropped as ``time_outlier``."""
+    ts = _stream(n)
+    got, stats = _run(ts, [])
+    assert np.array_equal(got, ts) and not stats.skipped
+    if n >= 3:  # one of them years ahead of the others is still a corrupt stamp
+        bad = ts.copy()
+        bad[1] += YEARS
+        got, stats = _run(bad, [])
+        assert np.array_equal(got, np.delete(ts, 1)) and stats.skipped == {SKIP_REASON: 1}

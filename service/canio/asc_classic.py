@@ -12,9 +12,8 @@ cannot be read is left as python-can read it (FD).
 
 from __future__ import annotations
 
-import gzip
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 EDL_FLAG = 1 << 12
 _FLAGS_AFTER_DATA = 2  # message duration, message length, then the flags
@@ -31,11 +30,11 @@ def edl_of(record: str) -> bool | None:
         return None
 
 
-def asc_reader(source: Path | gzip.GzipFile | Any) -> Any:
+def asc_reader(source: str | Path | TextIO) -> Any:
     """A python-can ``ASCReader`` (absolute stamps) that reads EDL = 0 records as classic."""
     import can
 
-    class ClassicAwareASCReader(can.ASCReader):  # type: ignore[misc, name-defined]
+    class ClassicAwareASCReader(can.ASCReader):
         def _process_fd_can_frame(self, line: str, msg_kwargs: dict[str, Any]) -> Any:
             msg = super()._process_fd_can_frame(line, msg_kwargs)
             if edl_of(line) is False and len(msg.data) <= 8:

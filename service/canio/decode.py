@@ -183,11 +183,11 @@ class DbcDecoder:
         self._configured: dict[str, RoleLayout] = dict(nodes or {})
         self._specs: dict[str, list[NodeSpec]] = {}  # message -> its nodes (cached, lazily for unconfigured ones)
         self._problems: dict[str, list[str]] = {}  # node -> why its layout is unusable
-        for node, lay in self._configured.items():
-            if lay.message in self._layouts:
-                spec, problems = node_spec(node, db.get_message_by_name(lay.message), lay)
+        for node, role in self._configured.items():
+            if role.message in self._layouts:
+                spec, problems = node_spec(node, db.get_message_by_name(role.message), role)
                 if spec is not None:
-                    self._specs.setdefault(lay.message, []).append(spec)
+                    self._specs.setdefault(role.message, []).append(spec)
                 self._problems[node] = problems
         self._names = list(self._layouts)
         self._std_lut = np.full(2048, -1, np.int32)

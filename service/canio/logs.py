@@ -65,7 +65,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     # to its first frame, so its windows ended at 70 s instead of the .asc's epoch times)
     try:
         if _suffix(path) == ".asc.gz":
-            reader = asc_reader(gzip.open(path, "rt"))
+            reader = asc_reader(gzip.open(path, "rt"))  # a text stream
         elif _suffix(path) == ".asc":
             reader = asc_reader(path)
         else:

@@ -44,14 +44,14 @@ def layout_notes(config: Config, h: InputHealth) -> list[str]:
         decoder = DbcDecoder.for_config(config.can)
         wanted = {lay.message for lay in config.can.nodes().values()} | {config.can.speed_message}
         named: dict[str, int] = {}
-        for key, n in h.fd_frames.items():
+        for key, count in h.fd_frames.items():
             msg = decoder.message_by_id(key)
-            if msg in wanted:
-                named[msg] = named.get(msg, 0) + n
+            if msg is not None and msg in wanted:
+                named[msg] = named.get(msg, 0) + count
         if named:
             notes.append(f"{sum(named.values())} CAN FD frames of configured messages were not decoded (CAN FD "
                          f"frames are not supported, only classic ones): "
-                         + ", ".join(f"{m} {n}" for m, n in sorted(named.items())))
+                         + ", ".join(f"{m} {k}" for m, k in sorted(named.items())))
     fs = config.can.sample_rate_hz
     for node, n in h.nodes.items():
         if n.rate_mismatch_hz is not None:

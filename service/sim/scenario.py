@@ -9,6 +9,7 @@ the same rail with delays: default offsets 0, 2.56 m (Y32 wheelbase), 19 m (bogi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -118,7 +119,7 @@ class Scenario:
         return float(dict(self.offsets_m).get(position, 0.0))
 
 
-def _layout_timing(can: CanConfig | None, position: str, channel: str) -> dict[str, int | float]:
+def _layout_timing(can: CanConfig | None, position: str, channel: str) -> dict[str, Any]:
     """The ``NodeTiming`` fields a node layout fixes: frame rate, samples a frame, and a
     counter that wraps late enough for any layout (the encoder reduces it to the DBC's)."""
     if can is None:

@@ -1,0 +1,203 @@
+"""Sensor-node layouts other than the CAN contract, end to end through the CLI.
+
+For each layout of ``layout_dbcs.LAYOUTS``: ``config --check`` passes, ``simulate --config``
+writes a log through the layout's DBC, and ``replay`` reads it into windows whose ζ2 is
+that of the CAN contract on the same signal (same seed, noise-free nodes: only the layout
+and the frames' timing differ). No layout may raise a fault (a false ``sensor_fault``) or
+lose samples silently; layouts outside what is supported exit 2 naming the feature.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.canio.asc_classic import edl_of
+from service.canio.decode import DbcDecoder
+from service.canio.frames import InputStats
+from service.canio.logs import iter_log
+from service.cli import main as cli_main
+from service.config import load_config
+from service.errors import ConfigError
+from tests.canio.layout_dbcs import LAYOUTS, REFUSED, Layout
+
+DURATION_S = "100"  # one window of 60 s and four hops of 10 s: three windows
+SIM = ["--duration", DURATION_S, "--seed", "3", "--noise", "0"]
+ZETA2_TOLERANCE = 0.005
+
+
+@dataclass(frozen=True)
+class Run:
+    code: int
+    out: str
+    err: str
+
+    def records(self) -> list[dict[str, object]]:
+        return [json.loads(line) for line in self.out.splitlines() if line.startswith("{")]
+
+    def windows(self) -> list[dict[str, object]]:
+        return [r for r in self.records() if "zeta2" in r and "kind" not in r and "nodes" not in r]
+
+    def alarms(self) -> list[dict[str, object]]:
+        return [r for r in self.records() if "kind" in r]
+
+
+def _cli(*argv: str) -> Run:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli_main(list(argv))
+    return Run(code, out.getvalue(), err.getvalue())
+
+
+def _simulate_and_replay(folder: Path, config: Path | None, replay_config: Path | None = None,
+                         *extra: str) -> tuple[Run, Run, Run]:
+    """``config --check``, ``simulate`` and ``replay`` (``replay_config`` default ``config``)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "sim.log"
+    with_cfg = [] if config is None else ["--config", str(config)]
+    check = _cli("config", "--check", str(config)) if config is not None else Run(0, "", "")
+    sim = _cli("simulate", *with_cfg, "--out", str(log), *SIM)
+    replay_with = with_cfg if replay_config is None else ["--config", str(replay_config)]
+    rep = _cli("replay", str(log), *replay_with, *extra)
+    return check, sim, rep
+
+
+@pytest.fixture(scope="session")
+def contract_zeta2(tmp_path_factory: pytest.TempPathFactory) -> list[float]:
+    _, sim, rep = _simulate_and_replay(tmp_path_factory.mktemp("contract"), None)
+    assert sim.code == 0 and rep.code == 0, rep.err
+    zeta2 = [float(w["zeta2"]) for w in rep.windows()]  # type: ignore[arg-type]
+    assert len(zeta2) == 3
+    return zeta2
+
+
+@pytest.mark.parametrize("layout", LAYOUTS, ids=[lay.name for lay in LAYOUTS])
+def test_a_layout_checks_simulates_and_replays_like_the_contract(
+        layout: Layout, contract_zeta2: list[float], tmp_path: Path) -> None:
+    cfg = layout.write(tmp_path / "layout")
+    check, sim, rep = _simulate_and_replay(tmp_path, cfg, None, "--health")
+    assert check.code == 0 and check.out.startswith("OK: "), check.err
+    assert sim.code == 0, sim.err
+    assert rep.code == 0, rep.err
+    windows = rep.windows()
+    assert [w["status"] for w in windows] == ["ok"] * len(contract_zeta2), rep.err
+    got = np.array([float(w["zeta2"]) for w in windows])  # type: ignore[arg-type]
+    assert np.max(np.abs(got - np.array(contract_zeta2))) < ZETA2_TOLERANCE
+    assert not any(w["faults"] for w in windows) and not rep.alarms()
+    health = [r for r in rep.records() if "nodes" in r][-1]
+    nodes = health["nodes"]
+    assert isinstance(nodes, dict) and len(nodes) == 3
+    for node in nodes.values():  # every sample numbered, none dropped on the way
+        assert node["samples"] > 0.99 * 200 * float(DURATION_S) and node["lost"] < 0.01 * node["samples"]
+    stamped = [n for n, v in nodes.items() if v.get("index_from_stamps")]
+    assert bool(stamped) == ("counter: null" in layout.can_yaml)
+    if stamped:
+        assert "samples numbered from their stamps" in rep.err
+
+
+@pytest.mark.parametrize(("sim_rate", "replay_rate"), [(100.0, 200.0), (200.0, 100.0)])
+def test_a_node_rate_other_than_configured_is_a_rate_mismatch_not_a_sensor_fault(
+        sim_rate: float, replay_rate: float, tmp_path: Path) -> None:
+    layout = LAYOUTS[0]
+    sim_cfg = layout.write(tmp_path / "sim", sample_rate_hz=sim_rate)
+    replay_cfg = layout.write(tmp_path / "replay", sample_rate_hz=replay_rate)
+    _, sim, rep = _simulate_and_replay(tmp_path, sim_cfg, replay_cfg)
+    assert sim.code == 0 and rep.code == 0
+    windows = rep.windows()
+    assert windows and all(w["status"] == "invalid" for w in windows)
+    for w in windows:
+        assert w["reasons"] == ["rate_mismatch:axle", "rate_mismatch:bogie", "rate_mismatch:body"]
+        assert not w["faults"]
+    assert not rep.alarms()  # no sensor_fault
+    assert f"samples/s but can.sample_rate_hz is {replay_rate:g}" in rep.err
+
+
+@pytest.mark.parametrize(("layout", "feature"), REFUSED, ids=[lay.name for lay, _ in REFUSED])
+def test_an_unsupported_layout_exits_2_naming_the_feature(layout: Layout, feature: str, tmp_path: Path) -> None:
+    cfg = layout.write(tmp_path)
+    for argv in (("config", "--check", str(cfg)),
+                 ("simulate", "--config", str(cfg), "--out", str(tmp_path / "x.log"), "--duration", "5"),
+                 ("replay", str(tmp_path / "nodes.dbc"), "--config", str(cfg))):
+        run = _cli(*argv)
+        assert run.code == 2 and feature in run.err, (argv, run.err)
+
+
+def test_the_saturation_limits_are_the_value_signals_not_the_lowest_bit_signals(tmp_path: Path) -> None:
+    """A SensorId in byte 0 has the range 0..255: read as the value's, every sample of a
+    bogie (±32.768 m/s²) sat below its lower limit, saturated."""
+    cfg = load_config(LAYOUTS[0].write(tmp_path))
+    limits = DbcDecoder.for_config(cfg.can).value_limits()
+    assert limits == {"AXLE_ACCEL": (-131.072, 131.068), "BOGIE_ACCEL": (-32.768, 32.767),
+                      "BODY_ACCEL": (-16.384, 16.3835)}
+    text = cfg.model_dump()["can"]["positions"][0]
+    text["bogie"]["limits"] = (-8.0, 8.0)
+    (tmp_path / "own.yaml").write_text(
+        "can:\n  dbc: nodes.dbc\n  positions:\n    - " + json.dumps(text) + "\n")
+    own = load_config(tmp_path / "own.yaml")
+    assert DbcDecoder.for_config(own.can).value_limits()["BOGIE_ACCEL"] == (-8.0, 8.0)
+
+
+@pytest.mark.parametrize(("rows", "message"), [
+    ("      axle: {message: M, mux: 1}\n      bogie: {message: M, mux: 1}\n      body: C\n",
+     "each CAN message must be used once per multiplexer page (mux): message M is used by position 1 axle and position 1 bogie"),
+    ("      axle: {message: M, mux: 1}\n      bogie: M\n      body: C\n", "message M is used by"),
+    ("      axle: {message: A, value: [X, X]}\n      bogie: B\n      body: C\n", "value lists a signal twice"),
+    ("      axle: {message: A, counter: X, value: X}\n      bogie: B\n      body: C\n", "must be different signals"),
+    ("      axle: {message: A, counts: bytes}\n      bogie: B\n      body: C\n", "counts"),
+    ("      axle: {message: A, valeu: X}\n      bogie: B\n      body: C\n", "valeu"),
+])
+def test_layout_mappings_are_validated(rows: str, message: str, tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text(f"can:\n  positions:\n    - name: \"1\"\n{rows}")
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert message in str(info.value)
+
+
+def test_speed_message_null_and_roles_sharing_a_multiplexed_message_load(tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("can:\n  speed_message: null\n  positions:\n    - name: \"1\"\n"
+                 "      axle: {message: M, mux: 1}\n      bogie: {message: M, mux: 2}\n"
+                 "      body: {message: M, mux: 3, value: [A, B], counter: null, counts: frames}\n")
+    can = load_config(f).can
+    assert can.speed_message is None
+    assert can.node_messages() == ["M[1]", "M[2]", "M[3]"]
+    assert can.nodes()["M[3]"].values == ("A", "B") and can.nodes()["M[3]"].counter is None
+
+
+def test_fd_frames_of_configured_messages_are_named_by_replay(tmp_path: Path) -> None:
+    log = tmp_path / "fd.log"
+    lines = [f"({1767225600 + i * 0.005:.6f}) can0 111##0{'00' * 8}\n" for i in range(400)]
+    lines += [f"({1767225602 + i * 0.005:.6f}) can0 7FF##0{'00' * 12}\n" for i in range(10)]
+    log.write_text("".join(lines))
+    rep = _cli("replay", str(log))
+    assert rep.code == 2  # a log of only CAN FD frames, as before
+    assert "400 CAN FD frames of configured messages were not decoded" in rep.err
+    assert "BOGIE_ACCEL 400" in rep.err
+    stats = InputStats()
+    for _ in iter_log(log, stats):
+        pass
+    assert stats.fd_ids == {0x111: 400, 0x7FF: 10} and stats.skipped == {"canfd": 410}
+
+
+def _asc_record(flags: int) -> str:
+    return f"   1.000000 CANFD   1 Rx        111  0 0 8  8 11 22 33 44 55 66 77 88        0    0 {flags:8x}        0\n"
+
+
+def test_an_asc_canfd_record_with_edl_0_is_a_classic_frame(tmp_path: Path) -> None:
+    assert edl_of(_asc_record(0x1000).split(None, 2)[2]) is True
+    assert edl_of(_asc_record(0x0).split(None, 2)[2]) is False
+    assert edl_of("1 Rx 111 garbage") is None
+    header = "date Thu Jan 01 00:00:00.000 2026\nbase hex  timestamps absolute\nno internal events logged\n"
+    path = tmp_path / "log.asc"
+    path.write_text(header + _asc_record(0x0) + _asc_record(0x1000) + "End TriggerBlock\n")
+    stats = InputStats()
+    frames = [b for b in iter_log(path, stats)]
+    assert sum(len(b) for b in frames) == 1 and stats.skipped == {"canfd": 1}
+    assert bytes(frames[0].data[0]) == bytes([0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88])

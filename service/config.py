@@ -410,6 +410,13 @@ class Config(BaseSettings):
     metrics: MetricsConfig = MetricsConfig()
     diagnose: DiagnoseConfig = DiagnoseConfig()
 
+    @model_validator(mode="after")
+    def _speed_required_and_present(self) -> Config:
+        """``quality.require_speed`` with no speed message would make every window ``no_speed``."""
+        if self.quality.require_speed and self.can.speed_message is None:
+            raise ValueError("quality.require_speed is true but can.speed_message is null (no speed on this bus)")
+        return self
+
     @classmethod
     def settings_customise_sources(
         cls,

@@ -25,7 +25,7 @@ from service.canio.logs import iter_log
 from service.cli import main as cli_main
 from service.config import load_config
 from service.errors import ConfigError
-from tests.canio.layout_dbcs import LAYOUTS, REFUSED, Layout
+from layout_dbcs import LAYOUTS, REFUSED, Layout
 
 DURATION_S = "100"  # one window of 60 s and four hops of 10 s: three windows
 SIM = ["--duration", DURATION_S, "--seed", "3", "--noise", "0"]
@@ -201,3 +201,11 @@ def test_an_asc_canfd_record_with_edl_0_is_a_classic_frame(tmp_path: Path) -> No
     frames = [b for b in iter_log(path, stats)]
     assert sum(len(b) for b in frames) == 1 and stats.skipped == {"canfd": 1}
     assert bytes(frames[0].data[0]) == bytes([0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88])
+
+
+def test_no_speed_message_with_speed_required_is_refused(tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("can:\n  speed_message: null\nquality:\n  require_speed: true\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert "quality.require_speed is true but can.speed_message is null" in str(info.value)

@@ -97,7 +97,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
         raise InputError(f"{path}: the reader stopped at {stats.reader_errors[0]}; the rest of the file was not "
                          f"read ({stats.frames} frames before it)")
     pos = _pick_position(wanted, timed, position, path, stats)
-    slices = {r: _join(timed[getattr(pos, r)]) for r in ROLES}
+    slices = {r: _join(timed[pos.node(r)]) for r in ROLES}
     fs = float(config.can.sample_rate_hz)
     start = max(float(s.t[0]) for s in slices.values())
     stop = min(float(s.t[-1]) for s in slices.values())
@@ -126,7 +126,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
             speed = float(np.median(sv[inside]))
     info = {
         "log": str(path), "position": pos.name, "input": stats.as_dict(),
-        "clock": {r: ingest.clocks[getattr(pos, r)].stats.as_dict() for r in ROLES},
+        "clock": {r: ingest.clocks[pos.node(r)].stats.as_dict() for r in ROLES},
         "grid_samples": int(grid.size), "used_samples": int(b - a), "used_from_s": float(grid[a] - grid[0]) if b > a else 0.0,
         "speed_source": "log" if speed is not None else None,
         "bridged_samples": lost,  # lost samples filled by interpolation, whole record
@@ -140,12 +140,12 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
 def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[ChannelSamples]], position: str | None,
                    path: object, stats: InputStats) -> PositionConfig:
     def complete(p: PositionConfig) -> bool:
-        return all(sum(len(t) for t in timed.get(getattr(p, r), [])) > 0 for r in ROLES)
+        return all(sum(len(t) for t in timed.get(p.node(r), [])) > 0 for r in ROLES)
 
     if position is not None:
         p = wanted[position]
         if not complete(p):
-            raise InputError(f"{path}: position {position} lacks samples of {[getattr(p, r) for r in ROLES if getattr(p, r) not in timed]}")
+            raise InputError(f"{path}: position {position} lacks samples of {[p.node(r) for r in ROLES if p.node(r) not in timed]}")
         return p
     for p in wanted.values():
         if complete(p):

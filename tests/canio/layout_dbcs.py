@@ -1,4 +1,5 @@
-"""Small DBCs of sensor-node layouts other than the CAN contract, and their configs.
+"""Small DBCs of sensor-node layouts other than the CAN contract, their configs, and the
+CLI runs that take a layout end to end.
 
 Each layout is one position (axle, bogie, body) written as DBC text and the ``can:``
 section that describes it; ``LAYOUTS`` is the matrix ``test_layouts`` runs end to end.
@@ -6,8 +7,17 @@ section that describes it; ``LAYOUTS`` is the matrix ``test_layouts`` runs end t
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
+
+from service.cli import main as cli_main
+
+DURATION_S = "100"  # one window of 60 s and four hops of 10 s: three windows
+SIM = ["--duration", DURATION_S, "--seed", "3", "--noise", "0"]  # noise-free nodes: the same signal for every layout
+ZETA2_TOLERANCE = 0.005
 
 HEADER = 'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: NODE GATEWAY\n\n'
 SPEED = 'BO_ 512 VEHICLE_SPEED: 8 NODE\n SG_ Speed : 0|16@1+ (0.01,0) [0|655.35] "km/h" GATEWAY\n\n'
@@ -154,3 +164,39 @@ REFUSED: tuple[tuple[Layout, str], ...] = (
     (FD_MESSAGE, "CAN FD messages over 8 bytes are not supported"),
     (NESTED_MUX, "nested or extended multiplexing"),
 )
+
+
+@dataclass(frozen=True)
+class Run:
+    code: int
+    out: str
+    err: str
+
+    def records(self) -> list[dict[str, object]]:
+        return [json.loads(line) for line in self.out.splitlines() if line.startswith("{")]
+
+    def windows(self) -> list[dict[str, object]]:
+        return [r for r in self.records() if "zeta2" in r and "kind" not in r and "nodes" not in r]
+
+    def alarms(self) -> list[dict[str, object]]:
+        return [r for r in self.records() if "kind" in r]
+
+
+def cli(*argv: str) -> Run:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli_main(list(argv))
+    return Run(code, out.getvalue(), err.getvalue())
+
+
+def simulate_and_replay(folder: Path, config: Path | None, replay_config: Path | None = None,
+                        *extra: str) -> tuple[Run, Run, Run]:
+    """``config --check``, ``simulate`` and ``replay`` (``replay_config`` default ``config``)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / "sim.log"
+    with_cfg = [] if config is None else ["--config", str(config)]
+    check = cli("config", "--check", str(config)) if config is not None else Run(0, "", "")
+    sim = cli("simulate", *with_cfg, "--out", str(log), *SIM)
+    replay_with = with_cfg if replay_config is None else ["--config", str(replay_config)]
+    rep = cli("replay", str(log), *replay_with, *extra)
+    return check, sim, rep

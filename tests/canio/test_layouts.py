@@ -9,10 +9,7 @@ lose samples silently; layouts outside what is supported exit 2 naming the featu
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,66 +19,16 @@ from service.canio.asc_classic import edl_of
 from service.canio.decode import DbcDecoder
 from service.canio.frames import InputStats
 from service.canio.logs import iter_log
-from service.cli import main as cli_main
 from service.config import load_config
 from service.errors import ConfigError
-from layout_dbcs import LAYOUTS, REFUSED, Layout
-
-DURATION_S = "100"  # one window of 60 s and four hops of 10 s: three windows
-SIM = ["--duration", DURATION_S, "--seed", "3", "--noise", "0"]
-ZETA2_TOLERANCE = 0.005
-
-
-@dataclass(frozen=True)
-class Run:
-    code: int
-    out: str
-    err: str
-
-    def records(self) -> list[dict[str, object]]:
-        return [json.loads(line) for line in self.out.splitlines() if line.startswith("{")]
-
-    def windows(self) -> list[dict[str, object]]:
-        return [r for r in self.records() if "zeta2" in r and "kind" not in r and "nodes" not in r]
-
-    def alarms(self) -> list[dict[str, object]]:
-        return [r for r in self.records() if "kind" in r]
-
-
-def _cli(*argv: str) -> Run:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = cli_main(list(argv))
-    return Run(code, out.getvalue(), err.getvalue())
-
-
-def _simulate_and_replay(folder: Path, config: Path | None, replay_config: Path | None = None,
-                         *extra: str) -> tuple[Run, Run, Run]:
-    """``config --check``, ``simulate`` and ``replay`` (``replay_config`` default ``config``)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    log = folder / "sim.log"
-    with_cfg = [] if config is None else ["--config", str(config)]
-    check = _cli("config", "--check", str(config)) if config is not None else Run(0, "", "")
-    sim = _cli("simulate", *with_cfg, "--out", str(log), *SIM)
-    replay_with = with_cfg if replay_config is None else ["--config", str(replay_config)]
-    rep = _cli("replay", str(log), *replay_with, *extra)
-    return check, sim, rep
-
-
-@pytest.fixture(scope="session")
-def contract_zeta2(tmp_path_factory: pytest.TempPathFactory) -> list[float]:
-    _, sim, rep = _simulate_and_replay(tmp_path_factory.mktemp("contract"), None)
-    assert sim.code == 0 and rep.code == 0, rep.err
-    zeta2 = [float(w["zeta2"]) for w in rep.windows()]  # type: ignore[arg-type]
-    assert len(zeta2) == 3
-    return zeta2
+from layout_dbcs import DURATION_S, LAYOUTS, REFUSED, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
 
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=[lay.name for lay in LAYOUTS])
 def test_a_layout_checks_simulates_and_replays_like_the_contract(
         layout: Layout, contract_zeta2: list[float], tmp_path: Path) -> None:
     cfg = layout.write(tmp_path / "layout")
-    check, sim, rep = _simulate_and_replay(tmp_path, cfg, None, "--health")
+    check, sim, rep = simulate_and_replay(tmp_path, cfg, None, "--health")
     assert check.code == 0 and check.out.startswith("OK: "), check.err
     assert sim.code == 0, sim.err
     assert rep.code == 0, rep.err
@@ -107,7 +54,7 @@ def test_a_node_rate_other_than_configured_is_a_rate_mismatch_not_a_sensor_fault
     layout = LAYOUTS[0]
     sim_cfg = layout.write(tmp_path / "sim", sample_rate_hz=sim_rate)
     replay_cfg = layout.write(tmp_path / "replay", sample_rate_hz=replay_rate)
-    _, sim, rep = _simulate_and_replay(tmp_path, sim_cfg, replay_cfg)
+    _, sim, rep = simulate_and_replay(tmp_path, sim_cfg, replay_cfg)
     assert sim.code == 0 and rep.code == 0
     windows = rep.windows()
     assert windows and all(w["status"] == "invalid" for w in windows)
@@ -124,7 +71,7 @@ def test_an_unsupported_layout_exits_2_naming_the_feature(layout: Layout, featur
     for argv in (("config", "--check", str(cfg)),
                  ("simulate", "--config", str(cfg), "--out", str(tmp_path / "x.log"), "--duration", "5"),
                  ("replay", str(tmp_path / "nodes.dbc"), "--config", str(cfg))):
-        run = _cli(*argv)
+        run = cli(*argv)
         assert run.code == 2 and feature in run.err, (argv, run.err)
 
 
@@ -176,7 +123,7 @@ def test_fd_frames_of_configured_messages_are_named_by_replay(tmp_path: Path) ->
     lines = [f"({1767225600 + i * 0.005:.6f}) can0 111##0{'00' * 8}\n" for i in range(400)]
     lines += [f"({1767225602 + i * 0.005:.6f}) can0 7FF##0{'00' * 12}\n" for i in range(10)]
     log.write_text("".join(lines))
-    rep = _cli("replay", str(log))
+    rep = cli("replay", str(log))
     assert rep.code == 2  # a log of only CAN FD frames, as before
     assert "400 CAN FD frames of configured messages were not decoded" in rep.err
     assert "BOGIE_ACCEL 400" in rep.err

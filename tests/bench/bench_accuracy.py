@@ -4,7 +4,7 @@ Simulated recordings (2DOF on a random track, realistic node timing: ±50 ppm cr
 1 ms reception jitter, 0.5 % loss) over ζ2 0.05–0.9 and two track spectra, replayed
 through the real pipeline three ways, so each design choice is on record:
 
-- ``recovered``: per-node clock recovery (canio.clock.NodeClock), eq. 17 + eq. 18 (signed);
+- ``recovered``: per-node clock recovery (timing.clock.NodeClock), eq. 17 + eq. 18 (signed);
 - ``naive``: the same, but each sample placed at its reception timestamp (the baseline:
   what one gets without clock recovery);
 - ``model``: clock recovery, ζ2 from the model-based curve of the configured vehicle
@@ -37,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service.canio.clock import NodeClock, unwrap_counter  # noqa: E402
+from service.timing.clock import NodeClock, unwrap_counter  # noqa: E402
 from service.canio.frames import SampleBatch  # noqa: E402
 from service.config import Config, EstimateConfig, load_config  # noqa: E402
 from service.monitor.pipeline import Pipeline  # noqa: E402
@@ -55,7 +55,7 @@ class ReceptionClock:
         self._last: tuple[int, float] | None = None  # (unwrapped index, timestamp) of the last sample
 
     def update(self, batch: SampleBatch):  # type: ignore[no-untyped-def]
-        from service.canio.clock import TimedSamples
+        from service.timing.clock import TimedSamples
 
         counter, ts = batch.counter, batch.timestamp
         if self._last is not None:

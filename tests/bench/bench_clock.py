@@ -1,7 +1,7 @@
 """Clock recovery: residual bogie/body skew of three methods, and update() throughput.
 
 Two nodes per case (crystals at +ppm and −ppm, different sampling phases, equal fixed
-latency), frames from the known-answer synthesiser of tests/canio/test_clock_synth.py
+latency), frames from the known-answer synthesiser of tests/timing/test_clock_synth.py
 (independent of service.sim), 0.5 % random loss plus one 1 s loss burst per node.
 Methods, all on the same frames:
 
@@ -9,7 +9,7 @@ Methods, all on the same frames:
 - ``lsq``: least-squares line of reception time on the unwrapped index over the past
   ``fit_span`` (60 s), refitted every 10 s and applied to the next 10 s (causal, like
   the recovery; sliding so that it follows drift as well);
-- ``nodeclock``: service.canio.clock.NodeClock, one per node sharing one receiver's evidence
+- ``nodeclock``: service.timing.clock.NodeClock, one per node sharing one receiver's evidence
   (as the pipeline's do), streamed in batches of 500 frames in turn
   (2.5 s), instants as emitted; statistics over its ``settled`` samples (coverage shown).
 
@@ -50,13 +50,13 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "timing"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clocks, skew, skew_stated, subset,  # noqa: E402
                               synthesise)
 
-from service.canio.clock import NodeClock, ReceiverEvidence, unwrap_counter  # noqa: E402
+from service.timing.clock import NodeClock, ReceiverEvidence, unwrap_counter  # noqa: E402
 
 WARMUP_S = 20.0
 FIT_SPAN_S = 60.0

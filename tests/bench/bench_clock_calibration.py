@@ -1,6 +1,6 @@
 """Does the clock's stated error hold? Settled bogie/body skew against its stated standard error.
 
-Pairs of nodes from the known-answer synthesiser of tests/canio/test_clock_synth.py
+Pairs of nodes from the known-answer synthesiser of tests/timing/test_clock_synth.py
 (crystals uniform in ±50 ppm, random sampling phase, 0.5 % loss, 150 s), reception stamps
 exact or truncated to 0.1 / 1 ms, production NodeClock settings, one receiver's evidence shared
 by both clocks, fed in turn (as the pipeline's). Over the settled samples
@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "timing"))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from test_clock_synth import FS, T_START, NodeSpec, run_clocks, synthesise  # noqa: E402
 
-from service.canio.clock import NodeClock, ReceiverEvidence  # noqa: E402
+from service.timing.clock import NodeClock, ReceiverEvidence  # noqa: E402
 
 LAWS = [("uniform", 0.3e-3), ("uniform", 1e-3), ("uniform", 2e-3), ("exponential", 0.2e-3),
         ("exponential", 1e-3), ("gauss", 1e-3), ("gauss", 4e-3)]  # gauss: σ = J/4

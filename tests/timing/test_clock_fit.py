@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.canio.clock_fit import fit_sample_clock, nearest_congruent, unwrap_counter
+from service.timing.fit import fit_sample_clock, nearest_congruent, unwrap_counter
 from service.errors import EstimationError
 
 FS = 200.0

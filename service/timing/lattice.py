@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.clock_fit import COUNTER_MODULUS
+from service.timing.fit import COUNTER_MODULUS
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """Pure detectors of clock events in one node's frame stream: resets, envelope steps, gaps.
 
-The stateful :class:`service.canio.clock.NodeClock` decides *when* to ask; these functions
+The stateful :class:`service.timing.clock.NodeClock` decides *when* to ask; these functions
 say *what* the frames show, from arrays in and arrays (or positions) out. Residuals are
 reception time minus the instant the current clock fit predicts for the frame's index.
 
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.clock_fit import COUNTER_MODULUS, nearest_congruent
+from service.timing.fit import COUNTER_MODULUS, nearest_congruent
 
 _NEVER = -(2**62)
 

@@ -3,7 +3,7 @@
 A host that stamps frames when it polls (a USB adapter without hardware stamps: every
 1 ms) writes each stamp on the first poll after the frame arrived, so every stamp is an
 upper bound on the sample's instant plus the fixed latency: ``t_k + c <= ts_k``. The
-envelope estimators of :mod:`service.canio.clock_fit` read the poll lattice instead of
+envelope estimators of :mod:`service.timing.fit` read the poll lattice instead of
 the node (a sawtooth of amplitude q, ``clock_lattice``). What does locate the node is the
 crystal's phase walking across the lattice: just before the instant crosses a poll, a
 frame that was not held back lands on that poll and touches the line.
@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from service.canio.clock_fit import ClockFit
+from service.timing.fit import ClockFit
 from service.errors import EstimationError
 
 POLLED_MODE = "polled"  # ClockFit.edge_mode of a line under polled stamps

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import minimum_filter1d
 
-from service.canio.clock_events import envelope_moved, trailing_min
+from service.timing.events import envelope_moved, trailing_min
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 39, 40, 41, 500])

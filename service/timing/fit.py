@@ -100,7 +100,7 @@ class BinEdges:
     ``edge`` the extrapolated edge (quadratic through the lowest order statistics),
     ``minimum`` the lowest residual, ``median`` the median one, ``mean`` the mean of the
     lowest 90 % (the statistic for coarsely quantised stamps: smooth in the data, see
-    :mod:`service.canio.clock_quantised`),
+    :mod:`service.timing.quantised`),
     ``spread`` the 10-90 % quantile range of the residuals, ``skew_q`` the quantile
     skewness of the residuals, ``spacing_low`` the mean gap between the 7 lowest
     residuals, ``spacing_mid`` the mean gap between 7 residuals from the 25 % quantile
@@ -344,7 +344,7 @@ def _tail_ratio(bins: BinEdges) -> np.ndarray:
 
 def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised: bool = False) -> Envelope:
     """Envelope value of each bin, by the estimator the delay law calls for (exact stamps;
-    quantised ones: :mod:`service.canio.clock_quantised`).
+    quantised ones: :mod:`service.timing.quantised`).
 
     When the law has an edge (the lowest gaps are no wider than ~4x those at the 10 %
     quantile: uniform, exponential, half-normal, bursty mixtures ~1; soft edges such as

@@ -1,4 +1,4 @@
-"""Frames that waited for a shared bus, told from the receiver's stamps (canio.bus_queueing)."""
+"""Frames that waited for a shared bus, told from the receiver's stamps (timing.bus_queueing)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.canio.bus_queueing import BACK_TO_BACK, SERIAL_LEARN, SerialBus, back_to_back
+from service.timing.bus_queueing import BACK_TO_BACK, SERIAL_LEARN, SerialBus, back_to_back
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 

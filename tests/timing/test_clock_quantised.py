@@ -14,9 +14,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples
-from service.canio.clock_fit import bin_edges
-from service.canio.clock_quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
+from service.timing.clock import NodeClock, ReceiverEvidence, TimedSamples
+from service.timing.fit import bin_edges
+from service.timing.quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
 from test_clock_synth import (FS, T_START, NodeSpec, Synth, errors, run_clock, run_clocks, skew, skew_stated, subset,
                               synthesise)
 

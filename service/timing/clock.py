@@ -2,8 +2,8 @@
 
 :class:`NodeClock` turns one node's decoded frames (any batch size, reception order) into
 samples with an absolute index and a recovered sampling instant on the receiver's time
-base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
-:mod:`service.canio.clock_events`. Per frame:
+base. Numerics: :mod:`service.timing.fit`; event detectors:
+:mod:`service.timing.events`. Per frame:
 
 * **Placement.** The index predicted from the reception time by the current fit (before
   there is one: the segment's first frame at the nominal rate) picks the value ≡ counter
@@ -36,11 +36,11 @@ base. Numerics: :mod:`service.canio.clock_fit`; event detectors:
   grid, not the node. While over 5 % of consecutive frames are stamped within 100 µs of
   each other (``shared_stamps``), nothing is settled. Polling every 1/2 to 1 period
   shows as a slip of the lattice (``poll_slips``), finer polling as stamp steps of whole
-  lattice spacings (``poll_lattice_us``, :mod:`service.canio.clock_lattice`), and any poll
+  lattice spacings (``poll_lattice_us``, :mod:`service.timing.lattice`), and any poll
   of up to one period in the intervals between the stamps of all frames the receiver
   delivered (``ReceiverEvidence.note_stream``, fed by the pipeline: at once, whatever the
   crystals do). Once any is seen, the envelope of that receiver's stamps is not trusted:
-  each node is timed by the line under its stamps (:mod:`service.canio.clock_poll`, on a
+  each node is timed by the line under its stamps (:mod:`service.timing.poll`, on a
   lattice of period / m), settled once its phase has crossed the lattice twice; a node
   whose crystal matches the poll's never is. Stamps taken as the sampling grid
   (``grid_stamped``: the same lattice without scatter) keep their own path.
@@ -71,7 +71,7 @@ staircase is a poll lattice shifted by up to a quantum (truncation: floor(x) = c
 once one node's fit shows that ripple, the receiver's nodes are all timed by the line
 under their stamps, as a poll's are (``ReceiverEvidence.quantum_lattice_s``; one convention
 for all of them, the line's, about a quantum from the means'). Quantised stamps
-(q > 10 µs): :mod:`service.canio.clock_quantised` (what averages the quantisation is the
+(q > 10 µs): :mod:`service.timing.quantised` (what averages the quantisation is the
 phase walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per
 instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates
 instants of the current segment with the newest fit (interpolation: about half the
@@ -90,8 +90,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from service.canio.bus_queueing import SerialBus
-from service.canio.clock_events import (
+from service.timing.bus_queueing import SerialBus
+from service.timing.events import (
     EMPTY_FRAMES,
     Placement,
     RawFrames,
@@ -106,7 +106,7 @@ from service.canio.clock_events import (
     reset_candidates,
     timestamp_quantum,
 )
-from service.canio.clock_fit import (
+from service.timing.fit import (
     COUNTER_MODULUS,
     BinEdges,
     ClockFit,
@@ -115,9 +115,9 @@ from service.canio.clock_fit import (
     nearest_congruent,
     unwrap_counter,
 )
-from service.canio.clock_lattice import LatticeWatch
-from service.canio.clock_poll import POLLED_MODE, PolledHistory
-from service.canio.clock_quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
+from service.timing.lattice import LatticeWatch
+from service.timing.poll import POLLED_MODE, PolledHistory
+from service.timing.quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
 

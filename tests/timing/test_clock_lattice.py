@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, ReceiverEvidence
-from service.canio.clock_lattice import LatticeWatch
+from service.timing.clock import NodeClock, ReceiverEvidence
+from service.timing.lattice import LatticeWatch
 
 try:  # package or rootdir import mode
     from .test_clock_synth import FS, NodeSpec, Synth, polled, synthesise

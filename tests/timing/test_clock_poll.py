@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, ReceiverEvidence
-from service.canio.clock_poll import lower_line, touch_excess
+from service.timing.clock import NodeClock, ReceiverEvidence
+from service.timing.poll import lower_line, touch_excess
 
 try:  # package or rootdir import mode
     from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise

@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, TimedSamples
+from service.timing.clock import NodeClock, TimedSamples
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, ReceiverEvidence
-from service.canio.clock_events import poll_slips
+from service.timing.clock import NodeClock, ReceiverEvidence
+from service.timing.events import poll_slips
 
 try:  # package or rootdir import mode
     from .test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise

@@ -11,7 +11,7 @@ gets the same offset convention (a node on the edge convention and one on the me
 convention would differ by their mean delays):
 
 * q <= ``EDGE_QUANTUM_MAX_S`` (0.25 ms): the exact-stamp envelope estimators of
-  :mod:`service.canio.clock_fit` (equal *minimum* delays across nodes), plus
+  :mod:`service.timing.fit` (equal *minimum* delays across nodes), plus
   ``phase_bias_bound`` in ``mode_uncertainty_s``: ~0 when the phase walks through many
   quanta over the span, ~0.87·q when it stands still (such a node does not settle).
 * coarser q: the sawtooth of an order statistic (q/√12 = 0.29 ms a bin at 1 ms) is too
@@ -47,7 +47,7 @@ import numpy as np
 
 from dataclasses import replace
 
-from service.canio.clock_fit import BinEdges, ClockFit, Envelope, bin_envelope, fit_bin_edges
+from service.timing.fit import BinEdges, ClockFit, Envelope, bin_envelope, fit_bin_edges
 from service.errors import EstimationError
 
 QUANTUM_NEGLIGIBLE_S = 10e-6  # timestamp resolution up to this: stamps are treated as exact

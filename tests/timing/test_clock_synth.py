@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from service.canio.clock import NodeClock, TimedSamples
+from service.timing.clock import NodeClock, TimedSamples
 from service.canio.frames import SampleBatch
 
 FS = 200.0

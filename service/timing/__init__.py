@@ -1,0 +1,1 @@
+"""Per-node sample clock recovery: counters and reception stamps -> sampling instants."""

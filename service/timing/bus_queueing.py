@@ -26,18 +26,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-SERIAL_FLOOR_S = 40e-6  # closer stamps than this cannot both be ends of frames on one bus
-SERIAL_LEARN = 5000  # intervals seen before the receiver is judged
-SERIAL_CLOSE_MAX = 0.001  # fraction of intervals under the floor a serial receiver may show (duplicates)
-SERIAL_LOADED = 0.1  # fraction of intervals back to back: a loaded bus (four positions: 0.5 at 500 k, 0.15 at 1 M)
-SERIAL_PAIRS = 4  # distinct (previous ID, ID) pairs among them (independent nodes at fixed phases: 1-2)
-BACK_TO_BACK = 1.3  # intervals under this many shortest frames follow a frame without a gap (stuffing: +22 %)
+from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
 
-def back_to_back(gaps: np.ndarray, frame_s: float) -> np.ndarray:
+def back_to_back(gaps: np.ndarray, frame_s: float, factor: float = DEFAULT_TUNING.back_to_back) -> np.ndarray:
     """Per stamp, from its interval to the stamp before (reception order; NaN: none): did
-    the frame follow the previous one without a gap?"""
-    return np.nan_to_num(gaps, nan=np.inf) < BACK_TO_BACK * frame_s
+    the frame follow the previous one without a gap (an interval under ``factor`` shortest
+    frames ``frame_s``: bit stuffing lengthens a frame by up to a fifth)?"""
+    return np.nan_to_num(gaps, nan=np.inf) < factor * frame_s
 
 
 @dataclass
@@ -45,9 +41,10 @@ class SerialBus:
     """Whether one receiver's stamps are those of a serial bus, and its shortest frame time.
     Mutable: ``update`` learns from every stamp, in reception order."""
 
+    tuning: ClockTuning = DEFAULT_TUNING
     frame_s: float = 0.0  # shortest interval at or above the floor, s
     intervals: int = 0
-    close: int = 0  # intervals under SERIAL_FLOOR_S
+    close: int = 0  # intervals under ``tuning.serial_floor_s``
     # (gaps, pair codes) of the first intervals, until the load is judged (then None)
     _learn: list[tuple[np.ndarray, np.ndarray]] | None = field(default_factory=list, repr=False)
     _loaded: bool = field(default=False, repr=False)
@@ -56,7 +53,7 @@ class SerialBus:
 
     @property
     def serial(self) -> bool:
-        return self._loaded and self.close <= SERIAL_CLOSE_MAX * self.intervals
+        return self._loaded and self.close <= self.tuning.serial_close_max * self.intervals
 
     def update(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """The frames of ``ts`` (with their arbitration ``ids``) that followed another
@@ -70,8 +67,8 @@ class SerialBus:
         gaps = every[start:]
         pairs = (np.concatenate([[self._last_id], ids[:-1]]) << 32 | ids)[start:]
         self.intervals += gaps.size
-        self.close += int(np.count_nonzero(gaps < SERIAL_FLOOR_S))
-        wide = gaps[gaps >= SERIAL_FLOOR_S]
+        self.close += int(np.count_nonzero(gaps < self.tuning.serial_floor_s))
+        wide = gaps[gaps >= self.tuning.serial_floor_s]
         if wide.size:
             self.frame_s = float(wide.min()) if self.frame_s == 0.0 else min(self.frame_s, float(wide.min()))
         self._last, self._last_id = float(ts[-1]), int(ids[-1])
@@ -79,25 +76,25 @@ class SerialBus:
             self._judge_load(gaps, pairs)
         if not self.serial:
             return np.zeros(ts.size, bool)
-        return back_to_back(every, self.frame_s)
+        return back_to_back(every, self.frame_s, self.tuning.back_to_back)
 
     def _judge_load(self, gaps: np.ndarray, pairs: np.ndarray) -> None:
-        """Once, on the first SERIAL_LEARN intervals: a loaded bus, or not (then never)."""
+        """Once, on the first ``tuning.serial_learn`` intervals: a loaded bus, or not (then never)."""
         learn = self._learn
         assert learn is not None
         learn.append((gaps, pairs))
-        if sum(g.size for g, _ in learn) < SERIAL_LEARN:
+        if sum(g.size for g, _ in learn) < self.tuning.serial_learn:
             return
         g = np.concatenate([x for x, _ in learn])
         p = np.concatenate([y for _, y in learn])
         self._learn = None
-        if not self.frame_s or np.any(g < SERIAL_FLOOR_S):
+        if not self.frame_s or np.any(g < self.tuning.serial_floor_s):
             return
-        b2b = g < BACK_TO_BACK * self.frame_s
-        self._loaded = bool(b2b.mean() >= SERIAL_LOADED and np.unique(p[b2b]).size >= SERIAL_PAIRS)
+        b2b = g < self.tuning.back_to_back * self.frame_s
+        self._loaded = bool(b2b.mean() >= self.tuning.serial_loaded and np.unique(p[b2b]).size >= self.tuning.serial_pairs)
 
     def as_dict(self) -> dict[str, float | bool]:
         return {"serial_bus": self.serial, "bus_frame_us": round(self.frame_s * 1e6, 1) if self.serial else 0.0}
 
 
-__all__ = ["BACK_TO_BACK", "SERIAL_FLOOR_S", "SerialBus", "back_to_back"]
+__all__ = ["SerialBus", "back_to_back"]

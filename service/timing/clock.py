@@ -117,71 +117,13 @@ from service.timing.fit import (
 )
 from service.timing.lattice import LatticeWatch
 from service.timing.poll import POLLED_MODE, PolledHistory
-from service.timing.quantised import EDGE_QUANTUM_MAX_S, fit_clock_bins, phase_walk
+from service.timing.quantised import fit_clock_bins, phase_walk
+from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
 
 if TYPE_CHECKING:
     from service.config import Config
-
-_PLACEABLE_S = 0.25  # an inconsistent frame this far from the fit can still be numbered
-_MIN_FIT_BINS = 4  # closed bins before the incremental fit takes over from the raw fit
-_SETTLE_BINS = 10  # bins a fit needs before its own standard error is believed
-_STEP_BINS = 3  # newest closed bins that must agree on an envelope step
-_STALE_REFITS = 3  # refits failed in a row: the fit no longer follows the stamps
-_STEP_FLOOR_S = 50e-6  # envelope steps smaller than this are left to the sliding fit
-_QUANTA = (1e-3, 5e-4, 2e-4, 1e-4, 5e-5, 2e-5, 1e-5)  # timestamp resolutions recognised
-# Quantised stamps: their t_stderr rests on the crystal's phase walk dithering the quantiser,
-# and a weakly dithered 1 ms quantiser errs a few times more than it says (tests/canio/
-# test_clock.py, 0.3 ms jitter: settled skew p99 316 µs at a 60 µs threshold, within the
-# 100 µs target at 25 µs). Their threshold stays at the 25 µs it was validated with.
-_QUANTISED_SETTLE_S = 25e-6
-# Stamps on an exact lattice of the nominal period (written by a generator or a sampling
-# timestamp: no reception delay at all) look like an undithered quantiser when the lattice
-# sits on the quantum. A real receiver's jitter or a crystal's ppm moves a quantised stamp
-# off the lattice within seconds (a 1 ms quantum at 50 ppm: within 20 s); stamps that stay on
-# it for 20 s are taken as the sampling instants (recorded in ``grid_stamped``), until more
-# than 2 % of frames leave it. Samples emitted before that stay unsettled.
-_GRID_HOLD_S = 20.0
-_GRID_TOL_S = 2e-6  # candump's µs rounding, epoch float64 rounding
-_GRID_OFF_FRACTION = 0.02
-_GRID_OFF_MIN = 5
-# A receiver that stamps frames when it polls (host-stamped USB adapters) gives consecutive
-# frames of one node the same stamp once it polls more slowly than the node samples; the
-# lower envelope then follows the polling grid, not the node, and its errors grow with the
-# crystal's ppm behind a tiny scatter. Continuous jitter puts < 1 % of consecutive frames
-# within 100 µs; when over 5 % of the last ~2000 are, the node's samples are unsettled.
-_SHARED_STAMP_S = 100e-6
-_SHARED_FRACTION_MAX = 0.05
-_SHARED_MEMORY = 2000.0  # frames
-# A host polling every 1/2 to 1 sample period stamps a lattice that hides the node's phase
-# (up to the poll period) behind a tiny scatter; it shows only when the crystal has drifted
-# one poll period against the poll (at P = T every 1/(fs·Δppm): 100 s at 50 ppm) and one
-# step of the lattice is P short or long (``poll_slips``). From the first such slip,
-# nothing the receiver stamped is settled, on any node (``ReceiverEvidence``). Finer poll
-# lattices (a 1 ms USB poll) show as steps of whole lattice spacings: ``clock_lattice``.
-_SLIP_TOL_S = 100e-6
-_SLIP_RUN = 8  # steps of one period on each side of a slip
-_DETECT_FRAMES = 1000  # frames gathered per node before the slip and lattice checks run
-_STREAM_JUMPS = 200  # lattice intervals of all stamps together before the receiver is judged polled
-_WAIT_RUN = 3  # a run of late frames this long at the end of a batch waits for more
-_SUSPECT_FRAMES = 40  # window of the "envelope moved" flag
-# On a serial bus only frames that found it idle are fitted (``bus_queueing``): their
-# delays carry no queueing, so a bin's minimum of a few of them is the edge within the
-# receiver's own scatter; a node phase-locked behind a higher-priority one has few a second.
-_MIN_CLEAN_BIN = 5
-_WALK_SPAN_MAX = 10  # coarse quanta: fit spans the history may grow to until the phase walks
-# A span grown for a slow walk is trusted once the phase has walked through two quanta: at
-# 1.03-1.1 walks the first ripple harmonic is barely separable from the line, and Exp(0.2 ms)
-# delays on 1 ms stamps settled 250-350 µs off at a stated ~25 µs.
-_GROWN_WALKS = 2.0
-# Coarse quanta settle only when the stamps are dithered: the fitted first ripple harmonic of
-# 1 ms stamps was 24-134 µs for U(0, 1 ms), Exp(1 ms) and N(0, 0.25 ms) delays, 232-283 µs for
-# Exp(0.2 ms) and U(0, 0.3 ms), whose fits, confident, were 150-350 µs off.
-_RIPPLE_MAX = 0.18  # of the quantum
-_WEAK_FAILS = 10  # bin-means refits failed in a row on a coarse quantum: a staircase without scatter
-_POLL_SNAP = 0.02  # a poll spacing within 2 % of period / m is that (see ``_poll_quantum``)
-
 
 @dataclass(frozen=True)
 class TimedSamples:
@@ -238,10 +180,14 @@ class ReceiverEvidence:
     # A coarse quantum too weakly dithered for the bin means, once one node's fit showed it
     # (``NodeClock._note_weak_dither``): a poll lattice shifted by up to a quantum
     quantum_lattice_s: float = 0.0
-    bus: SerialBus = field(default_factory=SerialBus)  # the stamps as a serial bus shows them
+    tuning: ClockTuning = DEFAULT_TUNING
+    bus: SerialBus = field(init=False)  # the stamps as a serial bus shows them
     _stream: LatticeWatch | None = field(default=None, repr=False)
     _quantum: float = field(default=0.0, repr=False)
     _quantum_checked: int = field(default=0, repr=False)
+
+    def __post_init__(self) -> None:
+        self.bus = SerialBus(self.tuning)
 
     @property
     def hides_phase(self) -> bool:
@@ -260,8 +206,8 @@ class ReceiverEvidence:
         the quantum is judged on the first stamps, as each clock does (``_note_quantum``)."""
         ts = np.asarray(ts, np.float64)
         if self._stream is None:
-            self._stream = LatticeWatch(period, tol_s=_SLIP_TOL_S, min_jumps=_STREAM_JUMPS, spacing_quantile=0.1)
-        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, _QUANTA)
+            self._stream = LatticeWatch(period, tol_s=self.tuning.slip_tol_s, min_jumps=self.tuning.stream_jumps, spacing_quantile=0.1)
+        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, self.tuning.quanta_s)
         self.stream_lattice_s = self._stream.update_stream(ts, quantum_s=self._quantum)
         return self.bus.update(ts, ids)
 
@@ -289,7 +235,7 @@ class NodeClock:
                  bin_s: float = 1.0, edge_fraction: float = 0.25, reset_confirm: int = 4,
                  late_confirm_s: float = 0.25, hold_samples: int | None = None,
                  settle_stderr_s: float = 60e-6, drift_ppm: float = 2.0,
-                 receiver: ReceiverEvidence | None = None) -> None:
+                 receiver: ReceiverEvidence | None = None, tuning: ClockTuning = DEFAULT_TUNING) -> None:
         checks = {
             "fs_nominal > 0": math.isfinite(fs_nominal) and fs_nominal > 0,
             "max_ppm >= 0": math.isfinite(max_ppm) and 0 <= max_ppm < 1e5,
@@ -302,6 +248,7 @@ class NodeClock:
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ConfigError(f"NodeClock: need {', '.join(bad)}")
+        self.tuning = tuning
         self.fs = float(fs_nominal)
         self.period_nominal = 1.0 / self.fs
         self.max_ppm = float(max_ppm)
@@ -321,7 +268,7 @@ class NodeClock:
         self._drift = float(drift_ppm) * 1e-6
         self._prior = (self.period_nominal, max(self.max_ppm, 1.0) * 1e-6 * self.period_nominal / math.sqrt(3.0))
         self.stats = ClockStats()
-        self.receiver = receiver if receiver is not None else ReceiverEvidence()
+        self.receiver = receiver if receiver is not None else ReceiverEvidence(tuning=tuning)
         self._seg = -1
         self._pending = EMPTY_FRAMES
         self._last_emitted: int | None = None
@@ -346,9 +293,9 @@ class NodeClock:
         self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
         self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
         self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
-        self._lattice = LatticeWatch(self.period_nominal, tol_s=_SLIP_TOL_S)
+        self._lattice = LatticeWatch(self.period_nominal, tol_s=self.tuning.slip_tol_s)
         self._polled = PolledHistory(period=self.period_nominal, max_ppm=self.max_ppm, bin_samples=self._bin,
-                                     min_samples=self._span, max_samples=_WALK_SPAN_MAX * self._span)
+                                     min_samples=self._span, max_samples=self.tuning.walk_span_max * self._span)
         self._detect: list[tuple[np.ndarray, np.ndarray]] = []  # frames gathered for the receiver checks
         self._detect_n = 0
         self._new_segment_state(0, 0.0, 0)
@@ -402,18 +349,18 @@ class NodeClock:
         n = int(np.count_nonzero(distinct))
         if n == 0:
             return
-        shared = int(np.count_nonzero((np.abs(np.diff(ts)) < _SHARED_STAMP_S) & distinct))
+        shared = int(np.count_nonzero((np.abs(np.diff(ts)) < self.tuning.shared_stamp_s) & distinct))
         self.stats.shared_stamps += shared
-        a = math.exp(-n / _SHARED_MEMORY)
+        a = math.exp(-n / self.tuning.shared_memory_frames)
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
 
     def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
-        """Poll slips and lattices, on frames gathered to ``_DETECT_FRAMES``: each check
+        """Poll slips and lattices, on frames gathered to ``tuning.detect_frames``: each check
         costs ~0.1 ms a call, which live batches (~20 frames, 10 a second per node) would
         pay per batch (+5 % of a core with four positions)."""
         self._detect.append((ts, np.asarray(counter, np.int64)))
         self._detect_n += ts.size
-        if self._detect_n < _DETECT_FRAMES and not final:
+        if self._detect_n < self.tuning.detect_frames and not final:
             return
         ts = np.concatenate([t for t, _ in self._detect])
         counter = np.concatenate([c for _, c in self._detect])
@@ -425,7 +372,7 @@ class NodeClock:
         """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
         ts = np.concatenate([self._slip_tail[0], ts])
         counter = np.concatenate([self._slip_tail[1], counter.astype(np.int64)])
-        found = poll_slips(ts, counter, period=self.period_nominal, tol_s=_SLIP_TOL_S, run=_SLIP_RUN)
+        found = poll_slips(ts, counter, period=self.period_nominal, tol_s=self.tuning.slip_tol_s, run=self.tuning.slip_run)
         self.stats.poll_slips += found.slips
         self.receiver.poll_slips += found.slips
         self._slip_tail = (ts[found.carry_from:], counter[found.carry_from:])
@@ -438,7 +385,7 @@ class NodeClock:
             self.receiver.lattice_s = max(self.receiver.lattice_s, q)
 
     def _note_grid(self, ts: np.ndarray) -> None:
-        """Are the stamps an exact lattice of the nominal period (see ``_GRID_TOL_S``)?"""
+        """Are the stamps an exact lattice of the nominal period (see ``tuning.grid_tol_s``)?"""
         if self._grid_t0 is None:
             if not ts.size:
                 return
@@ -447,7 +394,7 @@ class NodeClock:
             return  # left the lattice for good
         r = (ts - self._grid_t0) * self.fs
         self._grid_seen += ts.size
-        self._grid_off += int(np.count_nonzero(np.abs(r - np.rint(r)) * self.period_nominal > _GRID_TOL_S))
+        self._grid_off += int(np.count_nonzero(np.abs(r - np.rint(r)) * self.period_nominal > self.tuning.grid_tol_s))
         if self._off_grid():
             if self.stats.grid_stamped:
                 self.stats.grid_stamped = 0
@@ -456,13 +403,13 @@ class NodeClock:
                 # quantised stamps fit confidently wrong (400 µs at 30 µs stated): nothing is
                 # settled until they have left it.
                 self._grid_left_at = self._last_index if self._last_index is not None else 0
-        elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= _GRID_HOLD_S:
+        elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= self.tuning.grid_hold_s:
             self.stats.grid_stamped = 1
-            self._grid_quantum = max(self._quantum, timestamp_quantum(ts, _QUANTA))
+            self._grid_quantum = max(self._quantum, timestamp_quantum(ts, self.tuning.quanta_s))
             self._quantum = 0.0
 
     def _off_grid(self) -> bool:
-        return self._grid_off > _GRID_OFF_MIN + _GRID_OFF_FRACTION * self._grid_seen
+        return self._grid_off > self.tuning.grid_off_min + self.tuning.grid_off_fraction * self._grid_seen
 
     def _note_quantum(self, ts: np.ndarray) -> None:
         """Stamps quantised to q > 10 µs hide the sampling phase within a quantum: the fit
@@ -471,7 +418,7 @@ class NodeClock:
         again after stamps taken as the sampling grid leave it)."""
         if self.stats.grid_stamped:
             return
-        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, _QUANTA)
+        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, self.tuning.quanta_s)
 
     @property
     def quantum_s(self) -> float:
@@ -527,7 +474,7 @@ class NodeClock:
             else:
                 gap = dc if dc else COUNTER_MODULUS
             k0 = last + max(1, gap)
-            if self._fit is not None and self._fit.n_bins >= _SETTLE_BINS:
+            if self._fit is not None and self._fit.n_bins >= self.tuning.settle_bins:
                 self.stats.resets += 1  # (before that, nothing of the segment was settled:
                 self._calls_resets += 1  # a re-anchoring during warm-up breaks no window)
         self._seg += 1
@@ -555,7 +502,7 @@ class NodeClock:
             return 0.0
         for q in (self.receiver.lattice_s, self.receiver.stream_lattice_s, self.receiver.quantum_lattice_s):
             m = round(self.period_nominal / q) if q > 0 else 0
-            if m >= 1 and abs(self.period_nominal / q - m) < _POLL_SNAP * m:
+            if m >= 1 and abs(self.period_nominal / q - m) < self.tuning.poll_snap * m:
                 return self.period_nominal / m
         return 0.0
 
@@ -662,7 +609,7 @@ class NodeClock:
         n = len(fr)
         if pl.ok.all() and not pl.late.any():
             return n, None, None
-        cands = reset_candidates(pl.early, pl.late, cluster=self._k_early, run=self._k_late, wait_run=_WAIT_RUN)
+        cands = reset_candidates(pl.early, pl.late, cluster=self._k_early, run=self._k_late, wait_run=self.tuning.wait_run_frames)
         for s0, e0, need in cands:
             if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
                 if not final and e0 == n:
@@ -679,7 +626,7 @@ class NodeClock:
     def _commit(self, fr: RawFrames, pl: Placement, cut: int) -> None:
         """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the consistent."""
         res, ok = pl.residual[:cut], pl.ok[:cut]
-        keep = ok | ((np.abs(res) < _PLACEABLE_S) & pl.forward[:cut])
+        keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
         nkeep = int(keep.sum())
         self.stats.unplaceable += cut - nkeep
         self.stats.delayed += nkeep - int(ok.sum())
@@ -726,28 +673,28 @@ class NodeClock:
         return out | early
 
     def _suspect(self, res: np.ndarray, early: np.ndarray) -> np.ndarray:
-        """Per frame (reception order): do the last _SUSPECT_FRAMES frames say the envelope
+        """Per frame (reception order): do the last self.tuning.suspect_frames frames say the envelope
         has moved? All of them late by more than their minimum plausibly is, or any of
         them impossibly early. Such samples are emitted unsettled until the step is
         confirmed (a reset) or turns out to have been congestion."""
         tail_r, tail_e = self._tail_res, self._tail_early
-        self._tail_res = np.concatenate([tail_r, res])[-(_SUSPECT_FRAMES - 1):]
-        self._tail_early = np.concatenate([tail_e, early])[-(_SUSPECT_FRAMES - 1):]
+        self._tail_res = np.concatenate([tail_r, res])[-(self.tuning.suspect_frames - 1):]
+        self._tail_early = np.concatenate([tail_e, early])[-(self.tuning.suspect_frames - 1):]
         fit = self._fit
-        if fit is None or res.size == 0 or fit.n_bins < _SETTLE_BINS:
+        if fit is None or res.size == 0 or fit.n_bins < self.tuning.settle_bins:
             return np.zeros(res.size, bool)
         inv_f0 = 2 * fit.residual_median
         if fit.edge_mode == "minimum":
             inv_f0 = max(fit.min_excess_s, 0.0) * (self._bin + 1)
         # Congestion also lifts every delay for a while: below half the jitter bound a
         # lifted minimum is left to the bin detector (3 s) rather than flagged here.
-        lifted = 7.0 * inv_f0 / (_SUSPECT_FRAMES + 1) + max(1.25 * fit.reject_limit_s, self._step_floor())
+        lifted = 7.0 * inv_f0 / (self.tuning.suspect_frames + 1) + max(1.25 * fit.reject_limit_s, self._step_floor())
         return envelope_moved(np.concatenate([tail_r, res]), np.concatenate([tail_e, early]), history=tail_r.size,
-                              window=_SUSPECT_FRAMES, lifted_s=max(lifted, 0.5 * self.max_jitter_s))
+                              window=self.tuning.suspect_frames, lifted_s=max(lifted, 0.5 * self.max_jitter_s))
 
     def _add_fit_points(self, k: np.ndarray, ts: np.ndarray) -> None:
         """Collect points, close bins whose reorder window has passed, slide, refit."""
-        warm = len(self._bins) < _MIN_FIT_BINS
+        warm = len(self._bins) < self.tuning.min_fit_bins
         if k.size:
             self._raw_k = np.concatenate([self._raw_k, k])
             self._raw_t = np.concatenate([self._raw_t, ts])
@@ -765,7 +712,7 @@ class NodeClock:
             if sel.any():
                 new = bin_edges(self._raw_k[sel], self._raw_t[sel], period=self._period(), bin_id=bno[sel],
                                 t_origin=self._ref_t, edge_fraction=self._edge_fraction)
-                new = new.take(new.count >= (_MIN_CLEAN_BIN if self._masked else max(12, self._bin // 8)))
+                new = new.take(new.count >= (self.tuning.min_clean_bin_frames if self._masked else max(12, self._bin // 8)))
                 q = self._poll_quantum()
                 if q > 0:
                     self._polled.add(self._raw_k[sel], self._raw_t[sel] - self._ref_t, bno[sel], q)
@@ -774,12 +721,12 @@ class NodeClock:
             self._closed_upto = int(closable)
             keep = bno >= self._closed_upto
             self._raw_k, self._raw_t = self._raw_k[keep], self._raw_t[keep]
-            if len(self._bins) > _MIN_FIT_BINS:
+            if len(self._bins) > self.tuning.min_fit_bins:
                 stale = self._bins.centre < self._last_index - self._fit_span()
-                stale[-_MIN_FIT_BINS:] = False
+                stale[-self.tuning.min_fit_bins:] = False
                 if stale.any():
                     self._bins = self._bins.take(~stale)
-        if len(self._bins) >= _MIN_FIT_BINS and self._warm_k.size:
+        if len(self._bins) >= self.tuning.min_fit_bins and self._warm_k.size:
             self._warm_k, self._warm_t = np.empty(0, np.int64), np.empty(0)
         # Refit when a bin closes (once per bin of data, whatever the batch size); while
         # warming up, whenever the points have grown by an eighth.
@@ -793,28 +740,28 @@ class NodeClock:
         """Samples of history the fit keeps: ``fit_span_s``, except for coarse quanta whose
         sampling phase walks through less than a quantum in it (a crystal within q/span of the
         receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to
-        ``_GROWN_WALKS`` + 0.25 walks, at most ``_WALK_SPAN_MAX`` fit spans. Not stated: a
+        ``tuning.grown_walks`` + 0.25 walks, at most ``tuning.walk_span_max`` fit spans. Not stated: a
         crystal whose rate drifts bends the phase away from the longer line (1 ppm over
         10 min: ~50 µs at its end)."""
-        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None:
+        if self._quantum <= self.tuning.edge_quantum_max_s or self._fit is None:
             return self._span
         w = abs(phase_walk(self._fit.period, self._quantum))
         if w * self._span >= 1.0:
             return self._span  # walks through a quantum within the fit span: settles as it is
-        need = (_GROWN_WALKS + 0.25) / w if w > 0 else math.inf
-        return int(min(need, _WALK_SPAN_MAX * self._span))
+        need = (self.tuning.grown_walks + 0.25) / w if w > 0 else math.inf
+        return int(min(need, self.tuning.walk_span_max * self._span))
 
     def _phase_walks(self) -> bool:
         """Coarse quanta: has the sampling phase walked through a whole quantum over the bins
         of the fit (two on a grown span), with stamps dithered enough to trust the bin means?
         Only then do the bin means see the quantiser's ripple to fit it (a weakly dithered 1 ms
         node at 14 ppm settled 137 µs off at a stated 28 µs)."""
-        if self._quantum <= EDGE_QUANTUM_MAX_S or self._fit is None or self._on_line():
+        if self._quantum <= self.tuning.edge_quantum_max_s or self._fit is None or self._on_line():
             return True  # (the line under the stamps is trusted on its own walks: ``clock_poll``)
         fit = self._fit
-        if fit.ripple_s > _RIPPLE_MAX * self._quantum:
-            return False  # weakly dithered: see _RIPPLE_MAX
-        return self._walks(fit) >= (_GROWN_WALKS if fit.index_last - fit.index_first > self._span + self._bin
+        if fit.ripple_s > self.tuning.ripple_max * self._quantum:
+            return False  # weakly dithered: see self.tuning.ripple_max
+        return self._walks(fit) >= (self.tuning.grown_walks if fit.index_last - fit.index_first > self._span + self._bin
                                     else 1.0)  # grown: ``_fit_span``
 
     def _on_line(self) -> bool:
@@ -827,7 +774,7 @@ class NodeClock:
 
     def _note_weak_dither(self, fit: ClockFit | None) -> None:
         """A bin-means fit that has seen the phase walk a quantum and fitted a ripple of a
-        weakly dithered quantiser (``_RIPPLE_MAX``), or that fails refit after refit on a
+        weakly dithered quantiser (``tuning.ripple_max``), or that fails refit after refit on a
         staircase without scatter (``fit`` None), cannot time the node; the stamps are then
         a poll lattice of spacing q, up to a constant shift (truncation: floor(x) = ceil(x)
         - q; rounding: q/2), and the line under them serves as it does a poll
@@ -835,25 +782,25 @@ class NodeClock:
         at once: nodes on the means convention and on the line's would be skewed by about a
         quantum."""
         q = self._quantum
-        if q <= EDGE_QUANTUM_MAX_S or self.receiver.quantum_lattice_s or self.stats.grid_stamped:
+        if q <= self.tuning.edge_quantum_max_s or self.receiver.quantum_lattice_s or self.stats.grid_stamped:
             return
         if fit is None:
-            weak = self._failed_refits >= _WEAK_FAILS and len(self._bins) >= _SETTLE_BINS
+            weak = self._failed_refits >= self.tuning.weak_fails and len(self._bins) >= self.tuning.settle_bins
         else:
-            weak = (fit.edge_mode != POLLED_MODE and fit.n_bins >= _SETTLE_BINS
-                    and fit.ripple_s > _RIPPLE_MAX * q and self._walks(fit) >= 1.0)
+            weak = (fit.edge_mode != POLLED_MODE and fit.n_bins >= self.tuning.settle_bins
+                    and fit.ripple_s > self.tuning.ripple_max * q and self._walks(fit) >= 1.0)
         if weak:
             self.receiver.quantum_lattice_s = q
 
     def _settle_threshold(self) -> float:
         if self._quantum > 0 and not self._on_line():
-            return min(self.settle_stderr_s, _QUANTISED_SETTLE_S)
+            return min(self.settle_stderr_s, self.tuning.quantised_settle_s)
         return self.settle_stderr_s
 
     def _step_floor(self) -> float:
         # A quantum (or a poll, once known) is what the envelope jumps by as the phase
         # crosses it: no step.
-        return max(_STEP_FLOOR_S, 1.5 * max(self._quantum, self._poll_quantum()))
+        return max(self.tuning.step_floor_s, 1.5 * max(self._quantum, self._poll_quantum()))
 
     def _period(self) -> float:
         return self._fit.period if self._fit is not None else self.period_nominal
@@ -861,7 +808,7 @@ class NodeClock:
     def _refit(self) -> None:
         env = None
         try:
-            if len(self._bins) >= _MIN_FIT_BINS:
+            if len(self._bins) >= self.tuning.min_fit_bins:
                 # Closed bins only: refits happen as a bin closes, when the next holds a
                 # few points (an edge too noisy, at the end of the line where it weighs most).
                 # (a quantum timed as a poll lattice: its line replaces the envelope's, as a
@@ -895,7 +842,7 @@ class NodeClock:
             # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
             spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
             self._hold = min(max(self._hold_min, spread), max(self._hold_min, int(0.25 * self.fs)))
-        if env is not None and len(self._bins) >= _SETTLE_BINS:
+        if env is not None and len(self._bins) >= self.tuning.settle_bins:
             self._step_sign, self._step_size = self._stepped(fit, env.value)
 
     def _stepped(self, fit: ClockFit, env: np.ndarray) -> tuple[int, float]:
@@ -903,13 +850,13 @@ class NodeClock:
         land near the expected value (or a receiver step below the jitter bound) shows up
         only as a step of the envelope: the robust fit rejects those bins and would keep
         extrapolating the old line for half a fit span."""
-        b = self._bins.take(slice(len(self._bins) - _STEP_BINS, None))
+        b = self._bins.take(slice(len(self._bins) - self.tuning.step_bins, None))
         pred = fit.offset - b.t_origin + fit.period * (b.centre - fit.index_ref)
         lim = max(1.25 * fit.reject_limit_s, self._step_floor())  # 5 robust sigmas
         # A bin minimum's excess over the edge has an exponential upper tail (mean
         # min_excess): three bins all above 8 means happen once in ~10^10 bins.
         up = max(lim, 8.0 * max(fit.min_excess_s, 0.0))
-        return envelope_step(env[-_STEP_BINS:], pred, up_s=up, down_s=lim)
+        return envelope_step(env[-self.tuning.step_bins:], pred, up_s=up, down_s=lim)
 
     # -- output --------------------------------------------------------------------------
     def _emit(self, *, everything: bool) -> TimedSamples:
@@ -925,12 +872,12 @@ class NodeClock:
         self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
         t, se = self._time(k), self._stderr(k)
         polled = self._on_line()
-        if self._fit is None or self._fit.n_bins < _SETTLE_BINS or self._failed_refits >= _STALE_REFITS:
+        if self._fit is None or self._fit.n_bins < self.tuning.settle_bins or self._failed_refits >= self.tuning.stale_refits:
             se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
         # (a node on the grid of a receiver known to quantise with weak dither is a phase
         # standing inside the quantum, a quantum off the line's convention: not the grid)
         grid = bool(self.stats.grid_stamped) and not self.receiver.quantum_lattice_s
-        settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= _SHARED_FRACTION_MAX)
+        settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= self.tuning.shared_fraction_max)
                    & self._phase_walks() & (grid or polled or not self.receiver.hides_phase))
         if self._grid_left_at is not None:
             settled &= k > self._grid_left_at + self._span
@@ -968,7 +915,8 @@ class ClockFactory:
     def __call__(self, _message: str) -> NodeClock:
         c = self.config.clock
         return NodeClock(self.config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
-                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=self.receiver)
+                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=self.receiver,
+                         tuning=self.receiver.tuning)
 
     def note_stream(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """Every frame's stamp and ID; returns which frames waited for the bus (``bus_queueing``)."""

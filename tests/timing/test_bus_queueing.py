@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from service.timing.bus_queueing import BACK_TO_BACK, SERIAL_LEARN, SerialBus, back_to_back
+from service.timing.bus_queueing import SerialBus, back_to_back
+from service.timing.tuning import DEFAULT_TUNING
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
@@ -39,7 +40,7 @@ def test_back_to_back_marks_frames_that_followed_another_without_a_gap() -> None
     got = back_to_back(gaps, 250e-6)
     assert got.tolist() == [True, True, False, True]
     assert not back_to_back(np.array([np.nan]), 250e-6)[0]  # nothing before the first: not marked
-    assert back_to_back(np.array([BACK_TO_BACK * 250e-6 * 0.99]), 250e-6)[0]
+    assert back_to_back(np.array([DEFAULT_TUNING.back_to_back * 250e-6 * 0.99]), 250e-6)[0]
 
 
 def test_unmarked_frames_on_a_loaded_bus_waited_for_nothing() -> None:
@@ -66,7 +67,7 @@ def test_unmarked_frames_on_a_loaded_bus_waited_for_nothing() -> None:
         seen[fid] = k + 1
         waited.append(e - by_id[fid][k])
     waited = np.array(waited)
-    judged = np.arange(ts.size) >= SERIAL_LEARN  # before the judgement nothing is marked
+    judged = np.arange(ts.size) >= DEFAULT_TUNING.serial_learn  # before the judgement nothing is marked
     assert np.all(waited[judged & ~marks] <= 126 / BITRATE + 1e-9)
     assert np.mean(waited[judged & marks] > 126 / BITRATE) > 0.2  # the marked ones include those that waited
 

@@ -1,85 +1,33 @@
-"""Per-node sample clock recovery, streaming: counters + reception times -> sample instants.
+"""Streaming clock recovery of one node: counters + reception stamps -> sampling instants.
 
-:class:`NodeClock` turns one node's decoded frames (any batch size, reception order) into
-samples with an absolute index and a recovered sampling instant on the receiver's time
-base. Numerics: :mod:`service.timing.fit`; event detectors:
-:mod:`service.timing.events`. Per frame:
+:class:`NodeClock` takes one node's decoded frames (any batch size, reception order) and
+emits each sample once, in index order, with an absolute index, a recovered instant on
+the receiver's time base, its standard error and whether it is ``settled``. Contracts:
 
-* **Placement.** The index predicted from the reception time by the current fit (before
-  there is one: the segment's first frame at the nominal rate) picks the value ≡ counter
-  (mod 256) nearest to it: wraps, 1 s loss bursts and gaps of any length are resolved as
-  long as the prediction is good to ±128 samples (±0.64 s).
-* **Consistency.** A frame later than the envelope by more than max(2·jitter bound, 2·
-  observed p99 delay), or earlier than the floor of the bin minima, is inconsistent:
-  kept if it can still be numbered (its instant comes from the fit, not its stamp) but
-  not fitted. A **reset** (node reboot: counter restarts, new phase; or a receiver clock
-  step) starts a new clock segment when the inconsistent frames agree among themselves
-  as a fresh clock: ``reset_confirm`` early frames within ``late_confirm_s`` (impossible
-  with one-sided delays), or ``late_confirm_s`` of consecutive late ones (congestion
-  only delays). Undecided frames wait for the next batch.
-* **Envelope steps** inside the tolerance (a reset whose counter lands within ~2 of the
-  expected value, ~2 % of resets; a receiver step of a few ms) show as the newest 3 bins
-  leaving the line together: a reset, with the frames after the change point that are
-  still held placed again. Until then (~3 s) samples whose last 40 frames are all lifted
-  by more than half the jitter bound, or any impossibly early, are emitted unsettled.
-* **Duplicates** (same index) are dropped; **reordered** frames are put in index order:
-  the newest ``hold_samples`` (adaptive: the observed p99 delay) are held back so a late
-  frame still lands in place. Frames older than what was emitted are dropped (``late``).
-* **Stamps on the sampling grid** (an exact lattice of the nominal period: a generator
-  writing ``t0 + k/fs``, or a sampling timestamp) are taken as the sampling instants once
-  they have stayed on it for 20 s (``grid_stamped``), even when the lattice sits on a 1 ms
-  quantum, where they are indistinguishable from an undithered quantiser: jitter or a
-  crystal off by > 50 ppm moves a real quantiser off the lattice sooner, and if it leaves
-  the lattice later the verdict is withdrawn (errors until then: within the quantum).
-* **Shared stamps.** A receiver that stamps frames when it polls, more slowly than the
-  node samples, gives consecutive frames one stamp; the envelope then follows the poll
-  grid, not the node. While over 5 % of consecutive frames are stamped within 100 µs of
-  each other (``shared_stamps``), nothing is settled. Polling every 1/2 to 1 period
-  shows as a slip of the lattice (``poll_slips``), finer polling as stamp steps of whole
-  lattice spacings (``poll_lattice_us``, :mod:`service.timing.lattice`), and any poll
-  of up to one period in the intervals between the stamps of all frames the receiver
-  delivered (``ReceiverEvidence.note_stream``, fed by the pipeline: at once, whatever the
-  crystals do). Once any is seen, the envelope of that receiver's stamps is not trusted:
-  each node is timed by the line under its stamps (:mod:`service.timing.poll`, on a
-  lattice of period / m), settled once its phase has crossed the lattice twice; a node
-  whose crystal matches the poll's never is. Stamps taken as the sampling grid
-  (``grid_stamped``: the same lattice without scatter) keep their own path.
-* **Shared bus.** Frames of all positions queue for one bus, and who waits for whom drifts
-  with the crystals: a node's delays step by frame times for tens of seconds. When the
-  receiver's stamps are those of a loaded serial bus (``bus_queueing``: never two frames
-  together, many back to back), frames that followed another without a gap are not fitted
-  (``SampleBatch.queued``; those that found the bus idle carry no waiting), bins close on 5
-  such frames, and stamp steps of frame times are not taken for a poll lattice.
-* **Fit.** One envelope value per 1 s bin, computed when the bin closes, and a robust line
-  over the bins of the last ``fit_span_s`` (sliding: follows thermal drift), refitted
-  once per closed bin. After three failed refits in a row the fit is stale and nothing
-  it times is settled.
+* **Numbering.** Within a clock segment indices are exact: a frame's index is the value
+  congruent to its counter nearest to what the current fit predicts from its stamp.
+  Duplicates are dropped; reordered frames are put in place while the newest
+  ``hold_samples`` (adaptive: the observed p99 delay) are held back; frames older than
+  what was emitted are dropped (``stats.late``).
+* **Segments.** Frames inconsistent with the fit (later than the delay tolerance or
+  earlier than the floor of the bin minima) are kept if they can be numbered but not
+  fitted. When they agree among themselves as a fresh clock (a few early frames, which
+  one-sided delays cannot produce, or a long run of late ones), or the newest bins leave
+  the line together (an envelope step), a new segment starts: ``resets`` and ``segment``
+  say where; the numbering continues from the elapsed time.
+* **Fit.** One envelope value per bin, a robust line over the bins of the last
+  ``fit_span_s``, refitted once per closed bin; the strategy is chosen from the
+  receiver's profile (:mod:`service.timing.estimators`, :mod:`service.timing.receiver`),
+  which the stamp detectors (:mod:`service.timing.stamp_watch`) and the receiver's shared
+  evidence decide.
+* **Trust.** ``settled`` and ``t_stderr`` come from :func:`service.timing.trust.trust`;
+  ``unsettled_cause`` names why the newest samples were not all settled. Unsettled samples
+  should be masked. ``retime(index)`` re-evaluates instants of the current segment with
+  the newest fit, for a caller that revises a window.
 
-What the monitor gets: each sample once, in index order, ``t`` from the fit current when
-it is emitted (after ``hold_samples`` plus the rest of its batch), ``t_stderr`` from the
-scatter of the bins, and ``settled`` = the fit has >= 10 bins, ``t_stderr <=
-settle_stderr_s`` (60 µs: two such nodes differ by < 2.58·√2·60 µs = 220 µs at the 99th
-percentile, if the errors are Gaussian, which moves ζ2 by < 0.01; the monitor adds the pair's
-error to the ζ2 interval. Exact-edge delay laws give 1-10 µs; 60 µs lets a law without an
-edge, such as Gaussian stamp noise of σ ≤ 1.25 ms, settle on its centre; quantised stamps
-timed by their bin means keep 25 µs, see ``_QUANTISED_SETTLE_S``) and no step is suspected; with quanta above 0.25
-ms, also the phase has walked through a whole quantum over the fitted bins (a crystal within
-q/fit_span of the receiver's, 17 ppm at 1 ms, keeps a longer history until it has walked
-two, ``_fit_span``) and the stamps are dithered (the fitted ripple, ``_RIPPLE_MAX``: delays
-much shorter than the quantum leave a staircase the bin means cannot be trusted on). Such a
-staircase is a poll lattice shifted by up to a quantum (truncation: floor(x) = ceil(x) - q):
-once one node's fit shows that ripple, the receiver's nodes are all timed by the line
-under their stamps, as a poll's are (``ReceiverEvidence.quantum_lattice_s``; one convention
-for all of them, the line's, about a quantum from the means'). Quantised stamps
-(q > 10 µs): :mod:`service.timing.quantised` (what averages the quantisation is the
-phase walk or the jitter, so it is in the bins' scatter or a bound, not q²/12 per
-instant). Unsettled samples should be masked. ``retime(index)`` re-evaluates
-instants of the current segment with the newest fit (interpolation: about half the
-error) for a caller that revises a window. Indices are exact within a segment; across a
-reset the numbering continues from the elapsed time (lost samples unknowable) and
-``resets``/``segment`` say where. Assumption: the fixed part of the latency (sample to
-stamp without queueing) is the same for every node, so it cancels between nodes; a
-per-node difference in it is indistinguishable from skew.
+Assumption: the fixed part of the latency (sample to stamp without queueing) is the same
+for every node, so it cancels between nodes; a per-node difference is indistinguishable
+from skew.
 """
 
 from __future__ import annotations
@@ -90,7 +38,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from service.timing.bus_queueing import SerialBus
+from service.canio.frames import SampleBatch
+from service.errors import ConfigError, EstimationError
+from service.timing import coarse
+from service.timing.bins import BinEdges, bin_edges
+from service.timing.counter import COUNTER_MODULUS, nearest_congruent
+from service.timing.estimators import FitInput, choose_estimator
 from service.timing.events import (
     EMPTY_FRAMES,
     Placement,
@@ -101,120 +54,19 @@ from service.timing.events import (
     envelope_step,
     first_long_gap,
     fresh_clock_start,
-    poll_slips,
-    refine_quantum,
     reset_candidates,
-    timestamp_quantum,
 )
-from service.timing.fit import (
-    COUNTER_MODULUS,
-    BinEdges,
-    ClockFit,
-    bin_edges,
-    fit_sample_clock,
-    nearest_congruent,
-    unwrap_counter,
-)
-from service.timing.lattice import LatticeWatch
-from service.timing.poll import POLLED_MODE, PolledHistory
-from service.timing.quantised import fit_clock_bins, phase_walk
+from service.timing.fit import ClockFit
+from service.timing.poll import POLLED_MODE
+from service.timing.poll_history import PolledHistory
+from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
+from service.timing.samples import ClockStats, TimedSamples
+from service.timing.stamp_watch import StampWatch
+from service.timing.trust import TrustEvidence, trust
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
-from service.canio.frames import SampleBatch
-from service.errors import ConfigError, EstimationError
 
 if TYPE_CHECKING:
     from service.config import Config
-
-@dataclass(frozen=True)
-class TimedSamples:
-    """Samples of one node after clock recovery, in index order."""
-
-    index: np.ndarray  # int64 absolute sample number (gaps kept as jumps)
-    t: np.ndarray  # float64 recovered sampling instant, receiver's time base, s
-    value: np.ndarray  # float64
-    status: np.ndarray  # uint8
-    resets: int  # clock segments started during this update (break windows there)
-    segment: np.ndarray  # int64 clock segment of each sample (counts resets since start)
-    t_stderr: np.ndarray  # float64 standard error of t, s (inf before a fit exists)
-    settled: np.ndarray  # bool: >= 10 bins fitted, t_stderr <= settle_stderr_s, no step suspected
-
-    def __len__(self) -> int:
-        return int(self.t.shape[0])
-
-
-@dataclass
-class ClockStats:
-    """What the clock did with the frames it was given. Mutable: the clock counts into it."""
-
-    frames: int = 0
-    emitted: int = 0
-    duplicates: int = 0
-    late: int = 0  # arrived after later samples had been emitted
-    delayed: int = 0  # kept, but too far from the fit to be fitted
-    unplaceable: int = 0  # dropped: too far from the fit to be numbered
-    bad: int = 0  # dropped: non-finite timestamp or counter outside 0..255
-    resets: int = 0
-    refits: int = 0
-    grid_stamped: int = 0  # 1 while the stamps are taken as the sampling instants (on the grid)
-    shared_stamps: int = 0  # consecutive frames stamped together (a receiver that polls: unsettled)
-    poll_slips: int = 0  # slips of a poll lattice at the sample period (from the first: unsettled)
-    poll_lattice_us: int = 0  # spacing of a finer poll lattice in these stamps, µs (found: unsettled)
-    poll_touch_us: int = 0  # a polled node timed by the line under its stamps: a touch's RMS error, µs
-
-    def as_dict(self) -> dict[str, int]:
-        return dict(self.__dict__)
-
-
-
-
-@dataclass
-class ReceiverEvidence:
-    """What the stamps revealed about the receiver, which stamps every node's frames:
-    clocks made with the same instance share it (a poll lattice seen on one node hides the
-    phase of all of them), and ``note_stream`` watches all its stamps together. Mutable:
-    the clocks count into it."""
-
-    poll_slips: int = 0
-    lattice_s: float = 0.0  # spacing of a poll lattice finer than the period, once one node showed it
-    stream_lattice_s: float = 0.0  # spacing of a poll lattice in the intervals of all stamps
-    # A coarse quantum too weakly dithered for the bin means, once one node's fit showed it
-    # (``NodeClock._note_weak_dither``): a poll lattice shifted by up to a quantum
-    quantum_lattice_s: float = 0.0
-    tuning: ClockTuning = DEFAULT_TUNING
-    bus: SerialBus = field(init=False)  # the stamps as a serial bus shows them
-    _stream: LatticeWatch | None = field(default=None, repr=False)
-    _quantum: float = field(default=0.0, repr=False)
-    _quantum_checked: int = field(default=0, repr=False)
-
-    def __post_init__(self) -> None:
-        self.bus = SerialBus(self.tuning)
-
-    @property
-    def hides_phase(self) -> bool:
-        """The receiver stamps on a poll lattice: no node's envelope can be trusted (each
-        is timed by the line under its stamps instead, ``clock_poll``). A node's stamp
-        steps on a lattice of frame times are a shared bus's queueing when the receiver's
-        stamps are those of a serial bus (never two frames together, as a poll delivers
-        them): that is no poll."""
-        return (self.poll_slips > 0 or self.stream_lattice_s > 0 or self.quantum_lattice_s > 0
-                or (self.lattice_s > 0 and not self.bus.serial))
-
-    def note_stream(self, ts: np.ndarray, period: float, ids: np.ndarray) -> np.ndarray:
-        """Every frame's stamp, in reception order (``LatticeWatch.update_stream``); returns
-        which of them followed another on a serial bus without a gap (``SerialBus``).
-        Stamps written in a quantum (1 ms stamps) are a lattice the quantised fit handles:
-        the quantum is judged on the first stamps, as each clock does (``_note_quantum``)."""
-        ts = np.asarray(ts, np.float64)
-        if self._stream is None:
-            self._stream = LatticeWatch(period, tol_s=self.tuning.slip_tol_s, min_jumps=self.tuning.stream_jumps, spacing_quantile=0.1)
-        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, self.tuning.quanta_s)
-        self.stream_lattice_s = self._stream.update_stream(ts, quantum_s=self._quantum)
-        return self.bus.update(ts, ids)
-
-    def as_dict(self) -> dict[str, object]:
-        return {"poll_slips": self.poll_slips, "poll_lattice_us": round(self.lattice_s * 1e6, 1),
-                "stream_lattice_us": round(self.stream_lattice_s * 1e6, 1),
-                "quantum_lattice_us": round(self.quantum_lattice_s * 1e6, 1), **self.bus.as_dict()}
 
 
 class NodeClock:
@@ -284,20 +136,10 @@ class NodeClock:
         self._masked = False  # some frames waited for the bus: bins close on fewer clean ones
         self._calls_resets = 0
         self._restart_next = False
-        self._quantum = 0.0
-        self._quantum_checked = 0
-        self._grid_t0: float | None = None  # lattice origin, None before the first stamp
-        self._grid_seen = self._grid_off = 0  # frames checked against the lattice / off it
-        self._grid_quantum = 0.0  # resolution the lattice sits on (its phase within: unknown)
-        self._grid_left_at: int | None = None  # newest index when the stamps left the lattice
-        self._shared_fraction = 0.0  # of consecutive frames stamped together (moving average)
-        self._prev_frame: tuple[float, int] | None = None  # last (stamp, counter) seen
-        self._slip_tail = (np.empty(0), np.empty(0, np.int64))  # frames carried into the slip check
-        self._lattice = LatticeWatch(self.period_nominal, tol_s=self.tuning.slip_tol_s)
+        self._stamps = StampWatch(self.fs, stats=self.stats, receiver=self.receiver, tuning=tuning)
+        self._cause = ""
         self._polled = PolledHistory(period=self.period_nominal, max_ppm=self.max_ppm, bin_samples=self._bin,
                                      min_samples=self._span, max_samples=self.tuning.walk_span_max * self._span)
-        self._detect: list[tuple[np.ndarray, np.ndarray]] = []  # frames gathered for the receiver checks
-        self._detect_n = 0
         self._new_segment_state(0, 0.0, 0)
 
     # -- public -------------------------------------------------------------------------
@@ -322,10 +164,7 @@ class NodeClock:
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         if not good.all():
             self.stats.bad += int(n - good.sum())
-        self._note_grid(ts[good])
-        self._note_shared_stamps(ts[good], counter[good])
-        self._note_quantum(ts[good])
-        self._note_receiver(ts[good], counter[good], final=False)
+        self._stamps.update(ts[good], counter[good], last_index=self._last_index)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
         if queued is not None and not self._masked and np.any(queued):
             self._masked = True
@@ -337,98 +176,33 @@ class NodeClock:
             outs.extend(self._ingest(frames.part(slice(a, a + self._chunk)), final=False))
         return self._pack(outs)
 
-    def _note_shared_stamps(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """Moving fraction of consecutive frames (distinct counters) stamped within 100 µs."""
-        if not ts.size:
-            return
-        if self._prev_frame is not None:
-            ts = np.concatenate([[self._prev_frame[0]], ts])
-            counter = np.concatenate([[self._prev_frame[1]], counter])
-        self._prev_frame = (float(ts[-1]), int(counter[-1]))
-        distinct = counter[1:] != counter[:-1]
-        n = int(np.count_nonzero(distinct))
-        if n == 0:
-            return
-        shared = int(np.count_nonzero((np.abs(np.diff(ts)) < self.tuning.shared_stamp_s) & distinct))
-        self.stats.shared_stamps += shared
-        a = math.exp(-n / self.tuning.shared_memory_frames)
-        self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
-
-    def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
-        """Poll slips and lattices, on frames gathered to ``tuning.detect_frames``: each check
-        costs ~0.1 ms a call, which live batches (~20 frames, 10 a second per node) would
-        pay per batch (+5 % of a core with four positions)."""
-        self._detect.append((ts, np.asarray(counter, np.int64)))
-        self._detect_n += ts.size
-        if self._detect_n < self.tuning.detect_frames and not final:
-            return
-        ts = np.concatenate([t for t, _ in self._detect])
-        counter = np.concatenate([c for _, c in self._detect])
-        self._detect, self._detect_n = [], 0
-        self._note_poll_slips(ts, counter)
-        self._note_lattice(ts, counter)
-
-    def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
-        ts = np.concatenate([self._slip_tail[0], ts])
-        counter = np.concatenate([self._slip_tail[1], counter.astype(np.int64)])
-        found = poll_slips(ts, counter, period=self.period_nominal, tol_s=self.tuning.slip_tol_s, run=self.tuning.slip_run)
-        self.stats.poll_slips += found.slips
-        self.receiver.poll_slips += found.slips
-        self._slip_tail = (ts[found.carry_from:], counter[found.carry_from:])
-
-    def _note_lattice(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """A poll lattice finer than the period (``clock_lattice``), found on this node."""
-        q = self._lattice.update(ts, counter, quantum_s=self._grid_quantum or self._quantum)
-        if q and not self.stats.poll_lattice_us:
-            self.stats.poll_lattice_us = max(1, int(round(q * 1e6)))
-            self.receiver.lattice_s = max(self.receiver.lattice_s, q)
-
-    def _note_grid(self, ts: np.ndarray) -> None:
-        """Are the stamps an exact lattice of the nominal period (see ``tuning.grid_tol_s``)?"""
-        if self._grid_t0 is None:
-            if not ts.size:
-                return
-            self._grid_t0 = float(ts[0])
-        if self._off_grid():
-            return  # left the lattice for good
-        r = (ts - self._grid_t0) * self.fs
-        self._grid_seen += ts.size
-        self._grid_off += int(np.count_nonzero(np.abs(r - np.rint(r)) * self.period_nominal > self.tuning.grid_tol_s))
-        if self._off_grid():
-            if self.stats.grid_stamped:
-                self.stats.grid_stamped = 0
-                self._quantum_checked = 0  # judge the resolution again on what follows
-                # The bins of the lattice time are in the fit span, a staircase the means of
-                # quantised stamps fit confidently wrong (400 µs at 30 µs stated): nothing is
-                # settled until they have left it.
-                self._grid_left_at = self._last_index if self._last_index is not None else 0
-        elif not self.stats.grid_stamped and ts.size and float(ts.max()) - self._grid_t0 >= self.tuning.grid_hold_s:
-            self.stats.grid_stamped = 1
-            self._grid_quantum = max(self._quantum, timestamp_quantum(ts, self.tuning.quanta_s))
-            self._quantum = 0.0
-
-    def _off_grid(self) -> bool:
-        return self._grid_off > self.tuning.grid_off_min + self.tuning.grid_off_fraction * self._grid_seen
-
-    def _note_quantum(self, ts: np.ndarray) -> None:
-        """Stamps quantised to q > 10 µs hide the sampling phase within a quantum: the fit
-        then bounds what the phase can still bias (``fit_clock_bins``), and the step
-        thresholds allow for the quantisation sawtooth. Judged on the first frames (and
-        again after stamps taken as the sampling grid leave it)."""
-        if self.stats.grid_stamped:
-            return
-        self._quantum, self._quantum_checked = refine_quantum(self._quantum, self._quantum_checked, ts, self.tuning.quanta_s)
-
     @property
     def quantum_s(self) -> float:
-        """Detected timestamp resolution, s (0 when finer than 10 µs)."""
-        return self._quantum
+        """Detected timestamp resolution, s (0 when negligible, and on the sampling grid)."""
+        return self._stamps.quantum_s
+
+    @property
+    def unsettled_cause(self) -> str:
+        """Why the newest samples emitted were not all settled ("" if they were): one of the
+        causes listed in :mod:`service.timing.trust`."""
+        return self._cause
+
+    @property
+    def fit_span_samples(self) -> int:
+        """Samples of history the fit keeps now (``fit_span_s``, grown for a coarse quantum
+        whose phase walks slowly: ``coarse.fit_span``)."""
+        return coarse.fit_span(self._fit, self.quantum_s, self._span, self.tuning)
+
+    def profile(self) -> ReceiverProfile:
+        """How this node's stamps relate to its sampling instants, as the detectors see them now."""
+        st = self._stamps
+        return receiver_profile(self.receiver, period=self.period_nominal, quantum_s=st.quantum_s,
+                                grid_stamped=st.grid_stamped, grid_quantum_s=st.grid_quantum_s, tuning=self.tuning)
 
     def flush(self) -> TimedSamples:
         """End of input: decide the undecided frames and emit everything held back."""
         self._calls_resets = 0
-        self._note_receiver(np.empty(0), np.empty(0, np.int64), final=True)
+        self._stamps.flush()
         return self._pack(self._ingest(EMPTY_FRAMES, final=True))
 
     def footprint(self) -> int:
@@ -490,21 +264,6 @@ class NodeClock:
             se = self._fit.stderr(k)
             return se  # quantisation: in the scatter of the bin means, or the fit's mode_uncertainty_s
         return np.full(k.shape, np.inf)
-
-    def _poll_quantum(self) -> float:
-        """Spacing of the poll lattice this node's phase walks across (0: none known, or no
-        poll): its own lattice steps, another node's, or the receiver's poll when the period
-        is a whole number of polls (otherwise the phases visited are finer than the poll).
-        Snapped to period / m: the spacing found is a median of jumps, a µs or so off, and
-        over minutes that would wrap the lattice's phase (what remains, the poll clock's own
-        ppm, ``clock_poll`` follows as a drift of the lattice)."""
-        if not self.receiver.hides_phase or self.stats.grid_stamped:
-            return 0.0
-        for q in (self.receiver.lattice_s, self.receiver.stream_lattice_s, self.receiver.quantum_lattice_s):
-            m = round(self.period_nominal / q) if q > 0 else 0
-            if m >= 1 and abs(self.period_nominal / q - m) < self.tuning.poll_snap * m:
-                return self.period_nominal / m
-        return 0.0
 
     # -- one part of the stream ----------------------------------------------------------
     def _ingest(self, new: RawFrames, *, final: bool) -> list[TimedSamples]:
@@ -594,7 +353,7 @@ class NodeClock:
             # backward step of the time base), whatever the jitter bound says. An envelope
             # of quantised or polled stamps lies up to a quantum off; the line under polled
             # stamps does not (a stamp below it is impossible).
-            lattice = 0.0 if fit.edge_mode == POLLED_MODE else max(self._quantum, self._poll_quantum())
+            lattice = 0.0 if fit.edge_mode == POLLED_MODE else self.profile().lattice_s
             lo = min(fit.floor_s, 0.0) - unc - lattice
             hi = max(2.0 * w, 2.0 * fit.residual_p99) + unc
         else:
@@ -713,7 +472,7 @@ class NodeClock:
                 new = bin_edges(self._raw_k[sel], self._raw_t[sel], period=self._period(), bin_id=bno[sel],
                                 t_origin=self._ref_t, edge_fraction=self._edge_fraction)
                 new = new.take(new.count >= (self.tuning.min_clean_bin_frames if self._masked else max(12, self._bin // 8)))
-                q = self._poll_quantum()
+                q = self.profile().poll_s
                 if q > 0:
                     self._polled.add(self._raw_k[sel], self._raw_t[sel] - self._ref_t, bno[sel], q)
                 self._bins = BinEdges.concat([self._bins, new], self._ref_t)
@@ -722,7 +481,7 @@ class NodeClock:
             keep = bno >= self._closed_upto
             self._raw_k, self._raw_t = self._raw_k[keep], self._raw_t[keep]
             if len(self._bins) > self.tuning.min_fit_bins:
-                stale = self._bins.centre < self._last_index - self._fit_span()
+                stale = self._bins.centre < self._last_index - self.fit_span_samples
                 stale[-self.tuning.min_fit_bins:] = False
                 if stale.any():
                     self._bins = self._bins.take(~stale)
@@ -736,105 +495,47 @@ class NodeClock:
         if due:
             self._refit()
 
-    def _fit_span(self) -> int:
-        """Samples of history the fit keeps: ``fit_span_s``, except for coarse quanta whose
-        sampling phase walks through less than a quantum in it (a crystal within q/span of the
-        receiver's: 17 ppm at 1 ms and 60 s, which never settled), for which it grows to
-        ``tuning.grown_walks`` + 0.25 walks, at most ``tuning.walk_span_max`` fit spans. Not stated: a
-        crystal whose rate drifts bends the phase away from the longer line (1 ppm over
-        10 min: ~50 µs at its end)."""
-        if self._quantum <= self.tuning.edge_quantum_max_s or self._fit is None:
-            return self._span
-        w = abs(phase_walk(self._fit.period, self._quantum))
-        if w * self._span >= 1.0:
-            return self._span  # walks through a quantum within the fit span: settles as it is
-        need = (self.tuning.grown_walks + 0.25) / w if w > 0 else math.inf
-        return int(min(need, self.tuning.walk_span_max * self._span))
-
-    def _phase_walks(self) -> bool:
-        """Coarse quanta: has the sampling phase walked through a whole quantum over the bins
-        of the fit (two on a grown span), with stamps dithered enough to trust the bin means?
-        Only then do the bin means see the quantiser's ripple to fit it (a weakly dithered 1 ms
-        node at 14 ppm settled 137 µs off at a stated 28 µs)."""
-        if self._quantum <= self.tuning.edge_quantum_max_s or self._fit is None or self._on_line():
-            return True  # (the line under the stamps is trusted on its own walks: ``clock_poll``)
-        fit = self._fit
-        if fit.ripple_s > self.tuning.ripple_max * self._quantum:
-            return False  # weakly dithered: see self.tuning.ripple_max
-        return self._walks(fit) >= (self.tuning.grown_walks if fit.index_last - fit.index_first > self._span + self._bin
-                                    else 1.0)  # grown: ``_fit_span``
-
-    def _on_line(self) -> bool:
-        """Is the node timed by the line under its stamps (``clock_poll``)?"""
-        return self._fit is not None and self._fit.edge_mode == POLLED_MODE
-
-    def _walks(self, fit: ClockFit) -> float:
-        """Quanta the sampling phase walked through over the fitted bins."""
-        return abs(phase_walk(fit.period, self._quantum)) * (fit.index_last - fit.index_first)
-
-    def _note_weak_dither(self, fit: ClockFit | None) -> None:
-        """A bin-means fit that has seen the phase walk a quantum and fitted a ripple of a
-        weakly dithered quantiser (``tuning.ripple_max``), or that fails refit after refit on a
-        staircase without scatter (``fit`` None), cannot time the node; the stamps are then
-        a poll lattice of spacing q, up to a constant shift (truncation: floor(x) = ceil(x)
-        - q; rounding: q/2), and the line under them serves as it does a poll
-        (``clock_poll``: trusted on its own walks). The receiver decides for all its nodes
-        at once: nodes on the means convention and on the line's would be skewed by about a
-        quantum."""
-        q = self._quantum
-        if q <= self.tuning.edge_quantum_max_s or self.receiver.quantum_lattice_s or self.stats.grid_stamped:
-            return
-        if fit is None:
-            weak = self._failed_refits >= self.tuning.weak_fails and len(self._bins) >= self.tuning.settle_bins
-        else:
-            weak = (fit.edge_mode != POLLED_MODE and fit.n_bins >= self.tuning.settle_bins
-                    and fit.ripple_s > self.tuning.ripple_max * q and self._walks(fit) >= 1.0)
-        if weak:
-            self.receiver.quantum_lattice_s = q
-
     def _settle_threshold(self) -> float:
-        if self._quantum > 0 and not self._on_line():
+        if self.quantum_s > 0 and not self._on_line():
             return min(self.settle_stderr_s, self.tuning.quantised_settle_s)
         return self.settle_stderr_s
 
     def _step_floor(self) -> float:
         # A quantum (or a poll, once known) is what the envelope jumps by as the phase
         # crosses it: no step.
-        return max(self.tuning.step_floor_s, 1.5 * max(self._quantum, self._poll_quantum()))
+        return max(self.tuning.step_floor_s, 1.5 * self.profile().lattice_s)
 
     def _period(self) -> float:
         return self._fit.period if self._fit is not None else self.period_nominal
 
+    def _on_line(self) -> bool:
+        """Is the node timed by the line under its stamps (``poll``)?"""
+        return self._fit is not None and self._fit.edge_mode == POLLED_MODE
+
     def _refit(self) -> None:
-        env = None
+        # Closed bins only once there are enough: refits happen as a bin closes, when the
+        # next holds a few points (an edge too noisy, at the end of the line where it weighs most).
+        estimator = choose_estimator(self.profile(), closed_bins=len(self._bins), warm_points=self._warm_k.size,
+                                     history=self._polled, t_origin=self._ref_t, tuning=self.tuning)
+        if estimator is None:
+            return
+        assert self._last_index is not None
+        data = FitInput(bins=self._bins, warm_index=self._warm_k, warm_t=self._warm_t, fs=self.fs,
+                        bin_samples=self._bin, edge_fraction=self._edge_fraction, period_guess=self._period(),
+                        period_prior=self._prior, index_last=self._last_index,
+                        previous_mode=None if self._fit is None else self._fit.edge_mode)
         try:
-            if len(self._bins) >= self.tuning.min_fit_bins:
-                # Closed bins only: refits happen as a bin closes, when the next holds a
-                # few points (an edge too noisy, at the end of the line where it weighs most).
-                # (a quantum timed as a poll lattice: its line replaces the envelope's, as a
-                # poll's does; the bin means may fail on a weakly dithered staircase)
-                quantum = 0.0 if self.receiver.quantum_lattice_s and self._poll_quantum() else self._quantum
-                fit, env = fit_clock_bins(self._bins, period_guess=self._period(), quantum=quantum,
-                                          bin_samples=self._bin, period_prior=self._prior,
-                                          index_first=int(self._bins.centre.min()), index_last=self._last_index,
-                                          previous_mode=None if self._fit is None else self._fit.edge_mode)
-            elif self._warm_k.size >= 2:
-                fit = fit_sample_clock(self._warm_k, self._warm_t, fs=self.fs, bin_size=self._bin,
-                                       edge_fraction=self._edge_fraction, period_prior=self._prior)
-            else:
-                return
+            est = estimator.estimate(data)
         except EstimationError:
             self._failed_refits += 1
             self._note_weak_dither(None)
             return
         self._failed_refits = 0
-        self._note_weak_dither(fit)
-        if self._poll_quantum() > 0 and self._polled.fit is not None:
-            # A polled receiver: the line under the stamps follows the node across the
-            # lattice, where the envelope stays on one poll and steps (clock_poll).
-            fit = self._polled.clock_fit(fit, t_origin=self._ref_t)
+        self._note_weak_dither(est.base)
+        fit = est.fit
+        if est.touch_rms_s is not None:
             trusted = math.isfinite(fit.offset_stderr)
-            self.stats.poll_touch_us = max(1, round(self._polled.fit.touch_rms_s * 1e6)) if trusted else 0
+            self.stats.poll_touch_us = max(1, round(est.touch_rms_s * 1e6)) if trusted else 0
         self._fit = fit
         self._since_fit = 0
         self.stats.refits += 1
@@ -842,8 +543,20 @@ class NodeClock:
             # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
             spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
             self._hold = min(max(self._hold_min, spread), max(self._hold_min, int(0.25 * self.fs)))
-        if env is not None and len(self._bins) >= self.tuning.settle_bins:
-            self._step_sign, self._step_size = self._stepped(fit, env.value)
+        if est.envelope is not None and len(self._bins) >= self.tuning.settle_bins:
+            self._step_sign, self._step_size = self._stepped(fit, est.envelope.value)
+
+    def _note_weak_dither(self, fit: ClockFit | None) -> None:
+        """A coarse quantum too weakly dithered for the bin means (``coarse.weakly_dithered``)
+        makes the receiver's stamps a poll lattice of spacing q, up to a constant shift, timed
+        by the line under them. The receiver decides for all its nodes at once: nodes on the
+        means' convention and on the line's would be skewed by about a quantum."""
+        q = self.quantum_s
+        if q <= self.tuning.edge_quantum_max_s or self.receiver.quantum_lattice_s or self._stamps.grid_stamped:
+            return
+        if coarse.weakly_dithered(fit, q, failed_refits=self._failed_refits, closed_bins=len(self._bins),
+                                  tuning=self.tuning):
+            self.receiver.quantum_lattice_s = q
 
     def _stepped(self, fit: ClockFit, env: np.ndarray) -> tuple[int, float]:
         """Have the newest bins left the line together? A reset whose counter happened to
@@ -870,27 +583,31 @@ class NodeClock:
         self._held_k, self._held_v, self._held_s = hk[n:], self._held_v[n:], self._held_s[n:]
         q = self._held_q[:n]
         self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
-        t, se = self._time(k), self._stderr(k)
-        polled = self._on_line()
-        if self._fit is None or self._fit.n_bins < self.tuning.settle_bins or self._failed_refits >= self.tuning.stale_refits:
-            se = np.full(n, np.inf)  # a handful of bins cannot vouch for their scatter, nor a stale fit
-        # (a node on the grid of a receiver known to quantise with weak dither is a phase
-        # standing inside the quantum, a quantum off the line's convention: not the grid)
-        grid = bool(self.stats.grid_stamped) and not self.receiver.quantum_lattice_s
-        settled = ((se <= self._settle_threshold()) & ~q & (self._shared_fraction <= self.tuning.shared_fraction_max)
-                   & self._phase_walks() & (grid or polled or not self.receiver.hides_phase))
-        if self._grid_left_at is not None:
-            settled &= k > self._grid_left_at + self._span
-        if self.stats.grid_stamped and self._grid_quantum > 0:
-            # Stamps on a lattice that sits on a quantum: where inside it the node samples
-            # is unknown (uniform), which the error says and the interval then carries.
-            se = np.maximum(se, self._grid_quantum / math.sqrt(12.0))
+        t = self._time(k)
+        verdict = trust(self._trust_evidence(k, q))
+        se, settled = verdict.stderr_s, verdict.settled
         if n:
+            self._cause = verdict.cause
             self._last_emitted = int(k[-1])
             self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]
             self.stats.emitted += n
         return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=np.full(n, self._seg, np.int64),
                             t_stderr=se, settled=settled)
+
+    def _trust_evidence(self, k: np.ndarray, suspect: np.ndarray) -> TrustEvidence:
+        fit, profile, on_line = self._fit, self.profile(), self._on_line()
+        phase = coarse.phase_walk_cause(fit, self.quantum_s, on_line=on_line, span=self._span, bin_samples=self._bin,
+                                        tuning=self.tuning)
+        # (a node on the grid of a receiver known to quantise with weak dither is a phase
+        # standing inside the quantum, a quantum off the line's convention: not the grid)
+        return TrustEvidence(
+            index=k, stderr_s=self._stderr(k), suspect=suspect, has_fit=fit is not None,
+            fit_bins=0 if fit is None else fit.n_bins, settle_bins=self.tuning.settle_bins,
+            failed_refits=self._failed_refits, stale_refits=self.tuning.stale_refits,
+            threshold_s=self._settle_threshold(), shared_fraction=self._stamps.shared_fraction,
+            shared_fraction_max=self.tuning.shared_fraction_max, phase_cause=phase, hides_phase=profile.hides_phase,
+            on_grid=profile.kind == "sampling_grid" and not profile.quantum_lattice, on_line=on_line,
+            grid_left_at=self._stamps.grid_left_at, span=self._span, grid_quantum_s=profile.grid_quantum_s)
 
     def _pack(self, outs: list[TimedSamples]) -> TimedSamples:
         outs = [o for o in outs if len(o)] or outs[:1]
@@ -928,15 +645,4 @@ def clock_factory(config: Config) -> ClockFactory:
     return ClockFactory(config)
 
 
-__all__ = [
-    "BinEdges",
-    "ClockFit",
-    "ClockFactory",
-    "ClockStats",
-    "NodeClock",
-    "ReceiverEvidence",
-    "TimedSamples",
-    "clock_factory",
-    "fit_sample_clock",
-    "unwrap_counter",
-]
+__all__ = ["ClockFactory", "NodeClock", "ReceiverEvidence", "TimedSamples", "clock_factory"]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.timing.fit import COUNTER_MODULUS, nearest_congruent
+from service.timing.counter import COUNTER_MODULUS, nearest_congruent
 
 _NEVER = -(2**62)
 

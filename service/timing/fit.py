@@ -1,25 +1,11 @@
-"""Pure numerics of sample-clock recovery: counter unwrapping and the lower-envelope fit.
+"""The lower-envelope fit of a node's clock: a robust line through the bins' edges.
 
-A node stamps nothing itself; all we have per frame is the 8-bit sample counter and the
-receiver's reception time ``ts = t_sample + latency + delay``. Delays (bus arbitration,
-queueing, gateway polling) are one-sided: a frame is never received before it was sent.
-So the line ``t(k) = offset + period·k`` is estimated as the *lower envelope* of
-(index, ts), not as its mean: the mean moves with bus load and node priority, the
-envelope (the no-queueing delay) does not.
-
-How the envelope is estimated (``fit_sample_clock``):
-
-1. Bins of ``bin_size`` consecutive indices; within a bin the residuals ``ts − period·k``
-   (de-tilted with the current period estimate) are sorted and the *edge* of their
-   distribution is extrapolated from the lowest ``edge_fraction`` of the order statistics
-   (quadratic in the plotting position j/(n+1), intercept at 0). For any delay law with
-   a positive density at its minimum (uniform, exponential, half-normal, bursty mixtures)
-   this is unbiased whatever the jitter width, unlike the minimum (biased by W/(n+1)) or a
-   fixed low quantile (biased by q·W). For jitter without an edge (Gaussian) it is still
-   a fixed functional of the shape (≈ −2.5σ), with a variance ~3× that of the mean.
-2. A weighted least-squares line through the bin edges, bins far off the line (bursts of
-   congestion, a few bins of a timestamp glitch) rejected at 4 robust sigmas, optionally
-   with a Gaussian prior on the period (the crystal tolerance) for short spans.
+``fit_bin_edges`` puts a weighted least-squares line through the bin edges
+(:mod:`service.timing.bins`), rejecting bins far off it (bursts of congestion, a
+timestamp glitch) at robust sigmas after a Theil-Sen start, optionally with a Gaussian
+prior on the period (the crystal tolerance) for short spans. ``bin_envelope`` first picks
+the location functional by the law's shape: the edge (a law with an edge), the centre (a
+symmetric law without one) or a blend, with the doubt about that choice as a stated error.
 
 The offset is identifiable only up to the convention of the location functional: a node
 with U(−W/2, W/2) jitter is indistinguishable from one with U(0, W) and W/2 less latency.
@@ -35,117 +21,10 @@ from functools import lru_cache
 import numpy as np
 
 from service.errors import EstimationError
+from service.timing.bins import BinEdges, bin_edges
 
-COUNTER_MODULUS = 256
-_MIN_EDGE_POINTS = 6  # fewer points in a bin: the edge is the bin minimum
 _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6  # bins this close to the line are never rejected
-
-
-def nearest_congruent(target: np.ndarray, residue: np.ndarray, *, lowest: np.ndarray | int | None = None,
-                      modulus: int = COUNTER_MODULUS) -> np.ndarray:
-    """The integer ≡ ``residue`` (mod ``modulus``) nearest to ``target`` (float), or, with
-    ``lowest``, the nearest that is not below ``lowest``. Vectorised; int64 out."""
-    t = np.minimum(np.maximum(np.asarray(target, np.float64), -1e15), 1e15)
-    r = np.asarray(residue, np.int64) % modulus
-    k = r + modulus * np.round((t - r) / modulus).astype(np.int64)
-    if lowest is not None:
-        lo = np.asarray(lowest, np.int64)
-        short = k < lo
-        if np.any(short):
-            k = np.where(short, k + modulus * (-((k - lo) // modulus)), k)
-    return k
-
-
-def unwrap_counter(counter: np.ndarray, timestamp: np.ndarray, fs: float, *, max_reorder: int = 8) -> np.ndarray:
-    """Absolute sample numbers from 8-bit counters, wraps resolved by reception time.
-
-    Each step between consecutive frames is the value ≡ Δcounter (mod 256) nearest to the
-    elapsed reception time × ``fs``, never below ``-max_reorder`` (a frame may arrive a few
-    samples late, never hundreds). Using the local elapsed time, not one global reference,
-    keeps crystal error from accumulating: a 1 s loss (200 samples) and gaps of many wraps
-    resolve as long as the elapsed time over the gap is known to better than ±128 samples
-    (±0.64 s at 200 Hz, i.e. any gap up to ~50 min at 200 ppm). Duplicates get the same
-    number. A node reset (counter restarting) gives numbers consistent with elapsed time;
-    detecting it is the stateful clock's job. The first frame keeps its counter value.
-    """
-    c = np.asarray(counter)
-    ts = np.asarray(timestamp, np.float64)
-    if c.ndim != 1 or ts.shape != c.shape:
-        raise EstimationError(f"unwrap_counter: counter {c.shape} and timestamp {ts.shape} must be equal 1-D")
-    if not fs > 0 or not np.isfinite(fs):
-        raise EstimationError(f"unwrap_counter: fs must be positive, got {fs}")
-    if max_reorder < 0 or max_reorder >= COUNTER_MODULUS:
-        raise EstimationError(f"unwrap_counter: max_reorder must be in [0, 255], got {max_reorder}")
-    if c.size == 0:
-        return np.empty(0, np.int64)
-    if not np.issubdtype(c.dtype, np.integer) or c.min() < 0 or c.max() >= COUNTER_MODULUS:
-        raise EstimationError("unwrap_counter: counters must be integers in 0..255")
-    if not np.all(np.isfinite(ts)):
-        raise EstimationError("unwrap_counter: timestamps must be finite")
-    c = c.astype(np.int64)
-    steps = nearest_congruent(np.diff(ts) * fs, np.diff(c), lowest=-max_reorder)
-    out = np.empty(c.size, np.int64)
-    out[0] = c[0]
-    np.cumsum(steps, out=out[1:])
-    out[1:] += c[0]
-    return out
-
-
-@dataclass(frozen=True)
-class BinEdges:
-    """Per-bin statistics of the reception delay, taken about a line of the current period
-    through the bin's centre (times in s relative to ``t_origin``):
-
-    ``edge`` the extrapolated edge (quadratic through the lowest order statistics),
-    ``minimum`` the lowest residual, ``median`` the median one, ``mean`` the mean of the
-    lowest 90 % (the statistic for coarsely quantised stamps: smooth in the data, see
-    :mod:`service.timing.quantised`),
-    ``spread`` the 10-90 % quantile range of the residuals, ``skew_q`` the quantile
-    skewness of the residuals, ``spacing_low`` the mean gap between the 7 lowest
-    residuals, ``spacing_mid`` the mean gap between 7 residuals from the 25 % quantile
-    (nan for small bins), ``q50``/``q99`` quantiles above the edge.
-    """
-
-    centre: np.ndarray  # float64 mean index of the bin's points (absolute index)
-    edge: np.ndarray
-    minimum: np.ndarray
-    median: np.ndarray
-    mean: np.ndarray
-    spread: np.ndarray  # q90 - q10 of the residuals
-    skew_q: np.ndarray  # quantile skewness (q90 + q10 − 2·q50) / (q90 − q10); 0: symmetric
-    spacing_low: np.ndarray
-    spacing_mid: np.ndarray
-    count: np.ndarray  # int64 points in the bin
-    q50: np.ndarray
-    q99: np.ndarray
-    t_origin: float
-
-    def __len__(self) -> int:
-        return int(self.centre.shape[0])
-
-    @staticmethod
-    def concat(parts: list[BinEdges], t_origin: float) -> BinEdges:
-        """Join tables (re-referenced to ``t_origin``)."""
-        parts = [p for p in parts if len(p)]
-        if not parts:
-            e = np.empty(0)
-            return BinEdges(e, e, e, e, e, e, e, e, e, np.empty(0, np.int64), e, e, t_origin)
-        cols = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _BIN_COLUMNS}
-        shift = np.concatenate([np.full(len(p), p.t_origin - t_origin) for p in parts])
-        cols["edge"] = cols["edge"] + shift
-        cols["minimum"] = cols["minimum"] + shift
-        cols["median"] = cols["median"] + shift
-        cols["mean"] = cols["mean"] + shift
-        return BinEdges(**cols, t_origin=t_origin)
-
-    def take(self, keep: np.ndarray) -> BinEdges:
-        return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
-
-
-_BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid", "count", "q50", "q99")
-_LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a bin
-_SPACINGS = 6  # gaps averaged for the spacing statistics
 _EDGE_BELOW = 4.5  # gap ratio below this: the law has an edge (minimum)
 _NO_EDGE_ABOVE = 6.5  # above this: it has none (centre / extrapolated); between: hysteresis
 _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE = 0.55, 0.85  # the same by the tail ratio (quantised stamps)
@@ -156,87 +35,6 @@ def _median(x: np.ndarray) -> float:
     s = np.sort(x)
     n = s.shape[0]
     return float(0.5 * (s[(n - 1) // 2] + s[n // 2]))
-
-
-def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: float
-                          ) -> tuple[np.ndarray, ...]:
-    """Edge (intercept of a quadratic in the plotting position through the lowest order
-    statistics), and the median and 99th percentile above it, of each sorted row."""
-    nb, width = rows.shape
-    ar = np.arange(nb)
-    m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
-    mw = int(m.max())
-    y = rows[:, :mw]
-    j = np.arange(1, mw + 1, dtype=np.float64)
-    use = j[None, :] <= m[:, None]
-    u = np.where(use, j[None, :] / m[:, None], 0.0)  # plotting position scaled to (0, 1]
-    y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
-    s0 = use.sum(1).astype(np.float64)
-    s1, s2 = u.sum(1), (u * u).sum(1)
-    s3, s4 = (u**3).sum(1), (u**4).sum(1)
-    t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (u * u * y0).sum(1)
-    # Cramer's rule for [[s0 s1 s2] [s1 s2 s3] [s2 s3 s4]] c = [t0 t1 t2], c0 only.
-    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
-    num = t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
-    big = (m >= _MIN_EDGE_POINTS) & (np.abs(det) > 1e-12 * np.maximum(s0, 1.0) ** 3)
-    c0 = np.divide(num, det, out=np.zeros(nb), where=big)
-    edge = rows[:, 0] + np.where(big, c0, 0.0)
-    q50 = rows[ar, (count - 1) // 2] - edge
-    q99 = rows[ar, np.minimum(count - 1, np.floor(0.99 * count).astype(np.int64))] - edge
-    g = _SPACINGS
-    enough = count > 2 * g + 10
-    lo_i = np.minimum(count - 1, g)
-    spacing_low = np.where(enough, (rows[ar, lo_i] - rows[:, 0]) / g, np.nan)
-    mid = np.minimum(np.floor(0.25 * count).astype(np.int64), np.maximum(count - 1 - g, 0))
-    spacing_mid = np.where(enough, (rows[ar, np.minimum(mid + g, count - 1)] - rows[ar, mid]) / g, np.nan)
-    med = rows[ar, (count - 1) // 2]
-    q10 = rows[ar, np.floor(0.1 * (count - 1)).astype(np.int64)]
-    q90 = rows[ar, np.ceil(0.9 * (count - 1)).astype(np.int64)]
-    spread = q90 - q10
-    skew_q = np.divide(q90 + q10 - 2.0 * med, spread, out=np.full(nb, np.nan), where=spread > 0)
-    return edge, q50, q99, spacing_low, spacing_mid, med, skew_q, spread
-
-
-def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id: np.ndarray,
-              t_origin: float, edge_fraction: float = 0.25) -> BinEdges:
-    """Edge of the reception-delay distribution in each bin (see the module docstring).
-
-    ``bin_id`` (int, same length) says which bin each point belongs to; residuals are taken
-    about the line of slope ``period`` through each bin's centre, so the crystal's rate
-    does not tilt the envelope inside a bin.
-    """
-    n = index.shape[0]
-    if n == 0:
-        return BinEdges.concat([], t_origin)
-    raw = np.asarray(bin_id, np.int64)
-    raw = raw - raw.min()
-    full = np.bincount(raw)
-    present = full > 0
-    b = (np.cumsum(present) - 1)[raw]
-    count = full[present]
-    nb = count.shape[0]
-    k = index.astype(np.float64)
-    centre = np.bincount(b, weights=k, minlength=nb) / count
-    r = (timestamp - t_origin) - period * (k - centre[b])
-    # Residuals of each bin in one padded row, sorted along the row (+inf pads the end).
-    if n > 1 and np.any(b[1:] < b[:-1]):
-        order = np.argsort(b, kind="stable")
-        b, r = b[order], r[order]
-    start = np.cumsum(count) - count
-    rows = np.full((nb, int(count.max())), np.inf)
-    rows[b, np.arange(n) - start[b]] = r
-    rows.sort(axis=1)
-    edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread = _edges_of_sorted_rows(rows, count, edge_fraction)
-    # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
-    # its variance, not its information): for exponential delays 0.81x the plain mean's
-    # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
-    m_low = np.maximum(np.ceil(_LOW_MEAN_FRACTION * count).astype(np.int64), 1)
-    csum = np.cumsum(np.where(np.isfinite(rows), rows, 0.0), axis=1)
-    mean = csum[np.arange(nb), m_low - 1] / m_low
-    return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
-                    skew_q=skew_q,
-                    spacing_low=sp_lo, spacing_mid=sp_mid, count=count.astype(np.int64), q50=q50, q99=q99,
-                    t_origin=t_origin)
 
 
 @dataclass(frozen=True)
@@ -525,14 +323,9 @@ def fit_sample_clock(index: np.ndarray, timestamp: np.ndarray, *, fs: float | No
 
 
 __all__ = [
-    "COUNTER_MODULUS",
-    "BinEdges",
     "ClockFit",
-    "bin_edges",
     "Envelope",
     "bin_envelope",
     "fit_bin_edges",
     "fit_sample_clock",
-    "nearest_congruent",
-    "unwrap_counter",
 ]

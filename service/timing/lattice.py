@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.timing.fit import COUNTER_MODULUS
+from service.timing.counter import COUNTER_MODULUS
 
 
 @dataclass(frozen=True)

@@ -45,13 +45,11 @@ import math
 
 import numpy as np
 
-from dataclasses import replace
 
-from service.timing.fit import BinEdges, ClockFit, Envelope, bin_envelope, fit_bin_edges
+from service.timing.bins import BinEdges
+from service.timing.fit import ClockFit
 from service.errors import EstimationError
 
-QUANTUM_NEGLIGIBLE_S = 10e-6  # timestamp resolution up to this: stamps are treated as exact
-EDGE_QUANTUM_MAX_S = 0.25e-3  # up to this the edge estimators stay: their phase sawtooth is small
 _HARMONICS = 8  # ripple harmonics considered (bounds beyond: < q/(8π)·g)
 _FIT_HARMONICS = 2  # of which at most these are fitted (cos/sin pairs)
 _NEGLIGIBLE_RIPPLE_S = 1e-6  # a harmonic bounded below this is not fitted
@@ -265,26 +263,4 @@ def _ripple_at(xs: np.ndarray, w: np.ndarray, kc: np.ndarray, k0: float, k_eval:
     return total
 
 
-def fit_clock_bins(bins: BinEdges, *, period_guess: float, quantum: float, bin_samples: int,
-                   period_prior: tuple[float, float] | None, index_first: int, index_last: int,
-                   previous_mode: str | None) -> tuple[ClockFit, Envelope]:
-    """The clock fit of closed bins, by the timestamp resolution: exact stamps and quanta up
-    to ``EDGE_QUANTUM_MAX_S`` use the envelope estimators of ``clock_fit`` (plus, when
-    quantised, the ``phase_bias_bound`` in ``mode_uncertainty_s``); coarser quanta the bin
-    means (``fit_quantised_means``). The choice depends on the quantum only, so nodes
-    stamped by one receiver share the convention of their offsets."""
-    if quantum > EDGE_QUANTUM_MAX_S:
-        fit = fit_quantised_means(bins, period_guess=period_guess, quantum=quantum, bin_samples=bin_samples,
-                                  period_prior=period_prior, index_first=index_first, index_last=index_last)
-        return fit, Envelope(bins.mean, fit.edge_mode, float("nan"), fit.mode_uncertainty_s)
-    env = bin_envelope(bins, previous_mode=previous_mode, quantised=quantum > QUANTUM_NEGLIGIBLE_S)
-    fit = fit_bin_edges(bins, period_guess=period_guess, period_prior=period_prior, index_first=index_first,
-                        index_last=index_last, envelope=env)
-    if quantum > QUANTUM_NEGLIGIBLE_S:
-        bound = phase_bias_bound(fit.period, quantum, index_last - index_first + bin_samples)
-        fit = replace(fit, mode_uncertainty_s=fit.mode_uncertainty_s + bound)
-    return fit, env
-
-
-__all__ = ["EDGE_QUANTUM_MAX_S", "fit_clock_bins", "QUANTUM_NEGLIGIBLE_S", "fit_quantised_means", "phase_bias_bound", "phase_coverage", "phase_walk",
-           "ripple_bounds"]
+__all__ = ["fit_quantised_means", "phase_bias_bound", "phase_coverage", "phase_walk", "ripple_bounds"]

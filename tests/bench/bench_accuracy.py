@@ -37,7 +37,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from service.timing.clock import NodeClock, unwrap_counter  # noqa: E402
+from service.timing.clock import NodeClock  # noqa: E402
+from service.timing.counter import unwrap_counter  # noqa: E402
 from service.canio.frames import SampleBatch  # noqa: E402
 from service.config import Config, EstimateConfig, load_config  # noqa: E402
 from service.monitor.pipeline import Pipeline  # noqa: E402

@@ -56,7 +56,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clocks, skew, skew_stated, subset,  # noqa: E402
                               synthesise)
 
-from service.timing.clock import NodeClock, ReceiverEvidence, unwrap_counter  # noqa: E402
+from service.timing.clock import NodeClock, ReceiverEvidence  # noqa: E402
+from service.timing.counter import unwrap_counter  # noqa: E402
 
 WARMUP_S = 20.0
 FIT_SPAN_S = 60.0

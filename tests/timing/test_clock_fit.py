@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.timing.fit import fit_sample_clock, nearest_congruent, unwrap_counter
+from service.timing.counter import nearest_congruent, unwrap_counter
+from service.timing.fit import fit_sample_clock
 from service.errors import EstimationError
 
 FS = 200.0

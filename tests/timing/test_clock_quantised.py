@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from service.timing.clock import NodeClock, ReceiverEvidence, TimedSamples
-from service.timing.fit import bin_edges
+from service.timing.bins import bin_edges
 from service.timing.quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
 from test_clock_synth import (FS, T_START, NodeSpec, Synth, errors, run_clock, run_clocks, skew, skew_stated, subset,
                               synthesise)
@@ -224,7 +224,7 @@ def test_a_crystal_near_the_receivers_settles_once_its_fit_span_has_grown() -> N
     t = syn.t_true[slow.value.astype(np.int64)] - T_START
     assert not slow.settled[t < 250.0].any()  # fewer than two walks: not yet
     assert slow.settled[t > 330.0].mean() >= 0.95
-    assert 300.0 < clocks[0]._fit_span() / FS < 340.0
+    assert 300.0 < clocks[0].fit_span_samples / FS < 340.0
     a, b = (subset(o, o.settled) for o in outs)
     sk = skew(a, syns[0], b, syns[1])
     stated = np.hypot(np.median(a.t_stderr), np.median(b.t_stderr))

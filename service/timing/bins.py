@@ -1,0 +1,160 @@
+"""Per-bin statistics of the reception delay: the raw material of every clock fit.
+
+Reception delays are one-sided (a frame is never received before it was sent), so a
+node's clock is the *lower envelope* of (index, stamp). Within a bin of consecutive
+indices the residuals about a line of the current period are sorted and the edge of
+their distribution is extrapolated from the lowest order statistics (a quadratic in the
+plotting position, intercept at 0): unbiased for any delay law with a positive density at
+its minimum, whatever the jitter's width, unlike the minimum or a fixed low quantile. The
+other columns (median, low mean, spread, skewness, order-statistic spacings) let the
+estimators judge the law's shape and serve quantised stamps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_MIN_EDGE_POINTS = 6  # fewer points in a bin: the edge is the bin minimum
+
+
+@dataclass(frozen=True)
+class BinEdges:
+    """Per-bin statistics of the reception delay, taken about a line of the current period
+    through the bin's centre (times in s relative to ``t_origin``):
+
+    ``edge`` the extrapolated edge (quadratic through the lowest order statistics),
+    ``minimum`` the lowest residual, ``median`` the median one, ``mean`` the mean of the
+    lowest 90 % (the statistic for coarsely quantised stamps: smooth in the data, see
+    :mod:`service.timing.quantised`),
+    ``spread`` the 10-90 % quantile range of the residuals, ``skew_q`` the quantile
+    skewness of the residuals, ``spacing_low`` the mean gap between the 7 lowest
+    residuals, ``spacing_mid`` the mean gap between 7 residuals from the 25 % quantile
+    (nan for small bins), ``q50``/``q99`` quantiles above the edge.
+    """
+
+    centre: np.ndarray  # float64 mean index of the bin's points (absolute index)
+    edge: np.ndarray
+    minimum: np.ndarray
+    median: np.ndarray
+    mean: np.ndarray
+    spread: np.ndarray  # q90 - q10 of the residuals
+    skew_q: np.ndarray  # quantile skewness (q90 + q10 − 2·q50) / (q90 − q10); 0: symmetric
+    spacing_low: np.ndarray
+    spacing_mid: np.ndarray
+    count: np.ndarray  # int64 points in the bin
+    q50: np.ndarray
+    q99: np.ndarray
+    t_origin: float
+
+    def __len__(self) -> int:
+        return int(self.centre.shape[0])
+
+    @staticmethod
+    def concat(parts: list[BinEdges], t_origin: float) -> BinEdges:
+        """Join tables (re-referenced to ``t_origin``)."""
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            e = np.empty(0)
+            return BinEdges(e, e, e, e, e, e, e, e, e, np.empty(0, np.int64), e, e, t_origin)
+        cols = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _BIN_COLUMNS}
+        shift = np.concatenate([np.full(len(p), p.t_origin - t_origin) for p in parts])
+        cols["edge"] = cols["edge"] + shift
+        cols["minimum"] = cols["minimum"] + shift
+        cols["median"] = cols["median"] + shift
+        cols["mean"] = cols["mean"] + shift
+        return BinEdges(**cols, t_origin=t_origin)
+
+    def take(self, keep: np.ndarray) -> BinEdges:
+        return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+
+
+_BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid", "count", "q50", "q99")
+_LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a bin
+_SPACINGS = 6  # gaps averaged for the spacing statistics
+
+
+
+def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: float
+                          ) -> tuple[np.ndarray, ...]:
+    """Edge (intercept of a quadratic in the plotting position through the lowest order
+    statistics), and the median and 99th percentile above it, of each sorted row."""
+    nb, width = rows.shape
+    ar = np.arange(nb)
+    m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
+    mw = int(m.max())
+    y = rows[:, :mw]
+    j = np.arange(1, mw + 1, dtype=np.float64)
+    use = j[None, :] <= m[:, None]
+    u = np.where(use, j[None, :] / m[:, None], 0.0)  # plotting position scaled to (0, 1]
+    y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
+    s0 = use.sum(1).astype(np.float64)
+    s1, s2 = u.sum(1), (u * u).sum(1)
+    s3, s4 = (u**3).sum(1), (u**4).sum(1)
+    t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (u * u * y0).sum(1)
+    # Cramer's rule for [[s0 s1 s2] [s1 s2 s3] [s2 s3 s4]] c = [t0 t1 t2], c0 only.
+    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+    num = t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
+    big = (m >= _MIN_EDGE_POINTS) & (np.abs(det) > 1e-12 * np.maximum(s0, 1.0) ** 3)
+    c0 = np.divide(num, det, out=np.zeros(nb), where=big)
+    edge = rows[:, 0] + np.where(big, c0, 0.0)
+    q50 = rows[ar, (count - 1) // 2] - edge
+    q99 = rows[ar, np.minimum(count - 1, np.floor(0.99 * count).astype(np.int64))] - edge
+    g = _SPACINGS
+    enough = count > 2 * g + 10
+    lo_i = np.minimum(count - 1, g)
+    spacing_low = np.where(enough, (rows[ar, lo_i] - rows[:, 0]) / g, np.nan)
+    mid = np.minimum(np.floor(0.25 * count).astype(np.int64), np.maximum(count - 1 - g, 0))
+    spacing_mid = np.where(enough, (rows[ar, np.minimum(mid + g, count - 1)] - rows[ar, mid]) / g, np.nan)
+    med = rows[ar, (count - 1) // 2]
+    q10 = rows[ar, np.floor(0.1 * (count - 1)).astype(np.int64)]
+    q90 = rows[ar, np.ceil(0.9 * (count - 1)).astype(np.int64)]
+    spread = q90 - q10
+    skew_q = np.divide(q90 + q10 - 2.0 * med, spread, out=np.full(nb, np.nan), where=spread > 0)
+    return edge, q50, q99, spacing_low, spacing_mid, med, skew_q, spread
+
+
+def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id: np.ndarray,
+              t_origin: float, edge_fraction: float = 0.25) -> BinEdges:
+    """Edge of the reception-delay distribution in each bin (see the module docstring).
+
+    ``bin_id`` (int, same length) says which bin each point belongs to; residuals are taken
+    about the line of slope ``period`` through each bin's centre, so the crystal's rate
+    does not tilt the envelope inside a bin.
+    """
+    n = index.shape[0]
+    if n == 0:
+        return BinEdges.concat([], t_origin)
+    raw = np.asarray(bin_id, np.int64)
+    raw = raw - raw.min()
+    full = np.bincount(raw)
+    present = full > 0
+    b = (np.cumsum(present) - 1)[raw]
+    count = full[present]
+    nb = count.shape[0]
+    k = index.astype(np.float64)
+    centre = np.bincount(b, weights=k, minlength=nb) / count
+    r = (timestamp - t_origin) - period * (k - centre[b])
+    # Residuals of each bin in one padded row, sorted along the row (+inf pads the end).
+    if n > 1 and np.any(b[1:] < b[:-1]):
+        order = np.argsort(b, kind="stable")
+        b, r = b[order], r[order]
+    start = np.cumsum(count) - count
+    rows = np.full((nb, int(count.max())), np.inf)
+    rows[b, np.arange(n) - start[b]] = r
+    rows.sort(axis=1)
+    edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread = _edges_of_sorted_rows(rows, count, edge_fraction)
+    # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
+    # its variance, not its information): for exponential delays 0.81x the plain mean's
+    # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
+    m_low = np.maximum(np.ceil(_LOW_MEAN_FRACTION * count).astype(np.int64), 1)
+    csum = np.cumsum(np.where(np.isfinite(rows), rows, 0.0), axis=1)
+    mean = csum[np.arange(nb), m_low - 1] / m_low
+    return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
+                    skew_q=skew_q,
+                    spacing_low=sp_lo, spacing_mid=sp_mid, count=count.astype(np.int64), q50=q50, q99=q99,
+                    t_origin=t_origin)
+
+
+__all__ = ["BinEdges", "bin_edges"]

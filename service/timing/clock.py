@@ -41,7 +41,6 @@ import numpy as np
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError, EstimationError
 from service.timing import coarse
-from service.timing.bins import BinEdges, bin_edges
 from service.timing.counter import COUNTER_MODULUS, nearest_congruent
 from service.timing.estimators import FitInput, choose_estimator
 from service.timing.events import (
@@ -50,18 +49,19 @@ from service.timing.events import (
     RawFrames,
     change_point,
     classify,
-    envelope_moved,
-    envelope_step,
     first_long_gap,
     fresh_clock_start,
     reset_candidates,
 )
 from service.timing.fit import ClockFit
+from service.timing.held import HeldPart, HeldSamples
 from service.timing.poll import POLLED_MODE
 from service.timing.poll_history import PolledHistory
 from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
 from service.timing.samples import ClockStats, TimedSamples
+from service.timing.segment_bins import SegmentBins
 from service.timing.stamp_watch import StampWatch
+from service.timing.steps import SuspectWatch, newest_bins_step
 from service.timing.trust import TrustEvidence, trust
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
@@ -125,14 +125,8 @@ class NodeClock:
         self._pending = EMPTY_FRAMES
         self._last_emitted: int | None = None
         self._recent = np.empty(0, np.int64)  # recently emitted indices (duplicate check)
-        self._held_k = np.empty(0, np.int64)
-        self._held_v = np.empty(0)
-        self._held_s = np.empty(0, np.uint8)
-        self._held_t = np.empty(0)  # reception times (to re-place frames after a step)
-        self._held_q = np.empty(0, bool)  # suspect: emitted unsettled
-        self._tail_res = np.empty(0)  # residuals / early flags of the last frames committed
-        self._tail_early = np.empty(0, bool)
-        self._last_suspect = False  # verdict of the newest clean frame (``_suspect_clean``)
+        self._held = HeldSamples()
+        self._suspect = SuspectWatch(tuning.suspect_frames)
         self._masked = False  # some frames waited for the bus: bins close on fewer clean ones
         self._calls_resets = 0
         self._restart_next = False
@@ -207,8 +201,8 @@ class NodeClock:
 
     def footprint(self) -> int:
         """Values held in memory (bounded: a fit span of bins, a few bins of points)."""
-        arrays = (self._bins.centre, self._raw_k, self._warm_k, self._held_k, self._recent, self._pending.ts)
-        return int(sum(a.size for a in arrays)) + len(self._polled)
+        arrays = (self._held.index, self._recent, self._pending.ts)
+        return int(sum(a.size for a in arrays)) + self._seg_bins.footprint() + len(self._polled)
 
     def retime(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(t, stderr) of indices of the current segment under the newest fit."""
@@ -220,14 +214,9 @@ class NodeClock:
         self._cshift = cshift
         self._ref_index, self._ref_t = k0, t0
         self._fit: ClockFit | None = None
-        self._bins = BinEdges.concat([], t0)
-        self._closed_upto = 0  # bins (numbered from k0) below this are closed
-        self._raw_k = np.empty(0, np.int64)  # fitted points of bins still open
-        self._raw_t = np.empty(0)
-        self._warm_k = np.empty(0, np.int64)  # every fitted point, until enough bins closed
-        self._warm_t = np.empty(0)
+        self._seg_bins = SegmentBins(k0, t0, bin_samples=self._bin, edge_fraction=self._edge_fraction,
+                                     min_fit_bins=self.tuning.min_fit_bins)
         self._last_index: int | None = None
-        self._since_fit = 0
         self._failed_refits = 0
         self._step_sign = 0  # +1/-1 when the newest bins left the fitted line
         self._step_size = 0.0
@@ -283,7 +272,7 @@ class NodeClock:
             gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4)
             if gap is not None:  # commit up to a long gap, emit, then go on after it
                 cut, reset_at, pend = gap, None, None
-            if cut > 0 and self._last_index is not None and self._held_k.size:
+            if cut > 0 and self._last_index is not None and len(self._held):
                 if int(pl.index[:cut].min()) > self._last_index + self._hold:
                     outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
@@ -316,19 +305,15 @@ class NodeClock:
         sign, self._step_sign = self._step_sign, 0
         size = self._step_size
         fit = self._fit
-        if fit is None or self._held_k.size == 0:
+        if fit is None or len(self._held) == 0:
             return EMPTY_FRAMES
-        res = self._held_t - fit.time(self._held_k)
+        res = self._held.stamp - fit.time(self._held.index)
         change = change_point(res, sign=sign, size_s=size, top_s=fit.residual_p99,
                               noise_s=max(fit.reject_limit_s, self._step_floor()))
-        k, t = self._held_k[change:], self._held_t[change:]
-        v, st = self._held_v[change:], self._held_s[change:]
-        self._held_k, self._held_t = self._held_k[:change], self._held_t[:change]
-        self._held_q = self._held_q[:change]
-        self._held_v, self._held_s = self._held_v[:change], self._held_s[:change]
-        order = np.argsort(t, kind="stable")
-        counter = (k - self._cshift) % COUNTER_MODULUS
-        return RawFrames(t[order], counter[order], v[order], st[order])
+        back = self._held.take(slice(change, None))
+        order = np.argsort(back.stamp, kind="stable")
+        counter = (back.index - self._cshift) % COUNTER_MODULUS
+        return RawFrames(back.stamp[order], counter[order], back.value[order], back.status[order])
 
     def _place(self, fr: RawFrames) -> Placement:
         """Number the frames by time (nearest congruent index) and test their consistency."""
@@ -392,7 +377,9 @@ class NodeClock:
         clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts = pl.index[:cut][keep], fr.ts[:cut][keep]
         v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & clean)[keep]
-        sus = self._suspect_clean(res[keep], pl.early[:cut][keep], clean[keep])
+        sus = self._suspect.judge_clean(res[keep], pl.early[:cut][keep], clean[keep], fit=self._fit,
+                                        settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
+                                        step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
         if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
@@ -401,98 +388,19 @@ class NodeClock:
             k, ts, v, st, fitted, sus = k[~old], ts[~old], v[~old], st[~old], fitted[~old], sus[~old]
         if k.size == 0:
             return
-        nh = self._held_k.size
-        allk = np.concatenate([self._held_k, k])
-        allv = np.concatenate([self._held_v, v])
-        alls = np.concatenate([self._held_s, st])
-        allt = np.concatenate([self._held_t, ts])
-        allq = np.concatenate([self._held_q, sus])
-        if allk.size > 1 and not np.all(np.diff(allk) > 0):
-            uk, first = np.unique(allk, return_index=True)  # first copy wins (held first)
-            self.stats.duplicates += int(allk.size - uk.size)
-            fresh = np.zeros(k.size, bool)
-            fresh[first[first >= nh] - nh] = True
-            fitted = fitted & fresh
-            allk, allv, alls, allt, allq = uk, allv[first], alls[first], allt[first], allq[first]
-        self._held_k, self._held_v, self._held_s, self._held_t, self._held_q = allk, allv, alls, allt, allq
+        fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
+        self.stats.duplicates += duplicates
         top = int(k.max())
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         self._add_fit_points(k[fitted], ts[fitted])
 
-    def _suspect_clean(self, res: np.ndarray, early: np.ndarray, clean: np.ndarray) -> np.ndarray:
-        """``_suspect`` judged on the frames that did not wait for the bus (a queued frame
-        is late by design); a queued frame takes the verdict of the clean frame before it."""
-        if clean.all():
-            return self._suspect(res, early)
-        flags = self._suspect(res[clean], early[clean])
-        at = np.cumsum(clean) - 1  # the clean frame at or before each frame
-        out = np.where(at >= 0, flags[np.maximum(at, 0)] if flags.size else False, self._last_suspect)
-        if flags.size:
-            self._last_suspect = bool(flags[-1])
-        return out | early
-
-    def _suspect(self, res: np.ndarray, early: np.ndarray) -> np.ndarray:
-        """Per frame (reception order): do the last self.tuning.suspect_frames frames say the envelope
-        has moved? All of them late by more than their minimum plausibly is, or any of
-        them impossibly early. Such samples are emitted unsettled until the step is
-        confirmed (a reset) or turns out to have been congestion."""
-        tail_r, tail_e = self._tail_res, self._tail_early
-        self._tail_res = np.concatenate([tail_r, res])[-(self.tuning.suspect_frames - 1):]
-        self._tail_early = np.concatenate([tail_e, early])[-(self.tuning.suspect_frames - 1):]
-        fit = self._fit
-        if fit is None or res.size == 0 or fit.n_bins < self.tuning.settle_bins:
-            return np.zeros(res.size, bool)
-        inv_f0 = 2 * fit.residual_median
-        if fit.edge_mode == "minimum":
-            inv_f0 = max(fit.min_excess_s, 0.0) * (self._bin + 1)
-        # Congestion also lifts every delay for a while: below half the jitter bound a
-        # lifted minimum is left to the bin detector (3 s) rather than flagged here.
-        lifted = 7.0 * inv_f0 / (self.tuning.suspect_frames + 1) + max(1.25 * fit.reject_limit_s, self._step_floor())
-        return envelope_moved(np.concatenate([tail_r, res]), np.concatenate([tail_e, early]), history=tail_r.size,
-                              window=self.tuning.suspect_frames, lifted_s=max(lifted, 0.5 * self.max_jitter_s))
-
     def _add_fit_points(self, k: np.ndarray, ts: np.ndarray) -> None:
         """Collect points, close bins whose reorder window has passed, slide, refit."""
-        warm = len(self._bins) < self.tuning.min_fit_bins
-        if k.size:
-            self._raw_k = np.concatenate([self._raw_k, k])
-            self._raw_t = np.concatenate([self._raw_t, ts])
-            if warm:
-                self._warm_k = np.concatenate([self._warm_k, k])
-                self._warm_t = np.concatenate([self._warm_t, ts])
-        self._since_fit += k.size
         assert self._last_index is not None
-        k0 = self._ref_index
-        closable = (self._last_index - self._hold - k0 + 1) // self._bin
-        closed_any = False
-        if closable > self._closed_upto:
-            bno = (self._raw_k - k0) // self._bin
-            sel = (bno >= self._closed_upto) & (bno < closable)
-            if sel.any():
-                new = bin_edges(self._raw_k[sel], self._raw_t[sel], period=self._period(), bin_id=bno[sel],
-                                t_origin=self._ref_t, edge_fraction=self._edge_fraction)
-                new = new.take(new.count >= (self.tuning.min_clean_bin_frames if self._masked else max(12, self._bin // 8)))
-                q = self.profile().poll_s
-                if q > 0:
-                    self._polled.add(self._raw_k[sel], self._raw_t[sel] - self._ref_t, bno[sel], q)
-                self._bins = BinEdges.concat([self._bins, new], self._ref_t)
-                closed_any = len(new) > 0
-            self._closed_upto = int(closable)
-            keep = bno >= self._closed_upto
-            self._raw_k, self._raw_t = self._raw_k[keep], self._raw_t[keep]
-            if len(self._bins) > self.tuning.min_fit_bins:
-                stale = self._bins.centre < self._last_index - self.fit_span_samples
-                stale[-self.tuning.min_fit_bins:] = False
-                if stale.any():
-                    self._bins = self._bins.take(~stale)
-        if len(self._bins) >= self.tuning.min_fit_bins and self._warm_k.size:
-            self._warm_k, self._warm_t = np.empty(0, np.int64), np.empty(0)
-        # Refit when a bin closes (once per bin of data, whatever the batch size); while
-        # warming up, whenever the points have grown by an eighth.
-        due = closed_any or (self._fit is None and self._since_fit > 0)
-        if warm:
-            due = due or self._since_fit >= max(1, self._warm_k.size // 8)
-        if due:
+        min_count = self.tuning.min_clean_bin_frames if self._masked else max(12, self._bin // 8)
+        if self._seg_bins.add(k, ts, last_index=self._last_index, hold=self._hold, period=self._period(),
+                              min_count=min_count, span=self.fit_span_samples, has_fit=self._fit is not None,
+                              poll_s=self.profile().poll_s, polled=self._polled):
             self._refit()
 
     def _settle_threshold(self) -> float:
@@ -515,12 +423,13 @@ class NodeClock:
     def _refit(self) -> None:
         # Closed bins only once there are enough: refits happen as a bin closes, when the
         # next holds a few points (an edge too noisy, at the end of the line where it weighs most).
-        estimator = choose_estimator(self.profile(), closed_bins=len(self._bins), warm_points=self._warm_k.size,
+        sb = self._seg_bins
+        estimator = choose_estimator(self.profile(), closed_bins=len(sb.bins), warm_points=sb.warm_k.size,
                                      history=self._polled, t_origin=self._ref_t, tuning=self.tuning)
         if estimator is None:
             return
         assert self._last_index is not None
-        data = FitInput(bins=self._bins, warm_index=self._warm_k, warm_t=self._warm_t, fs=self.fs,
+        data = FitInput(bins=sb.bins, warm_index=sb.warm_k, warm_t=sb.warm_t, fs=self.fs,
                         bin_samples=self._bin, edge_fraction=self._edge_fraction, period_guess=self._period(),
                         period_prior=self._prior, index_last=self._last_index,
                         previous_mode=None if self._fit is None else self._fit.edge_mode)
@@ -537,14 +446,16 @@ class NodeClock:
             trusted = math.isfinite(fit.offset_stderr)
             self.stats.poll_touch_us = max(1, round(est.touch_rms_s * 1e6)) if trusted else 0
         self._fit = fit
-        self._since_fit = 0
+        self._seg_bins.since_fit = 0
         self.stats.refits += 1
         if self._adaptive_hold and math.isfinite(fit.residual_p99):
             # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
             spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
             self._hold = min(max(self._hold_min, spread), max(self._hold_min, int(0.25 * self.fs)))
-        if est.envelope is not None and len(self._bins) >= self.tuning.settle_bins:
-            self._step_sign, self._step_size = self._stepped(fit, est.envelope.value)
+        if est.envelope is not None and len(sb.bins) >= self.tuning.settle_bins:
+            self._step_sign, self._step_size = newest_bins_step(sb.bins, fit, est.envelope.value,
+                                                                step_bins=self.tuning.step_bins,
+                                                                step_floor_s=self._step_floor())
 
     def _note_weak_dither(self, fit: ClockFit | None) -> None:
         """A coarse quantum too weakly dithered for the bin means (``coarse.weakly_dithered``)
@@ -554,35 +465,19 @@ class NodeClock:
         q = self.quantum_s
         if q <= self.tuning.edge_quantum_max_s or self.receiver.quantum_lattice_s or self._stamps.grid_stamped:
             return
-        if coarse.weakly_dithered(fit, q, failed_refits=self._failed_refits, closed_bins=len(self._bins),
+        if coarse.weakly_dithered(fit, q, failed_refits=self._failed_refits, closed_bins=len(self._seg_bins.bins),
                                   tuning=self.tuning):
             self.receiver.quantum_lattice_s = q
-
-    def _stepped(self, fit: ClockFit, env: np.ndarray) -> tuple[int, float]:
-        """Have the newest bins left the line together? A reset whose counter happened to
-        land near the expected value (or a receiver step below the jitter bound) shows up
-        only as a step of the envelope: the robust fit rejects those bins and would keep
-        extrapolating the old line for half a fit span."""
-        b = self._bins.take(slice(len(self._bins) - self.tuning.step_bins, None))
-        pred = fit.offset - b.t_origin + fit.period * (b.centre - fit.index_ref)
-        lim = max(1.25 * fit.reject_limit_s, self._step_floor())  # 5 robust sigmas
-        # A bin minimum's excess over the edge has an exponential upper tail (mean
-        # min_excess): three bins all above 8 means happen once in ~10^10 bins.
-        up = max(lim, 8.0 * max(fit.min_excess_s, 0.0))
-        return envelope_step(env[-self.tuning.step_bins:], pred, up_s=up, down_s=lim)
 
     # -- output --------------------------------------------------------------------------
     def _emit(self, *, everything: bool) -> TimedSamples:
         """Release held samples whose reorder window has passed (all of them if asked)."""
-        hk = self._held_k
         if everything or self._last_index is None:
-            n = hk.size
+            n = len(self._held)
         else:
-            n = int(np.searchsorted(hk, self._last_index - self._hold, "right"))
-        k, v, s = hk[:n], self._held_v[:n], self._held_s[:n]
-        self._held_k, self._held_v, self._held_s = hk[n:], self._held_v[n:], self._held_s[n:]
-        q = self._held_q[:n]
-        self._held_t, self._held_q = self._held_t[n:], self._held_q[n:]
+            n = int(np.searchsorted(self._held.index, self._last_index - self._hold, "right"))
+        out = self._held.take(slice(0, n))
+        k, v, s, q = out.index, out.value, out.status, out.suspect
         t = self._time(k)
         verdict = trust(self._trust_evidence(k, q))
         se, settled = verdict.stderr_s, verdict.settled

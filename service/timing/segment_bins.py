@@ -1,0 +1,84 @@
+"""The fitted points of one clock segment, gathered into the bins every fit reads.
+
+Points (index, stamp) of frames consistent with the clock arrive in any order; a bin of
+``bin_samples`` consecutive indices (numbered from the segment's reference index) closes
+once the reorder window has passed its end, and its statistics are kept while its centre
+lies within the fit span of the newest index (at least ``min_fit_bins`` are always kept).
+Until that many bins have closed, every point is kept as well, for the warm-up fit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.timing.bins import BinEdges, bin_edges
+from service.timing.poll_history import PolledHistory
+
+
+class SegmentBins:
+    """Bins of one segment (times relative to ``ref_t``). Mutable."""
+
+    def __init__(self, ref_index: int, ref_t: float, *, bin_samples: int, edge_fraction: float,
+                 min_fit_bins: int) -> None:
+        self.ref_index, self.ref_t = ref_index, ref_t
+        self.bin_samples = bin_samples
+        self.edge_fraction = edge_fraction
+        self.min_fit_bins = min_fit_bins
+        self.bins = BinEdges.concat([], ref_t)
+        self.closed_upto = 0  # bins (numbered from ref_index) below this are closed
+        self.raw_k = np.empty(0, np.int64)  # fitted points of bins still open
+        self.raw_t = np.empty(0)
+        self.warm_k = np.empty(0, np.int64)  # every fitted point, until enough bins closed
+        self.warm_t = np.empty(0)
+        self.since_fit = 0  # points added since the last fit
+
+    def footprint(self) -> int:
+        return int(self.bins.centre.size + self.raw_k.size + self.warm_k.size)
+
+    def add(self, k: np.ndarray, ts: np.ndarray, *, last_index: int, hold: int, period: float, min_count: int,
+            span: int, has_fit: bool, poll_s: float, polled: PolledHistory) -> bool:
+        """Add points, close the bins whose reorder window (``hold`` samples behind
+        ``last_index``) has passed, keeping those of at least ``min_count`` points, and
+        slide the history to ``span`` samples. A polled node's closed frames also go to
+        ``polled`` (lattice ``poll_s`` > 0). Returns whether a refit is due: a bin closed
+        (once per bin of data, whatever the batch size), the first points of a fit, or
+        while warming up the points grew by an eighth."""
+        warm = len(self.bins) < self.min_fit_bins
+        if k.size:
+            self.raw_k = np.concatenate([self.raw_k, k])
+            self.raw_t = np.concatenate([self.raw_t, ts])
+            if warm:
+                self.warm_k = np.concatenate([self.warm_k, k])
+                self.warm_t = np.concatenate([self.warm_t, ts])
+        self.since_fit += k.size
+        k0, size = self.ref_index, self.bin_samples
+        closable = (last_index - hold - k0 + 1) // size
+        closed_any = False
+        if closable > self.closed_upto:
+            bno = (self.raw_k - k0) // size
+            sel = (bno >= self.closed_upto) & (bno < closable)
+            if sel.any():
+                new = bin_edges(self.raw_k[sel], self.raw_t[sel], period=period, bin_id=bno[sel],
+                                t_origin=self.ref_t, edge_fraction=self.edge_fraction)
+                new = new.take(new.count >= min_count)
+                if poll_s > 0:
+                    polled.add(self.raw_k[sel], self.raw_t[sel] - self.ref_t, bno[sel], poll_s)
+                self.bins = BinEdges.concat([self.bins, new], self.ref_t)
+                closed_any = len(new) > 0
+            self.closed_upto = int(closable)
+            keep = bno >= self.closed_upto
+            self.raw_k, self.raw_t = self.raw_k[keep], self.raw_t[keep]
+            if len(self.bins) > self.min_fit_bins:
+                stale = self.bins.centre < last_index - span
+                stale[-self.min_fit_bins:] = False
+                if stale.any():
+                    self.bins = self.bins.take(~stale)
+        if len(self.bins) >= self.min_fit_bins and self.warm_k.size:
+            self.warm_k, self.warm_t = np.empty(0, np.int64), np.empty(0)
+        due = closed_any or (not has_fit and self.since_fit > 0)
+        if warm:
+            due = due or self.since_fit >= max(1, self.warm_k.size // 8)
+        return due
+
+
+__all__ = ["SegmentBins"]

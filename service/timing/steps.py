@@ -1,0 +1,80 @@
+"""Has a node's envelope moved? Per frame (suspect, emitted unsettled) and per bin (a step).
+
+A reset whose counter lands near the expected value, or a receiver clock step below the
+jitter bound, shows only as the envelope leaving the fitted line. Two tests, both against
+the current fit: :class:`SuspectWatch` flags each frame whose last ``window`` frames were
+all later than their minimum plausibly is, or any of them impossibly early (such samples
+are emitted unsettled until the step is confirmed or turns out to have been congestion);
+:func:`newest_bins_step` says whether the newest closed bins all left the line together
+(then the clock starts a new segment at the change point).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service.timing.bins import BinEdges
+from service.timing.events import envelope_moved, envelope_step
+from service.timing.fit import ClockFit
+
+
+class SuspectWatch:
+    """The "envelope moved" flag over the last ``window`` frames; keeps their residuals
+    across calls (and across segments). Mutable."""
+
+    def __init__(self, window: int) -> None:
+        self.window = window
+        self._tail_res = np.empty(0)  # residuals / early flags of the last frames judged
+        self._tail_early = np.empty(0, bool)
+        self._last_suspect = False  # verdict of the newest clean frame
+
+    def judge_clean(self, res: np.ndarray, early: np.ndarray, clean: np.ndarray, *, fit: ClockFit | None,
+                    settle_bins: int, bin_samples: int, step_floor_s: float, max_jitter_s: float) -> np.ndarray:
+        """Per frame (reception order, ``res`` its residual about ``fit``): suspect? Judged
+        on the ``clean`` frames, those that did not wait for the bus (a queued frame is late
+        by design); a queued frame takes the verdict of the clean frame before it."""
+        def judge(r: np.ndarray, e: np.ndarray) -> np.ndarray:
+            return self._judge(r, e, fit=fit, settle_bins=settle_bins, bin_samples=bin_samples,
+                               step_floor_s=step_floor_s, max_jitter_s=max_jitter_s)
+
+        if clean.all():
+            return judge(res, early)
+        flags = judge(res[clean], early[clean])
+        at = np.cumsum(clean) - 1  # the clean frame at or before each frame
+        out = np.where(at >= 0, flags[np.maximum(at, 0)] if flags.size else False, self._last_suspect)
+        if flags.size:
+            self._last_suspect = bool(flags[-1])
+        return out | early
+
+    def _judge(self, res: np.ndarray, early: np.ndarray, *, fit: ClockFit | None, settle_bins: int,
+               bin_samples: int, step_floor_s: float, max_jitter_s: float) -> np.ndarray:
+        tail_r, tail_e = self._tail_res, self._tail_early
+        self._tail_res = np.concatenate([tail_r, res])[-(self.window - 1):]
+        self._tail_early = np.concatenate([tail_e, early])[-(self.window - 1):]
+        if fit is None or res.size == 0 or fit.n_bins < settle_bins:
+            return np.zeros(res.size, bool)
+        inv_f0 = 2 * fit.residual_median
+        if fit.edge_mode == "minimum":
+            inv_f0 = max(fit.min_excess_s, 0.0) * (bin_samples + 1)
+        # Congestion also lifts every delay for a while: below half the jitter bound a
+        # lifted minimum is left to the bin detector rather than flagged here.
+        lifted = 7.0 * inv_f0 / (self.window + 1) + max(1.25 * fit.reject_limit_s, step_floor_s)
+        return envelope_moved(np.concatenate([tail_r, res]), np.concatenate([tail_e, early]), history=tail_r.size,
+                              window=self.window, lifted_s=max(lifted, 0.5 * max_jitter_s))
+
+
+def newest_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, step_bins: int,
+                     step_floor_s: float) -> tuple[int, float]:
+    """(+1 / −1 / 0, smallest deviation, s): have the newest ``step_bins`` bins (envelope
+    values ``env``) all left ``fit``'s line? The robust fit rejects such bins and would keep
+    extrapolating the old line for half a fit span."""
+    b = bins.take(np.arange(max(0, len(bins) - step_bins), len(bins)))
+    pred = fit.offset - b.t_origin + fit.period * (b.centre - fit.index_ref)
+    lim = max(1.25 * fit.reject_limit_s, step_floor_s)  # 5 robust sigmas
+    # A bin minimum's excess over the edge has an exponential upper tail (mean
+    # min_excess): all the newest bins above 8 means is practically impossible.
+    up = max(lim, 8.0 * max(fit.min_excess_s, 0.0))
+    return envelope_step(env[-step_bins:], pred, up_s=up, down_s=lim)
+
+
+__all__ = ["SuspectWatch", "newest_bins_step"]

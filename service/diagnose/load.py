@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from service.timing.clock import NodeClock, TimedSamples, clock_factory
+from service.timing.clock import NodeClock, TimedSamples
+from service.timing.factory import clock_factory
 from service.canio.decode import DbcDecoder
 from service.canio.frames import InputStats
 from service.canio.logs import iter_log

@@ -82,7 +82,7 @@ def _default_decoder(config: Config) -> DecoderLike:
 
 
 def _default_clock_factory(config: Config) -> Callable[[str], NodeClockLike]:
-    from service.timing.clock import clock_factory
+    from service.timing.factory import clock_factory
 
     return clock_factory(config)
 

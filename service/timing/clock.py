@@ -33,13 +33,11 @@ from skew.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from service.canio.frames import SampleBatch
-from service.errors import ConfigError, EstimationError
+from service.errors import EstimationError
 from service.timing import coarse
 from service.timing.counter import COUNTER_MODULUS, nearest_congruent
 from service.timing.estimators import FitInput, choose_estimator
@@ -49,6 +47,7 @@ from service.timing.events import (
     RawFrames,
     change_point,
     classify,
+    consistency_bounds,
     first_long_gap,
     fresh_clock_start,
     reset_candidates,
@@ -60,13 +59,11 @@ from service.timing.poll_history import PolledHistory
 from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
 from service.timing.samples import ClockStats, TimedSamples
 from service.timing.segment_bins import SegmentBins
+from service.timing.settings import clock_settings
 from service.timing.stamp_watch import StampWatch
 from service.timing.steps import SuspectWatch, newest_bins_step
 from service.timing.trust import TrustEvidence, trust
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
-
-if TYPE_CHECKING:
-    from service.config import Config
 
 
 class NodeClock:
@@ -88,37 +85,14 @@ class NodeClock:
                  late_confirm_s: float = 0.25, hold_samples: int | None = None,
                  settle_stderr_s: float = 60e-6, drift_ppm: float = 2.0,
                  receiver: ReceiverEvidence | None = None, tuning: ClockTuning = DEFAULT_TUNING) -> None:
-        checks = {
-            "fs_nominal > 0": math.isfinite(fs_nominal) and fs_nominal > 0,
-            "max_ppm >= 0": math.isfinite(max_ppm) and 0 <= max_ppm < 1e5,
-            "max_jitter_s >= 0": math.isfinite(max_jitter_s) and max_jitter_s >= 0,
-            "fit_span_s >= 4 bins": math.isfinite(fit_span_s) and fit_span_s >= 4 * bin_s > 0,
-            "0 < edge_fraction <= 1": 0 < edge_fraction <= 1,
-            "reset_confirm >= 2": reset_confirm >= 2,
-            "hold_samples >= 0": hold_samples is None or hold_samples >= 0,
-        }
-        bad = [k for k, ok in checks.items() if not ok]
-        if bad:
-            raise ConfigError(f"NodeClock: need {', '.join(bad)}")
+        c = self._cfg = clock_settings(fs_nominal, max_ppm=max_ppm, max_jitter_s=max_jitter_s, fit_span_s=fit_span_s,
+                                       bin_s=bin_s, edge_fraction=edge_fraction, reset_confirm=reset_confirm,
+                                       late_confirm_s=late_confirm_s, hold_samples=hold_samples,
+                                       settle_stderr_s=settle_stderr_s, drift_ppm=drift_ppm)
         self.tuning = tuning
-        self.fs = float(fs_nominal)
-        self.period_nominal = 1.0 / self.fs
-        self.max_ppm = float(max_ppm)
-        self.max_jitter_s = float(max_jitter_s)
-        self.settle_stderr_s = float(settle_stderr_s)
-        self._bin = max(8, int(round(bin_s * self.fs)))
-        self._span = max(4 * self._bin, int(round(fit_span_s * self.fs)))
-        jit = int(math.ceil(max_jitter_s * self.fs))
-        self._hold = jit + 2 if hold_samples is None else int(hold_samples)
-        self._hold_min = self._hold  # grows with the observed delay spread (adaptive)
-        self._adaptive_hold = hold_samples is None
-        self._max_reorder = 2 * jit + 4
-        self._chunk = max(self._bin, self._span // 2)
-        self._k_early = int(reset_confirm)
-        self._k_late = max(self._k_early, int(math.ceil(late_confirm_s * self.fs)))
-        self._edge_fraction = float(edge_fraction)
-        self._drift = float(drift_ppm) * 1e-6
-        self._prior = (self.period_nominal, max(self.max_ppm, 1.0) * 1e-6 * self.period_nominal / math.sqrt(3.0))
+        self.fs, self.period_nominal, self.max_ppm = c.fs, c.period, c.max_ppm
+        self.max_jitter_s, self.settle_stderr_s = c.max_jitter_s, c.settle_stderr_s
+        self._bin, self._span, self._hold = c.bin_samples, c.span_samples, c.hold_samples
         self.stats = ClockStats()
         self.receiver = receiver if receiver is not None else ReceiverEvidence(tuning=tuning)
         self._seg = -1
@@ -166,8 +140,8 @@ class NodeClock:
                            np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good],
                            None if queued is None else ~np.asarray(queued, bool)[good])
         outs: list[TimedSamples] = []
-        for a in range(0, len(frames), self._chunk):
-            outs.extend(self._ingest(frames.part(slice(a, a + self._chunk)), final=False))
+        for a in range(0, len(frames), self._cfg.chunk_frames):
+            outs.extend(self._ingest(frames.part(slice(a, a + self._cfg.chunk_frames)), final=False))
         return self._pack(outs)
 
     @property
@@ -214,7 +188,7 @@ class NodeClock:
         self._cshift = cshift
         self._ref_index, self._ref_t = k0, t0
         self._fit: ClockFit | None = None
-        self._seg_bins = SegmentBins(k0, t0, bin_samples=self._bin, edge_fraction=self._edge_fraction,
+        self._seg_bins = SegmentBins(k0, t0, bin_samples=self._bin, edge_fraction=self._cfg.edge_fraction,
                                      min_fit_bins=self.tuning.min_fit_bins)
         self._last_index: int | None = None
         self._failed_refits = 0
@@ -326,34 +300,18 @@ class NodeClock:
             m = self._ref_index + (ts - self._ref_t) / self.period_nominal
         idx = nearest_congruent(m, fr.counter + self._cshift)
         res = ts - self._time(idx)
-        # Tolerances for the worst frame of the part (scalars: cheap for tiny batches).
-        kmin, kmax = int(idx.min()), int(idx.max())
-        if fit is not None:
-            far = max(abs(kmax - fit.index_ref), abs(kmin - fit.index_ref))
-            se = float(fit.stderr(np.array([fit.index_ref + far]))[0])
-            se = se if math.isfinite(se) else w
-            reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
-            unc = 6.0 * se + self._drift * reach + 1e-4 * self.period_nominal
-            # Delays are one-sided: below the floor of the bin minima is "too early" (a
-            # backward step of the time base), whatever the jitter bound says. An envelope
-            # of quantised or polled stamps lies up to a quantum off; the line under polled
-            # stamps does not (a stamp below it is impossible).
-            lattice = 0.0 if fit.edge_mode == POLLED_MODE else self.profile().lattice_s
-            lo = min(fit.floor_s, 0.0) - unc - lattice
-            hi = max(2.0 * w, 2.0 * fit.residual_p99) + unc
-        else:
-            # The reference frame carries its own delay (up to the jitter bound).
-            reach = max(abs(kmax - self._ref_index), abs(kmin - self._ref_index)) * self.period_nominal
-            unc = self.max_ppm * 1e-6 * reach + w + 1e-4 * self.period_nominal
-            lo, hi = -(0.5 * w + unc), 2.0 * w + unc
-        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._max_reorder)
+        lattice = 0.0 if fit is None or fit.edge_mode == POLLED_MODE else self.profile().lattice_s
+        lo, hi = consistency_bounds(fit, int(idx.min()), int(idx.max()), max_jitter_s=w, max_ppm=self.max_ppm,
+                                    drift=self._cfg.drift, period_nominal=self.period_nominal,
+                                    ref_index=self._ref_index, lattice_s=lattice)
+        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
         n = len(fr)
         if pl.ok.all() and not pl.late.any():
             return n, None, None
-        cands = reset_candidates(pl.early, pl.late, cluster=self._k_early, run=self._k_late, wait_run=self.tuning.wait_run_frames)
+        cands = reset_candidates(pl.early, pl.late, cluster=self._cfg.reset_confirm, run=self._cfg.late_confirm, wait_run=self.tuning.wait_run_frames)
         for s0, e0, need in cands:
             if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
                 if not final and e0 == n:
@@ -362,7 +320,7 @@ class NodeClock:
             w = self.max_jitter_s
             spread = max(2.0 * w, 2.0 * self._fit.residual_p99) if self._fit is not None else 2.0 * w
             j = fresh_clock_start(fr.ts[s0:e0], fr.counter[s0:e0], need=need, period=self.period_nominal,
-                                  spread_s=spread, max_ppm=self.max_ppm, max_reorder=self._max_reorder)
+                                  spread_s=spread, max_ppm=self.max_ppm, max_reorder=self._cfg.max_reorder)
             if j is not None:
                 return s0 + j, s0 + j, None
         return n, None, None
@@ -430,8 +388,8 @@ class NodeClock:
             return
         assert self._last_index is not None
         data = FitInput(bins=sb.bins, warm_index=sb.warm_k, warm_t=sb.warm_t, fs=self.fs,
-                        bin_samples=self._bin, edge_fraction=self._edge_fraction, period_guess=self._period(),
-                        period_prior=self._prior, index_last=self._last_index,
+                        bin_samples=self._bin, edge_fraction=self._cfg.edge_fraction, period_guess=self._period(),
+                        period_prior=self._cfg.period_prior, index_last=self._last_index,
                         previous_mode=None if self._fit is None else self._fit.edge_mode)
         try:
             est = estimator.estimate(data)
@@ -448,10 +406,10 @@ class NodeClock:
         self._fit = fit
         self._seg_bins.since_fit = 0
         self.stats.refits += 1
-        if self._adaptive_hold and math.isfinite(fit.residual_p99):
+        if self._cfg.adaptive_hold and math.isfinite(fit.residual_p99):
             # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
             spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
-            self._hold = min(max(self._hold_min, spread), max(self._hold_min, int(0.25 * self.fs)))
+            self._hold = min(max(self._cfg.hold_samples, spread), max(self._cfg.hold_samples, int(0.25 * self.fs)))
         if est.envelope is not None and len(sb.bins) >= self.tuning.settle_bins:
             self._step_sign, self._step_size = newest_bins_step(sb.bins, fit, est.envelope.value,
                                                                 step_bins=self.tuning.step_bins,
@@ -516,28 +474,4 @@ class NodeClock:
         return TimedSamples(resets=self._calls_resets, **cat)
 
 
-@dataclass
-class ClockFactory:
-    """Clocks for the nodes of one stream (one receiver), as configured, sharing its
-    evidence; ``note_stream`` takes the stamps of every frame the receiver delivered."""
-
-    config: Config
-    receiver: ReceiverEvidence = field(default_factory=ReceiverEvidence)
-
-    def __call__(self, _message: str) -> NodeClock:
-        c = self.config.clock
-        return NodeClock(self.config.can.sample_rate_hz, max_ppm=c.max_ppm, max_jitter_s=c.max_jitter_s,
-                         fit_span_s=c.fit_span_s, settle_stderr_s=c.settle_stderr_s, receiver=self.receiver,
-                         tuning=self.receiver.tuning)
-
-    def note_stream(self, ts: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        """Every frame's stamp and ID; returns which frames waited for the bus (``bus_queueing``)."""
-        return self.receiver.note_stream(ts, 1.0 / self.config.can.sample_rate_hz, ids)
-
-
-def clock_factory(config: Config) -> ClockFactory:
-    """Clocks for the nodes of one stream, as configured, sharing one receiver's evidence."""
-    return ClockFactory(config)
-
-
-__all__ = ["ClockFactory", "NodeClock", "ReceiverEvidence", "TimedSamples", "clock_factory"]
+__all__ = ["NodeClock", "ReceiverEvidence", "TimedSamples"]

@@ -13,11 +13,13 @@ envelope only once whole bins agree (see ``envelope_step``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from service.timing.counter import COUNTER_MODULUS, nearest_congruent
+from service.timing.fit import ClockFit
 
 _NEVER = -(2**62)
 
@@ -80,6 +82,29 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     forward = index >= prev - max_reorder
     return Placement(index=index, residual=residual, ok=in_time & forward, early=(residual < lo_s) | ~forward,
                      forward=forward, late=(residual > hi_s) & forward)
+
+
+def consistency_bounds(fit: ClockFit | None, kmin: int, kmax: int, *, max_jitter_s: float, max_ppm: float,
+                       drift: float, period_nominal: float, ref_index: int, lattice_s: float) -> tuple[float, float]:
+    """(lo, hi) residual bounds, s, within which frames numbered ``kmin``..``kmax`` are
+    consistent with ``fit`` (None: the segment's reference frame at the nominal rate), for
+    the worst frame of the stretch (scalars: cheap for tiny batches). ``drift``: rate change
+    allowed when extrapolating (fraction); ``lattice_s``: how far an envelope of quantised
+    or polled stamps may lie off (0 for the line under polled stamps: nothing lies below it)."""
+    w = max_jitter_s
+    if fit is None:
+        # The reference frame carries its own delay (up to the jitter bound).
+        reach = max(abs(kmax - ref_index), abs(kmin - ref_index)) * period_nominal
+        unc = max_ppm * 1e-6 * reach + w + 1e-4 * period_nominal
+        return -(0.5 * w + unc), 2.0 * w + unc
+    far = max(abs(kmax - fit.index_ref), abs(kmin - fit.index_ref))
+    se = float(fit.stderr(np.array([fit.index_ref + far]))[0])
+    se = se if math.isfinite(se) else w
+    reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
+    unc = 6.0 * se + drift * reach + 1e-4 * period_nominal
+    # Delays are one-sided: below the floor of the bin minima is "too early" (a backward
+    # step of the time base), whatever the jitter bound says.
+    return min(fit.floor_s, 0.0) - unc - lattice_s, max(2.0 * w, 2.0 * fit.residual_p99) + unc
 
 
 def reset_candidates(early: np.ndarray, late: np.ndarray, *, cluster: int, run: int,
@@ -268,6 +293,7 @@ __all__ = [
     "RawFrames",
     "change_point",
     "classify",
+    "consistency_bounds",
     "envelope_moved",
     "envelope_step",
     "first_long_gap",

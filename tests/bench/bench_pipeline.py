@@ -159,7 +159,7 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
     rows.append(_row("ours, whole process: dampwatch replay LOG > /dev/null", frames, w, c, base_rate,
                      f">= 2 M/s, 10x"))
     imp_w, imp_c, _, imp_rss = run_child([py, "-c", HWM + "import service.monitor.replay, service.sinks.factory, "
-                                          "service.timing.clock, service.cli"])
+                                          "service.timing.factory, service.cli"])
     rows.append(_row("  of which start-up: interpreter + imports", 0, imp_w, imp_c, None))
     res = ours_in_process([log])
     rows.append(_row("ours, in process after imports: replay()", int(res["frames"]), float(res["wall"]),  # type: ignore[arg-type]

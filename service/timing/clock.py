@@ -49,8 +49,8 @@ from service.timing.events import (
     classify,
     consistency_bounds,
     first_long_gap,
-    fresh_clock_start,
-    reset_candidates,
+    restart_index,
+    segment_start,
 )
 from service.timing.fit import ClockFit
 from service.timing.held import HeldPart, HeldSamples
@@ -142,7 +142,7 @@ class NodeClock:
         outs: list[TimedSamples] = []
         for a in range(0, len(frames), self._cfg.chunk_frames):
             outs.extend(self._ingest(frames.part(slice(a, a + self._cfg.chunk_frames)), final=False))
-        return self._pack(outs)
+        return TimedSamples.join(outs or [self._emit(everything=False)], self._calls_resets)
 
     @property
     def quantum_s(self) -> float:
@@ -171,7 +171,8 @@ class NodeClock:
         """End of input: decide the undecided frames and emit everything held back."""
         self._calls_resets = 0
         self._stamps.flush()
-        return self._pack(self._ingest(EMPTY_FRAMES, final=True))
+        outs = self._ingest(EMPTY_FRAMES, final=True)
+        return TimedSamples.join(outs, self._calls_resets)
 
     def footprint(self) -> int:
         """Values held in memory (bounded: a fit span of bins, a few bins of points)."""
@@ -202,15 +203,8 @@ class NodeClock:
         else:
             last = self._last_index if self._last_index is not None else self._ref_index
             last = max(last, self._last_emitted if self._last_emitted is not None else last)
-            dc = (int(counter) - (last - self._cshift)) % COUNTER_MODULUS
-            g = (ts - float(self._time(np.array([last]))[0])) / self.period_nominal
-            if 1 <= dc <= 8:
-                gap = dc  # the counter ran on: the time base moved, not the node
-            elif math.isfinite(g) and 1 <= g < 1e12:
-                gap = int(round(g))
-            else:
-                gap = dc if dc else COUNTER_MODULUS
-            k0 = last + max(1, gap)
+            k0 = restart_index(last, int(counter) - (last - self._cshift),
+                               (ts - float(self._time(np.array([last]))[0])) / self.period_nominal)
             if self._fit is not None and self._fit.n_bins >= self.tuning.settle_bins:
                 self.stats.resets += 1  # (before that, nothing of the segment was settled:
                 self._calls_resets += 1  # a re-anchoring during warm-up breaks no window)
@@ -308,22 +302,12 @@ class NodeClock:
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
-        n = len(fr)
-        if pl.ok.all() and not pl.late.any():
-            return n, None, None
-        cands = reset_candidates(pl.early, pl.late, cluster=self._cfg.reset_confirm, run=self._cfg.late_confirm, wait_run=self.tuning.wait_run_frames)
-        for s0, e0, need in cands:
-            if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
-                if not final and e0 == n:
-                    return s0, None, s0
-                continue
-            w = self.max_jitter_s
-            spread = max(2.0 * w, 2.0 * self._fit.residual_p99) if self._fit is not None else 2.0 * w
-            j = fresh_clock_start(fr.ts[s0:e0], fr.counter[s0:e0], need=need, period=self.period_nominal,
-                                  spread_s=spread, max_ppm=self.max_ppm, max_reorder=self._cfg.max_reorder)
-            if j is not None:
-                return s0 + j, s0 + j, None
-        return n, None, None
+        w = self.max_jitter_s
+        spread = max(2.0 * w, 2.0 * self._fit.residual_p99) if self._fit is not None else 2.0 * w
+        return segment_start(fr.ts, fr.counter, pl, final=final, cluster=self._cfg.reset_confirm,
+                             run=self._cfg.late_confirm, wait_run=self.tuning.wait_run_frames,
+                             period=self.period_nominal, spread_s=spread, max_ppm=self.max_ppm,
+                             max_reorder=self._cfg.max_reorder)
 
     def _commit(self, fr: RawFrames, pl: Placement, cut: int) -> None:
         """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the consistent."""
@@ -461,17 +445,6 @@ class NodeClock:
             shared_fraction_max=self.tuning.shared_fraction_max, phase_cause=phase, hides_phase=profile.hides_phase,
             on_grid=profile.kind == "sampling_grid" and not profile.quantum_lattice, on_line=on_line,
             grid_left_at=self._stamps.grid_left_at, span=self._span, grid_quantum_s=profile.grid_quantum_s)
-
-    def _pack(self, outs: list[TimedSamples]) -> TimedSamples:
-        outs = [o for o in outs if len(o)] or outs[:1]
-        if not outs:
-            outs = [self._emit(everything=False)]
-        if len(outs) == 1:
-            o = outs[0]
-            return TimedSamples(o.index, o.t, o.value, o.status, self._calls_resets, o.segment, o.t_stderr, o.settled)
-        cat = {f: np.concatenate([getattr(o, f) for o in outs])
-               for f in ("index", "t", "value", "status", "segment", "t_stderr", "settled")}
-        return TimedSamples(resets=self._calls_resets, **cat)
 
 
 __all__ = ["NodeClock", "ReceiverEvidence", "TimedSamples"]

@@ -150,6 +150,43 @@ def fresh_clock_start(ts: np.ndarray, counter: np.ndarray, *, need: int, period:
     return None
 
 
+def segment_start(ts: np.ndarray, counter: np.ndarray, pl: Placement, *, final: bool, cluster: int, run: int,
+                  wait_run: int, period: float, spread_s: float, max_ppm: float,
+                  max_reorder: int) -> tuple[int, int | None, int | None]:
+    """(frames to commit, where a new clock segment starts or None, where undecided frames
+    start or None) for frames placed as ``pl``: the first ``reset_candidates`` stretch whose
+    frames agree as a fresh clock (``fresh_clock_start``); evidence cut short by the end of
+    the frames waits for more unless ``final``."""
+    n = ts.shape[0]
+    if pl.ok.all() and not pl.late.any():
+        return n, None, None
+    for s0, e0, need in reset_candidates(pl.early, pl.late, cluster=cluster, run=run, wait_run=wait_run):
+        if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
+            if not final and e0 == n:
+                return s0, None, s0
+            continue
+        j = fresh_clock_start(ts[s0:e0], counter[s0:e0], need=need, period=period, spread_s=spread_s,
+                              max_ppm=max_ppm, max_reorder=max_reorder)
+        if j is not None:
+            return s0 + j, s0 + j, None
+    return n, None, None
+
+
+def restart_index(last: int, counter_step: int, elapsed_samples: float) -> int:
+    """The first index of a new segment after ``last``: the counter's step when it ran on by
+    1 to 8 (the time base moved, not the node), else the elapsed time in samples, else the
+    counter's step modulo a wrap (lost samples across a reset are unknowable)."""
+    dc = counter_step % COUNTER_MODULUS
+    g = elapsed_samples
+    if 1 <= dc <= 8:
+        gap = dc
+    elif math.isfinite(g) and 1 <= g < 1e12:
+        gap = int(round(g))
+    else:
+        gap = dc if dc else COUNTER_MODULUS
+    return last + max(1, gap)
+
+
 def timestamp_quantum(timestamp: np.ndarray, candidates: tuple[float, ...]) -> float:
     """The coarsest of ``candidates`` (s, descending) that every timestamp is a multiple of
     (to 2 % of it: float64 stamps of epoch size carry ~0.2 µs of rounding), or 0."""
@@ -299,5 +336,7 @@ __all__ = [
     "first_long_gap",
     "fresh_clock_start",
     "reset_candidates",
+    "restart_index",
+    "segment_start",
     "timestamp_quantum",
 ]

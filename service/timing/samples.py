@@ -23,6 +23,18 @@ class TimedSamples:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
+    @staticmethod
+    def join(parts: list[TimedSamples], resets: int) -> TimedSamples:
+        """The non-empty ``parts`` one after another (the first part when all are empty;
+        at least one part), with ``resets`` segments started over them."""
+        outs = [o for o in parts if len(o)] or parts[:1]
+        if len(outs) == 1:
+            o = outs[0]
+            return TimedSamples(o.index, o.t, o.value, o.status, resets, o.segment, o.t_stderr, o.settled)
+        cat = {f: np.concatenate([getattr(o, f) for o in outs])
+               for f in ("index", "t", "value", "status", "segment", "t_stderr", "settled")}
+        return TimedSamples(resets=resets, **cat)
+
 
 @dataclass
 class ClockStats:

@@ -70,7 +70,8 @@ class BinEdges:
         return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
 
 
-_BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid", "count", "q50", "q99")
+_BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid",
+                "count", "q50", "q99")
 _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a bin
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 

@@ -1,22 +1,16 @@
 """Frames that waited for a shared bus, told from the receiver's stamps of all frames.
 
-Why: the twelve nodes of four damper positions share one classic-CAN bus (60 % of
-500 kbit/s). A frame waits while another is on the wire, and who waits for whom depends on
-how the nodes' sampling phases line up, which drifts with their crystals: a node whose
-phase sits just behind a higher-priority node's waits for it on every frame for tens of
-seconds. The lower envelope of its delays then moves by up to a few frame times, slowly,
-and its clock can neither settle on it nor tell it from a step.
+On a loaded classic-CAN bus a frame waits while another is on the wire, and who waits for
+whom drifts with the nodes' crystals: a node's delays step by frame times for tens of
+seconds, which its clock can neither settle on nor tell from a step. A receiver that
+stamps frames at their end shows the bus itself: no two stamps closer than the shortest
+frame, and frames sent back to back one frame time apart. A frame whose predecessor ended
+more than a frame time before it began found the bus idle: its stamp carries no waiting.
 
-A receiver that stamps frames at their end (hardware, or a driver with little jitter) shows
-the bus itself: no two stamps closer than the shortest frame (47 bits: 47 µs at 1 Mbit/s),
-and frames sent back to back one frame time apart. A frame whose predecessor ended more
-than a frame time before it began on an idle bus: it was sent when its node queued it,
-so its stamp carries no waiting, whatever the load. ``back_to_back`` marks the others; the
-node clocks fit their envelopes on the unmarked frames only. Receivers with jitter or
-polling stamp some frames closer than that floor: nothing is marked then (``serial``).
-Independent nodes at fixed phases (no shared bus, no jitter) can also keep their stamps
-apart for a while; what they cannot show is a loaded bus: a tenth of all intervals back
-to back, between at least four different pairs of nodes. Both are required.
+Contract: ``SerialBus.update`` marks the frames that followed another without a gap, and
+only once the receiver is judged ``serial`` (no stamps closer than the floor, and a loaded
+bus: a share of intervals back to back between several different pairs of IDs, which
+independent nodes at fixed phases do not show); otherwise nothing is marked.
 """
 
 from __future__ import annotations
@@ -33,7 +27,7 @@ def back_to_back(gaps: np.ndarray, frame_s: float, factor: float = DEFAULT_TUNIN
     """Per stamp, from its interval to the stamp before (reception order; NaN: none): did
     the frame follow the previous one without a gap (an interval under ``factor`` shortest
     frames ``frame_s``: bit stuffing lengthens a frame by up to a fifth)?"""
-    return np.nan_to_num(gaps, nan=np.inf) < factor * frame_s
+    return np.asarray(np.nan_to_num(gaps, nan=np.inf) < factor * frame_s)
 
 
 @dataclass
@@ -91,7 +85,8 @@ class SerialBus:
         if not self.frame_s or np.any(g < self.tuning.serial_floor_s):
             return
         b2b = g < self.tuning.back_to_back * self.frame_s
-        self._loaded = bool(b2b.mean() >= self.tuning.serial_loaded and np.unique(p[b2b]).size >= self.tuning.serial_pairs)
+        tn = self.tuning
+        self._loaded = bool(b2b.mean() >= tn.serial_loaded and np.unique(p[b2b]).size >= tn.serial_pairs)
 
     def as_dict(self) -> dict[str, float | bool]:
         return {"serial_bus": self.serial, "bus_frame_us": round(self.frame_s * 1e6, 1) if self.serial else 0.0}

@@ -214,7 +214,7 @@ class NodeClock:
     def _time(self, k: np.ndarray) -> np.ndarray:
         if self._fit is not None:
             return self._fit.time(k)
-        return self._ref_t + self.period_nominal * (k - self._ref_index).astype(np.float64)
+        return np.asarray(self._ref_t + self.period_nominal * (k - self._ref_index).astype(np.float64))
 
     def _stderr(self, k: np.ndarray) -> np.ndarray:
         if self._fit is not None:

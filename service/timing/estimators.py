@@ -27,7 +27,13 @@ from typing import Protocol
 import numpy as np
 
 from service.timing.bins import BinEdges
-from service.timing.fit import ClockFit, Envelope, bin_envelope, fit_bin_edges, fit_sample_clock
+from service.timing.fit import (
+    ClockFit,
+    Envelope,
+    bin_envelope,
+    fit_bin_edges,
+    fit_sample_clock,
+)
 from service.timing.poll_history import PolledHistory
 from service.timing.quantised import fit_quantised_means, phase_bias_bound
 from service.timing.receiver import ReceiverProfile

@@ -1,14 +1,13 @@
 """Pure detectors of clock events in one node's frame stream: resets, envelope steps, gaps.
 
-The stateful :class:`service.timing.clock.NodeClock` decides *when* to ask; these functions
-say *what* the frames show, from arrays in and arrays (or positions) out. Residuals are
-reception time minus the instant the current clock fit predicts for the frame's index.
+The stateful :class:`~service.timing.clock.NodeClock` decides *when* to ask; these
+functions say *what* the frames show, arrays in and arrays (or positions) out. Residuals
+are reception time minus the instant the current fit predicts for the frame's index.
 
-Why the evidence is asymmetric: reception delays are one-sided. A frame received
-*before* its fitted instant (beyond the noise of the envelope) is impossible without a
-change of the time base, so a few of them are enough. Frames received *late* are what
-congestion produces, so lateness counts only as a long consistent run, and a lifted
-envelope only once whole bins agree (see ``envelope_step``).
+The evidence is asymmetric because reception delays are one-sided: a frame received
+*before* its fitted instant (beyond the envelope's noise) needs a change of the time base,
+so a few are enough; *late* frames are what congestion produces, so lateness counts only
+as a long consistent run, and a lifted envelope only once whole bins agree.
 """
 
 from __future__ import annotations
@@ -49,8 +48,8 @@ class RawFrames:
         if len(a) == 0:
             return b
         fit = None if a.fit is None and b.fit is None else np.concatenate([a.fittable(), b.fittable()])
-        return RawFrames(*(np.concatenate([x, y]) for x, y in zip(
-            (a.ts, a.counter, a.value, a.status), (b.ts, b.counter, b.value, b.status))), fit)
+        return RawFrames(np.concatenate([a.ts, b.ts]), np.concatenate([a.counter, b.counter]),
+                         np.concatenate([a.value, b.value]), np.concatenate([a.status, b.status]), fit)
 
 
 EMPTY_FRAMES = RawFrames(np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.uint8))
@@ -227,7 +226,7 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     once or flickering between two polls while the sample sits on the boundary. Stamps of
     the sampling instants or of reception never do that: a delayed frame steps back as well
     (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
-    Finer lattices (a 1 ms poll) step by whole poll periods: ``clock_lattice``. A caller
+    Finer lattices (a 1 ms poll) step by whole poll periods: ``lattice``. A caller
     that passes the frames from ``carry_from`` on at the head of the next call counts each
     slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
     """
@@ -321,7 +320,7 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     i = np.arange(history, n)
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]
-    return ((lowest > lifted_s) & (i + 1 >= window)) | (n_early > 0)
+    return np.asarray(((lowest > lifted_s) & (i + 1 >= window)) | (n_early > 0))
 
 
 __all__ = [

@@ -62,7 +62,7 @@ class ClockFit:
     residual_median: float  # s, median delay above the envelope
     residual_p99: float  # s, 99th percentile delay above the envelope
     edge_mode: str = "extrapolated"  # "minimum" (an edge), "centre" (symmetric), "extrapolated" (or a blend),
-    # "quantised[+h1+h2]" (bin means of quantised stamps, ripple harmonics fitted: clock_quantised)
+    # "quantised[+h1+h2]" (bin means of quantised stamps, ripple harmonics fitted: quantised)
     edge_sharpness: float = float("nan")  # low / mid order-statistic gap ratio (~1: an edge)
     floor_s: float = -float("inf")  # s, a frame this far below the line is impossibly early
     min_excess_s: float = 0.0  # s, typical bin minimum above the envelope (its expected bias)
@@ -136,8 +136,9 @@ def _tail_ratio(bins: BinEdges) -> np.ndarray:
     """(q10 − minimum) / (q50 − q10) per bin: ~0.2 for laws with an edge (uniform,
     exponential), ~1.15 for a Gaussian of 200 samples; resolved by quantiles, not gaps."""
     q10 = bins.median - 0.5 * bins.spread * (1.0 - bins.skew_q)
-    return np.divide(q10 - bins.minimum, bins.median - q10, out=np.full(len(bins), np.nan),
-                     where=bins.median - q10 > 0)
+    out = np.full(len(bins), np.nan)
+    np.divide(q10 - bins.minimum, bins.median - q10, out=out, where=bins.median - q10 > 0)
+    return out
 
 
 def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised: bool = False) -> Envelope:

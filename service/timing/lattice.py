@@ -1,33 +1,17 @@
 """Poll lattices finer than the sample period: a receiver that stamps frames when it polls.
 
-A host-stamped adapter polled every P (a USB full-speed adapter: P = 1 ms) writes each
-frame's stamp on the next poll, so every stamp lies on one lattice of spacing P, with
-only the stamping latency's few µs of scatter. A node whose crystal runs within a few ppm
-of the receiver's keeps its sampling phase against that lattice for minutes: its stamps'
-lower envelope sits up to P above its true instants, a constant the clock fit cannot see,
-and a walking node's envelope is a sawtooth of amplitude P. Either hides the bogie/body
-skew behind a confident fit (an independent generator's 1 ms poll with the bogie 0.33 ppm
-from the receiver: 5 of 14 windows valid, up to 0.024 off in ζ2, all 5 intervals missing
-the truth).
+A host polled every P writes each stamp on the next poll, so the stamps lie on one
+lattice of spacing P with only a few µs of scatter, and the sampling phase within P is
+hidden behind a confident fit. Signature, per node: consecutive samples' stamps are one
+period apart, or one period plus or minus whole lattice steps, never in between (the
+step is the poll or, where the period is no multiple of it, the remainder). Over the
+intervals between all the receiver's stamps (``update_stream``) a poll shows at once:
+they are whole polls, or zero within one.
 
-The signature, per node: consecutive samples' stamps are one period apart, or one period
-plus or minus a whole number of lattice steps (when the sample crosses a poll, and while
-its reception delay straddles one), and never anything in between. The step is the poll
-or, where the period is no multiple of it, the remainder (a 2 ms poll of 5 ms samples
-steps 4 and 6 ms: 1 ms). Reception stamps with any jitter fill the in-between; hardware
-stamps without jitter never step at all. The spacing is the median jump; it must be at
-least ``4·tol`` (below that, continuous jitter lands on a "lattice" by chance) and at most
-the period (coarser polls share stamps, which ``shared_stamps`` catches). A quantum the
-stamps are written in (1 ms stamps) is a lattice the quantised fit handles: spacings at or
-below it are not counted.
-
-The same count over the intervals between all the receiver's stamps (``update_stream``)
-sees a poll at once: under it they are whole polls, or zero within one. Independent nodes'
-stamps fill the in-between, even without jitter, unless their phases happen to sit whole
-multiples of >= 0.4 ms apart with crystals matched to the receiver for minutes (then the
-receiver is flagged: windows are lost, none is wrong). Frames stamped otherwise (another
-bus merged into the log) count against a lattice: where they make more than a tenth of the
-intervals, the stream is not judged polled (the per-node checks still apply).
+Contract of ``LatticeWatch``: a spacing is reported (for good) once enough lattice jumps
+are remembered against few off-lattice steps; spacings below ``4·tol`` (chance lattices
+of continuous jitter), above the period (shared stamps, caught elsewhere) or at or below
+the stamps' own quantum (handled by the quantised fit) are not counted.
 """
 
 from __future__ import annotations
@@ -53,7 +37,7 @@ def step_offsets(ts: np.ndarray, counter: np.ndarray, period: float) -> np.ndarr
     if ts.size < 2:
         return np.empty(0)
     consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
-    return (np.diff(ts) - period)[consecutive]
+    return np.asarray((np.diff(ts) - period)[consecutive])
 
 
 def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> LatticeCount:

@@ -1,37 +1,22 @@
 """Clock fit for host-polled stamps: the line under the stamps, and what its touches cost.
 
-A host that stamps frames when it polls (a USB adapter without hardware stamps: every
-1 ms) writes each stamp on the first poll after the frame arrived, so every stamp is an
-upper bound on the sample's instant plus the fixed latency: ``t_k + c <= ts_k``. The
-envelope estimators of :mod:`service.timing.fit` read the poll lattice instead of
-the node (a sawtooth of amplitude q, ``clock_lattice``). What does locate the node is the
-crystal's phase walking across the lattice: just before the instant crosses a poll, a
-frame that was not held back lands on that poll and touches the line.
+A host that stamps frames when it polls writes each stamp on the first poll after the
+frame arrived, so every stamp is an upper bound on the sample's instant plus the fixed
+latency: ``t_k + c <= ts_k``. What locates the node is its crystal's phase walking across
+the poll lattice: just before an instant crosses a poll, a frame not held back lands on
+that poll and touches the line.
 
-**The line** (``lower_line``) is the highest line below every stamp, judged at the centre
-of the history: the two-variable LP of Moon, Skelly and Towsley (1999), solved by
-bisection on the slope (the objective is concave, its subgradient is where the active
-stamp lies). Once the history spans two walks of the phase across the lattice, its two
-active stamps are touches at crossings in different teeth of the sawtooth. Stamps of
-frames delayed before the poll only loosen the bound, so the line needs no delay law.
+* ``lower_line``: the highest line below every stamp, judged at the centre of the
+  history (a two-variable LP, solved by bisection on the slope). Once the history spans
+  two walks of the phase, its two active stamps are touches in different teeth of the
+  sawtooth; delayed frames only loosen the bound, so no delay law is assumed.
+* ``touch_excess``: the error of a touch, from the delay law's CDF near no delay and the
+  stamping scatter, both read off the history against the fitted line.
+* ``fit_polled``: the line, its walk across the lattice, its touch error and the checks
+  ``PolledFit.trusted`` rests on (every crossing comes down to the line; the lattice keeps
+  to a straight drift).
 
-**Its error** is the touches' excess over the true line: at a crossing, the lowest
-``delta + nu`` among the frames that were not delayed past the poll, where ``delta`` is a
-frame's distance to the poll (frames step ``walk`` closer each sample) and ``nu`` the
-stamping scatter after it. Both laws are read off the history against the fitted line
-(``touch_excess``): the share of frames at a given distance that landed on the nearer poll
-is the delay law's CDF there, the stamps' scatter about the lattice is ``nu``'s. The RMS of
-the lowest such value is the error of a touch. The line itself sits that excess above the
-instants, which shortens every distance measured from it, so the laws are read once more
-with the first reading's mean excess taken as that shift (``_touch_rms``; calibration in
-``tests/bench/bench_clock.py --polls``). The line's error at an instant is that of
-its two touches, independent, or, where smaller, the bound the outermost whole teeth put
-on it (``_line_error``: the line lies below every tooth's touch and is highest at the
-centre, so it cannot swing further than a touch over that distance).
-
-Assumption (as for every node of one receiver): the fixed latency ``c`` is the same for
-all nodes; the touches carry it, so the nodes' instants share its convention (the minimum
-delay, as the exact-stamp envelopes do).
+Assumption: the fixed latency ``c`` is the same for all nodes of one receiver.
 """
 
 from __future__ import annotations
@@ -219,7 +204,7 @@ def touch_excess(delta: np.ndarray, pushed: np.ndarray, nu: np.ndarray, *, step_
         g = np.searchsorted(scatter, x, side="right") / scatter.size
         lag = np.subtract.outer(np.arange(_GRID_POINTS), np.arange(_GRID_POINTS))
         p = np.where(lag >= 0, f_d[None, :] * g[np.maximum(lag, 0)], 0.0)
-        return np.exp(h / step_s * np.log1p(-np.minimum(p, 1.0 - 1e-12)).sum(axis=1))
+        return np.asarray(np.exp(h / step_s * np.log1p(-np.minimum(p, 1.0 - 1e-12)).sum(axis=1)))
 
     coarse_h = quantum / _GRID_POINTS
     s = survival(coarse_h)

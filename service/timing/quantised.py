@@ -1,42 +1,20 @@
-"""Clock fit for quantised reception stamps (ASC/TRC exports, 0.1-1 ms loggers, slow gateways).
+"""Clock fit for coarsely quantised reception stamps (0.1-1 ms loggers, exports, gateways).
 
-Quantisation hides where inside a quantum q a stamp fell. An order statistic of quantised
-stamps (minimum, extrapolated edge, median) sits on the grid, so it carries the sampling
-phase as a bias: a sawtooth of the phase (harmonics q/(π·m)). What averages it is the
-crystal's ppm walking the sampling phase through the grid; quantisation is *not* an
-independent U(0, q) error per instant (the old q²/12 term), it is a ripple of the phase.
+Quantisation hides where inside a quantum q a stamp fell: an order statistic of quantised
+stamps carries the sampling phase as a sawtooth bias (harmonics q/(π·m)), which the
+crystal's ppm averages by walking the phase through the quantum. It is not an independent
+U(0, q) error per instant.
 
-``fit_clock_bins`` picks by the quantum alone, so that every node stamped by one receiver
-gets the same offset convention (a node on the edge convention and one on the mean
-convention would differ by their mean delays):
+``fit_quantised_means`` fits the mean of the lowest 90 % of each bin (smooth in the data)
+by weighted least squares with, for the first ripple harmonics, a cos/sin pair of each
+bin's phase under a prior of the harmonic's bound (``ripple_bounds``), so an
+unidentifiable ripple costs the offset its bound instead of a singular solve;
+``mode_uncertainty_s`` carries what the unfitted harmonics can still bias at the newest
+index. ``phase_bias_bound`` is the same bound for an order statistic (used with the
+envelope fit of finer quanta). Which fit a node gets is chosen in
+:mod:`service.timing.estimators`; when the means cannot be trusted, :mod:`service.timing.coarse`.
 
-* q <= ``EDGE_QUANTUM_MAX_S`` (0.25 ms): the exact-stamp envelope estimators of
-  :mod:`service.timing.fit` (equal *minimum* delays across nodes), plus
-  ``phase_bias_bound`` in ``mode_uncertainty_s``: ~0 when the phase walks through many
-  quanta over the span, ~0.87·q when it stands still (such a node does not settle).
-* coarser q: the sawtooth of an order statistic (q/√12 = 0.29 ms a bin at 1 ms) is too
-  big; ``fit_quantised_means`` uses the mean of the lowest 90 % of each bin, which is
-  smooth in the data. When the quantiser is dithered its error averages to a constant
-  (−q/2 for truncation), common to all nodes with that quantum. The rest is a ripple whose
-  m-th harmonic is bounded by (q/(π·m))·g_m, g_m = min(1, 0.4·q/(m·spread)) (uniform and
-  exponential delay laws with a 10-90 % spread ``spread``; a Gaussian has far less). The
-  line is fitted by weighted LS with, for harmonics 1-2, a cos/sin pair of each bin's
-  phase (prior N(0, bound²/2) on each coefficient, so an unidentifiable ripple costs the
-  offset its bound instead of a singular solve), and ``mode_uncertainty_s`` is the sum
-  over harmonics 1-8 of bound × |the fit's weights at the newest index summed against the
-  harmonic| (``_ripple_at``): an extrapolated LS end weighs the bins linearly, so a ripple
-  that is not walked through many cycles, or not separated by the fit, stays in it.
-  Assumption: the nodes compared have the same mean of the lowest 90 % of their delays
-  (true for equal laws; nodes that queue differently, U(0, 1 ms) against Exp(0.2 ms),
-  would be skewed by the difference: ~0.3 ms).
-
-No jitter and a crystal on the grid: the phase is unknowable; both paths then report an
-uncertainty of order q and the node stays unsettled (within q of the truth), unless the
-stamps stay on one lattice of the period long enough for the clock to take them as the
-sampling grid itself (``NodeClock``, ``grid_stamped``). When the means cannot be fitted
-(an undithered staircase has no scatter) the fit fails, and after three failures in a row
-``NodeClock`` settles nothing; after ten, or once a fit's ripple shows the weak dither, the
-receiver's nodes are timed by the line under their stamps instead (``clock_poll``).
+Assumption: the nodes compared have the same mean of the lowest 90 % of their delays.
 """
 
 from __future__ import annotations
@@ -45,10 +23,9 @@ import math
 
 import numpy as np
 
-
+from service.errors import EstimationError
 from service.timing.bins import BinEdges
 from service.timing.fit import ClockFit
-from service.errors import EstimationError
 
 _HARMONICS = 8  # ripple harmonics considered (bounds beyond: < q/(8π)·g)
 _FIT_HARMONICS = 2  # of which at most these are fitted (cos/sin pairs)

@@ -18,7 +18,7 @@ class TimedSamples:
     resets: int  # clock segments started during this update (break windows there)
     segment: np.ndarray  # int64 clock segment of each sample (counts resets since start)
     t_stderr: np.ndarray  # float64 standard error of t, s (inf before a fit exists)
-    settled: np.ndarray  # bool: >= 10 bins fitted, t_stderr <= settle_stderr_s, no step suspected
+    settled: np.ndarray  # bool: the trust verdict on each instant (``trust.trust``)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])

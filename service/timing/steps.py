@@ -44,7 +44,7 @@ class SuspectWatch:
         out = np.where(at >= 0, flags[np.maximum(at, 0)] if flags.size else False, self._last_suspect)
         if flags.size:
             self._last_suspect = bool(flags[-1])
-        return out | early
+        return np.asarray(out | early)
 
     def _judge(self, res: np.ndarray, early: np.ndarray, *, fit: ClockFit | None, settle_bins: int,
                bin_samples: int, step_floor_s: float, max_jitter_s: float) -> np.ndarray:

@@ -7,13 +7,19 @@ below) that left any sample unsettled. Causes:
 
 * ``""``: every sample is settled;
 * ``"no_fit"``: no clock fit yet (a segment's first frames);
-* ``"few_bins"``: the fit has fewer than ``tuning.settle_bins`` bins, too few to vouch for its scatter;
-* ``"stale_fit"``: refits failed ``tuning.stale_refits`` times in a row; the fit no longer follows the stamps;
-* ``"polled_receiver"``: the receiver's stamps hide the sampling phase (a poll or weak dither) and the node is not yet timed by the line under its stamps;
-* ``"shared_stamps"``: too many consecutive frames stamped together (a receiver polling slower than the node samples);
+* ``"few_bins"``: the fit has fewer than ``tuning.settle_bins`` bins, too few to vouch for its
+  scatter;
+* ``"stale_fit"``: refits failed ``tuning.stale_refits`` times in a row: the fit no longer
+  follows the stamps;
+* ``"polled_receiver"``: the receiver's stamps hide the sampling phase (a poll, or weak
+  dither) and the node is not (yet) timed by the line under its stamps;
+* ``"shared_stamps"``: too many consecutive frames stamped together (a receiver polling
+  more slowly than the node samples);
 * ``"weak_dither"``: coarse quantum, stamps too weakly dithered for the bin means;
-* ``"phase_walk"``: coarse quantum, the sampling phase has not yet walked through the quantum over the fit;
-* ``"left_grid"``: the stamps left the sampling grid and the fit span still holds bins from it;
+* ``"phase_walk"``: coarse quantum, the sampling phase has not yet walked through the
+  quantum over the fitted bins;
+* ``"left_grid"``: the stamps left the sampling grid and the fit span still holds bins
+  from it;
 * ``"step_suspected"``: the envelope moved (a step or reset not yet confirmed);
 * ``"stderr"``: the stated error exceeds the settle threshold.
 """

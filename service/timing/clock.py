@@ -15,11 +15,11 @@ the receiver's time base, its standard error and whether it is ``settled``. Cont
   one-sided delays cannot produce, or a long run of late ones), or the newest bins leave
   the line together (an envelope step), a new segment starts: ``resets`` and ``segment``
   say where; the numbering continues from the elapsed time.
-* **Fit.** One envelope value per bin, a robust line over the bins of the last
-  ``fit_span_s``, refitted once per closed bin; the strategy is chosen from the
-  receiver's profile (:mod:`service.timing.estimators`, :mod:`service.timing.receiver`),
-  which the stamp detectors (:mod:`service.timing.stamp_watch`) and the receiver's shared
-  evidence decide.
+* **Fit.** Per segment (:mod:`service.timing.segment_clock`): one envelope value per bin,
+  a robust line over the bins of the last ``fit_span_s``, refitted once per closed bin;
+  the strategy is chosen from the receiver's profile (:mod:`service.timing.estimators`,
+  :mod:`service.timing.receiver`), which the stamp detectors
+  (:mod:`service.timing.stamp_watch`) and the receiver's shared evidence decide.
 * **Trust.** ``settled`` and ``t_stderr`` come from :func:`service.timing.trust.trust`;
   ``unsettled_cause`` names why the newest samples were not all settled. Unsettled samples
   should be masked. ``retime(index)`` re-evaluates instants of the current segment with
@@ -40,7 +40,6 @@ from service.canio.frames import SampleBatch
 from service.errors import EstimationError
 from service.timing import coarse
 from service.timing.counter import COUNTER_MODULUS, nearest_congruent
-from service.timing.estimators import FitInput, choose_estimator
 from service.timing.events import (
     EMPTY_FRAMES,
     Placement,
@@ -58,10 +57,10 @@ from service.timing.poll import POLLED_MODE
 from service.timing.poll_history import PolledHistory
 from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
 from service.timing.samples import ClockStats, TimedSamples
-from service.timing.segment_bins import SegmentBins
+from service.timing.segment_clock import SegmentClock
 from service.timing.settings import clock_settings
 from service.timing.stamp_watch import StampWatch
-from service.timing.steps import SuspectWatch, newest_bins_step
+from service.timing.steps import SuspectWatch
 from service.timing.trust import TrustEvidence, trust
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
@@ -114,7 +113,7 @@ class NodeClock:
     @property
     def fit(self) -> ClockFit | None:
         """The current segment's clock fit (None until it has two distinct samples)."""
-        return self._fit
+        return self._sc.fit
 
     @property
     def resets(self) -> int:
@@ -159,7 +158,7 @@ class NodeClock:
     def fit_span_samples(self) -> int:
         """Samples of history the fit keeps now (``fit_span_s``, grown for a coarse quantum
         whose phase walks slowly: ``coarse.fit_span``)."""
-        return coarse.fit_span(self._fit, self.quantum_s, self._span, self.tuning)
+        return coarse.fit_span(self._sc.fit, self.quantum_s, self._span, self.tuning)
 
     def profile(self) -> ReceiverProfile:
         """How this node's stamps relate to its sampling instants, as the detectors see them now."""
@@ -177,50 +176,34 @@ class NodeClock:
     def footprint(self) -> int:
         """Values held in memory (bounded: a fit span of bins, a few bins of points)."""
         arrays = (self._held.index, self._recent, self._pending.ts)
-        return int(sum(a.size for a in arrays)) + self._seg_bins.footprint() + len(self._polled)
+        return int(sum(a.size for a in arrays)) + self._sc.bins.footprint() + len(self._polled)
 
     def retime(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(t, stderr) of indices of the current segment under the newest fit."""
         k = np.asarray(index, np.int64)
-        return self._time(k), self._stderr(k)
+        return self._sc.time(k), self._sc.stderr(k)
 
     # -- segment state ------------------------------------------------------------------
     def _new_segment_state(self, k0: int, t0: float, cshift: int) -> None:
-        self._cshift = cshift
-        self._ref_index, self._ref_t = k0, t0
-        self._fit: ClockFit | None = None
-        self._seg_bins = SegmentBins(k0, t0, bin_samples=self._bin, edge_fraction=self._cfg.edge_fraction,
-                                     min_fit_bins=self.tuning.min_fit_bins)
-        self._last_index: int | None = None
-        self._failed_refits = 0
-        self._step_sign = 0  # +1/-1 when the newest bins left the fitted line
-        self._step_size = 0.0
         self._polled.clear()
+        self._sc = SegmentClock(k0, t0, cshift, cfg=self._cfg, tuning=self.tuning, stats=self.stats,
+                                receiver=self.receiver, stamps=self._stamps, polled=self._polled,
+                                profile=self.profile)
+        self._last_index: int | None = None
 
     def _start_segment(self, ts: float, counter: int) -> None:
         if self._seg < 0:
             k0 = int(counter)
         else:
-            last = self._last_index if self._last_index is not None else self._ref_index
+            last = self._last_index if self._last_index is not None else self._sc.ref_index
             last = max(last, self._last_emitted if self._last_emitted is not None else last)
-            k0 = restart_index(last, int(counter) - (last - self._cshift),
-                               (ts - float(self._time(np.array([last]))[0])) / self.period_nominal)
-            if self._fit is not None and self._fit.n_bins >= self.tuning.settle_bins:
+            k0 = restart_index(last, int(counter) - (last - self._sc.cshift),
+                               (ts - float(self._sc.time(np.array([last]))[0])) / self.period_nominal)
+            if self._sc.fit is not None and self._sc.fit.n_bins >= self.tuning.settle_bins:
                 self.stats.resets += 1  # (before that, nothing of the segment was settled:
                 self._calls_resets += 1  # a re-anchoring during warm-up breaks no window)
         self._seg += 1
         self._new_segment_state(k0, float(ts), (k0 - int(counter)) % COUNTER_MODULUS)
-
-    def _time(self, k: np.ndarray) -> np.ndarray:
-        if self._fit is not None:
-            return self._fit.time(k)
-        return np.asarray(self._ref_t + self.period_nominal * (k - self._ref_index).astype(np.float64))
-
-    def _stderr(self, k: np.ndarray) -> np.ndarray:
-        if self._fit is not None:
-            se = self._fit.stderr(k)
-            return se  # quantisation: in the scatter of the bin means, or the fit's mode_uncertainty_s
-        return np.full(k.shape, np.inf)
 
     # -- one part of the stream ----------------------------------------------------------
     def _ingest(self, new: RawFrames, *, final: bool) -> list[TimedSamples]:
@@ -245,7 +228,7 @@ class NodeClock:
                     outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
                 self._commit(fr, pl, cut)
-            if self._step_sign:
+            if self._sc.step_sign:
                 # The envelope stepped: frames after the step that are still held go
                 # back to be placed again, under a fresh clock.
                 redo = self._take_back_after_step()
@@ -270,9 +253,9 @@ class NodeClock:
 
     def _take_back_after_step(self) -> RawFrames:
         """Held frames from the change point on, as raw frames in reception order."""
-        sign, self._step_sign = self._step_sign, 0
-        size = self._step_size
-        fit = self._fit
+        sign, self._sc.step_sign = self._sc.step_sign, 0
+        size = self._sc.step_size
+        fit = self._sc.fit
         if fit is None or len(self._held) == 0:
             return EMPTY_FRAMES
         res = self._held.stamp - fit.time(self._held.index)
@@ -280,30 +263,30 @@ class NodeClock:
                               noise_s=max(fit.reject_limit_s, self._step_floor()))
         back = self._held.take(slice(change, None))
         order = np.argsort(back.stamp, kind="stable")
-        counter = (back.index - self._cshift) % COUNTER_MODULUS
+        counter = (back.index - self._sc.cshift) % COUNTER_MODULUS
         return RawFrames(back.stamp[order], counter[order], back.value[order], back.status[order])
 
     def _place(self, fr: RawFrames) -> Placement:
         """Number the frames by time (nearest congruent index) and test their consistency."""
         w = self.max_jitter_s
         ts = fr.ts
-        fit = self._fit
+        fit = self._sc.fit
         if fit is not None:
             m = fit.index_ref + (ts - fit.offset - 0.5 * w) / fit.period
         else:
-            m = self._ref_index + (ts - self._ref_t) / self.period_nominal
-        idx = nearest_congruent(m, fr.counter + self._cshift)
-        res = ts - self._time(idx)
+            m = self._sc.ref_index + (ts - self._sc.ref_t) / self.period_nominal
+        idx = nearest_congruent(m, fr.counter + self._sc.cshift)
+        res = ts - self._sc.time(idx)
         lattice = 0.0 if fit is None or fit.edge_mode == POLLED_MODE else self.profile().lattice_s
         lo, hi = consistency_bounds(fit, int(idx.min()), int(idx.max()), max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
-                                    ref_index=self._ref_index, lattice_s=lattice)
+                                    ref_index=self._sc.ref_index, lattice_s=lattice)
         return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
         w = self.max_jitter_s
-        spread = max(2.0 * w, 2.0 * self._fit.residual_p99) if self._fit is not None else 2.0 * w
+        spread = max(2.0 * w, 2.0 * self._sc.fit.residual_p99) if self._sc.fit is not None else 2.0 * w
         return segment_start(fr.ts, fr.counter, pl, final=final, cluster=self._cfg.reset_confirm,
                              run=self._cfg.late_confirm, wait_run=self.tuning.wait_run_frames,
                              period=self.period_nominal, spread_s=spread, max_ppm=self.max_ppm,
@@ -319,7 +302,7 @@ class NodeClock:
         clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts = pl.index[:cut][keep], fr.ts[:cut][keep]
         v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & clean)[keep]
-        sus = self._suspect.judge_clean(res[keep], pl.early[:cut][keep], clean[keep], fit=self._fit,
+        sus = self._suspect.judge_clean(res[keep], pl.early[:cut][keep], clean[keep], fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
         if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:
@@ -340,76 +323,21 @@ class NodeClock:
         """Collect points, close bins whose reorder window has passed, slide, refit."""
         assert self._last_index is not None
         min_count = self.tuning.min_clean_bin_frames if self._masked else max(12, self._bin // 8)
-        if self._seg_bins.add(k, ts, last_index=self._last_index, hold=self._hold, period=self._period(),
-                              min_count=min_count, span=self.fit_span_samples, has_fit=self._fit is not None,
-                              poll_s=self.profile().poll_s, polled=self._polled):
-            self._refit()
+        refitted = self._sc.add_points(k, ts, last_index=self._last_index, hold=self._hold, min_count=min_count,
+                                       span=self.fit_span_samples)
+        fit = self._sc.fit
+        if refitted and fit is not None and self._cfg.adaptive_hold and math.isfinite(fit.residual_p99):
+            # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
+            spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
+            self._hold = min(max(self._cfg.hold_samples, spread), max(self._cfg.hold_samples, int(0.25 * self.fs)))
 
     def _settle_threshold(self) -> float:
-        if self.quantum_s > 0 and not self._on_line():
+        if self.quantum_s > 0 and not self._sc.on_line():
             return min(self.settle_stderr_s, self.tuning.quantised_settle_s)
         return self.settle_stderr_s
 
     def _step_floor(self) -> float:
-        # A quantum (or a poll, once known) is what the envelope jumps by as the phase
-        # crosses it: no step.
-        return max(self.tuning.step_floor_s, 1.5 * self.profile().lattice_s)
-
-    def _period(self) -> float:
-        return self._fit.period if self._fit is not None else self.period_nominal
-
-    def _on_line(self) -> bool:
-        """Is the node timed by the line under its stamps (``poll``)?"""
-        return self._fit is not None and self._fit.edge_mode == POLLED_MODE
-
-    def _refit(self) -> None:
-        # Closed bins only once there are enough: refits happen as a bin closes, when the
-        # next holds a few points (an edge too noisy, at the end of the line where it weighs most).
-        sb = self._seg_bins
-        estimator = choose_estimator(self.profile(), closed_bins=len(sb.bins), warm_points=sb.warm_k.size,
-                                     history=self._polled, t_origin=self._ref_t, tuning=self.tuning)
-        if estimator is None:
-            return
-        assert self._last_index is not None
-        data = FitInput(bins=sb.bins, warm_index=sb.warm_k, warm_t=sb.warm_t, fs=self.fs,
-                        bin_samples=self._bin, edge_fraction=self._cfg.edge_fraction, period_guess=self._period(),
-                        period_prior=self._cfg.period_prior, index_last=self._last_index,
-                        previous_mode=None if self._fit is None else self._fit.edge_mode)
-        try:
-            est = estimator.estimate(data)
-        except EstimationError:
-            self._failed_refits += 1
-            self._note_weak_dither(None)
-            return
-        self._failed_refits = 0
-        self._note_weak_dither(est.base)
-        fit = est.fit
-        if est.touch_rms_s is not None:
-            trusted = math.isfinite(fit.offset_stderr)
-            self.stats.poll_touch_us = max(1, round(est.touch_rms_s * 1e6)) if trusted else 0
-        self._fit = fit
-        self._seg_bins.since_fit = 0
-        self.stats.refits += 1
-        if self._cfg.adaptive_hold and math.isfinite(fit.residual_p99):
-            # Hold back as long as a 99th-percentile-late frame takes (at most 0.25 s).
-            spread = int(math.ceil(2.0 * fit.residual_p99 * self.fs)) + 2
-            self._hold = min(max(self._cfg.hold_samples, spread), max(self._cfg.hold_samples, int(0.25 * self.fs)))
-        if est.envelope is not None and len(sb.bins) >= self.tuning.settle_bins:
-            self._step_sign, self._step_size = newest_bins_step(sb.bins, fit, est.envelope.value,
-                                                                step_bins=self.tuning.step_bins,
-                                                                step_floor_s=self._step_floor())
-
-    def _note_weak_dither(self, fit: ClockFit | None) -> None:
-        """A coarse quantum too weakly dithered for the bin means (``coarse.weakly_dithered``)
-        makes the receiver's stamps a poll lattice of spacing q, up to a constant shift, timed
-        by the line under them. The receiver decides for all its nodes at once: nodes on the
-        means' convention and on the line's would be skewed by about a quantum."""
-        q = self.quantum_s
-        if q <= self.tuning.edge_quantum_max_s or self.receiver.quantum_lattice_s or self._stamps.grid_stamped:
-            return
-        if coarse.weakly_dithered(fit, q, failed_refits=self._failed_refits, closed_bins=len(self._seg_bins.bins),
-                                  tuning=self.tuning):
-            self.receiver.quantum_lattice_s = q
+        return self.profile().step_floor_s(self.tuning.step_floor_s)
 
     # -- output --------------------------------------------------------------------------
     def _emit(self, *, everything: bool) -> TimedSamples:
@@ -420,7 +348,7 @@ class NodeClock:
             n = int(np.searchsorted(self._held.index, self._last_index - self._hold, "right"))
         out = self._held.take(slice(0, n))
         k, v, s, q = out.index, out.value, out.status, out.suspect
-        t = self._time(k)
+        t = self._sc.time(k)
         verdict = trust(self._trust_evidence(k, q))
         se, settled = verdict.stderr_s, verdict.settled
         if n:
@@ -432,15 +360,15 @@ class NodeClock:
                             t_stderr=se, settled=settled)
 
     def _trust_evidence(self, k: np.ndarray, suspect: np.ndarray) -> TrustEvidence:
-        fit, profile, on_line = self._fit, self.profile(), self._on_line()
+        fit, profile, on_line = self._sc.fit, self.profile(), self._sc.on_line()
         phase = coarse.phase_walk_cause(fit, self.quantum_s, on_line=on_line, span=self._span, bin_samples=self._bin,
                                         tuning=self.tuning)
         # (a node on the grid of a receiver known to quantise with weak dither is a phase
         # standing inside the quantum, a quantum off the line's convention: not the grid)
         return TrustEvidence(
-            index=k, stderr_s=self._stderr(k), suspect=suspect, has_fit=fit is not None,
+            index=k, stderr_s=self._sc.stderr(k), suspect=suspect, has_fit=fit is not None,
             fit_bins=0 if fit is None else fit.n_bins, settle_bins=self.tuning.settle_bins,
-            failed_refits=self._failed_refits, stale_refits=self.tuning.stale_refits,
+            failed_refits=self._sc.failed_refits, stale_refits=self.tuning.stale_refits,
             threshold_s=self._settle_threshold(), shared_fraction=self._stamps.shared_fraction,
             shared_fraction_max=self.tuning.shared_fraction_max, phase_cause=phase, hides_phase=profile.hides_phase,
             on_grid=profile.kind == "sampling_grid" and not profile.quantum_lattice, on_line=on_line,

@@ -100,6 +100,11 @@ class ReceiverProfile:
         """What the envelope jumps by as the phase crosses the quantum or the poll, s."""
         return max(self.quantum_s, self.poll_s)
 
+    def step_floor_s(self, floor_s: float) -> float:
+        """Envelope steps smaller than this are no steps, s: ``floor_s``, or what the
+        envelope jumps by as the phase crosses a quantum or a poll (with a margin)."""
+        return max(floor_s, 1.5 * self.lattice_s)
+
 
 def poll_spacing(receiver: ReceiverEvidence, period: float, snap: float) -> float:
     """Spacing of the poll lattice a node's phase walks across (0: none known, or no poll):

@@ -84,7 +84,8 @@ class StampWatch:
         return self._shared_fraction
 
     def _note_shared_stamps(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """Moving fraction of consecutive frames (distinct counters) stamped within 100 µs."""
+        """Moving fraction of consecutive frames (distinct counters) stamped within
+        ``tuning.shared_stamp_s``."""
         if not ts.size:
             return
         if self._prev_frame is not None:
@@ -101,9 +102,8 @@ class StampWatch:
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n
 
     def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
-        """Poll slips and lattices, on frames gathered to ``tuning.detect_frames``: each check
-        costs ~0.1 ms a call, which live batches (~20 frames, 10 a second per node) would
-        pay per batch (+5 % of a core with four positions)."""
+        """Poll slips and lattices, on frames gathered to ``tuning.detect_frames`` (a check
+        per live batch would cost more than the rest of the clock's update)."""
         self._detect.append((ts, np.asarray(counter, np.int64)))
         self._detect_n += ts.size
         if self._detect_n < self.tuning.detect_frames and not final:
@@ -160,8 +160,8 @@ class StampWatch:
         return self._grid_off > self.tuning.grid_off_min + self.tuning.grid_off_fraction * self._grid_seen
 
     def _note_quantum(self, ts: np.ndarray) -> None:
-        """Stamps quantised to q > 10 µs hide the sampling phase within a quantum: the fit
-        then bounds what the phase can still bias (``EnvelopeFit``), and the step
+        """Stamps quantised above ``tuning.quantum_negligible_s`` hide the sampling phase
+        within a quantum: the fit then bounds what the phase can still bias, and the step
         thresholds allow for the quantisation sawtooth. Judged on the first frames (and
         again after stamps taken as the sampling grid leave it)."""
         if self.stats.grid_stamped:

@@ -76,7 +76,7 @@ class NodeClock:
     that does), ``hold_samples`` (fixed hold-back instead of the adaptive one),
     ``settle_stderr_s`` (the ``settled`` threshold), ``drift_ppm`` (rate change allowed
     when extrapolating the fit across a gap), ``receiver`` (evidence shared with the other
-    nodes the same receiver stamps).
+    nodes the same receiver stamps), ``tuning`` (the thresholds, :class:`ClockTuning`).
     """
 
     def __init__(self, fs_nominal: float, *, max_ppm: float, max_jitter_s: float, fit_span_s: float,

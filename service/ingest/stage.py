@@ -28,11 +28,12 @@ from typing import Protocol
 
 import numpy as np
 
-from service.canio.clock import TimedSamples, clock_factory
 from service.canio.decode import DbcDecoder, Decoded
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
 from service.ingest.time_outliers import ForwardJumpFilter
+from service.timing.factory import clock_factory
+from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
 

@@ -65,6 +65,9 @@ class WindowResult:
     zeta2_weighted: float | None = None  # cross-check: 2DOF model under this window's excitation
     n_eff: float | None = None  # equivalent independent samples behind rho
     timing_stderr_s: float | None = None  # standard error of the bogie/body skew (clock recovery)
+    # (role, cause) for each ``timing_unsettled:<role>`` reason: why that node's clock was not
+    # trusted when the window was computed (a cause of service.timing.trust; docs/timing.md)
+    timing_causes: tuple[tuple[str, str], ...] = ()
     spectra: WindowSpectra | None = field(default=None, compare=False, repr=False)
 
     def to_json_dict(self) -> dict[str, object]:
@@ -74,6 +77,10 @@ class WindowResult:
             d[k] = _finite_or_none(getattr(self, k))
         d["reasons"] = list(self.reasons)
         d["faults"] = list(self.faults)
+        if self.timing_causes:
+            d["timing_causes"] = dict(self.timing_causes)
+        else:  # only on windows it explains: the JSON of every other window is unchanged
+            del d["timing_causes"]
         return {"type": "window", **d}
 
 

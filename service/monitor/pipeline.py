@@ -16,6 +16,7 @@ reception time so that no ring overruns before its windows are computed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import Counter, deque
@@ -231,11 +232,24 @@ class Pipeline:
             return
         speed = self._speed.extract(start, end)
         t0 = time.perf_counter()
-        result = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time)
+        result = self._with_timing_causes(
+            st.cfg, self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time))
         st.compute_ms.append((time.perf_counter() - t0) * 1e3)
         if len(st.compute_ms) > 1000:
             del st.compute_ms[:500]
         self._publish(st, result)
+
+    def _with_timing_causes(self, cfg: PositionConfig, result: WindowResult) -> WindowResult:
+        """Name, per ``timing_unsettled:<role>`` reason, why that node's clock is not trusted
+        now (the window's newest samples were emitted just before); ``settled_since``: it is
+        trusted now, the window holds samples from before."""
+        roles = [r.split(":", 1)[1] for r in result.reasons if r.startswith("timing_unsettled:")]
+        causes = []
+        for role in roles:
+            clock = self.ingest.clocks.get(getattr(cfg, role))
+            cause = clock.unsettled_cause if clock is not None else "no_clock"
+            causes.append((role, cause or "settled_since"))  # trusted again by the window's end
+        return dataclasses.replace(result, timing_causes=tuple(causes)) if causes else result
 
     def _publish(self, st: _PositionState, result: WindowResult) -> None:
         self.sink.window(result)

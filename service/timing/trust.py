@@ -21,6 +21,9 @@ below) that left any sample unsettled. Causes:
 * ``"left_grid"``: the stamps left the sampling grid and the fit span still holds bins
   from it;
 * ``"step_suspected"``: the envelope moved (a step or reset not yet confirmed);
+* ``"poll_line"``: the node is timed by the line under its stamps (a polled receiver) and
+  the line's error still exceeds the settle threshold (its phase has not crossed the poll
+  lattice often enough);
 * ``"stderr"``: the stated error exceeds the settle threshold.
 """
 
@@ -80,7 +83,8 @@ def trust(e: TrustEvidence) -> TrustVerdict:
         after_grid = e.index > e.grid_left_at + e.span
         settled &= after_grid
         cause = cause or ("left_grid" if not after_grid.all() else "")
-    cause = cause or ("step_suspected" if e.suspect.any() else "") or ("stderr" if not below.all() else "")
+    error_cause = "" if below.all() else "poll_line" if e.on_line else "stderr"
+    cause = cause or ("step_suspected" if e.suspect.any() else "") or error_cause
     if e.grid_quantum_s > 0:
         # Stamps on a lattice that sits on a quantum: where inside it the node samples is
         # unknown (uniform), which the error says and the interval then carries.

@@ -57,6 +57,7 @@ class ReceptionClock:
         self.fs = fs
         self._last: tuple[int, float] | None = None  # (unwrapped index, timestamp) of the last sample
         self.stats = ClockStats()
+        self.unsettled_cause = ""  # every instant is taken as it comes
 
     def update(self, batch: SampleBatch):  # type: ignore[no-untyped-def]
 

@@ -81,6 +81,8 @@ def compare(a: Path, b: Path) -> int:
         wa, wb = _windows(fa), _windows(fb)
         worst: dict[str, float] = {}
         for key in wa.keys() & wb.keys():
+            for field in wa[key].keys() ^ wb[key].keys():
+                worst[f"{field} (in one only)"] = float("inf")
             for field, va in wa[key].items():
                 vb = wb[key].get(field)
                 if isinstance(va, float) and isinstance(vb, float):

@@ -45,6 +45,7 @@ def test_a_host_polling_every_10_ms_is_flagged_not_silently_wrong(tmp_path: Path
     assert len(windows) >= 5
     for w in windows:
         assert w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"]
+        assert w["timing_causes"]["bogie"] == "shared_stamps"  # the cause is named
     assert not [a for a in lines if a["type"] == "alarm"]
 
 
@@ -60,6 +61,7 @@ def test_a_host_polling_once_per_sample_period_is_flagged_from_the_start(tmp_pat
     for w in windows:
         assert w["status"] == "invalid"
         assert all(f"timing_unsettled:{r}" in w["reasons"] for r in ("axle", "bogie", "body"))
+        assert w["timing_causes"] == {r: "poll_line" for r in ("axle", "bogie", "body")}
     health = [h for h in lines if h["type"] == "health"]
     assert 4900 <= health[-1]["receiver"]["stream_lattice_us"] <= 5100
     slips = [h["nodes"][m]["clock"]["poll_slips"] for h in health for m in h["nodes"]]
@@ -80,6 +82,7 @@ def test_a_host_polling_every_millisecond_is_flagged_on_every_node(tmp_path: Pat
     windows = [w for w in lines if w["type"] == "window"]
     assert len(windows) >= 10
     assert all(w["status"] == "invalid" and "timing_unsettled:bogie" in w["reasons"] for w in windows)
+    assert all(w["timing_causes"]["bogie"] == "poll_line" for w in windows)  # its phase never walks
     spacing = [h["nodes"][m]["clock"]["poll_lattice_us"] for h in lines if h["type"] == "health" for m in h["nodes"]]
     assert 950 <= max(spacing) <= 1050
 

@@ -1,7 +1,7 @@
 """Live CAN input through python-can's own ``Bus`` and ``Notifier``, kept alive.
 
 Why a watchdog: a python-can ``Notifier`` thread dies silently when a plain callback
-raises, and a bus can fail (interface down, adapter unplugged) and come back (NOTES §6).
+raises, and a bus can fail (interface down, adapter unplugged) and come back (docs/method.md#can-input).
 The listener here implements ``on_error`` and only flags the fault; a watchdog thread
 notices a flagged fault, a ``Notifier.exception`` or a dead reader thread, tears the bus
 down and reopens it with exponential backoff (``reconnect_initial_s`` doubling up to

@@ -1,8 +1,8 @@
 """Tolerant, vectorised reader for ``candump -l`` logs.
 
 Why not python-can's ``CanutilsLogReader``: it stops on comments, ``DROPCOUNT`` lines, CAN XL
-lines and truncated last lines, and it builds one ``can.Message`` per frame (NOTES §6), far
-below the replay target of issue 6. Here the file is read in bounded chunks; within a chunk
+lines and truncated last lines, and it builds one ``can.Message`` per frame (docs/method.md#can-input), far
+below the replay target (BENCHMARKS.md). Here the file is read in bounded chunks; within a chunk
 the lines are found with numpy, the dominant fixed-width line shapes (one per line length,
 derived from a sample line) are parsed with column arithmetic (``candump_columns``), and
 *every* character is validated (CAN FD and error-frame lines are recognised there too).

@@ -12,7 +12,7 @@ damper_nonlinearity, sensor_time_skew, wheelbase_filtering, unexplained. Two eff
 once are "+"-joined in ``effect`` (e.g. "wheelbase_filtering+damper_series_stiffness",
 the stronger first) and listed in ``effects``.
 
-Method (issue 5, NOTES §8): calibrate the 2DOF core to the data; compare like with like
+Method (docs/diagnose.md#how-it-decides): calibrate the 2DOF core to the data; compare like with like
 (model outputs from the *recorded* inputs through the same Hann/H1 estimator, residuals
 scaled by the Bendat-Piersol random error); locate bands beyond the confidence bounds;
 fit each candidate jointly with the core by least squares; rank by BIC on the FRF

@@ -10,7 +10,7 @@ With the bogie measured, the body equation gives exactly
 
 so regressing the residual A2 - H21·A1 on G·|v| (v the measured relative velocity)
 estimates Δc. The estimate is formed per block and its spread between blocks gives the
-standard error, which is honest for coloured residuals (NOTES §8).
+standard error, which is honest for coloured residuals (docs/diagnose.md#how-it-decides).
 """
 
 from __future__ import annotations

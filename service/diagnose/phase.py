@@ -1,4 +1,4 @@
-"""Linear phase: the fingerprint of a pure delay (NOTES §8).
+"""Linear phase: the fingerprint of a pure delay (docs/diagnose.md#how-it-decides).
 
 A delay τ between two channels makes unwrap(arg(H_meas / H_sim)) a straight line −2πfτ.
 The weighted least-squares slope, with weights 1/σφ² from the coherence, estimates τ; the

@@ -1,7 +1,7 @@
 """Windowed segment spectra: one Welch engine for measured and simulated signals alike.
 
 The diagnosis compares the measured FRFs with the model's *through the same estimator*
-(NOTES §8: comparing a Welch H1 with the analytic FRF shows leakage bias as mismatch). It
+(docs/diagnose.md#how-it-decides: comparing a Welch H1 with the analytic FRF shows leakage bias as mismatch). It
 also needs H1 over *subsets* of segments — amplitude classes, held-out blocks, the first
 and last part of a recording — which a one-shot Welch call cannot give. So the Hann-windowed
 segment DFTs are kept, and every H1 is a ratio of sums over a chosen set of segments::

@@ -1,6 +1,6 @@
 """Choose the model the data demand: information criterion, then a held-out check.
 
-1. Calibrate the 2DOF core to the recording (NOTES §8: without it a clean recording flags
+1. Calibrate the 2DOF core to the recording (docs/diagnose.md#how-it-decides: without it a clean recording flags
    15-30 % of bins). 2. Fit every augmentation jointly with the core. 3. Rank by
    BIC = χ² + p·ln(n) on the variance-weighted FRF residuals (χ² of the frequency-domain
    fit, not of coloured time samples). 4. Accept a richer model only if it also predicts

@@ -1,9 +1,9 @@
 """Time-series comparison: the model driven by the recorded axle, against bogie and body.
 
-This is the first comparison of issue 5 (simulate from the recorded axle channel, compare
+This is diagnose's first comparison (simulate from the recorded axle channel, compare
 time series), done with THE integrator (``physics.lti.simulate_lti``), the model's delays
 applied exactly in the frequency domain. It is reported, not used for selection: time
-residuals are coloured (NOTES §8), so their raw-sample likelihood overstates evidence.
+residuals are coloured (docs/diagnose.md#how-it-decides), so their raw-sample likelihood overstates evidence.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 
 x1f, x2f the zero-phase band-passed bogie and body accelerations (eq. 17 uses RMS values,
 not standard deviations; band-passed signals have zero mean anyway).  ρ is negative for
-healthy damping; Id = |ρ|.  Keep the sign (NOTES §3).
+healthy damping; Id = |ρ|.  Keep the sign (docs/method.md#seized-dampers).
 
 Uncertainty.  Band-passed samples are strongly autocorrelated, so N samples are worth far
 fewer independent ones.  The standard error uses the large-sample (delta-method, Gaussian)

@@ -1,7 +1,7 @@
 """From the measured correlation ρ to the secondary damping ratio ζ2.
 
 The paper's eq. 18, ζ2 = a + b·exp(-Id/r), is a fit of the FRF index curve (Fig. 6 average,
-ζ2 = 0.10…0.45) and uses Id = |ρ|.  Two problems with using it alone (NOTES §3):
+ζ2 = 0.10…0.45) and uses Id = |ρ|.  Two problems with using it alone (docs/method.md#seized-dampers):
 
 * it folds the sign away: the signed index rises monotonically with ζ2 and crosses zero
   near ζ2 ≈ 0.5, so a seized damper (ζ2 = 0.8, ρ ≈ +0.165) would read ζ2 = 0.31, healthy;
@@ -171,7 +171,7 @@ class SignedMapping:
 
     @classmethod
     def for_weighting(cls, omega2: float, f_hz: np.ndarray, weight: np.ndarray) -> SignedMapping:
-        """Model curve weighted like eq. 17 (NOTES §3, excitation shape).
+        """Model curve weighted like eq. 17 (docs/method.md#excitation-shape).
 
         ``weight`` is the band-passed bogie power spectrum on the uniform grid ``f_hz``
         (e.g. bogie PSD × |H_bp|⁴): the curve is then the *expected* eq.-17 ρ per ζ2.

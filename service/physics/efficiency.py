@@ -4,7 +4,7 @@ Paper eq. 11 gives, per frequency, cos(arg H_x2x1(ω)) = Re H / |H|; eq. 16 aver
 20 frequencies 30…75 rad/s (5…12 Hz).  The paper takes |·| per frequency; for normal
 damping every term is negative (the body lags the bogie by more than 90° in the band), so
 the average of the signed cosines has the same magnitude and keeps the sign that separates
-a worn damper from a seized one (NOTES §3).  Id = |ρ|.
+a worn damper from a seized one (docs/method.md#seized-dampers).  Id = |ρ|.
 
 Eq. 17 measured on signals is a *power-weighted* average instead: the bogie's band-passed
 spectrum decides how much each frequency counts (:func:`rho_weighted`).

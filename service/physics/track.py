@@ -4,7 +4,7 @@ Conventions. Ω is the spatial angular frequency in rad/m; every PSD here is **o
 Ω** and in m²/(rad/m), so that the profile variance is ∫₀^∞ S(Ω) dΩ. At speed V a
 wavenumber Ω appears at the temporal angular frequency ω = VΩ.
 
-German low/high-disturbance vertical profile (ORE B176 practice; NOTES §5)::
+German low/high-disturbance vertical profile (ORE B176 practice; docs/method.md#track-excitation)::
 
     S(Ω) = A · Ωc² / ((Ω² + Ωr²)(Ω² + Ωc²))
     Ωc = 0.8246 rad/m, Ωr = 0.0206 rad/m, A = 4.032e-7 m·rad (low), 1.080e-6 m·rad (high)

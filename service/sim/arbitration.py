@@ -1,7 +1,7 @@
 """A shared classic-CAN bus: frames queue, the lowest ID wins arbitration, one at a time.
 
 Why: on a real vehicle the twelve accelerometer nodes share one bus (2,400 frames/s, about
-30 % of 1 Mbit/s, 60 % of 500 kbit/s; NOTES §6). A frame waits while another is on the
+30 % of 1 Mbit/s, 60 % of 500 kbit/s; docs/method.md#can-input). A frame waits while another is on the
 wire, and who waits depends on how the nodes' sampling phases line up, which drifts with
 their crystals. That delay is *correlated* between nodes and slowly varying, unlike the
 independent jitter of the node model, and it is what real reception timestamps carry.

@@ -3,7 +3,7 @@
 Two entry points share one CAN path (:class:`~service.sim.writer.RecordingWriter`):
 
 * :func:`simulate_recording` / :class:`RecordingRun`: the 2DOF vehicle on a random track
-  (NOTES §5) for every position of a :class:`Scenario`, streamed block by block, so hours
+  (docs/method.md#track-excitation) for every position of a :class:`Scenario`, streamed block by block, so hours
   simulate in bounded memory; ``RecordingRun.batches()`` feeds a pipeline without a file.
 * :func:`write_recording`: any :class:`VehicleResponse` per position (richer physics from
   another generator) through the same node model, DBC encoding and merge.

@@ -3,7 +3,7 @@
 The vehicle is simulated far above the nodes' 200 Hz (default 1000 Hz) so that each node
 can sample it at its *own* instants by interpolation: that is what makes clock error,
 offsets and jitter real in a simulated log. The axle input is x0'' = h''(s)V² + h'(s)V'
-for a wheelset at distance s(t) − offset along the track (NOTES §5), low-passed to the
+for a wheelset at distance s(t) − offset along the track (docs/method.md#track-excitation), low-passed to the
 sensor bandwidth (a streaming Butterworth: the truth is the response to *that* input, so
 truth and model stay consistent), then driven through the 2DOF by the physics integrator
 in chunks, so that ζ1/ζ2 may change during the run (wear, a step failure) while the

@@ -1,4 +1,4 @@
-"""``carbody_flexibility``: the first vertical bending mode of the car body (NOTES §4).
+"""``carbody_flexibility``: the first vertical bending mode of the car body (docs/diagnose.md#effects).
 
 The suspension force drives the body's rigid bounce and its bending mode together; the
 accelerometer reads rigid motion plus mode shape × modal acceleration. In H_x2x1 this adds

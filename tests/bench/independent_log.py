@@ -114,7 +114,7 @@ def _response(spec: LogSpec, rng: np.random.Generator) -> dict[str, CubicSpline]
         x0, moving = _run_over_profile(spec, t - 0.5, rng)  # sample k = 0 is at t = 0.5 s
     v0 = np.gradient(x0, 1 / fs)
     a0 = np.gradient(v0, 1 / fs)
-    scale = 1.4 / np.std(a0[moving])  # NOTES §5: axle RMS about 1.4 m/s² (at speed)
+    scale = 1.4 / np.std(a0[moving])  # docs/method.md#track-excitation: axle RMS about 1.4 m/s² (at speed)
     x0, v0, a0 = x0 * scale, v0 * scale, a0 * scale
     xin, vin = x0, v0
     if spec.wheelbase_m:  # the rear wheelset meets the same rail 2a/V later; the bogie feels the mean

@@ -48,16 +48,16 @@ def test_sign_and_scale_invariance() -> None:
     assert abs(lagged.rho) < 0.01  # 90° apart: cos of the phase is zero
 
 
-NOTES_TIME_DOMAIN = {0.10: 0.607, 0.15: 0.451, 0.20: 0.336, 0.25: 0.249,
+REFERENCE_TIME_DOMAIN = {0.10: 0.607, 0.15: 0.451, 0.20: 0.336, 0.25: 0.249,
                      0.30: 0.180, 0.35: 0.123, 0.40: 0.075, 0.45: 0.032}
 
 
-@pytest.mark.parametrize("zeta2", sorted(NOTES_TIME_DOMAIN))
+@pytest.mark.parametrize("zeta2", sorted(REFERENCE_TIME_DOMAIN))
 def test_time_domain_eq17_reproduces_notes(zeta2: float) -> None:
-    """NOTES §2: white noise 0.5-30 Hz through the 2DOF, band-passed 5-12 Hz, eq. 17.
+    """docs/method.md#numerical-checks: white noise 0.5-30 Hz through the 2DOF, band-passed 5-12 Hz, eq. 17.
 
     The 600 s estimate must sit within 4 standard errors of its exact expectation (from the
-    spectra) and within 0.005 of the |ρ| table in NOTES.
+    spectra) and within 0.005 of the |ρ| reference table.
     """
     rng = np.random.default_rng(int(zeta2 * 100))
     p = TwoDof.paper(zeta1=0.1, zeta2=zeta2)
@@ -65,7 +65,7 @@ def test_time_domain_eq17_reproduces_notes(zeta2: float) -> None:
     bc = band_correlation(sim.x1dd[2000:], sim.x2dd[2000:], FS)
     assert bc.rho < 0
     assert abs(bc.rho - _expected_rho(p)) < 4 * bc.stderr + 1e-3
-    assert abs(abs(bc.rho) - NOTES_TIME_DOMAIN[zeta2]) < 0.005
+    assert abs(abs(bc.rho) - REFERENCE_TIME_DOMAIN[zeta2]) < 0.005
 
 
 _POWER_WEIGHTING_GAP = "eq. 17 weights frequencies by the bogie band power (peak at 6 Hz); " \

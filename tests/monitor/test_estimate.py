@@ -47,7 +47,7 @@ def test_weighted_zeta2_without_weight_is_nan() -> None:
 
 @pytest.mark.parametrize("zeta2", [0.12, 0.25, 0.4])
 def test_known_answer_2dof_white_noise(zeta2: float) -> None:
-    """Eq. 17 + signed eq. 18 within 0.02 of truth (NOTES §2); weighted reading within 0.005."""
+    """Eq. 17 + signed eq. 18 within 0.02 of truth (docs/method.md#numerical-checks); weighted reading within 0.005."""
     bogie, body = _response(zeta2)
     valid = np.ones(bogie.shape, bool)
     est = estimate_damping(bogie, body, FS, valid, mapping=MAPPING)

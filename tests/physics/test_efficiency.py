@@ -1,4 +1,4 @@
-"""The FRF damping efficiency index against NOTES §2 (computed independently of the project)."""
+"""The FRF damping efficiency index against the reference table of docs/method.md#numerical-checks (computed independently of the project)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ from service.errors import EstimationError
 from service.physics.efficiency import PAPER_OMEGA_GRID, id_frf, mean_cos_phase, rho_frf, rho_weighted
 from service.physics.twodof import TwoDof, frf_x2x1
 
-NOTES_ID = {0.10: 0.5997, 0.15: 0.4334, 0.20: 0.3175, 0.25: 0.2325,
+REFERENCE_ID = {0.10: 0.5997, 0.15: 0.4334, 0.20: 0.3175, 0.25: 0.2325,
             0.30: 0.1667, 0.35: 0.1132, 0.40: 0.0680, 0.45: 0.0288}
 
 
-@pytest.mark.parametrize("zeta2", sorted(NOTES_ID))
+@pytest.mark.parametrize("zeta2", sorted(REFERENCE_ID))
 def test_frf_id_table(zeta2: float) -> None:
-    assert id_frf(8.2, zeta2) == pytest.approx(NOTES_ID[zeta2], abs=0.003)
-    assert rho_frf(8.2, zeta2) == pytest.approx(-NOTES_ID[zeta2], abs=0.003)  # negative: body lags > 90°
+    assert id_frf(8.2, zeta2) == pytest.approx(REFERENCE_ID[zeta2], abs=0.003)
+    assert rho_frf(8.2, zeta2) == pytest.approx(-REFERENCE_ID[zeta2], abs=0.003)  # negative: body lags > 90°
 
 
 def test_id_independent_of_primary_suspension() -> None:
@@ -30,7 +30,7 @@ def test_signed_index_is_monotone_and_positive_for_seized() -> None:
     zs = np.linspace(0.02, 2.0, 200)
     rho = np.array([rho_frf(8.2, z) for z in zs])
     assert np.all(np.diff(rho) > 0)
-    assert rho_frf(8.2, 0.8) == pytest.approx(0.165, abs=0.002)  # NOTES §3
+    assert rho_frf(8.2, 0.8) == pytest.approx(0.165, abs=0.002)  # docs/method.md#seized-dampers
     zero = zs[np.argmin(np.abs(rho))]
     assert 0.45 < zero < 0.55
 

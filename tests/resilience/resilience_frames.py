@@ -16,7 +16,7 @@ from service.sinks.base import MemorySink
 
 IDS = {"axle": 272, "bogie": 273, "body": 274}
 CONFIG = load_config()
-# Tolerances, fixed before looking at faulted runs: issue 3's accuracy criterion for the
+# Tolerances, fixed before looking at faulted runs: the accuracy criterion for the
 # mean of valid windows, and for single windows about three per-window spreads at 60 s
 # (bench_accuracy: spread 0.01-0.02 at zeta2 0.2-0.35).
 MEAN_TOL = 0.02

@@ -103,7 +103,7 @@ def _rho_band(frames, info, start_epoch: float, duration_s: float, bogie: str, b
 
 @pytest.mark.parametrize("zeta2,expected", [(0.1, -0.607), (0.3, -0.180)])
 def test_simulated_recording_carries_the_damping(tmp_path: Path, zeta2: float, expected: float) -> None:
-    """Decoded bogie/body of a German-low run give eq. 17's ρ of NOTES §2 (white-noise
+    """Decoded bogie/body of a German-low run give eq. 17's ρ of docs/method.md#numerical-checks (white-noise
     values; a 120 s track window scatters by a few hundredths, so ±0.05)."""
     sc = Scenario(positions=("1",), zeta2=zeta2, duration_s=120.0, noise=0.0, seed=11)
     info = simulate_recording(sc, tmp_path / "z.log")

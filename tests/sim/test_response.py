@@ -55,7 +55,7 @@ def test_blocks_continue_exactly() -> None:
 
 
 def test_damping_step_shows_in_eq17_within_one_run() -> None:
-    """ζ2 steps 0.3 -> 0.1 at 100 s: ρ(5–12 Hz) moves from ≈ -0.18 to ≈ -0.61 (NOTES §2)."""
+    """ζ2 steps 0.3 -> 0.1 at 100 s: ρ(5–12 Hz) moves from ≈ -0.18 to ≈ -0.61 (docs/method.md#numerical-checks)."""
     veh = TwoDofSchedule(TwoDof.paper(0.1, 0.3), Schedule.constant(0.1), Schedule.step(0.3, 0.1, 100.0))
     r = simulate_response(veh, "german-low", Schedule.constant(128.0), 200.0, FS, np.random.default_rng(7))
     before, after = _band_rho(r, 5.0, 100.0), _band_rho(r, 105.0, 200.0)

@@ -106,7 +106,7 @@ def test_axle_acceleration_includes_the_speed_change_term() -> None:
 
 
 def test_axle_rms_german_low_at_128_kmh() -> None:
-    """NOTES §5: about 1.4 m/s² RMS in 0.5–30 Hz. The formula gives 1.346; the simulation
+    """docs/method.md#track-excitation: about 1.4 m/s² RMS in 0.5–30 Hz. The formula gives 1.346; the simulation
     must match the formula (5 %) and the formula the note (10 %)."""
     f = np.linspace(0.5, 30.0, 30_001)
     w = 2 * np.pi * f

@@ -1,4 +1,4 @@
-"""Concealed-effect generator for the model-discrepancy benchmark (issue 5, item 5).
+"""Concealed-effect generator for the model-discrepancy benchmark.
 
 Physical truth models that the 2DOF model of the paper leaves out, case drawing, and the
 benchmark entry point ``bench_diagnose.py``. Everything here simulates a *truth*; nothing

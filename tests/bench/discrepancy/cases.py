@@ -3,7 +3,7 @@
 Every random choice of a case comes from its own seed, so a case can be regenerated
 alone (``--only``) and two runs with the same ``--seed`` draw the same cases.
 
-Ranges (issue 5 item 5 and NOTES §4), all uniform unless said:
+Ranges (docs/diagnose.md#effects), all uniform unless said:
 * vehicle (the truth, per wheelset share): m1 420-560 kg, m2 8000-10000 kg,
   Omega1 34-42 rad/s, Omega2 7.4-9.0 rad/s, zeta1 and zeta2 0.10-0.45;
 * nominal vehicle told to the diagnoser: m1, m2, Omega1, Omega2 each off by up to +-10 %;

@@ -19,7 +19,7 @@ from service import __version__
 from service.errors import ConfigError, DampwatchError, InputError
 
 COMMANDS: tuple[tuple[str, str], ...] = (
-    ("demo", "simulate a worn damper and replay it through the service"),
+    ("demo", "simulate a worn damper, replay it (or play it live with --live) and show windows, alarms and a report"),
     ("reproduce", "regenerate the paper's figures and numbers"),
     ("simulate", "write a simulated candump log of one or more damper positions"),
     ("replay", "run the monitor over recorded CAN logs"),

@@ -71,7 +71,7 @@ class SampleBatch:
     counter: np.ndarray  # int64, 0..counter_modulus - 1 as sent
     value: np.ndarray  # float64, m/s²
     status: np.ndarray  # uint8, 0 = ok, bit 0 saturated, bit 1 self-test failed
-    queued: np.ndarray | None = None  # bool: the frame waited for the bus (canio.bus_queueing)
+    queued: np.ndarray | None = None  # bool: the frame waited for the bus (timing.bus_queueing)
     counter_modulus: int = 256
 
     @property

@@ -30,12 +30,13 @@ from typing import Protocol
 
 import numpy as np
 
-from service.canio.clock import TimedSamples, clock_factory
 from service.canio.decode import DbcDecoder, Decoded
 from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
 from service.ingest.numbering import NodeNumbering
 from service.ingest.time_outliers import ForwardJumpFilter
+from service.timing.factory import clock_factory
+from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
 
@@ -62,6 +63,9 @@ class NodeClockLike(Protocol):
 
     @property
     def stats(self) -> CountsLike: ...
+
+    @property
+    def unsettled_cause(self) -> str: ...
 
     def update(self, batch: SampleBatch) -> TimedSamples: ...
 

@@ -1,23 +1,24 @@
 """Pure detectors of clock events in one node's frame stream: resets, envelope steps, gaps.
 
-The stateful :class:`service.canio.clock.NodeClock` decides *when* to ask; these functions
-say *what* the frames show, from arrays in and arrays (or positions) out. Residuals are
-reception time minus the instant the current clock fit predicts for the frame's index.
+The stateful :class:`~service.timing.clock.NodeClock` decides *when* to ask; these
+functions say *what* the frames show, arrays in and arrays (or positions) out. Residuals
+are reception time minus the instant the current fit predicts for the frame's index.
 
-Why the evidence is asymmetric: reception delays are one-sided. A frame received
-*before* its fitted instant (beyond the noise of the envelope) is impossible without a
-change of the time base, so a few of them are enough. Frames received *late* are what
-congestion produces, so lateness counts only as a long consistent run, and a lifted
-envelope only once whole bins agree (see ``envelope_step``).
+The evidence is asymmetric because reception delays are one-sided: a frame received
+*before* its fitted instant (beyond the envelope's noise) needs a change of the time base,
+so a few are enough; *late* frames are what congestion produces, so lateness counts only
+as a long consistent run, and a lifted envelope only once whole bins agree.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.clock_fit import COUNTER_MODULUS, nearest_congruent
+from service.timing.counter import COUNTER_MODULUS, nearest_congruent
+from service.timing.fit import ClockFit
 
 _NEVER = -(2**62)
 
@@ -47,8 +48,8 @@ class RawFrames:
         if len(a) == 0:
             return b
         fit = None if a.fit is None and b.fit is None else np.concatenate([a.fittable(), b.fittable()])
-        return RawFrames(*(np.concatenate([x, y]) for x, y in zip(
-            (a.ts, a.counter, a.value, a.status), (b.ts, b.counter, b.value, b.status))), fit)
+        return RawFrames(np.concatenate([a.ts, b.ts]), np.concatenate([a.counter, b.counter]),
+                         np.concatenate([a.value, b.value]), np.concatenate([a.status, b.status]), fit)
 
 
 EMPTY_FRAMES = RawFrames(np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.uint8))
@@ -80,6 +81,29 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     forward = index >= prev - max_reorder
     return Placement(index=index, residual=residual, ok=in_time & forward, early=(residual < lo_s) | ~forward,
                      forward=forward, late=(residual > hi_s) & forward)
+
+
+def consistency_bounds(fit: ClockFit | None, kmin: int, kmax: int, *, max_jitter_s: float, max_ppm: float,
+                       drift: float, period_nominal: float, ref_index: int, lattice_s: float) -> tuple[float, float]:
+    """(lo, hi) residual bounds, s, within which frames numbered ``kmin``..``kmax`` are
+    consistent with ``fit`` (None: the segment's reference frame at the nominal rate), for
+    the worst frame of the stretch (scalars: cheap for tiny batches). ``drift``: rate change
+    allowed when extrapolating (fraction); ``lattice_s``: how far an envelope of quantised
+    or polled stamps may lie off (0 for the line under polled stamps: nothing lies below it)."""
+    w = max_jitter_s
+    if fit is None:
+        # The reference frame carries its own delay (up to the jitter bound).
+        reach = max(abs(kmax - ref_index), abs(kmin - ref_index)) * period_nominal
+        unc = max_ppm * 1e-6 * reach + w + 1e-4 * period_nominal
+        return -(0.5 * w + unc), 2.0 * w + unc
+    far = max(abs(kmax - fit.index_ref), abs(kmin - fit.index_ref))
+    se = float(fit.stderr(np.array([fit.index_ref + far]))[0])
+    se = se if math.isfinite(se) else w
+    reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
+    unc = 6.0 * se + drift * reach + 1e-4 * period_nominal
+    # Delays are one-sided: below the floor of the bin minima is "too early" (a backward
+    # step of the time base), whatever the jitter bound says.
+    return min(fit.floor_s, 0.0) - unc - lattice_s, max(2.0 * w, 2.0 * fit.residual_p99) + unc
 
 
 def reset_candidates(early: np.ndarray, late: np.ndarray, *, cluster: int, run: int,
@@ -125,6 +149,43 @@ def fresh_clock_start(ts: np.ndarray, counter: np.ndarray, *, need: int, period:
     return None
 
 
+def segment_start(ts: np.ndarray, counter: np.ndarray, pl: Placement, *, final: bool, cluster: int, run: int,
+                  wait_run: int, period: float, spread_s: float, max_ppm: float,
+                  max_reorder: int) -> tuple[int, int | None, int | None]:
+    """(frames to commit, where a new clock segment starts or None, where undecided frames
+    start or None) for frames placed as ``pl``: the first ``reset_candidates`` stretch whose
+    frames agree as a fresh clock (``fresh_clock_start``); evidence cut short by the end of
+    the frames waits for more unless ``final``."""
+    n = ts.shape[0]
+    if pl.ok.all() and not pl.late.any():
+        return n, None, None
+    for s0, e0, need in reset_candidates(pl.early, pl.late, cluster=cluster, run=run, wait_run=wait_run):
+        if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
+            if not final and e0 == n:
+                return s0, None, s0
+            continue
+        j = fresh_clock_start(ts[s0:e0], counter[s0:e0], need=need, period=period, spread_s=spread_s,
+                              max_ppm=max_ppm, max_reorder=max_reorder)
+        if j is not None:
+            return s0 + j, s0 + j, None
+    return n, None, None
+
+
+def restart_index(last: int, counter_step: int, elapsed_samples: float) -> int:
+    """The first index of a new segment after ``last``: the counter's step when it ran on by
+    1 to 8 (the time base moved, not the node), else the elapsed time in samples, else the
+    counter's step modulo a wrap (lost samples across a reset are unknowable)."""
+    dc = counter_step % COUNTER_MODULUS
+    g = elapsed_samples
+    if 1 <= dc <= 8:
+        gap = dc
+    elif math.isfinite(g) and 1 <= g < 1e12:
+        gap = int(round(g))
+    else:
+        gap = dc if dc else COUNTER_MODULUS
+    return last + max(1, gap)
+
+
 def timestamp_quantum(timestamp: np.ndarray, candidates: tuple[float, ...]) -> float:
     """The coarsest of ``candidates`` (s, descending) that every timestamp is a multiple of
     (to 2 % of it: float64 stamps of epoch size carry ~0.2 µs of rounding), or 0."""
@@ -165,7 +226,7 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     once or flickering between two polls while the sample sits on the boundary. Stamps of
     the sampling instants or of reception never do that: a delayed frame steps back as well
     (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
-    Finer lattices (a 1 ms poll) step by whole poll periods: ``clock_lattice``. A caller
+    Finer lattices (a 1 ms poll) step by whole poll periods: ``lattice``. A caller
     that passes the frames from ``carry_from`` on at the head of the next call counts each
     slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
     """
@@ -259,7 +320,7 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     i = np.arange(history, n)
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]
-    return ((lowest > lifted_s) & (i + 1 >= window)) | (n_early > 0)
+    return np.asarray(((lowest > lifted_s) & (i + 1 >= window)) | (n_early > 0))
 
 
 __all__ = [
@@ -268,10 +329,13 @@ __all__ = [
     "RawFrames",
     "change_point",
     "classify",
+    "consistency_bounds",
     "envelope_moved",
     "envelope_step",
     "first_long_gap",
     "fresh_clock_start",
     "reset_candidates",
+    "restart_index",
+    "segment_start",
     "timestamp_quantum",
 ]

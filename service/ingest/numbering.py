@@ -30,8 +30,8 @@ import math
 import numpy as np
 
 from service.canio.frames import SampleBatch
-
-CLOCK_MODULUS = 256  # the clock recovery's counter
+from service.timing.counter import COUNTER_MODULUS as CLOCK_MODULUS
+from service.timing.counter import nearest_congruent
 _DELAY_CENTRE = 0.4  # frame periods: where between envelope and envelope + 1 period a frame lands
 _REFRESH_S = 1.0  # the envelope is re-estimated over chunks of this many seconds of frames
 
@@ -39,11 +39,9 @@ _REFRESH_S = 1.0  # the envelope is re-estimated over chunks of this many second
 def nearest_index(target: np.ndarray, counter: np.ndarray, modulus: int) -> np.ndarray:
     """The integer ≡ ``counter`` (mod ``modulus``) nearest to ``target`` (any integer for
     ``modulus`` 0). int64 out."""
-    t = np.asarray(target, np.float64)
     if modulus == 0:
-        return np.rint(t).astype(np.int64)
-    r = np.asarray(counter, np.int64) % modulus
-    return r + modulus * np.rint((t - r) / modulus).astype(np.int64)
+        return np.rint(np.asarray(target, np.float64)).astype(np.int64)
+    return nearest_congruent(target, counter, modulus=modulus)
 
 
 class FrameIndex:

@@ -68,6 +68,13 @@ def _value(od: Any, index: int, sub: int) -> int:
     return int(var.value if var.value is not None else var.default or 0)
 
 
+def _mapped_variable(od: Any, index: int, subindex: int) -> Any:
+    """The variable a mapping entry names: the object itself (a VAR at sub-index 0) or its
+    sub-index (of an ARRAY or RECORD); ``KeyError`` if the file does not describe it."""
+    obj = od[index]
+    return obj if subindex == 0 and not hasattr(obj, "subindices") else obj[subindex]
+
+
 def read_tpdos(eds: str | Path, node_id: int) -> tuple[list[Tpdo], list[str]]:
     """The valid mapped TPDOs of the device described by ``eds`` at ``node_id``, and a note
     per TPDO skipped (invalid COB-ID, or a mapped object the file does not describe)."""
@@ -95,7 +102,7 @@ def read_tpdos(eds: str | Path, node_id: int) -> tuple[list[Tpdo], list[str]]:
             entry = _value(od, TPDO_MAP + n, sub)
             index, subindex, length = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
             try:
-                obj = od[index] if subindex == 0 and not hasattr(od[index], "subindices") else od[index][subindex]
+                obj = _mapped_variable(od, index, subindex)
             except KeyError:
                 notes.append(f"TPDO{n + 1}: object 0x{index:04X}sub{subindex} is not described; TPDO skipped")
                 signals = []

@@ -19,13 +19,19 @@ the CAN contract's ``AccelZ``/``Counter``/``Status``; the speed message becomes
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING, Any
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.canio.frames import (
+    EXTENDED_FLAG,
+    FrameBatch,
+    InputStats,
+    SampleBatch,
+    SpeedBatch,
+)
 from service.canio.layout import NodeSpec, node_spec
 from service.config import RoleLayout
 from service.errors import DbcError, InputError
@@ -96,7 +102,7 @@ class _SignalMatrix:
         sig = list(signals.values())
         if not sig or any(s.length == 64 for s in sig):  # int64 cast would wrap: per signal
             return None
-        col = lambda vals, dt: np.array(vals, dt).reshape(-1, 1)  # noqa: E731
+        col = lambda vals, dt: np.array(vals, dt).reshape(-1, 1)
         big = col([s.big_endian for s in sig], bool)
         return _SignalMatrix(
             tuple(s.name for s in sig), col([s.shift for s in sig], np.uint64),

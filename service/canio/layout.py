@@ -78,21 +78,21 @@ def _same_shape(a: Any, b: Any) -> bool:
 
 def _counter_problems(msg: Any, sig: Any, lay: RoleLayout) -> list[str]:
     if not _unsigned_integer(sig) or not 1 <= sig.length <= MAX_COUNTER_BITS:
-        return [f"signal {msg.name}.{sig.name} is not a usable counter: counters are unsigned integers of "
+        return [(f"signal {msg.name}.{sig.name} is not a usable counter: counters are unsigned integers of "
                 f"1 to {MAX_COUNTER_BITS} bits, scale 1, offset 0 (got {sig.length} bits"
                 f"{', signed' if sig.is_signed else ''}{', float' if sig.is_float else ''}"
-                f"{', scaled' if sig.scale != 1 or sig.offset != 0 else ''})"]
+                f"{', scaled' if sig.scale != 1 or sig.offset != 0 else ''})")]
     k = len(lay.values)
     if lay.counts == "samples" and k > 1 and (1 << sig.length) % k:
-        return [f"signal {msg.name}.{sig.name} counts samples with {k} samples a frame but wraps at "
-                f"{1 << sig.length}, not a multiple of {k}: set `counts: frames` if it counts frames"]
+        return [(f"signal {msg.name}.{sig.name} counts samples with {k} samples a frame but wraps at "
+                f"{1 << sig.length}, not a multiple of {k}: set `counts: frames` if it counts frames")]
     return []
 
 
 def _status_problems(msg: Any, sig: Any, lay: RoleLayout) -> list[str]:
     if not _unsigned_integer(sig) or sig.length > MAX_STATUS_BITS:
-        return [f"signal {msg.name}.{sig.name} is not a usable status: an unsigned integer of at most "
-                f"{MAX_STATUS_BITS} bits, scale 1, offset 0"]
+        return [(f"signal {msg.name}.{sig.name} is not a usable status: an unsigned integer of at most "
+                f"{MAX_STATUS_BITS} bits, scale 1, offset 0")]
     high = [b for b in (lay.saturated_bit, lay.self_test_bit) if b is not None and b >= sig.length]
     if high:
         return [f"status bit {high[0]} is outside the {sig.length}-bit signal {msg.name}.{sig.name}"]
@@ -112,8 +112,8 @@ def _mux_problems(msg: Any, lay: RoleLayout, used: list[Any]) -> tuple[str | Non
     paged = [s for s in used if _page_of(s)]
     if lay.mux is None:
         if paged:
-            return None, [f"message {msg.name} is multiplexed by {selector.name} and signal {paged[0].name} "
-                          f"is on page(s) {list(_page_of(paged[0]))}: set `mux` to the page"]
+            return None, [(f"message {msg.name} is multiplexed by {selector.name} and signal {paged[0].name} "
+                          f"is on page(s) {list(_page_of(paged[0]))}: set `mux` to the page")]
         return selector.name, [f"message {msg.name} is multiplexed by {selector.name}: set `mux` to the page"]
     off = [s.name for s in paged if lay.mux not in _page_of(s)]
     if off:

@@ -32,6 +32,7 @@ import numpy as np
 from service.canio.frames import SampleBatch
 from service.timing.counter import COUNTER_MODULUS as CLOCK_MODULUS
 from service.timing.counter import nearest_congruent
+
 _DELAY_CENTRE = 0.4  # frame periods: where between envelope and envelope + 1 period a frame lands
 _REFRESH_S = 1.0  # the envelope is re-estimated over chunks of this many seconds of frames
 

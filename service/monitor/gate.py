@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Collection, Mapping
 from dataclasses import dataclass
+
 import numpy as np
 
 from service.canio.decode import DbcDecoder

@@ -281,7 +281,8 @@ class NodeStream:
                 noisy = np.where(mask, self._held.setdefault(j, float(noisy[np.argmax(mask)])), noisy)
         value, saturated = quantise(noisy, self.scale)
         if k > 1:  # one row per frame: its samples, and saturated if any of them is
-            value, truth, saturated = value.reshape(n, k), truth.reshape(n, k), saturated.reshape(n, k).any(axis=1)
+            value, truth = value.reshape(n, k), truth.reshape(n, k)
+            saturated = np.any(saturated.reshape(n, k), axis=1)
         status = np.where(saturated, STATUS_SATURATED, 0).astype(np.uint8)
         for a, b in tm.self_test_failed:
             status[(inst.time >= a) & (inst.time < b)] |= STATUS_SELF_TEST_FAILED

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import pytest
 from layout_dbcs import simulate_and_replay
 

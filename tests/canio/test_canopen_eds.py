@@ -9,11 +9,11 @@ import pytest
 
 pytest.importorskip("canopen")
 
-from canopen_device import write_eds  # noqa: E402
-from layout_dbcs import ZETA2_TOLERANCE, simulate_and_replay  # noqa: E402
+from canopen_device import write_eds
+from layout_dbcs import ZETA2_TOLERANCE, simulate_and_replay
 
-from service.canio.canopen_eds import main as eds_main  # noqa: E402
-from service.canio.canopen_eds import read_tpdos  # noqa: E402
+from service.canio.canopen_eds import main as eds_main
+from service.canio.canopen_eds import read_tpdos
 
 SCALES = {"Acceleration_axle": 0.004, "Acceleration_bogie": 0.001, "Acceleration_body": 0.0005}
 

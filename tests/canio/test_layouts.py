@@ -14,6 +14,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from layout_dbcs import (
+    DURATION_S,
+    LAYOUTS,
+    REFUSED,
+    ZETA2_TOLERANCE,
+    Layout,
+    cli,
+    simulate_and_replay,
+)
 
 from service.canio.asc_classic import edl_of
 from service.canio.decode import DbcDecoder
@@ -21,7 +30,6 @@ from service.canio.frames import InputStats
 from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
-from layout_dbcs import DURATION_S, LAYOUTS, REFUSED, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
 
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=[lay.name for lay in LAYOUTS])

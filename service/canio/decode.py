@@ -1,11 +1,11 @@
 """DBC decoding and encoding of whole frame batches.
 
-The fast path is *derived* from the cantools signal definitions at load time: for each
-signal its bit position in a 64-bit view of the payload (little-endian view for Intel
-signals, big-endian view for Motorola ones), length, signedness, scale and offset. A
-message the fast path cannot express exactly (multiplexed, float signals, longer than
-8 bytes) is decoded frame by frame with cantools instead; tests check both paths against
-``cantools.decode_message``/``encode_message`` on random payloads.
+The fast path is *derived* from the cantools signal definitions at load time
+(``canio.payload``: each signal's place in a 64-bit view of the payload); a message it
+cannot express exactly (multiplexed, float signals, longer than 8 bytes) is decoded frame
+by frame with cantools instead; tests check both paths against
+``cantools.decode_message``/``encode_message`` on random payloads. Encoding:
+``canio.encode``.
 
 Frames whose DLC is shorter than their message are skipped and counted
 (``stats.short_frames``); frames of IDs not in the DBC are counted in ``stats.unknown_ids``
@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from service.canio.encode import encode_fast, encode_per_frame, node_signal_values
 from service.canio.frames import (
     EXTENDED_FLAG,
     FrameBatch,
@@ -33,132 +34,12 @@ from service.canio.frames import (
     SpeedBatch,
 )
 from service.canio.layout import NodeSpec, node_spec
+from service.canio.payload import MessageLayout, message_layout
 from service.config import RoleLayout
-from service.errors import DbcError, InputError
+from service.errors import DbcError
 
 if TYPE_CHECKING:
     from service.config import CanConfig
-
-
-@dataclass(frozen=True)
-class SignalLayout:
-    """Where one signal sits in the 64-bit payload view, and how to scale it."""
-
-    name: str
-    shift: int  # raw = (view >> shift) & mask
-    length: int
-    big_endian: bool
-    signed: bool
-    scale: float
-    offset: float
-    minimum: float | None
-    maximum: float | None
-
-    @property
-    def raw_range(self) -> tuple[int, int]:
-        if self.signed:
-            return -(1 << (self.length - 1)), (1 << (self.length - 1)) - 1
-        return 0, (1 << self.length) - 1
-
-    def decode_raw(self, le: np.ndarray, be: np.ndarray | None) -> np.ndarray:
-        view = be if self.big_endian else le
-        raw = (view >> np.uint64(self.shift)) & np.uint64((1 << self.length) - 1)
-        if not self.signed:
-            return raw
-        sign = np.int64(1) << np.int64(self.length - 1) if self.length < 64 else None
-        r = raw.astype(np.int64)
-        return r if sign is None else (r ^ sign) - sign
-
-    def decode(self, le: np.ndarray, be: np.ndarray | None) -> np.ndarray:
-        return self.decode_raw(le, be).astype(np.float64) * self.scale + self.offset
-
-    def to_raw(self, value: np.ndarray) -> np.ndarray:
-        """Saturate to the DBC range, round half to even (as cantools), clip to the bits."""
-        v = np.asarray(value, np.float64)
-        if np.isnan(v).any():
-            raise InputError(f"cannot encode NaN into signal {self.name}")
-        lo = -np.inf if self.minimum is None else self.minimum
-        hi = np.inf if self.maximum is None else self.maximum
-        raw = np.rint((np.clip(v, lo, hi) - self.offset) / self.scale)
-        rmin, rmax = self.raw_range
-        return np.clip(raw, rmin, rmax).astype(np.int64)
-
-
-@dataclass(frozen=True)
-class _SignalMatrix:
-    """All signals of one message as (k, 1) columns: one numpy op decodes them all, which
-    keeps the per-call cost low for the small batches a live pipeline feeds."""
-
-    names: tuple[str, ...]
-    shift: np.ndarray  # (k, 1) uint64
-    mask: np.ndarray  # (k, 1) uint64
-    sign: np.ndarray  # (k, 1) int64: 2**(length-1) for signed signals, 0 otherwise
-    scale: np.ndarray  # (k, 1) float64
-    offset: np.ndarray  # (k, 1) float64
-    big: np.ndarray | None  # (k, 1) bool, None when every signal is little-endian
-
-    @staticmethod
-    def of(signals: dict[str, SignalLayout]) -> _SignalMatrix | None:
-        sig = list(signals.values())
-        if not sig or any(s.length == 64 for s in sig):  # int64 cast would wrap: per signal
-            return None
-        col = lambda vals, dt: np.array(vals, dt).reshape(-1, 1)
-        big = col([s.big_endian for s in sig], bool)
-        return _SignalMatrix(
-            tuple(s.name for s in sig), col([s.shift for s in sig], np.uint64),
-            col([(1 << s.length) - 1 for s in sig], np.uint64),
-            col([(1 << (s.length - 1)) if s.signed else 0 for s in sig], np.int64),
-            col([s.scale for s in sig], np.float64), col([s.offset for s in sig], np.float64),
-            big if big.any() else None)
-
-    def decode(self, data: np.ndarray) -> dict[str, np.ndarray]:
-        le = data.view("<u8").reshape(1, -1)
-        v = le if self.big is None else np.where(self.big, data.view(">u8").reshape(1, -1).astype(np.uint64), le)
-        raw = ((v >> self.shift) & self.mask).astype(np.int64)
-        raw ^= self.sign
-        raw -= self.sign  # two's complement sign extension; a no-op where sign == 0
-        vals = raw * self.scale + self.offset  # (k, n), each row contiguous
-        return dict(zip(self.names, vals))
-
-
-@dataclass(frozen=True)
-class MessageLayout:
-    name: str
-    frame_id: int
-    extended: bool
-    length: int
-    signals: dict[str, SignalLayout] | None  # None: fast path refused, cantools per frame
-    matrix: _SignalMatrix | None = None
-
-
-def _signal_layout(sig) -> SignalLayout | None:  # type: ignore[no-untyped-def]
-    if sig.is_float or not 1 <= sig.length <= 64 or sig.multiplexer_ids:
-        return None
-    big = sig.byte_order == "big_endian"
-    if big:
-        msb = 8 * (sig.start // 8) + (7 - sig.start % 8)  # DBC sawtooth -> MSB-first bit index
-        shift = 64 - msb - sig.length
-    else:
-        shift = sig.start
-    if shift < 0 or shift + sig.length > 64:
-        return None
-    return SignalLayout(sig.name, shift, sig.length, big, bool(sig.is_signed), float(sig.scale),
-                        float(sig.offset), sig.minimum, sig.maximum)
-
-
-def _message_layout(msg) -> MessageLayout:  # type: ignore[no-untyped-def]
-    signals: dict[str, SignalLayout] | None = {}
-    if msg.is_multiplexed() or msg.length > 8 or msg.is_container:
-        signals = None
-    else:
-        for sig in msg.signals:
-            lay = _signal_layout(sig)
-            if lay is None:
-                signals = None
-                break
-            signals[sig.name] = lay
-    return MessageLayout(msg.name, msg.frame_id, bool(msg.is_extended_frame), msg.length, signals,
-                         None if signals is None else _SignalMatrix.of(signals))
 
 
 @dataclass(frozen=True)
@@ -185,7 +66,7 @@ class DbcDecoder:
         self._db = db
         self._source = source
         self.speed_message, self.speed_signal = speed_message, speed_signal
-        self._layouts = {m.name: _message_layout(m) for m in db.messages}
+        self._layouts = {m.name: message_layout(m) for m in db.messages}
         self._configured: dict[str, RoleLayout] = dict(nodes or {})
         self._specs: dict[str, list[NodeSpec]] = {}  # message -> its nodes (cached, lazily for unconfigured ones)
         self._problems: dict[str, list[str]] = {}  # node -> why its layout is unusable
@@ -412,72 +293,16 @@ class DbcDecoder:
     def encode_signals(self, name: str, values: Mapping[str, np.ndarray]) -> np.ndarray:
         """(n, 8) payloads; every signal of the message must be given; values saturate to
         the DBC range and are rounded half to even like cantools."""
-        lay = self._layout(name)
-        if lay.signals is None:
-            raise InputError(f"message {name} cannot be encoded by the vectorised encoder")
-        missing = set(lay.signals) - set(values)
-        if missing:
-            raise InputError(f"encode {name}: missing signals {sorted(missing)}")
-        n = int(np.broadcast_shapes(*(np.shape(v) for v in values.values()), (1,))[0])
-        le = np.zeros(n, np.uint64)
-        be = np.zeros(n, np.uint64)
-        for s in lay.signals.values():
-            raw = np.broadcast_to(s.to_raw(values[s.name]), (n,)).astype(np.uint64)  # two's complement
-            part = (raw & np.uint64((1 << s.length) - 1)) << np.uint64(s.shift)
-            if s.big_endian:
-                be |= part
-            else:
-                le |= part
-        out = le.astype("<u8").view(np.uint8).reshape(n, 8) | be.astype(">u8").view(np.uint8).reshape(n, 8)
-        out[:, lay.length:] = 0
-        return out
+        return encode_fast(self._layout(name), values)
 
     def encode(self, node: str, value_ms2: np.ndarray, counter: np.ndarray, status: np.ndarray) -> np.ndarray:
-        """Payloads of a sample node (a configured one, or a contract message by its name).
-        ``value_ms2`` (n,) or (n, samples a frame) saturates to the DBC range (a real sensor
-        clips too); ``counter`` counts frames and wraps at the counter's modulus (it is a
-        sequence counter); ``status`` holds the contract's bits (0 saturated, 1 self test
-        failed), put where the layout says; out of range it is refused."""
+        """Payloads of a sample node (a configured one, or a contract message by its name);
+        what each argument holds: ``canio.encode.node_signal_values``. Signals of the message
+        the layout does not use (a node ID, spare bits) are sent as zero."""
         spec = self.node_spec(node)
         lay = self._layout(spec.message)
-        st = np.asarray(status, np.int64)
-        if st.size and (st.min() < 0 or st.max() > 3):
-            raise InputError(f"encode {node}: status outside 0..3")
-        v = np.asarray(value_ms2, np.float64).reshape(st.shape[0], spec.samples_per_frame)
-        values: dict[str, np.ndarray] = {name: v[:, j] for j, name in enumerate(spec.values)}
-        if spec.counter is not None and spec.counter_modulus:
-            c = np.asarray(counter, np.int64) % spec.counter_modulus
-            values[spec.counter] = c if spec.counts_frames else c * spec.samples_per_frame
-        if spec.status is not None:
-            bits = np.zeros(st.shape, np.int64)
-            for in_bit, bit in enumerate(spec.status_bits):
-                if bit is not None:
-                    bits |= ((st >> in_bit) & 1) << bit
-            values[spec.status] = bits
+        values = node_signal_values(spec, value_ms2, counter, status)
         if lay.signals is None:
-            return self._encode_per_frame(spec, values)
-        for name in lay.signals:  # signals the layout does not use (a node ID, spare bits): zero
-            values.setdefault(name, np.zeros(st.shape[0]))
-        return self.encode_signals(spec.message, values)
-
-    def _encode_per_frame(self, spec: NodeSpec, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """cantools, frame by frame, for what the vectorised encoder cannot express (a
-        multiplexed page, float signals); values are saturated to each signal's range."""
-        msg = self._db.get_message_by_name(spec.message)
-        page = [s for s in msg.signals if s.name != spec.selector
-                and (not s.multiplexer_ids or spec.mux in s.multiplexer_ids)]
-        n = next(iter(values.values())).shape[0] if values else 0
-        cols: dict[str, np.ndarray] = {}
-        for s in page:
-            v = np.asarray(values.get(s.name, np.zeros(n)), np.float64)
-            lo = -np.inf if s.minimum is None else s.minimum
-            hi = np.inf if s.maximum is None else s.maximum
-            cols[s.name] = np.clip(v, lo, hi)
-        out = np.zeros((n, 8), np.uint8)
-        for i in range(n):
-            row: dict[str, float] = {k: float(c[i]) for k, c in cols.items()}
-            if spec.selector is not None:
-                row[spec.selector] = float(spec.mux or 0)
-            data = msg.encode(row, scaling=True, padding=False, strict=False)
-            out[i, :len(data)] = np.frombuffer(data, np.uint8)
-        return out
+            return encode_per_frame(self._db.get_message_by_name(spec.message), spec, values)
+        n = np.shape(status)[0]
+        return encode_fast(lay, {name: values.get(name, np.zeros(n)) for name in lay.signals})

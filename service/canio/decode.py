@@ -69,6 +69,8 @@ class DbcDecoder:
         self._layouts = {m.name: message_layout(m) for m in db.messages}
         self._configured: dict[str, RoleLayout] = dict(nodes or {})
         self._specs: dict[str, list[NodeSpec]] = {}  # message -> its nodes (cached, lazily for unconfigured ones)
+        # message -> (node, (counter, value, status) signals if decoded as the contract on the fast path)
+        self._plans: dict[str, list[tuple[NodeSpec, tuple[str, str, str] | None]]] = {}
         self._problems: dict[str, list[str]] = {}  # node -> why its layout is unusable
         for node, role in self._configured.items():
             if role.message in self._layouts:
@@ -249,23 +251,34 @@ class DbcDecoder:
                     idx, v = idx[~np.isnan(v)], v[~np.isnan(v)]
                 speed = SpeedBatch(batch.timestamp[idx], v)
                 continue
-            specs = self.node_specs(name)
-            if not specs:
+            plan = self._plans.get(name)
+            if plan is None:
+                plan = self._plan(name)
+            if not plan:
                 continue
             vals = self.decode_signals(name, batch.data[idx], stats)
-            for spec in specs:
-                sb = self._samples(spec, vals, batch.timestamp[idx], None if queued is None else queued[idx])
-                if len(sb):
+            ts, q = batch.timestamp[idx], None if queued is None else queued[idx]
+            for spec, contract in plan:
+                if contract is not None:  # the contract on the fast path: the columns as decoded
+                    c, v, st = contract
+                    samples[spec.node] = SampleBatch(spec.node, ts, vals[c].astype(np.int64), vals[v],
+                                                     vals[st].astype(np.uint8), q)
+                elif len(sb := self._samples(spec, vals, ts, q)):
                     samples[spec.node] = sb
         return Decoded(samples, speed)
 
+    def _plan(self, message: str) -> list[tuple[NodeSpec, tuple[str, str, str] | None]]:
+        """How ``message``'s nodes are read from its decoded columns (cached per message)."""
+        fast = self._layouts[message].signals is not None
+        plan = self._plans[message] = [
+            (spec, (spec.counter or "", spec.values[0], spec.status or "") if fast and spec.is_contract else None)
+            for spec in self.node_specs(message)]
+        return plan
+
     def _samples(self, spec: NodeSpec, vals: dict[str, np.ndarray], ts: np.ndarray,
                  queued: np.ndarray | None) -> SampleBatch:
-        """The samples of ``spec`` among one message's decoded frames ``vals``."""
-        if spec.is_contract and self._layouts[spec.message].signals is not None:  # the contract's fast path
-            return SampleBatch(message=spec.node, timestamp=ts, counter=vals[spec.counter or ""].astype(np.int64),
-                               value=vals[spec.values[0]], status=vals[spec.status or ""].astype(np.uint8),
-                               queued=queued)
+        """The samples of ``spec`` among one message's decoded frames ``vals`` (any layout;
+        a NaN value marks a frame the per-frame path could not decode, or another page)."""
         good = np.ones(ts.shape[0], bool)
         for name in spec.values:  # the per-frame path marks a failure (or another page) by NaN
             good &= ~np.isnan(vals[name])

@@ -260,9 +260,9 @@ class DbcDecoder:
             ts, q = batch.timestamp[idx], None if queued is None else queued[idx]
             for spec, contract in plan:
                 if contract is not None:  # the contract on the fast path: the columns as decoded
-                    c, v, st = contract
-                    samples[spec.node] = SampleBatch(spec.node, ts, vals[c].astype(np.int64), vals[v],
-                                                     vals[st].astype(np.uint8), q)
+                    counter_name, value_name, status_name = contract
+                    samples[spec.node] = SampleBatch(spec.node, ts, vals[counter_name].astype(np.int64),
+                                                     vals[value_name], vals[status_name].astype(np.uint8), q)
                 elif len(sb := self._samples(spec, vals, ts, q)):
                     samples[spec.node] = sb
         return Decoded(samples, speed)

@@ -131,7 +131,9 @@ def node_spec(node: str, msg: Any, lay: RoleLayout) -> tuple[NodeSpec | None, li
     wanted = [*lay.values, *(n for n in (lay.counter, lay.status) if n is not None)]
     missing = [n for n in wanted if n not in sigs]
     if missing:
-        return None, [f"message {msg.name} lacks signal{'s' if len(missing) > 1 else ''} {', '.join(missing)}"]
+        hint = [f"`{key}: null`" for key, name in (("counter", lay.counter), ("status", lay.status)) if name in missing]
+        return None, [f"message {msg.name} lacks signal{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
+                      + (f" (a node without one: {' and '.join(hint)} in its role's mapping)" if hint else "")]
     used = [sigs[n] for n in wanted]
     selector, problems = _mux_problems(msg, lay, used)
     if lay.counter is not None:

@@ -164,3 +164,13 @@ def test_no_speed_message_with_speed_required_is_refused(tmp_path: Path) -> None
     with pytest.raises(ConfigError) as info:
         load_config(f)
     assert "quality.require_speed is true but can.speed_message is null" in str(info.value)
+
+
+def test_a_node_without_counter_and_status_is_refused_naming_both_and_the_key(tmp_path: Path) -> None:
+    bare = next(lay for lay in LAYOUTS if lay.name == "no_counter_no_status_no_speed")
+    contract_roles = Layout("bare_as_contract", bare.dbc, "  speed_message: null\n  positions:\n    - {name: \"1\", "
+                            "axle: AXLE_ACCEL, bogie: BOGIE_ACCEL, body: BODY_ACCEL}\n")
+    run = cli("config", "--check", str(contract_roles.write(tmp_path)))
+    assert run.code == 2
+    assert "message BOGIE_ACCEL lacks signals Counter, Status (a node without one: `counter: null` and " \
+           "`status: null` in its role's mapping)" in run.err

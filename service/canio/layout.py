@@ -131,9 +131,12 @@ def node_spec(node: str, msg: Any, lay: RoleLayout) -> tuple[NodeSpec | None, li
     wanted = [*lay.values, *(n for n in (lay.counter, lay.status) if n is not None)]
     missing = [n for n in wanted if n not in sigs]
     if missing:
-        hint = [f"`{key}: null`" for key, name in (("counter", lay.counter), ("status", lay.status)) if name in missing]
+        hint = [f"`{key}: null` if it has none" for key, name in (("counter", lay.counter), ("status", lay.status))
+                if name in missing]
+        if set(missing) & set(lay.values):
+            hint.append(f"`value` naming its sample signal(s), oldest first, among {', '.join(sigs)}")
         return None, [f"message {msg.name} lacks signal{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
-                      + (f" (a node without one: {' and '.join(hint)} in its role's mapping)" if hint else "")]
+                      + (f" (set {' and '.join(hint)} in its role's mapping)" if hint else "")]
     used = [sigs[n] for n in wanted]
     selector, problems = _mux_problems(msg, lay, used)
     if lay.counter is not None:

@@ -172,5 +172,15 @@ def test_a_node_without_counter_and_status_is_refused_naming_both_and_the_key(tm
                             "axle: AXLE_ACCEL, bogie: BOGIE_ACCEL, body: BODY_ACCEL}\n")
     run = cli("config", "--check", str(contract_roles.write(tmp_path)))
     assert run.code == 2
-    assert "message BOGIE_ACCEL lacks signals Counter, Status (a node without one: `counter: null` and " \
-           "`status: null` in its role's mapping)" in run.err
+    assert "message BOGIE_ACCEL lacks signals Counter, Status (set `counter: null` if it has none and " \
+           "`status: null` if it has none in its role's mapping)" in run.err
+
+
+def test_packed_samples_under_a_bare_role_are_refused_naming_the_signals_to_list(tmp_path: Path) -> None:
+    packed = next(lay for lay in LAYOUTS if lay.name == "packed_4_samples")
+    run = cli("config", "--check", str(Layout("packed_bare", packed.dbc, "  positions:\n    - {name: \"1\", "
+                                               "axle: AXLE_ACCEL, bogie: BOGIE_ACCEL, body: BODY_ACCEL}\n").write(tmp_path)))
+    assert run.code == 2
+    assert ("message AXLE_ACCEL lacks signals AccelZ, Counter, Status (set `counter: null` if it has none and "
+            "`status: null` if it has none and `value` naming its sample signal(s), oldest first, among "
+            "AccelZ_0, AccelZ_1, AccelZ_2, AccelZ_3 in its role's mapping)") in run.err

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from service.canio.frames import FrameBatch, InputStats
+from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats
 from service.config import BusConfig
 from service.errors import BusError, ConfigError
 
@@ -36,6 +36,7 @@ class _Counts:
         self.drops = 0
         self.errors = 0
         self.skipped: Counter[str] = Counter()
+        self.fd_ids: Counter[int] = Counter()  # CAN FD frames by ID (bit 31: 29-bit), as ``InputStats.fd_ids``
 
 
 def _make_listener(base: type, q: deque, maxsize: int, counts: _Counts,  # type: ignore[type-arg]
@@ -49,6 +50,8 @@ def _make_listener(base: type, q: deque, maxsize: int, counts: _Counts,  # type:
                       else "canfd" if msg.is_fd else "malformed" if len(msg.data) > 8 else None)
             if reason is not None:
                 counts.skipped[reason] += 1
+                if reason == "canfd":
+                    counts.fd_ids[msg.arbitration_id | (EXTENDED_FLAG if msg.is_extended_id else 0)] += 1
             elif len(q) >= maxsize:  # single producer: the length can only shrink meanwhile
                 counts.drops += 1
                 counts.skipped["queue_full"] += 1
@@ -191,6 +194,7 @@ class BusSource:
             self._retired.drops += counts.drops
             self._retired.errors += counts.errors
             self._retired.skipped.update(counts.skipped)
+            self._retired.fd_ids.update(counts.fd_ids)
             self._counts = _Counts()
 
     def _healthy(self) -> bool:
@@ -231,6 +235,9 @@ class BusSource:
             d = k - self._moved.skipped[reason]
             if d:
                 self._stats.skip(reason, d)
+        for key, k in tot.fd_ids.items():
+            if k > self._moved.fd_ids[key]:
+                self._stats.fd_ids[key] += k - self._moved.fd_ids[key]
         self._stats.frames += n_frames
         self._frames_out += n_frames
         self._moved = tot
@@ -241,6 +248,7 @@ class BusSource:
             t = _Counts()
             t.received, t.drops, t.errors = r.received + c.received, r.drops + c.drops, r.errors + c.errors
             t.skipped = r.skipped + Counter(dict(c.skipped))
+            t.fd_ids = r.fd_ids + Counter(dict(c.fd_ids))
             return t
 
     def _drain(self, limit: int) -> FrameBatch:

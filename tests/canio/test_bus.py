@@ -78,6 +78,7 @@ def test_receives_frames_in_order_and_skips_non_classic() -> None:
         assert h["connected"] and h["reconnects"] == 0 and h["errors"] == 0 and h["queue_drops"] == 0
     assert stats.frames == 501 and stats.lines == 504
     assert dict(stats.skipped) == {"error_frame": 1, "remote": 1, "canfd": 1}
+    assert stats.fd_ids == {0x80000123: 1}  # python-can's default is a 29-bit ID: bit 31 set, as in a DBC
 
 
 def test_full_queue_drops_are_counted_never_silent() -> None:

@@ -114,3 +114,21 @@ def test_an_input_of_max_run_plus_one_frames_or_fewer_passes(n: int) -> None:
         bad[1] += YEARS
         got, stats = _run(bad, [])
         assert np.array_equal(got, np.delete(ts, 1)) and stats.skipped == {SKIP_REASON: 1}
+
+
+def test_a_log_of_a_few_frames_is_decoded_not_dropped_as_time_outliers() -> None:
+    from service.canio.decode import DbcDecoder
+    from service.config import Config
+    from service.ingest import Ingest
+
+    config = Config()
+    dec = DbcDecoder.for_config(config.can)
+    n = 5
+    data = dec.encode("BOGIE_ACCEL", np.linspace(-1, 1, n), np.arange(n), np.zeros(n, np.int64))
+    batch = FrameBatch(T0 + np.arange(n) / 200.0, np.full(n, 0x111, np.uint32), np.zeros(n, bool),
+                       np.full(n, 8, np.uint8), data)
+    stats = InputStats()
+    ingest = Ingest(config, stats)
+    got = [ingest.feed(batch), ingest.flush()]
+    assert sum(len(t.channels["BOGIE_ACCEL"]) for t in got if "BOGIE_ACCEL" in t.channels) == n
+    assert not stats.skipped

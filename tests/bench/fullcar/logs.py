@@ -31,6 +31,14 @@ SAMPLE_HZ = 200.0
 SETTLE_S = 20.0  # simulated before the first sample: the start-up transient dies out
 
 
+def load_dbc() -> cantools.database.can.Database:
+    """The project's DBC, the one contract this generator shares with the monitor."""
+    db = cantools.database.load_file(str(DBC))
+    if not isinstance(db, cantools.database.can.Database):
+        raise TypeError(f"{DBC} is not a CAN database")
+    return db
+
+
 @dataclass(frozen=True)
 class Nuisances:
     ppm: float = 50.0
@@ -81,7 +89,7 @@ def write_log(run: Run, path: Path) -> Path:
     nz = run.nuisances
     rng = np.random.default_rng((run.seed, 1))
     t_sim = np.arange(r.axle.shape[1]) / r.fs
-    db = cantools.database.load_file(str(DBC))
+    db = load_dbc()
     n = int(run.duration_s * SAMPLE_HZ)
     rows: list[tuple[float, int, bytes]] = []
     for pos in (0, 1):

@@ -1,0 +1,247 @@
+"""dampwatch on whole cars it did not model: the independent multibody benchmark.
+
+Per vehicle (``vehicles.py``), case and speed: write a log with this package's own
+generator (``logs.py``), replay it with ``python -m service replay LOG --config CFG`` and
+score the windows and alarms of positions 1 (front bogie) and 2 (rear bogie) against the
+truth. Cases: healthy; worn front damper (−50 % c_s on the front bogie); seized front (×4);
+a first body bending mode inside the 5–12 Hz band, healthy and with the worn front damper.
+
+The monitor's alarm limits are set per vehicle around its nominal ζ2 (low at 0.7×, high at
+2×), so that a healthy car sits between them, a worn damper below and a seized one above.
+The target: mean ζ2 within 0.03 of the truth per position, damping alarms right position
+by position (the one the truth calls for, no other), no false damping alarm on a bending
+case.
+
+Usage: python -m tests.bench.fullcar.bench_fullcar [--duration 150] [--jobs 1]
+           [--speeds 80,140,200] [--only A] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tests.bench.fullcar.logs import Run, write_log
+from tests.bench.fullcar.vehicles import VEHICLES, Bending, Vehicle, share_2dof
+from tests.bench.independent_log import replay_lines
+
+TOLERANCE = 0.03
+LOW_LIMIT, HIGH_LIMIT = 0.7, 2.0  # alarm limits as multiples of the vehicle's nominal ζ2
+DAMPING_KINDS = ("low_damping", "high_damping")
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    front_factor: float
+    bending: bool
+
+    def vehicle(self, base: Vehicle) -> Vehicle:
+        bent = base.with_bending(Bending(base.in_band_bending_hz) if self.bending else None)
+        return bent.with_front_damping(self.front_factor)
+
+
+CASES = (
+    Case("healthy", 1.0, False),
+    Case("worn front", 0.5, False),
+    Case("seized front", 4.0, False),
+    Case("bending, healthy", 1.0, True),
+    Case("bending, worn front", 0.5, True),
+)
+
+
+def alarm_limits(base: Vehicle) -> tuple[float, float]:
+    return LOW_LIMIT * base.nominal_zeta2, HIGH_LIMIT * base.nominal_zeta2
+
+
+def monitor_config(base: Vehicle) -> dict[str, object]:
+    """The config the monitor replays a log of ``base`` with (JSON, which YAML reads)."""
+    low, high = alarm_limits(base)
+    # HOOK (full-vehicle monitor): once `vehicle: model: full` and `dampwatch commission`
+    # exist on main, give the full vehicle here (model: full, body_mass_kg, ...,
+    # secondary_c_ns_m, bending) with positions saying which bogie they sit over, run
+    # `python -m service commission --config CFG --out calibration.yaml` once per vehicle and
+    # add `estimate.calibration: calibration.yaml`; bending cases then also take a
+    # `diagnose --calibration` run on a healthy log first. Today: the 2DOF share.
+    return {
+        "vehicle": share_2dof(base),
+        "estimate": {"mapping": "model"},
+        "alarms": {"zeta2_low": low, "zeta2_high": high},
+        "can": {"positions": [
+            {"name": "1", "axle": "AXLE_ACCEL", "bogie": "BOGIE_ACCEL", "body": "BODY_ACCEL"},
+            {"name": "2", "axle": "AXLE_ACCEL_2", "bogie": "BOGIE_ACCEL_2", "body": "BODY_ACCEL_2"},
+        ]},
+    }
+
+
+@dataclass(frozen=True)
+class PositionScore:
+    truth: float
+    readings: tuple[float, ...]  # ζ2 of the valid windows
+    windows: int
+    reasons: tuple[tuple[str, int], ...]  # most frequent first
+    raised: tuple[str, ...]  # damping and sensor alarms raised, in order
+    expected: str | None  # the damping alarm the truth calls for
+
+    @property
+    def mean(self) -> float | None:
+        return statistics.fmean(self.readings) if self.readings else None
+
+    @property
+    def spread(self) -> float | None:
+        return statistics.pstdev(self.readings) if self.readings else None
+
+    @property
+    def accurate(self) -> bool:
+        return self.mean is not None and abs(self.mean - self.truth) <= TOLERANCE
+
+    @property
+    def damping_raised(self) -> set[str]:
+        return {k for k in self.raised if k in DAMPING_KINDS}
+
+    @property
+    def alarms_right(self) -> bool:
+        return self.damping_raised == ({self.expected} if self.expected else set())
+
+    @property
+    def false_damping_alarm(self) -> bool:
+        return bool(self.damping_raised - {self.expected})
+
+
+@dataclass(frozen=True)
+class CaseScore:
+    vehicle: str
+    case: Case
+    speed_kmh: float
+    positions: tuple[PositionScore, PositionScore]
+    seconds: float
+
+
+def expected_alarm(zeta2: float, limits: tuple[float, float]) -> str | None:
+    if zeta2 < limits[0]:
+        return "low_damping"
+    return "high_damping" if zeta2 > limits[1] else None
+
+
+def score(lines: Sequence[dict[str, Any]], truth: dict[str, float], limits: tuple[float, float]
+          ) -> tuple[PositionScore, PositionScore]:
+    """Score the replay's JSON lines of positions 1 and 2 against their truth ζ2."""
+    out = []
+    for pos in ("1", "2"):
+        windows = [x for x in lines if x.get("type") == "window" and x.get("position") == pos]
+        invalid = [w for w in windows if w.get("status") == "invalid"]
+        valid = [float(w["zeta2"]) for w in windows if w not in invalid and w.get("zeta2") is not None]
+        reasons = Counter(str(r) for w in invalid for r in w.get("reasons") or [])
+        raised = tuple(str(x["kind"]) for x in lines
+                       if x.get("type") == "alarm" and x.get("position") == pos and x.get("state") == "raised")
+        out.append(PositionScore(truth=truth[pos], readings=tuple(valid), windows=len(windows),
+                                 reasons=tuple(reasons.most_common(2)), raised=raised,
+                                 expected=expected_alarm(truth[pos], limits)))
+    return out[0], out[1]
+
+
+def run_case(base_factory: Callable[[], Vehicle], case: Case, speed_kmh: float, duration_s: float,
+             folder: Path) -> CaseScore:
+    start = time.perf_counter()
+    base = base_factory()
+    tag = f"{base.name.split()[0]}_{case.name.replace(', ', '_').replace(' ', '_')}_{int(speed_kmh)}"
+    cfg = folder / f"{base.name.split()[0]}.config.yaml"
+    cfg.write_text(json.dumps(monitor_config(base), indent=1))
+    log = folder / f"{tag}.log"
+    truth_path = write_log(Run(case.vehicle(base), speed_kmh, duration_s), log)
+    truth = json.loads(truth_path.read_text())["zeta2"]
+    lines = replay_lines(log, "--config", str(cfg))
+    return CaseScore(vehicle=base.name, case=case, speed_kmh=speed_kmh,
+                     positions=score(lines, truth, alarm_limits(base)), seconds=time.perf_counter() - start)
+
+
+def _reading(p: PositionScore) -> str:
+    if p.mean is None or p.spread is None:
+        return "–"
+    return f"{p.mean:.3f} ±{p.spread:.3f}"
+
+
+def _alarms(p: PositionScore) -> str:
+    return ",".join(k.replace("_damping", "") for k in dict.fromkeys(p.raised)) or "none"
+
+
+def _reasons(s: CaseScore) -> str:
+    merged: Counter[str] = Counter()
+    for p in s.positions:
+        merged.update(dict(p.reasons))
+    return ", ".join(f"{r} {n}" for r, n in merged.most_common(2)) or "–"
+
+
+def verdicts(s: CaseScore) -> tuple[bool, bool, bool]:
+    """(ζ2 within tolerance on both positions, damping alarms right on both, no false damping
+    alarm on a bending case: always true off the bending cases)."""
+    p1, p2 = s.positions
+    no_false = not (s.case.bending and (p1.false_damping_alarm or p2.false_damping_alarm))
+    return p1.accurate and p2.accurate, p1.alarms_right and p2.alarms_right, no_false
+
+
+def table(scores: Sequence[CaseScore]) -> str:
+    """One markdown table: a row per vehicle, case and speed."""
+    head = ("| vehicle | case | km/h | truth ζ2 1 / 2 | read 1 (mean ±sd) | read 2 | valid 1 / 2 | top invalid "
+            "reasons | alarms 1 / 2 (expected) | ζ2 ±0.03 | alarms right | no false on bending |")
+    rows = [head, "|" + "---|" * 12]
+    yes = {True: "yes", False: "**no**"}
+    for s in scores:
+        p1, p2 = s.positions
+        expect = "/".join((p.expected or "none").replace("_damping", "") for p in s.positions)
+        acc, right, no_false = verdicts(s)
+        rows.append(f"| {s.vehicle.split()[0]} | {s.case.name} | {s.speed_kmh:.0f} | {p1.truth:.3f} / {p2.truth:.3f} | "
+                    f"{_reading(p1)} | {_reading(p2)} | {len(p1.readings)}/{p1.windows} / "
+                    f"{len(p2.readings)}/{p2.windows} | {_reasons(s)} | {_alarms(p1)} / {_alarms(p2)} ({expect}) | "
+                    f"{yes[acc]} | {yes[right]} | {yes[no_false] if s.case.bending else '–'} |")
+    return "\n".join(rows)
+
+
+def summary(scores: Sequence[CaseScore]) -> str:
+    v = [verdicts(s) for s in scores]
+    bending = [x for s, x in zip(scores, v) if s.case.bending]
+    return (f"ζ2 within {TOLERANCE} on both positions: {sum(x[0] for x in v)}/{len(v)} runs; damping alarms right "
+            f"on both: {sum(x[1] for x in v)}/{len(v)}; bending runs without a false damping alarm: "
+            f"{sum(x[2] for x in bending)}/{len(bending)}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--duration", type=float, default=150.0, help="log length, s (default 150)")
+    ap.add_argument("--jobs", type=int, default=1, help="parallel cases (default 1)")
+    ap.add_argument("--speeds", default="80,140,200", help="km/h, comma separated (default 80,140,200)")
+    ap.add_argument("--only", default="", help="vehicle letters to run, e.g. AC")
+    ap.add_argument("--keep", type=Path, help="write logs, truths and configs here and keep them")
+    args = ap.parse_args(argv)
+    speeds = [float(x) for x in args.speeds.split(",")]
+    factories = [f for f in VEHICLES if not args.only or f().name[0] in args.only.upper()]
+    for f in factories:
+        v = f()
+        low, high = alarm_limits(v)
+        print(f"{v.name}: {v.source}; primary {v.primary_hz:.1f} Hz, nominal ζ2 {v.nominal_zeta2:.3f}, "
+              f"bending cases at {v.in_band_bending_hz:.0f} Hz; alarm limits {low:.3f} / {high:.3f}")
+    tasks = [(f, c, s) for f in factories for c in CASES for s in speeds]
+    start = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="fullcar_") as tmp:
+        folder = args.keep or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+            futures = [pool.submit(run_case, f, c, s, args.duration, folder) for f, c, s in tasks]
+            scores = [fut.result() for fut in futures]
+    print(f"\n{len(scores)} runs of {args.duration:.0f} s logs in {time.perf_counter() - start:.0f} s wall\n")
+    print(table(scores))
+    print("\n" + summary(scores))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

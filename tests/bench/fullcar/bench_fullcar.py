@@ -13,7 +13,7 @@ by position (the one the truth calls for, no other), no false damping alarm on a
 case.
 
 Usage: python -m tests.bench.fullcar.bench_fullcar [--duration 150] [--jobs 1]
-           [--speeds 80,140,200] [--only A] [--keep DIR]
+           [--speeds 80,140,200] [--only A] [--keep DIR [--reuse]]
 """
 
 from __future__ import annotations
@@ -150,14 +150,17 @@ def score(lines: Sequence[dict[str, Any]], truth: dict[str, float], limits: tupl
 
 
 def run_case(base_factory: Callable[[], Vehicle], case: Case, speed_kmh: float, duration_s: float,
-             folder: Path) -> CaseScore:
+             folder: Path, reuse: bool = False) -> CaseScore:
+    """Write (or with ``reuse``, keep an existing) log of one case, replay and score it."""
     start = time.perf_counter()
     base = base_factory()
     tag = f"{base.name.split()[0]}_{case.name.replace(', ', '_').replace(' ', '_')}_{int(speed_kmh)}"
     cfg = folder / f"{base.name.split()[0]}.config.yaml"
     cfg.write_text(json.dumps(monitor_config(base), indent=1))
     log = folder / f"{tag}.log"
-    truth_path = write_log(Run(case.vehicle(base), speed_kmh, duration_s), log)
+    truth_path = log.with_suffix(".truth.json")
+    if not (reuse and log.is_file() and truth_path.is_file()):
+        truth_path = write_log(Run(case.vehicle(base), speed_kmh, duration_s), log)
     truth = json.loads(truth_path.read_text())["zeta2"]
     lines = replay_lines(log, "--config", str(cfg))
     return CaseScore(vehicle=base.name, case=case, speed_kmh=speed_kmh,
@@ -206,6 +209,37 @@ def table(scores: Sequence[CaseScore]) -> str:
     return "\n".join(rows)
 
 
+def _span(values: Sequence[float | None]) -> str:
+    got = [x for x in values if x is not None]
+    if not got:
+        return "–"
+    lo, hi = min(got), max(got)
+    return f"{lo:.3f}" if round(lo, 3) == round(hi, 3) else f"{lo:.3f}–{hi:.3f}"
+
+
+def compact_table(scores: Sequence[CaseScore]) -> str:
+    """One row per vehicle and case over its speeds: the range of the mean readings, how many
+    speeds met each target, and the damping alarms raised (position: kinds)."""
+    rows = ["| vehicle | case | truth ζ2 1 / 2 | read 1 | read 2 | valid windows | ζ2 ±0.03 | alarms right | "
+            "false damping alarm | damping alarms raised |", "|" + "---|" * 10]
+    groups: dict[tuple[str, str], list[CaseScore]] = {}
+    for s in scores:
+        groups.setdefault((s.vehicle, s.case.name), []).append(s)
+    for (vehicle, case), runs in groups.items():
+        p1, p2 = runs[0].positions
+        v = [verdicts(s) for s in runs]
+        valid = sum(len(p.readings) for s in runs for p in s.positions)
+        total = sum(p.windows for s in runs for p in s.positions)
+        false = sum(p.false_damping_alarm for s in runs for p in s.positions)
+        raised = sorted({f"{i + 1}:{k.replace('_damping', '')}" for s in runs for i, p in enumerate(s.positions)
+                         for k in p.damping_raised})
+        rows.append(f"| {vehicle.split()[0]} | {case} | {p1.truth:.3f} / {p2.truth:.3f} | "
+                    f"{_span([s.positions[0].mean for s in runs])} | {_span([s.positions[1].mean for s in runs])} | "
+                    f"{valid}/{total} | {sum(x[0] for x in v)}/{len(v)} | {sum(x[1] for x in v)}/{len(v)} | "
+                    f"{false} | {' '.join(raised) or 'none'} |")
+    return "\n".join(rows)
+
+
 def summary(scores: Sequence[CaseScore]) -> str:
     v = [verdicts(s) for s in scores]
     bending = [x for s, x in zip(scores, v) if s.case.bending]
@@ -221,6 +255,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--speeds", default="80,140,200", help="km/h, comma separated (default 80,140,200)")
     ap.add_argument("--only", default="", help="vehicle letters to run, e.g. AC")
     ap.add_argument("--keep", type=Path, help="write logs, truths and configs here and keep them")
+    ap.add_argument("--reuse", action="store_true", help="with --keep: replay the logs already there (same "
+                    "duration and speeds) instead of writing them again")
     args = ap.parse_args(argv)
     speeds = [float(x) for x in args.speeds.split(",")]
     factories = [f for f in VEHICLES if not args.only or f().name[0] in args.only.upper()]
@@ -235,10 +271,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futures = [pool.submit(run_case, f, c, s, args.duration, folder) for f, c, s in tasks]
+            futures = [pool.submit(run_case, f, c, s, args.duration, folder, args.reuse) for f, c, s in tasks]
             scores = [fut.result() for fut in futures]
     print(f"\n{len(scores)} runs of {args.duration:.0f} s logs in {time.perf_counter() - start:.0f} s wall\n")
     print(table(scores))
+    print(f"\nOver the speeds {args.speeds} km/h (counts are of speeds; false alarms of positions):\n")
+    print(compact_table(scores))
     print("\n" + summary(scores))
     return 0
 

@@ -220,8 +220,8 @@ def _span(values: Sequence[float | None]) -> str:
 def compact_table(scores: Sequence[CaseScore]) -> str:
     """One row per vehicle and case over its speeds: the range of the mean readings, how many
     speeds met each target, and the damping alarms raised (position: kinds)."""
-    rows = ["| vehicle | case | truth ζ2 1 / 2 | read 1 | read 2 | valid windows | ζ2 ±0.03 | alarms right | "
-            "false damping alarm | damping alarms raised |", "|" + "---|" * 10]
+    rows = [("| vehicle | case | truth ζ2 1 / 2 | read 1 | read 2 | valid windows | ζ2 ±0.03 | alarms right | "
+            "false damping alarm | damping alarms raised |"), "|" + "---|" * 10]
     groups: dict[tuple[str, str], list[CaseScore]] = {}
     for s in scores:
         groups.setdefault((s.vehicle, s.case.name), []).append(s)

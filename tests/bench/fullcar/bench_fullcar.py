@@ -14,6 +14,7 @@ case.
 
 Usage: python -m tests.bench.fullcar.bench_fullcar [--duration 150] [--jobs 1]
            [--speeds 80,140,200] [--only A] [--keep DIR [--reuse]]
+           [--diagnose KMH]
 """
 
 from __future__ import annotations
@@ -30,11 +31,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tests.bench.fullcar.diagnosis import TOLERANCE, diagnose, diagnosis_table
 from tests.bench.fullcar.logs import Run, write_log
 from tests.bench.fullcar.vehicles import VEHICLES, Bending, Vehicle, share_2dof
 from tests.bench.independent_log import replay_lines
 
-TOLERANCE = 0.03
 LOW_LIMIT, HIGH_LIMIT = 0.7, 2.0  # alarm limits as multiples of the vehicle's nominal ζ2
 DAMPING_KINDS = ("low_damping", "high_damping")
 
@@ -124,6 +125,8 @@ class CaseScore:
     speed_kmh: float
     positions: tuple[PositionScore, PositionScore]
     seconds: float
+    log: Path
+    config: Path
 
 
 def expected_alarm(zeta2: float, limits: tuple[float, float]) -> str | None:
@@ -164,7 +167,8 @@ def run_case(base_factory: Callable[[], Vehicle], case: Case, speed_kmh: float, 
     truth = json.loads(truth_path.read_text())["zeta2"]
     lines = replay_lines(log, "--config", str(cfg))
     return CaseScore(vehicle=base.name, case=case, speed_kmh=speed_kmh,
-                     positions=score(lines, truth, alarm_limits(base)), seconds=time.perf_counter() - start)
+                     positions=score(lines, truth, alarm_limits(base)), seconds=time.perf_counter() - start,
+                     log=log, config=cfg)
 
 
 def _reading(p: PositionScore) -> str:
@@ -255,6 +259,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--speeds", default="80,140,200", help="km/h, comma separated (default 80,140,200)")
     ap.add_argument("--only", default="", help="vehicle letters to run, e.g. AC")
     ap.add_argument("--keep", type=Path, help="write logs, truths and configs here and keep them")
+    ap.add_argument("--diagnose", type=float, metavar="KMH",
+                    help="also run dampwatch diagnose on both positions of the healthy and bending cases at this "
+                    "speed (one of --speeds; about 15 s CPU a position)")
     ap.add_argument("--reuse", action="store_true", help="with --keep: replay the logs already there (same "
                     "duration and speeds) instead of writing them again")
     args = ap.parse_args(argv)
@@ -273,11 +280,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
             futures = [pool.submit(run_case, f, c, s, args.duration, folder, args.reuse) for f, c, s in tasks]
             scores = [fut.result() for fut in futures]
+            jobs = [(s, str(i + 1), p.truth) for s in scores
+                    if s.speed_kmh == args.diagnose and (s.case.bending or s.case.front_factor == 1.0)
+                    for i, p in enumerate(s.positions)]
+            futures_d = [pool.submit(diagnose, s.log, s.config, pos, truth) for s, pos, truth in jobs]
+            diagnoses = [(s.vehicle.split()[0], s.case.name, s.speed_kmh, fut.result())
+                         for (s, _, _), fut in zip(jobs, futures_d)]
     print(f"\n{len(scores)} runs of {args.duration:.0f} s logs in {time.perf_counter() - start:.0f} s wall\n")
     print(table(scores))
     print(f"\nOver the speeds {args.speeds} km/h (counts are of speeds; false alarms of positions):\n")
     print(compact_table(scores))
     print("\n" + summary(scores))
+    if diagnoses:
+        print("\n" + diagnosis_table(diagnoses))
+        print(f"\ncorrected ζ2 within {TOLERANCE}: {sum(d.accurate for *_, d in diagnoses)}/{len(diagnoses)}")
     return 0
 
 

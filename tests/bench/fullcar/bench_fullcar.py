@@ -5,6 +5,9 @@ generator (``logs.py``), replay it with ``python -m service replay LOG --config 
 score the windows and alarms of positions 1 (front bogie) and 2 (rear bogie) against the
 truth. Cases: healthy; worn front damper (−50 % c_s on the front bogie); seized front (×4);
 a first body bending mode inside the 5–12 Hz band, healthy and with the worn front damper.
+Logs are short (150 s by default: nine 60 s windows a position, three needed to raise an
+alarm) so that a whole run stays within minutes on one core; one seed, the same track for
+every case at one speed.
 
 The monitor's alarm limits are set per vehicle around its nominal ζ2 (low at 0.7×, high at
 2×), so that a healthy car sits between them, a worn damper below and a seized one above.
@@ -158,7 +161,7 @@ def run_case(base_factory: Callable[[], Vehicle], case: Case, speed_kmh: float, 
     start = time.perf_counter()
     base = base_factory()
     tag = f"{base.name.split()[0]}_{case.name.replace(', ', '_').replace(' ', '_')}_{int(speed_kmh)}"
-    cfg = folder / f"{base.name.split()[0]}.config.yaml"
+    cfg = folder / f"{tag}.config.yaml"  # one per case: parallel cases never share a file being written
     cfg.write_text(json.dumps(monitor_config(base), indent=1))
     log = folder / f"{tag}.log"
     truth_path = log.with_suffix(".truth.json")

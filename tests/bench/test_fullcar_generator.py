@@ -182,3 +182,25 @@ def test_log_frames_counters_and_truth(tmp_path: Path) -> None:
     for seq in counters.values():
         assert len(seq) == 2000 and all((b - a) % 256 == 1 for a, b in itertools.pairwise(seq))
     assert stamps == sorted(stamps)
+
+
+@pytest.mark.parametrize("freq_hz", [2.0, 7.5, 11.0])
+def test_time_integration_matches_the_frequency_response_of_the_whole_car(freq_hz: float) -> None:
+    # pitch, wheelbase delays and bending all present: the Newmark steady state against
+    # (K − ω²M + iωC)⁻¹ (G_k + iω G_c) e^(−iωτ) per wheelset
+    v = zhou2009_coach().with_bending(Bending(10.0, 0.02)).with_front_damping(0.5)
+    s = system(v)
+    speed = 120.0 / 3.6
+    delays = wheel_delays(s.wheelsets_m, speed)
+    w = 2.0 * math.pi * freq_hz
+    t = np.arange(int(40.0 * FS)) / FS
+    phase = w * (t[None, :] - delays[:, None])
+    inputs = WheelInputs(fs=FS, z=np.sin(phase), v=w * np.cos(phase), a=-(w**2) * np.sin(phase))
+    r = simulate(v, inputs)
+    u = np.linalg.solve(s.k - w**2 * s.m + 1j * w * s.c, (s.g_k + 1j * w * s.g_c) @ np.exp(-1j * w * delays))
+    for pos, (x, phi) in enumerate(zip(s.pivots_m, s.shape_at_pivots)):
+        body = complex(u[ZC] + x * u[TC] + phi * u[Q])
+        bogie = complex(u[(ZB1, ZB2)[pos]])
+        for got, want in ((r.body[pos], body), (r.bogie[pos], bogie)):
+            h = _steady_phasor(got / -(w**2), freq_hz, 10.0)
+            assert abs(h - want) <= 2e-3 * abs(want)

@@ -57,7 +57,7 @@ def read_config_file(path: Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path} is not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset "
                           f"{exc.start} (line {line}); save it as UTF-8") from exc
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # a SafeLoader subclass
     except _DuplicateKeyError as exc:
         raise ConfigError(f"config file {path}: {exc}") from exc
     except yaml.YAMLError as exc:

@@ -8,7 +8,7 @@ import os
 # 5x slower on a busy 2-core machine (tests/sim/test_response.py: 3.6 s vs 16.5 s).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import matplotlib  # noqa: E402
+import matplotlib
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")

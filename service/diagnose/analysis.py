@@ -10,9 +10,7 @@ import numpy as np
 from service.config import Config
 from service.diagnose.asymmetry import asymmetry_test
 from service.diagnose.candidates import ModelSpec
-from service.diagnose.compare import (
-    Workspace, make_group, prepare, simulate_groups,
-)
+from service.diagnose.compare import Workspace, make_group, prepare, simulate_groups
 from service.diagnose.locate import ChangeTest, MismatchBand, change_test, drift_groups, skew_tests
 from service.diagnose.select import CandidateScore, Selection, remaining_mismatch, select_model
 from service.diagnose.settings import DiagnoseSettings

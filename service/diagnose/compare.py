@@ -258,6 +258,18 @@ def chi2(ws: Workspace, spec: ModelSpec, groups: list[Group]) -> float:
 
 
 __all__ = [
-    "Group", "Simulated", "analytic_groups", "Workspace", "amplitude_groups", "block_rows", "chi2", "make_group",
-    "prepare", "residuals", "segment_amplitude_ratio", "simulated_segments", "scaled_difference", "simulate_groups",
+    "Group",
+    "Simulated",
+    "Workspace",
+    "amplitude_groups",
+    "analytic_groups",
+    "block_rows",
+    "chi2",
+    "make_group",
+    "prepare",
+    "residuals",
+    "scaled_difference",
+    "segment_amplitude_ratio",
+    "simulate_groups",
+    "simulated_segments",
 ]

@@ -20,7 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.diagnose.candidates import Augmentation, FitContext, ModelSpec, library
-from service.diagnose.compare import Group, Workspace, amplitude_groups, block_rows, make_group, scaled_difference, simulate_groups
+from service.diagnose.compare import (
+    Group,
+    Workspace,
+    amplitude_groups,
+    block_rows,
+    make_group,
+    scaled_difference,
+    simulate_groups,
+)
 from service.diagnose.fit import FitResult, evaluate, fit_model
 from service.diagnose.locate import ChangeTest, MismatchBand, band_test, change_test
 from service.diagnose.settings import DiagnoseSettings

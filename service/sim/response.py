@@ -23,12 +23,7 @@ import scipy.signal
 
 from service.errors import ConfigError
 from service.physics.lti import LtiState
-from service.physics.track import (
-    ProfileDerivatives,
-    axle_acceleration_along,
-    profile_derivatives,
-    synthesise_profile,
-)
+from service.physics.track import ProfileDerivatives, axle_acceleration_along, profile_derivatives, synthesise_profile
 from service.physics.twodof import TwoDof, simulate
 from service.sim.schedule import Schedule
 
@@ -56,7 +51,7 @@ class VehicleResponse:
             raise ConfigError(f"VehicleResponse needs fs > 0 and a finite t0, got {self.fs}, {self.t0}")
 
     def __len__(self) -> int:
-        return int(len(self.axle))
+        return len(self.axle)
 
     @property
     def t_end(self) -> float:

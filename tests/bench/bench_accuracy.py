@@ -20,7 +20,7 @@ through the real pipeline three ways, so each design choice is on record:
 
 Coverage is counted over windows 60 s apart (non-overlapping data).
 
-Usage: .venv/bin/python tests/bench/bench_accuracy.py [--duration 600] [--tracks german-low fra-4]
+Usage: .venv/bin/python -m tests.bench.bench_accuracy [--duration 600] [--tracks german-low fra-4]
 Prints one row per (track, ζ2, variant): valid windows, mean ζ2 - truth, per-window
 spread (std), RMS error and 90 % interval coverage.
 """
@@ -31,18 +31,15 @@ import argparse
 import math
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from service.canio.clock import NodeClock, unwrap_counter  # noqa: E402
-from service.canio.frames import SampleBatch  # noqa: E402
-from service.config import Config, EstimateConfig, load_config  # noqa: E402
-from service.monitor.pipeline import Pipeline  # noqa: E402
-from service.sim.recording import RecordingRun, Scenario  # noqa: E402
-from service.sinks.base import MemorySink  # noqa: E402
+from service.canio.clock import unwrap_counter
+from service.canio.frames import SampleBatch
+from service.config import Config, EstimateConfig, load_config
+from service.monitor.pipeline import Pipeline
+from service.sim.recording import RecordingRun, Scenario
+from service.sinks.base import MemorySink
 
 ZETA2 = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6, 0.7, 0.8, 0.9)
 

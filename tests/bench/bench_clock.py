@@ -37,26 +37,30 @@ the samples after both nodes' phases walked the lattice 2.25 times; |z| = |error
 error of each settled sample (the same for both nodes). Before ``clock_poll`` (session 8)
 NodeClock settled nothing on a polled receiver (cover 0 %).
 
-Usage: .venv/bin/python tests/bench/bench_clock.py [--duration 120] [--quick] [--polls]
+Usage: .venv/bin/python -m tests.bench.bench_clock [--duration 120] [--quick] [--polls]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from test_clock_synth import (FS, T_START, NodeSpec, Synth, polled, run_clocks, skew, skew_stated, subset,  # noqa: E402
-                              synthesise)
-
-from service.canio.clock import NodeClock, ReceiverEvidence, unwrap_counter  # noqa: E402
+from service.canio.clock import NodeClock, ReceiverEvidence, unwrap_counter
+from tests.canio.test_clock_synth import (
+    FS,
+    T_START,
+    NodeSpec,
+    Synth,
+    polled,
+    run_clocks,
+    skew,
+    skew_stated,
+    subset,
+    synthesise,
+)
 
 WARMUP_S = 20.0
 FIT_SPAN_S = 60.0

@@ -9,24 +9,18 @@ error (|z| p99 near 2.6 and ~1 % beyond 2.58 if the statement is honest). ``cove
 the settled fraction. Rows where |z| runs far beyond 3 are where the stated error is not
 to be trusted; their |skew| says what that costs (1 ms of skew ≈ 0.03 in ζ2, NOTES §3).
 
-Usage: .venv/bin/python tests/bench/bench_clock_calibration.py [--seeds 16] [--quanta 0,1e-4,1e-3]
+Usage: .venv/bin/python -m tests.bench.bench_clock_calibration [--seeds 16] [--quanta 0,1e-4,1e-3]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "canio"))
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from test_clock_synth import FS, T_START, NodeSpec, run_clocks, synthesise  # noqa: E402
-
-from service.canio.clock import NodeClock, ReceiverEvidence  # noqa: E402
+from service.canio.clock import NodeClock, ReceiverEvidence
+from tests.canio.test_clock_synth import FS, T_START, NodeSpec, run_clocks, synthesise
 
 LAWS = [("uniform", 0.3e-3), ("uniform", 1e-3), ("uniform", 2e-3), ("exponential", 0.2e-3),
         ("exponential", 1e-3), ("gauss", 1e-3), ("gauss", 4e-3)]  # gauss: σ = J/4

@@ -11,22 +11,19 @@ A second table (``--diagnose``) hides physics the 2DOF model leaves out in such 
 ``dampwatch diagnose``: which effect it names, what it fitted against the truth, and the
 corrected ζ2.
 
-Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--jobs 2] [--only NAME] [--diagnose]
+Usage: .venv/bin/python -m tests.bench.bench_independent [--duration 200] [--jobs 2] [--only NAME] [--diagnose]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from independent_log import LogSpec, diagnose_json, replay_lines, write_log  # noqa: E402
+from tests.bench.independent_log import LogSpec, diagnose_json, replay_lines, write_log
 
 BASE = LogSpec()
 # 200 s: standing, accelerating to 160 km/h, braking to a stop, on again to 128 km/h

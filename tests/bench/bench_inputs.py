@@ -55,7 +55,7 @@ def time_evaluations(pipe: Pipeline) -> list[float]:
 
     CPU (process) time, not wall: the machine is shared and wall time shows the load."""
     cpu: list[float] = []
-    ev = pipe._evaluator  # noqa: SLF001  (bench instrumentation)
+    ev = pipe._evaluator  # bench instrumentation
     inner = ev.evaluate
 
     def timed(*a, **k):  # type: ignore[no-untyped-def]

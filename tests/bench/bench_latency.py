@@ -1,6 +1,6 @@
 """Live alarm latency: from a window's end (its last frame, receiver time) to the JSON line.
 
-Usage: .venv/bin/python tests/bench/bench_latency.py [--seconds 45]
+Usage: .venv/bin/python -m tests.bench.bench_latency [--seconds 45]
 A sender thread plays a simulated worn damper in real time on python-can's virtual bus
 (the receiving bus stamps frames with wall time, as a socketcan gateway would); the live
 loop (BusSource -> Pipeline -> sink) runs with 30 s windows every 5 s. For each window the
@@ -13,24 +13,18 @@ from __future__ import annotations
 
 import argparse
 import io
-import sys
 import threading
 import time
 import uuid
-from pathlib import Path
 
+import can
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
-
-import can  # noqa: E402
-
-from integration_frames import short_window_config, worn_damper_frames  # noqa: E402
-from service.canio.bus import BusSource  # noqa: E402
-from service.canio.frames import InputStats  # noqa: E402
-from service.monitor.live import run_live  # noqa: E402
-from service.sinks.jsonlines import JsonLinesSink  # noqa: E402
+from service.canio.bus import BusSource
+from service.canio.frames import InputStats
+from service.monitor.live import run_live
+from service.sinks.jsonlines import JsonLinesSink
+from tests.integration.integration_frames import short_window_config, worn_damper_frames
 
 
 class StampingSink(JsonLinesSink):

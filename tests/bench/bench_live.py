@@ -1,7 +1,7 @@
 """Live input through python-can's virtual bus: throughput without loss, CPU share at the
 real load, alarm latency (issue 6, "Live", "Per window").
 
-Usage: .venv/bin/python tests/bench/bench_live.py [--flood-s 10] [--rate 20000] [--real-s 90]
+Usage: .venv/bin/python -m tests.bench.bench_live [--flood-s 10] [--rate 20000] [--real-s 90]
 
 A sender thread on a second virtual bus (same process: the virtual bus joins buses inside
 one process) plays four simulated positions with their recorded timestamps
@@ -31,18 +31,15 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass
-from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from bench_inputs import simulated_batches  # noqa: E402
-from service.canio.frames import FrameBatch, InputStats  # noqa: E402
-from service.config import Config, load_config  # noqa: E402
+from service.canio.frames import FrameBatch, InputStats
+from service.config import Config, load_config
+from tests.bench.bench_inputs import simulated_batches
 
 TARGET_RATE = 20_000
 TARGET_CPU_SHARE = 0.10

@@ -1,7 +1,7 @@
 """How the live loop's batching costs CPU and latency, without a bus: four positions replayed
 through ``run_live``'s coalescer with the frames' own stamps as the clock.
 
-Usage: .venv/bin/python tests/bench/bench_live_batching.py [--seconds 130]
+Usage: .venv/bin/python -m tests.bench.bench_live_batching [--seconds 130]
 
 The source yields every ~2 ms (``BusSource`` polls at ``POLL_S``); each policy (coalescing
 period, burst spacing) feeds the same frames to a fresh pipeline. Per policy: pipeline CPU
@@ -15,22 +15,17 @@ hand-offs (``bench_live.py`` measures the whole). Baseline: the session-5 policy
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import service.monitor.live as live  # noqa: E402
-from bench_inputs import simulated_batches  # noqa: E402
-from service.canio.bus import POLL_S  # noqa: E402
-from service.canio.frames import FrameBatch  # noqa: E402
-from service.config import load_config  # noqa: E402
-from service.monitor.pipeline import Pipeline  # noqa: E402
-from service.sinks.base import MemorySink  # noqa: E402
+import service.monitor.live as live
+from service.canio.bus import POLL_S
+from service.canio.frames import FrameBatch
+from service.config import load_config
+from service.monitor.pipeline import Pipeline
+from service.sinks.base import MemorySink
+from tests.bench.bench_inputs import simulated_batches
 
 
 def run_policy(frames: FrameBatch, coalesce_s: float, burst_every_s: float, *, end_burst: bool,

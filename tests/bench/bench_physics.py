@@ -1,6 +1,6 @@
 """Physics core: discretisation accuracy, integrator speed, and ρ standard-error coverage.
 
-Usage: .venv/bin/python tests/bench/bench_physics.py [--windows 300] [--hours 1]
+Usage: .venv/bin/python -m tests.bench.bench_physics [--windows 300] [--hours 1]
 
 Three tables, each with its baseline in the same run:
 1. discrete FRF of the 2DOF vs the exact continuous FRF, 0.5-30 Hz: our "foh_eq" and
@@ -20,15 +20,15 @@ import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
-import scipy.signal  # noqa: E402
+import numpy as np
+import scipy.signal
 
-from service.dsp.bandpass import power_response  # noqa: E402
-from service.dsp.correlation import band_correlation, rho_interval  # noqa: E402
-from service.physics.efficiency import rho_weighted  # noqa: E402
-from service.physics.lti import discrete_frf, discretise, frf, simulate_lti  # noqa: E402
-from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1, state_space  # noqa: E402
-from service.reproduce.paper import WHITE_BAND_HZ, track_input, white_noise_input  # noqa: E402
+from service.dsp.bandpass import power_response
+from service.dsp.correlation import band_correlation, rho_interval
+from service.physics.efficiency import rho_weighted
+from service.physics.lti import discrete_frf, discretise, frf, simulate_lti
+from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1, state_space
+from service.reproduce.paper import WHITE_BAND_HZ, track_input, white_noise_input
 
 
 def table_discretisation() -> None:

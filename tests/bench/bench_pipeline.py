@@ -1,7 +1,7 @@
 """Whole-pipeline replay speed and memory: log file to window results (issue 6, "Replay",
 "Per window", "Memory").
 
-Usage: .venv/bin/python tests/bench/bench_pipeline.py [--minutes 60] [--formats-minutes 5]
+Usage: .venv/bin/python -m tests.bench.bench_pipeline [--minutes 60] [--formats-minutes 5]
        [--positions 1,4,16] [--lengths 30,60,120] [--scale-minutes 20] [--flat-hours 24]
 
 Tables:
@@ -40,12 +40,10 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the target says
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config  # noqa: E402
+from tests.bench.bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config
 
 REPO = Path(__file__).resolve().parents[2]
 TARGET_FPS = 2e6
@@ -157,13 +155,13 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
     m = re.search(r"(\d+) frames, (\d+) windows", err)
     frames = int(m.group(1)) if m else info.frames
     rows.append(_row("ours, whole process: dampwatch replay LOG > /dev/null", frames, w, c, base_rate,
-                     f">= 2 M/s, 10x"))
+                     ">= 2 M/s, 10x"))
     imp_w, imp_c, _, imp_rss = run_child([py, "-c", HWM + "import service.monitor.replay, service.sinks.factory, "
                                           "service.canio.clock, service.cli"])
     rows.append(_row("  of which start-up: interpreter + imports", 0, imp_w, imp_c, None))
     res = ours_in_process([log])
     rows.append(_row("ours, in process after imports: replay()", int(res["frames"]), float(res["wall"]),  # type: ignore[arg-type]
-                     float(res["cpu"]), base_rate, f">= 2 M/s, 10x"))  # type: ignore[arg-type]
+                     float(res["cpu"]), base_rate, ">= 2 M/s, 10x"))  # type: ignore[arg-type]
     print(HEADER)
     print("\n".join(rows))
     whole = frames / c
@@ -269,7 +267,7 @@ def child_main(positions: int, length_s: float, duration_s: float, sample_every_
 
 
 def _spawn(positions: int, length_s: float, duration_s: float, sample_every_s: float) -> dict[str, object]:
-    argv = [sys.executable, str(Path(__file__).resolve()), "--child", str(positions), str(length_s),
+    argv = [sys.executable, "-m", "tests.bench.bench_pipeline", "--child", str(positions), str(length_s),
             str(duration_s), str(sample_every_s)]
     _, _, out, _ = run_child(argv, capture=True)
     return json.loads(out.strip().splitlines()[-1])

@@ -1,7 +1,7 @@
 """Where the replay's time goes: pyinstrument over an in-process replay (issue 6, "Profile
 before optimising (py-spy or pyinstrument) and say in BENCHMARKS.md where the time goes").
 
-Usage: .venv/bin/python tests/bench/bench_profile.py [--minutes 10] [--text FILE]
+Usage: .venv/bin/python -m tests.bench.bench_profile [--minutes 10] [--text FILE]
 
 A one-position candump log (``Scenario``, as ``bench_pipeline.py`` table 1) is replayed
 once without the profiler (its CPU time is the reference) and once under pyinstrument
@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the targets say
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_pipeline import baseline  # noqa: E402
+from tests.bench.bench_pipeline import baseline
 
 # (depth, label, frame key): a frame key is "Class.function" or "function"; a stage's time
 # is that of its outermost frames, so a recursive or repeated call is not counted twice.

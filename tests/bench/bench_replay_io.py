@@ -1,7 +1,7 @@
 """Replay input speed: log file to decoded samples, ours against the python-can + cantools
 baseline, over the same generated one-position log (issue 6, "Replay").
 
-Usage: .venv/bin/python tests/bench/bench_replay_io.py [--minutes 60] [--asc-minutes 10] [--repeat 3]
+Usage: .venv/bin/python -m tests.bench.bench_replay_io [--minutes 60] [--asc-minutes 10] [--repeat 3]
 
 The log is generated in a temp dir with our own ``DbcDecoder.encode`` + ``write_candump``
 from random data: three accelerometer nodes at 200 Hz with their own clock offsets and
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -31,13 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from service.canio.candump import iter_candump  # noqa: E402
-from service.canio.decode import DbcDecoder  # noqa: E402
-from service.canio.frames import FrameBatch, InputStats  # noqa: E402
-from service.canio.logs import iter_log, write_candump  # noqa: E402
-from service.config import DEFAULT_DBC_PATH  # noqa: E402
+from service.canio.candump import iter_candump
+from service.canio.decode import DbcDecoder
+from service.canio.frames import FrameBatch, InputStats
+from service.canio.logs import iter_log, write_candump
+from service.config import DEFAULT_DBC_PATH
 
 NODES = ("AXLE_ACCEL", "BOGIE_ACCEL", "BODY_ACCEL")
 

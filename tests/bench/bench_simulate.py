@@ -1,6 +1,6 @@
 """Simulator speed: wall time per simulated hour, and where it goes.
 
-Usage: .venv/bin/python tests/bench/bench_simulate.py [--duration 3600] [--positions 1,2,3,4]
+Usage: .venv/bin/python -m tests.bench.bench_simulate [--duration 3600] [--positions 1,2,3,4]
 
 Prints one table: the full `simulate_recording` (log on disk) next to its stages run
 alone on the same scenario — track synthesis, the 2DOF response of every position, the
@@ -19,11 +19,11 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as `dampwatch simulate` does (see there)
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from service.canio.logs import format_candump  # noqa: E402
-from service.sim.recording import RecordingRun, Scenario, simulate_recording  # noqa: E402
-from service.sim.response import ResponseStream, TrackRun, kmh_to_m_s, synthesise_track  # noqa: E402
+from service.canio.logs import format_candump
+from service.sim.recording import RecordingRun, Scenario, simulate_recording
+from service.sim.response import ResponseStream, TrackRun, kmh_to_m_s, synthesise_track
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]

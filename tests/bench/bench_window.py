@@ -1,6 +1,6 @@
 """Per-window compute time per position, with its breakdown, against a bare eq.-17 baseline.
 
-Usage: .venv/bin/python tests/bench/bench_window.py [--repeat 30]
+Usage: .venv/bin/python -m tests.bench.bench_window [--repeat 30]
 A simulated 60 s window (one position) is evaluated ``repeat`` times; the stages are timed
 separately: alignment of the three channels, eq. 17 with its standard error
 (dsp.correlation.band_correlation), the H1 transfer summary (dsp.spectra.frf_h1) behind
@@ -14,23 +14,18 @@ Target: <= 5 ms.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "monitor"))
-
-from monitor_frames import simulated  # noqa: E402
-from service.config import load_config  # noqa: E402
-from service.dsp.correlation import band_correlation  # noqa: E402
-from service.monitor.estimate import band_transfer  # noqa: E402
-from service.monitor.evaluate import WindowEvaluator  # noqa: E402
-from service.monitor.pipeline import Pipeline  # noqa: E402
-from service.monitor.window import align_window  # noqa: E402
-from service.sinks.base import MemorySink  # noqa: E402
+from service.config import load_config
+from service.dsp.correlation import band_correlation
+from service.monitor.estimate import band_transfer
+from service.monitor.evaluate import WindowEvaluator
+from service.monitor.pipeline import Pipeline
+from service.monitor.window import align_window
+from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import simulated
 
 
 def timed(fn, repeat: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]

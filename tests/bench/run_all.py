@@ -1,6 +1,7 @@
 """Run every benchmark script in tests/bench with modest defaults and print their tables.
 
-Usage: .venv/bin/python tests/bench/run_all.py [--only NAME ...]   (`make bench`)
+Usage: .venv/bin/python -m tests.bench.run_all [--only NAME ...]   (`make bench`)
+Each script runs as a module (``python -m tests.bench.bench_x``) from the repository root.
 Sizes here are chosen for minutes, not hours; BENCHMARKS.md gives the full-size commands.
 A script that fails is reported and the others still run; the exit status is the number
 of failures.
@@ -44,8 +45,9 @@ def main() -> int:
     failures = []
     for name in scripts:
         extra = MODEST.get(Path(name).name, [])
-        cmd = [sys.executable, str(HERE / name), *extra]
-        print(f"\n{'=' * 100}\n$ {' '.join(['.venv/bin/python', 'tests/bench/' + name, *extra])}\n{'=' * 100}",
+        module = "tests.bench." + name.removesuffix(".py").replace("/", ".")
+        cmd = [sys.executable, "-m", module, *extra]
+        print(f"\n{'=' * 100}\n$ {' '.join(['.venv/bin/python', '-m', module, *extra])}\n{'=' * 100}",
               flush=True)
         t0 = time.perf_counter()
         r = subprocess.run(cmd, cwd=REPO, env=env)

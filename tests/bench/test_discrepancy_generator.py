@@ -9,20 +9,18 @@ hand-counted answers.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.signal
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the generator package beside this file
-
-from discrepancy import effects as fx  # noqa: E402
-from discrepancy.cases import CLASSES, NONE, draw_case, draw_cases  # noqa: E402
-from discrepancy.realise import realise  # noqa: E402
-from discrepancy.scoring import Outcome, summary_lines  # noqa: E402
-from discrepancy.vehicles import (  # noqa: E402
+from service.physics.lti import frf
+from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1, simulate
+from tests.bench.discrepancy import effects as fx
+from tests.bench.discrepancy.cases import CLASSES, NONE, draw_case, draw_cases
+from tests.bench.discrepancy.realise import realise
+from tests.bench.discrepancy.scoring import Outcome, summary_lines
+from tests.bench.discrepancy.vehicles import (
     CarbodyMode,
     DamperLaw,
     PrimaryFriction,
@@ -30,8 +28,6 @@ from discrepancy.vehicles import (  # noqa: E402
     simulate_linear,
     simulate_nonlinear,
 )
-from service.physics.lti import frf  # noqa: E402
-from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x1, simulate  # noqa: E402
 
 P = TwoDof.paper(zeta1=0.2, zeta2=0.3)
 W = np.linspace(2.0, 150.0, 400)  # rad/s
@@ -84,7 +80,7 @@ def test_maxwell_damper_matches_closed_form_and_corner():
     got = _h_x2x1(linear_state_space(P, series_k=k_s), W)
     np.testing.assert_allclose(got, _closed_form_x2x1(P, W, series_k=k_s), rtol=1e-9)
     # far below the corner the bushing is rigid: the plain 2DOF
-    low = W < 2 * math.pi * 0.2
+    low = 2 * math.pi * 0.2 > W
     np.testing.assert_allclose(got[low], frf_x2x1(P, W[low]), rtol=0.02)
 
 

@@ -2,16 +2,10 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from service.canio.bus_queueing import BACK_TO_BACK, SERIAL_LEARN, SerialBus, back_to_back
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-
-from independent_log import _on_one_bus  # noqa: E402  (a bus model written apart from service/)
+from tests.bench.independent_log import _on_one_bus  # a bus model written apart from service/)
 
 BITRATE = 500e3
 

@@ -18,10 +18,7 @@ from service.canio.clock import NodeClock, TimedSamples
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError
 
-try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
-except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
+from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
 
 TARGET_S = 100e-6
 

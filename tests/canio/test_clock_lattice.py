@@ -17,10 +17,7 @@ import pytest
 from service.canio.clock import NodeClock, ReceiverEvidence
 from service.canio.clock_lattice import LatticeWatch
 
-try:  # package or rootdir import mode
-    from .test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
-except ImportError:
-    from test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
+from .test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
 
 T = 1.0 / FS
 TOL = 100e-6

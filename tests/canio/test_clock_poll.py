@@ -16,10 +16,7 @@ import pytest
 from service.canio.clock import NodeClock, ReceiverEvidence
 from service.canio.clock_poll import lower_line, touch_excess
 
-try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise
-except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise
+from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, polled, run_clock, synthesise
 
 T = 1.0 / FS
 POLL = 1e-3

@@ -15,10 +15,7 @@ import pytest
 from service.canio.clock import NodeClock, ReceiverEvidence
 from service.canio.clock_events import poll_slips
 
-try:  # package or rootdir import mode
-    from .test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise
-except ImportError:
-    from test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise
+from .test_clock_synth import FS, NodeSpec, polled, run_clock, synthesise
 
 T = 1.0 / FS
 SLIP = {"period": T, "tol_s": 100e-6, "run": 8}

@@ -17,8 +17,20 @@ import pytest
 from service.canio.clock import NodeClock, ReceiverEvidence, TimedSamples
 from service.canio.clock_fit import bin_edges
 from service.canio.clock_quantised import fit_quantised_means, phase_bias_bound, phase_coverage, ripple_bounds
-from test_clock_synth import (FS, T_START, NodeSpec, Synth, errors, run_clock, run_clocks, skew, skew_stated, subset,
-                              synthesise)
+
+from .test_clock_synth import (
+    FS,
+    T_START,
+    NodeSpec,
+    Synth,
+    errors,
+    run_clock,
+    run_clocks,
+    skew,
+    skew_stated,
+    subset,
+    synthesise,
+)
 
 TARGET_S = 100e-6
 WARMUP_S = 20.0

@@ -3,10 +3,9 @@ same filtering and accounting; write_candump round trip is in test_candump.py.""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import shutil
 import subprocess
+from pathlib import Path
 
 import can
 import numpy as np

@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from service.diagnose.candidates import (
-    CarbodyFlexibility, DamperNonlinearity, DamperSeriesStiffness, Flex, SensorTimeSkew, Wheelbase,
+    CarbodyFlexibility,
+    DamperNonlinearity,
+    DamperSeriesStiffness,
+    Flex,
+    SensorTimeSkew,
+    Wheelbase,
     WheelbaseFiltering,
 )
 from service.diagnose.candidates.spec import ModelSpec

@@ -43,7 +43,7 @@ def test_maxwell_damping_falls_above_the_corner() -> None:
     spec = nominal_spec()
     _, h = model_frfs(spec, W)
     _, hm = model_frfs(spec.replace(series_corner_hz=3.0), W)
-    hi = W > 2 * np.pi * 10
+    hi = 2 * np.pi * 10 < W
     assert np.all(np.abs(hm[hi]) < np.abs(h[hi]))
 
 

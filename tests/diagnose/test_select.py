@@ -10,7 +10,7 @@ from service.config import Config, VehicleConfig
 from service.diagnose import EFFECTS, diagnose_arrays
 from service.diagnose.candidates import Flex
 
-from .synth import FS, Synthetic, nominal_spec, synthesise
+from .synth import FS, nominal_spec, synthesise
 
 TRUTH = nominal_spec(zeta1=0.15, zeta2=0.22)
 

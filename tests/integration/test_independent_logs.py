@@ -4,14 +4,11 @@ independent_log.py): the end-to-end regressions that bench_independent.py found.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-
-from independent_log import LogSpec, diagnose_json, replay_lines, run_service, write_log  # noqa: E402
+from tests.bench.independent_log import LogSpec, diagnose_json, replay_lines, run_service, write_log
 
 
 def _write(spec: LogSpec, tmp_path: Path) -> Path:

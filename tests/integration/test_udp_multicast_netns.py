@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from integration_frames import worn_damper_frames
 from service.canio.logs import write_candump
+from tests.integration.integration_frames import worn_damper_frames
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 GROUP = "239.74.163.2"

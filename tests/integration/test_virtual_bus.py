@@ -9,11 +9,11 @@ import uuid
 
 import can
 
-from integration_frames import short_window_config, worn_damper_frames
 from service.canio.bus import BusSource
 from service.canio.frames import InputStats
 from service.monitor.live import run_live
 from service.sinks.base import MemorySink
+from tests.integration.integration_frames import short_window_config, worn_damper_frames
 
 
 def _sender(channel: str, frames, ready: threading.Event, done: threading.Event) -> None:  # type: ignore[no-untyped-def]

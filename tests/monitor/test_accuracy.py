@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import replay_batches, simulated, split
 from service.config import load_config
 from service.monitor.pipeline import Pipeline
 from service.sim.recording import RecordingRun, Scenario
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import replay_batches, simulated, split
 
 CONFIG = load_config()
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from monitor_frames import simulated
 from service.canio.logs import write_candump
 from service.cli import main
+from tests.monitor.monitor_frames import simulated
 
 REPO = Path(__file__).resolve().parents[2]
 

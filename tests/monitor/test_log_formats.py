@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor_frames import assert_same_windows, modified, simulated
 from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import iter_log, write_candump
 from service.config import load_config
 from service.errors import InputError
 from service.monitor.replay import replay
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import assert_same_windows, modified, simulated
 
 CONFIG = load_config()
 

@@ -5,10 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import IDS, assert_same_windows, concat, modified, raw_value, set_raw_value, simulated, split
 from service.config import load_config
 from service.monitor.pipeline import Pipeline
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import (
+    IDS,
+    assert_same_windows,
+    concat,
+    modified,
+    raw_value,
+    set_raw_value,
+    simulated,
+    split,
+)
 
 CONFIG = load_config()
 

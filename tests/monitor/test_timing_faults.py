@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import IDS, concat, replay_batches, split
 from service.config import load_config
 from service.sim.recording import RecordingRun, Scenario
 from service.sim.sensors import NodeReset
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import IDS, concat, replay_batches, split
 
 pytestmark = pytest.mark.slow  # 4-minute recordings: ~5-9 s each on a loaded 2-core box
 CONFIG = load_config()

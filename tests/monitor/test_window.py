@@ -6,13 +6,7 @@ import numpy as np
 import pytest
 
 from service.monitor.ring import RingSlice
-from service.monitor.window import (
-    align_channel,
-    align_window,
-    dilate_invalid,
-    grid_coverage,
-    window_grid,
-)
+from service.monitor.window import align_channel, align_window, dilate_invalid, grid_coverage, window_grid
 
 FS = 200.0
 

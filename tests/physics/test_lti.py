@@ -7,14 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from service.errors import EstimationError
-from service.physics.lti import (
-    LtiState,
-    StateSpace,
-    discrete_frf,
-    discretise,
-    frf,
-    simulate_lti,
-)
+from service.physics.lti import LtiState, StateSpace, discrete_frf, discretise, frf, simulate_lti
 from service.physics.twodof import TwoDof, frf_x1x0, frf_x2x0, frf_x2x1, simulate, state_space
 
 BAND_HZ = np.linspace(0.5, 30.0, 240)

@@ -16,7 +16,7 @@ from service.report.build import build_report
 from service.report.plots import alarm_spans, rolling_median
 from service.report.summary import format_age, summarise
 from service.sinks.store_reader import StoreReader
-from synthetic_store import T0, fill_store
+from tests.report.synthetic_store import T0, fill_store
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

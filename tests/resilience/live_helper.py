@@ -1,7 +1,7 @@
 """A live `dampwatch run` on python-can's virtual bus inside one process (the virtual bus
 joins buses of one process only), fed by a sender thread: what the live kill test kills.
 
-Usage: python live_helper.py CHANNEL STORE SEGMENT...
+Usage: python -m tests.resilience.live_helper CHANNEL STORE SEGMENT...
 The sender waits for the service's bus to join the channel, plays the segments' frames
 with their recorded timestamps at about 5,000 frames/s, then sends SIGTERM to this
 process once the receiver has drained them (a clean stop, exit 0).
@@ -15,8 +15,6 @@ import sys
 import threading
 import time
 from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 RATE = 5_000.0  # 2x real time for one position; 20,000/s overflowed the queue under load (see BENCHMARKS.md)
 

@@ -49,7 +49,7 @@ def test_no_cli_flag_takes_a_secret() -> None:
     stack = [parser]
     while stack:
         p = stack.pop()
-        for a in p._actions:  # noqa: SLF001
+        for a in p._actions:
             flags += a.option_strings
             if a.choices and isinstance(a.choices, dict):
                 stack += [c for c in a.choices.values() if hasattr(c, "_actions")]

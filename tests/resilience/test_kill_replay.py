@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from kill_harness import kill_rounds, python, stored_events, worn_then_repaired
 from service.config import load_config
 from service.monitor.replay import replay
 from service.sinks.base import MemorySink
+from tests.resilience.kill_harness import kill_rounds, python, stored_events, worn_then_repaired
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]  # minutes on a loaded 2-core box
 KILLS = 50

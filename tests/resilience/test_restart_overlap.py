@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from kill_harness import SEG_S, worn_then_repaired
 from service.cli import main
 from service.sinks.store_reader import StoreReader
+from tests.resilience.kill_harness import SEG_S, worn_then_repaired
 
 
 def _events(store: Path) -> list[tuple[str, str, float]]:

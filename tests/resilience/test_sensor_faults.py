@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from resilience_frames import (
+from service.sim.recording import Scenario
+from tests.resilience.resilience_frames import (
     IDS,
     assert_never_silently_wrong,
     frames,
@@ -15,7 +16,6 @@ from resilience_frames import (
     set_raw_value,
     with_columns,
 )
-from service.sim.recording import Scenario
 
 TRUTH = 0.30
 SC = Scenario(positions=("1",), zeta2=TRUTH, duration_s=240.0, seed=17, ppm=50.0, jitter_s=0.001, loss=0.005)

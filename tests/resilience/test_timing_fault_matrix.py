@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from resilience_frames import IDS, assert_never_silently_wrong, frames, run, with_columns
 from service.sim.recording import Scenario
 from service.sim.sensors import NodeReset
+from tests.resilience.resilience_frames import IDS, assert_never_silently_wrong, frames, run, with_columns
 
 TRUTH = 0.30
 DURATION = 240.0

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from mosquitto_broker import MOSQUITTO, Broker
+from tests.sinks.mosquitto_broker import MOSQUITTO, Broker
 
 
 @pytest.fixture

@@ -1,18 +1,15 @@
 """Child process for the kill -9 test: writes windows and alarms into a store as fast as it
 can and prints each record's JSON line only after the store returned (as the pipeline does).
 
-Usage: python sink_store_writer.py STORE_PATH START_INDEX
+Usage: python -m tests.sinks.sink_store_writer STORE_PATH START_INDEX
 """
 
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from service.monitor.records import AlarmEvent, WindowResult, to_json_line  # noqa: E402
-from service.sinks.store import StoreSink  # noqa: E402
+from service.monitor.records import AlarmEvent, WindowResult, to_json_line
+from service.sinks.store import StoreSink
 
 
 def main() -> None:

@@ -84,7 +84,7 @@ def test_no_store_configured_still_prints(tmp_path: Path) -> None:
 
 def test_with_mqtt_the_outbox_row_commits_with_the_window(tmp_path: Path) -> None:
     """A kill between store and uplink can never leave a stored window that is not queued."""
-    from mosquitto_broker import free_port
+    from tests.sinks.mosquitto_broker import free_port
 
     path = tmp_path / "s.db"
     port = free_port()  # nothing listens: the messages must wait in the outbox

@@ -16,15 +16,15 @@ from pathlib import Path
 
 import paho.mqtt.client as mqtt
 import pytest
-from pydantic import ValidationError
 from paho.mqtt.enums import CallbackAPIVersion
+from pydantic import ValidationError
 
-from mosquitto_broker import MOSQUITTO_PASSWD, Broker
 from service.config import MqttConfig, load_config
 from service.errors import ConfigError
 from service.monitor.records import AlarmEvent, WindowResult
 from service.sinks.mqtt import MqttSink, topic_segment
 from service.sinks.outbox import Outbox
+from tests.sinks.mosquitto_broker import MOSQUITTO_PASSWD, Broker
 
 pytestmark = pytest.mark.broker
 

@@ -20,7 +20,8 @@ from service.monitor.records import AlarmEvent, WindowResult
 from service.sinks.store import StoreSink, load_alarm_state
 from service.sinks.store_reader import StoreReader
 
-WRITER = Path(__file__).with_name("sink_store_writer.py")
+REPO = Path(__file__).resolve().parents[2]
+WRITER = ["-m", "tests.sinks.sink_store_writer"]  # run from REPO so that `tests` imports
 
 
 def _window(pos: str, end: float, zeta2: float | None = 0.3, status: str = "ok",
@@ -206,8 +207,8 @@ def test_kill_9_at_random_moments_keeps_every_printed_record(tmp_path: Path) -> 
     start = 0
     restored_states: list[tuple[int, bool]] = []
     for round_ in range(4):
-        proc = subprocess.Popen([sys.executable, str(WRITER), str(path), str(start)],
-                                stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen([sys.executable, *WRITER, str(path), str(start)],
+                                stdout=subprocess.PIPE, text=True, cwd=REPO)
         assert proc.stdout is not None
         first = proc.stdout.readline()  # "restored <0|1>": the store opened and state was read
         restored_states.append((round_, first.strip() == "restored 1"))
@@ -234,8 +235,8 @@ def test_kill_9_at_random_moments_keeps_every_printed_record(tmp_path: Path) -> 
     r = StoreReader(path)
     final = r.alarm_state()["1"]["low_damping"]
     r.close()
-    proc = subprocess.Popen([sys.executable, str(WRITER), str(path), str(start)],
-                            stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, *WRITER, str(path), str(start)],
+                            stdout=subprocess.PIPE, text=True, cwd=REPO)
     assert proc.stdout is not None
     line = proc.stdout.readline().strip()
     proc.kill()

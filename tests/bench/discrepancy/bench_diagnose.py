@@ -7,8 +7,8 @@ loss, noise, DBC encoding, candump file), and diagnosed from the log alone with 
 whose vehicle is the truth's nominal off by up to +-10 %. The diagnoser never sees the
 truth: it gets a log path and a config, as a user would.
 
-    .venv/bin/python tests/bench/discrepancy/bench_diagnose.py            # 60 + 6 + 8 cases, 5 min
-    .venv/bin/python tests/bench/discrepancy/bench_diagnose.py --quick    # 12 + 3 + 3 cases, 2 min
+    .venv/bin/python -m tests.bench.discrepancy.bench_diagnose            # 60 + 6 + 8 cases, 5 min
+    .venv/bin/python -m tests.bench.discrepancy.bench_diagnose --quick    # 12 + 3 + 3 cases, 2 min
 
 Prints one line per case, the confusion matrix, the Done-when figures, the fit
 improvement per class and the zeta2 error per class; exits 0 (2 if the diagnoser or the
@@ -28,17 +28,12 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
-_HERE = Path(__file__).resolve()
-for _p in (_HERE.parents[3], _HERE.parents[1]):  # repo root (service), tests/bench (discrepancy)
-    if str(_p) not in sys.path:
-        sys.path.insert(0, str(_p))
+import numpy as np
+import yaml
 
-import numpy as np  # noqa: E402
-import yaml  # noqa: E402
-
-from discrepancy.cases import Case, draw_cases  # noqa: E402
-from discrepancy.realise import Realised, realise  # noqa: E402
-from discrepancy.scoring import (  # noqa: E402
+from tests.bench.discrepancy.cases import Case, draw_cases
+from tests.bench.discrepancy.realise import Realised, realise
+from tests.bench.discrepancy.scoring import (
     Outcome,
     case_lines,
     confusion_table,

@@ -30,13 +30,7 @@ from service.physics.twodof import TwoDof
 from service.sim.response import DEFAULT_BANDWIDTH_HZ, TrackRun, VehicleResponse, synthesise_track
 from service.sim.schedule import Schedule
 
-from .vehicles import (
-    CarbodyMode,
-    DamperLaw,
-    PrimaryFriction,
-    simulate_linear,
-    simulate_nonlinear,
-)
+from .vehicles import CarbodyMode, DamperLaw, PrimaryFriction, simulate_linear, simulate_nonlinear
 
 LIBRARY_EFFECTS = (
     "parameter_drift",

@@ -36,7 +36,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
             if seen:
                 raise _DuplicateKeyError(key, line, first[key])
             first[key] = line
-        return super().construct_mapping(node, deep=deep)
+        result: dict[Any, Any] = super().construct_mapping(node, deep=deep)
+        return result
 
 
 def read_config_file(path: Path) -> dict[str, Any]:

@@ -38,11 +38,11 @@ class _Counts:
         self.skipped: Counter[str] = Counter()
 
 
-def _make_listener(base: type, q: deque, maxsize: int, counts: _Counts,  # type: ignore[type-arg]
+def _make_listener(base: type, q: deque[Any], maxsize: int, counts: _Counts,
                    on_fault: Callable[[BaseException], None]) -> Any:
     """A ``can.Listener`` subclass instance (built lazily: python-can is imported at run time)."""
 
-    class QueueListener(base):  # type: ignore[misc, valid-type]
+    class QueueListener(base):  # type: ignore[misc]
         def on_message_received(self, msg: Any) -> None:
             counts.received += 1
             reason = ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
@@ -103,7 +103,7 @@ class BusSource:
         self._factory = bus_factory or can.Bus
         self._filters = list(can_filters) if can_filters is not None else None
         self._maxsize = int(queue_size)
-        self._q: deque = deque()  # type: ignore[type-arg]
+        self._q: deque[Any] = deque()  # python-can Messages
         self._notifier_timeout = notifier_timeout_s
         self._interval = watchdog_interval_s
         self._closed = threading.Event()
@@ -244,7 +244,7 @@ class BusSource:
             return t
 
     def _drain(self, limit: int) -> FrameBatch:
-        items = []
+        items: list[Any] = []
         q = self._q
         while q and len(items) < limit:
             items.append(q.popleft())

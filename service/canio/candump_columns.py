@@ -15,6 +15,7 @@ check this). Rows that fail any check go back to the caller for the per-line par
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +30,11 @@ _TAIL = rb"(?: [RT])?\r?"
 _TEMPLATE = re.compile(_HEAD + rb"#((?:[0-9A-Fa-f]{2}){0,8})" + _TAIL)
 _FD_TEMPLATE = re.compile(_HEAD + rb"##([0-9A-Fa-f](?:[0-9A-Fa-f]{2}){0,64})" + _TAIL)
 CAN_ERR_FLAG = 0x20000000
+_Rows = int | slice | np.ndarray  # one line index, a run of lines, or line indices
+_Column = float | np.ndarray  # one frame's value or one value per frame
+_Flag = bool | np.ndarray
+_Count = int | np.ndarray
+_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray]  # ts, id, extended, dlc, payload of every line
 
 
 _M = np.uint64
@@ -121,7 +127,7 @@ class _Template:
         )
 
 
-def _gather(block: np.ndarray, segs, width: int, fill: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _gather(block: np.ndarray, segs: Iterable[tuple[int, int, int]], width: int, fill: int) -> np.ndarray:
     """Copy column ranges of ``block`` into a contiguous (n, width) matrix, padding with ``fill``."""
     out = np.empty((block.shape[0], width), np.uint8)
     pos = 0
@@ -136,7 +142,8 @@ def _gather(block: np.ndarray, segs, width: int, fill: int) -> np.ndarray:  # ty
 
 
 def _hex_ok(h: np.ndarray) -> np.ndarray:
-    return ((h - 48) < 10) | (((h | 32) - 97) < 6)
+    result: np.ndarray = ((h - 48) < 10) | (((h | 32) - 97) < 6)
+    return result
 
 
 def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice | np.ndarray) -> np.ndarray:
@@ -171,7 +178,8 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     if t.fd:
         if ok.any():
             out.skip("canfd", _rows_of(rows, ok))
-        return ~(ok | err)
+        fd_rejected: np.ndarray = ~(ok | err)
+        return fd_rejected
     dv = _parse8(d.view("<u8"))
     whole = dv[:, 0].astype(np.int64) * 100_000_000 + dv[:, 1].astype(np.int64)
     ts = whole.astype(np.float64) + dv[:, 2].astype(np.float64) / 1e8
@@ -179,15 +187,18 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     k = t.n_bytes
     if ok.all():
         out.put(rows, ts, aid, t.extended, k, payload)
-        return ~ok
+        none_rejected: np.ndarray = ~ok
+        return none_rejected
     good = np.flatnonzero(ok)
     out.put(_rows_of(rows, ok), ts[good], aid[good], t.extended, k, payload[good])
-    return ~(ok | err)
+    rejected: np.ndarray = ~(ok | err)
+    return rejected
 
 
 def _rows_of(rows: slice | np.ndarray, mask: np.ndarray) -> np.ndarray:
     """Chunk line indices of the block rows selected by ``mask``."""
-    return rows[mask] if isinstance(rows, np.ndarray) else np.flatnonzero(mask) + rows.start
+    result: np.ndarray = rows[mask] if isinstance(rows, np.ndarray) else np.flatnonzero(mask) + rows.start
+    return result
 
 
 class ChunkColumns:
@@ -200,7 +211,7 @@ class ChunkColumns:
         self.n = n
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
-        self._whole: tuple | None = None  # type: ignore[type-arg]
+        self._whole: _Whole | None = None
         self._cols: tuple[np.ndarray, ...] | None = None
 
     def _materialise(self) -> tuple[np.ndarray, ...]:
@@ -221,15 +232,18 @@ class ChunkColumns:
         out = {r: sum(int(np.count_nonzero(a < upto)) for a in arrs) for r, arrs in self._skipped.items()}
         return {r: k for r, k in out.items() if k}
 
-    def _store(self, rows, ts, aid, ext, k, payload) -> None:  # type: ignore[no-untyped-def]
+    def _store(self, rows: _Rows, ts: _Column, aid: _Column, ext: _Flag, k: _Count,
+               payload: np.ndarray) -> None:
         t, a, e, d, data = self._materialise()
         t[rows], a[rows], e[rows], d[rows] = ts, aid, ext, k
         data[rows] = payload
         self.is_frame[rows] = True
 
-    def put(self, rows, ts, aid, ext, k, payload) -> None:  # type: ignore[no-untyped-def]
+    def put(self, rows: _Rows, ts: _Column, aid: _Column, ext: _Flag, k: _Count,
+            payload: np.ndarray) -> None:
         """``payload``: (m, 8) rows zero-padded past ``k`` bytes (or one row of k bytes)."""
-        if isinstance(rows, slice) and rows == slice(0, self.n) and self._whole is None and self._cols is None:
+        whole = isinstance(rows, slice) and rows == slice(0, self.n) and self._whole is None and self._cols is None
+        if whole and isinstance(ts, np.ndarray) and isinstance(aid, np.ndarray):
             self._whole = (ts, aid, ext, k, payload)
             self.is_frame[:] = True
             return

@@ -62,6 +62,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     # candump; the header date has whole-second (log2asc) or millisecond resolution.
     # (python-can's LogReader drops keyword arguments for .gz files: an .asc.gz read relative
     # to its first frame, so its windows ended at 70 s instead of the .asc's epoch times)
+    reader: can.io.generic.MessageReader
     try:
         if _suffix(path) == ".asc.gz":
             reader = can.ASCReader(gzip.open(path, "rt"), relative_timestamp=False)
@@ -176,13 +177,15 @@ _HEXCHARS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
 def _hex_cols(values: np.ndarray, width: int) -> np.ndarray:
     """(n,) unsigned ints -> (n, width) uppercase hex ASCII."""
     shifts = np.arange(width - 1, -1, -1, dtype=np.uint64) * np.uint64(4)
-    return _HEXCHARS[(values.astype(np.uint64)[:, None] >> shifts) & np.uint64(15)]
+    result: np.ndarray = _HEXCHARS[(values.astype(np.uint64)[:, None] >> shifts) & np.uint64(15)]
+    return result
 
 
 def _dec_cols(values: np.ndarray, width: int) -> np.ndarray:
     """(n,) non-negative ints -> (n, width) zero-padded decimal ASCII."""
     p = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
-    return ((values[:, None] // p) % 10 + 48).astype(np.uint8)
+    result: np.ndarray = ((values[:, None] // p) % 10 + 48).astype(np.uint8)
+    return result
 
 
 def format_candump(batch: FrameBatch, *, channel: str = "can0") -> bytes:
@@ -226,8 +229,12 @@ def _format_rows(us: np.ndarray, aid: np.ndarray, ext: np.ndarray, dlc: np.ndarr
     offsets = np.concatenate(([0], np.cumsum(length)[:-1]))
     out = np.empty(int(length.sum()), np.uint8)
     for is_ext, k in shapes:
-        rows = slice(0, n) if single else np.flatnonzero((ext == is_ext) & (dlc == k))
-        m = n if single else rows.size  # type: ignore[union-attr]
+        rows: slice | np.ndarray
+        if single:
+            rows, m = slice(0, n), n
+        else:
+            rows = np.flatnonzero((ext == is_ext) & (dlc == k))
+            m = rows.size
         nib = np.empty((m, 2 * k), np.uint8)
         nib[:, 0::2] = _HEXCHARS[data[rows, :k] >> 4]
         nib[:, 1::2] = _HEXCHARS[data[rows, :k] & 15]

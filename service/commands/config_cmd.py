@@ -48,7 +48,8 @@ def _masked(config: Any) -> dict[str, Any]:
     mqtt = data.get("mqtt", {})
     if mqtt.get("password") is not None:
         mqtt["password"] = "********"
-    return data
+    result: dict[str, Any] = data
+    return result
 
 
 def _file_secrets(path: Path) -> list[str]:

@@ -86,9 +86,8 @@ def main(args: argparse.Namespace) -> int:
         sink = FanOut([JsonLinesSink(sys.stdout), memory])
         summary = replay([log], config, sink)
         sink.close()
-    valid = [w for w in memory.windows if w.status != "invalid" and w.zeta2 is not None]
-    mean = (f"{sum(w.zeta2 for w in valid) / len(valid):.3f}" if valid  # type: ignore[misc]
-            else "none (no valid window)")
+    valid = [w.zeta2 for w in memory.windows if w.status != "invalid" and w.zeta2 is not None]
+    mean = f"{sum(valid) / len(valid):.3f}" if valid else "none (no valid window)"
     lines = [
         "",
         "dampwatch demo summary",

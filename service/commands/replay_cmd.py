@@ -26,6 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--health", action="store_true", help="also print health lines")
 
 
+def _count(value: object) -> int:
+    """A counter of the health record (absent or None counts as 0)."""
+    return int(value) if isinstance(value, int | float) else 0
+
+
 def main(args: argparse.Namespace) -> int:
     from service.config import load_config
     from service.errors import InputError
@@ -51,13 +56,14 @@ def main(args: argparse.Namespace) -> int:
     if h.get("short_frames"):
         print(f"dampwatch replay: {h['short_frames']} frames were shorter than their DBC message and not decoded",
               file=sys.stderr)
-    late = int(h.get("out_of_order") or 0)  # type: ignore[call-overload]
+    late = _count(h.get("out_of_order"))
     if late:
         print(f"dampwatch replay: {late} frames were stamped more than 1 s before frames read earlier (by up to "
               f"{h.get('out_of_order_max_s')} s): the log is not in time order and windows may be missing; "
               f"--sort replays it in time order", file=sys.stderr)
     if summary.windows == 0 and summary.frames:
-        decoded = sum(int(n.get("samples", 0)) for n in (h.get("nodes") or {}).values())  # type: ignore[union-attr]
+        nodes = h.get("nodes")
+        decoded = sum(_count(n.get("samples")) for n in nodes.values()) if isinstance(nodes, dict) else 0
         why = (f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)" if decoded else
                f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
                f"{h.get('unknown_ids')}, short frames {h.get('short_frames')})")

@@ -12,8 +12,12 @@ import argparse
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from service.commands import argtypes
+
+if TYPE_CHECKING:
+    from service.sim.recording import Scenario
 
 # Stamps are doubles written in whole microseconds: below 2**32 s a double steps by at most
 # 0.48 µs, so the written microseconds are the stamp's (near 1e10 s it steps by 1.9 µs, and
@@ -58,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 2026-01-01T00:00Z)")
 
 
-def _scenario(args: argparse.Namespace):  # -> Scenario (import kept inside main's path)
+def _scenario(args: argparse.Namespace) -> Scenario:  # the import stays inside main's path
     from service.errors import ConfigError
     from service.sim.recording import DEFAULT_START_EPOCH, Scenario
 

@@ -123,11 +123,6 @@ def diagnose_arrays(
     g_all = make_group(ws, "all", np.arange(ws.starts.size))
     models = {"nominal": nominal, "calibrated 2DOF": core.spec, f"chosen: {chosen.effect}": chosen.fit.spec}
     sims = {k: simulate_groups(ws, s, [g_all]) for k, s in models.items()}
-    comparison_args = dict(
-        f=ws.f, h10=g_all.h10.h, h21=g_all.h21.h, eps10=g_all.h10.eps, eps21=g_all.h21.eps,
-        coh10=g_all.h10.coherence, coh21=g_all.h21.coherence,
-        models={k: (v.h10[0], v.h21[0]) for k, v in sims.items()},
-    )
     ts = {label: time_series_fit(axle, bogie, body, fs, s, settle_s=st.settle_s) for label, s in models.items()}
     time_domain = {label: {"bogie_rel_rms": t.bogie_rel_rms, "body_rel_rms": t.body_rel_rms} for label, t in ts.items()}
     n_show = min(int(10.0 * fs), np.asarray(axle).size)
@@ -138,7 +133,11 @@ def diagnose_arrays(
         **{f"bogie {k}": t.bogie_sim[k0 : k0 + n_show] for k, t in ts.items()},
         **{f"body {k}": t.body_sim[k0 : k0 + n_show] for k, t in ts.items()},
     }
-    comparison = FrfComparison(**comparison_args, excerpt=excerpt)  # type: ignore[arg-type]
+    comparison = FrfComparison(
+        f=ws.f, h10=g_all.h10.h, h21=g_all.h21.h, eps10=g_all.h10.eps, eps21=g_all.h21.eps,
+        coh10=g_all.h10.coherence, coh21=g_all.h21.coherence,
+        models={k: (v.h10[0], v.h21[0]) for k, v in sims.items()}, excerpt=excerpt,
+    )
     n_obs = core.n_obs
     run_info = {
         "fs_hz": float(fs), "duration_s": float(np.asarray(axle).size / fs), "segments": int(ws.starts.size),

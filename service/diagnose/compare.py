@@ -187,7 +187,8 @@ def simulated_segments(ws: Workspace, spec: ModelSpec) -> tuple[np.ndarray, np.n
 
 def segment_amplitude_ratio(ws: Workspace) -> np.ndarray:
     """Per segment: damper-velocity proxy / its RMS over the record."""
-    return ws.velocity_proxy / np.sqrt(np.mean(ws.velocity_proxy**2))
+    result: np.ndarray = ws.velocity_proxy / np.sqrt(np.mean(ws.velocity_proxy**2))
+    return result
 
 
 def _amplitude_segments(ws: Workspace, spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -219,7 +220,8 @@ def scaled_difference(meas: H1Estimate, sim: np.ndarray, floor: float, *, bias_a
     """
     bias = (1.0 - meas.coherence) if bias_allowance else 0.0
     sigma = np.abs(meas.h) * np.sqrt(meas.eps**2 + floor**2 + bias**2)
-    return (meas.h - sim) / np.maximum(sigma, np.finfo(float).tiny)
+    result: np.ndarray = (meas.h - sim) / np.maximum(sigma, np.finfo(float).tiny)
+    return result
 
 
 def analytic_groups(ws: Workspace, spec: ModelSpec, groups: list[Group]) -> Simulated:

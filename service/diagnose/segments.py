@@ -103,7 +103,8 @@ def cross_ratio(inp: np.ndarray, out: np.ndarray, rows: np.ndarray | None = None
     xi = inp if rows is None else inp[rows]
     yo = out if rows is None else out[rows]
     gxx = np.sum(np.abs(xi) ** 2, axis=0)
-    return np.sum(np.conj(xi) * yo, axis=0) / np.maximum(gxx, np.finfo(float).tiny)
+    result: np.ndarray = np.sum(np.conj(xi) * yo, axis=0) / np.maximum(gxx, np.finfo(float).tiny)
+    return result
 
 
 __all__ = ["H1Estimate", "SegmentSpectra", "cross_ratio", "h1", "segment_spectra", "segment_starts"]

@@ -196,9 +196,9 @@ def select_model(
             if other.effect == chosen.effect:
                 continue
             pair = (by_effect[chosen.effect], by_effect[other.effect])
-            starts = [_aug_values(chosen.fit, pair[:1]) + list(s) for s in pair[1].starts(chosen.fit.spec, ctx)]
-            starts.append(_aug_values(chosen.fit, pair[:1]) + _aug_values(other.fit, pair[1:]))
-            fr = fit_model(ws, groups, nominal, chosen.fit.spec, pair, starts, effect=chosen.effect)
+            pair_starts = [_aug_values(chosen.fit, pair[:1]) + list(s) for s in pair[1].starts(chosen.fit.spec, ctx)]
+            pair_starts.append(_aug_values(chosen.fit, pair[:1]) + _aug_values(other.fit, pair[1:]))
+            fr = fit_model(ws, groups, nominal, chosen.fit.spec, pair, pair_starts, effect=chosen.effect)
             b = _bic(fr)
             if b >= chosen.bic:
                 continue

@@ -59,7 +59,8 @@ def bandpass_gain2(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, o
 
 def power_response(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
     """|H_bp(f)|⁴: the weight the zero-phase band-pass gives to a power spectrum at ``f_hz``."""
-    return bandpass_gain2(f_hz, low_hz, high_hz, fs, order) ** 2
+    result: np.ndarray = bandpass_gain2(f_hz, low_hz, high_hz, fs, order) ** 2
+    return result
 
 
 def fast_len(n: int) -> int:

@@ -123,7 +123,8 @@ def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
     i = np.arange(x.shape[0])
     hi = np.minimum(i + (width - 1) // 2 + 1, x.shape[0])
     lo = np.maximum(i - width // 2, 0)
-    return c[hi] - c[lo]
+    result: np.ndarray = c[hi] - c[lo]
+    return result
 
 
 def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: int) -> float:

@@ -60,7 +60,8 @@ def segment_window(window: str, nperseg: int) -> np.ndarray:
         return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nperseg) / nperseg)
     import scipy.signal  # any other window name scipy knows
 
-    return scipy.signal.get_window(window, nperseg)
+    result: np.ndarray = scipy.signal.get_window(window, nperseg)
+    return result
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays

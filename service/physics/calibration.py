@@ -67,7 +67,8 @@ def fit_eq18(zeta2: np.ndarray, id: np.ndarray) -> Eq18:
         raise EstimationError("fit_eq18 needs >= 3 finite (ζ2, Id) pairs of equal length")
 
     def model(xx: np.ndarray, a: float, b: float, r: float) -> np.ndarray:
-        return a + b * np.exp(-xx / r)
+        result: np.ndarray = a + b * np.exp(-xx / r)
+        return result
 
     try:
         import scipy.optimize  # only when fitting; the monitor only evaluates eq. 18
@@ -92,7 +93,8 @@ def rho_curve(omega2: float, zeta2: np.ndarray, band_omega: tuple[float, float] 
     w = band_grid(band_omega, n_freq)
     z = np.atleast_1d(np.asarray(zeta2, dtype=float))
     h = frf_secondary(omega2, z[:, None], w[None, :])
-    return np.mean(h.real / np.abs(h), axis=1)
+    result: np.ndarray = np.mean(h.real / np.abs(h), axis=1)
+    return result
 
 
 def fit_vehicle_eq18(omega2: float, band_omega: tuple[float, float] = PAPER_BAND_OMEGA) -> Eq18:
@@ -102,7 +104,8 @@ def fit_vehicle_eq18(omega2: float, band_omega: tuple[float, float] = PAPER_BAND
 
 def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    result: np.ndarray = t * t * (3.0 - 2.0 * t)
+    return result
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly

@@ -61,7 +61,8 @@ def _design_equaliser(n_taps: int = 6, band: float = 0.16, out_weight: float = 0
     a = np.vstack([basis * w[:, None], big * np.ones((1, n_taps)), big * k[None, :]])
     b = np.concatenate([w, [big, 0.0]])
     taps, *_ = np.linalg.lstsq(np.vstack([a.real, a.imag]), np.concatenate([b, np.zeros(b.size)]), rcond=None)
-    return taps
+    result: np.ndarray = taps
+    return result
 
 
 _EQUALISER: tuple[float, ...] = tuple(float(t) for t in _design_equaliser())
@@ -91,15 +92,15 @@ class StateSpace:
 
     @property
     def n_states(self) -> int:
-        return self.a.shape[0]
+        return int(self.a.shape[0])
 
     @property
     def n_in(self) -> int:
-        return self.b.shape[1]
+        return int(self.b.shape[1])
 
     @property
     def n_out(self) -> int:
-        return self.c.shape[0]
+        return int(self.c.shape[0])
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -123,15 +124,15 @@ class DiscreteSystem:
 
     @property
     def n_states(self) -> int:
-        return self.phi.shape[0]
+        return int(self.phi.shape[0])
 
     @property
     def n_in(self) -> int:
-        return self.gamma1.shape[1]
+        return int(self.gamma1.shape[1])
 
     @property
     def n_out(self) -> int:
-        return self.c.shape[0]
+        return int(self.c.shape[0])
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -166,7 +167,8 @@ def frf(ss: StateSpace, omega: np.ndarray) -> np.ndarray:
     m = 1j * w[:, None, None] * eye[None] - ss.a[None]
     sol = np.linalg.solve(m, np.broadcast_to(ss.b, (w.size, *ss.b.shape)).astype(complex))
     h = ss.c[None] @ sol + ss.d[None]
-    return np.moveaxis(h, 0, -1)
+    result: np.ndarray = np.moveaxis(h, 0, -1)
+    return result
 
 
 def discretise(ss: StateSpace, fs: float, *, method: str = "foh_eq") -> DiscreteSystem:
@@ -206,7 +208,8 @@ def discrete_frf(dsys: DiscreteSystem, omega: np.ndarray) -> np.ndarray:
     rhs = dsys.gamma0[None] * zinv[:, None, None] + dsys.gamma1[None]
     h = dsys.c[None] @ np.linalg.solve(m, rhs) + dsys.d[None]
     g = np.polyval(np.asarray(dsys.equaliser)[::-1], zinv)  # Σ g_k z^-k
-    return np.moveaxis(h * g[:, None, None], 0, -1)
+    result: np.ndarray = np.moveaxis(h * g[:, None, None], 0, -1)
+    return result
 
 
 def _as_input(u: np.ndarray, n_in: int) -> np.ndarray:

@@ -86,7 +86,8 @@ def german_psd(big_omega: np.ndarray, level: Literal["low", "high"]) -> np.ndarr
         raise EstimationError(f"German track level must be 'low' or 'high', got {level!r}")
     w = np.asarray(big_omega, dtype=float)
     a = GERMAN_A[level]
-    return a * GERMAN_OMEGA_C**2 / ((w**2 + GERMAN_OMEGA_R**2) * (w**2 + GERMAN_OMEGA_C**2))
+    result: np.ndarray = a * GERMAN_OMEGA_C**2 / ((w**2 + GERMAN_OMEGA_R**2) * (w**2 + GERMAN_OMEGA_C**2))
+    return result
 
 
 def fra_psd(big_omega: np.ndarray, track_class: int) -> np.ndarray:
@@ -99,7 +100,8 @@ def fra_psd(big_omega: np.ndarray, track_class: int) -> np.ndarray:
     w = np.asarray(big_omega, dtype=float)
     a_v = FRA_A_V_CM2[track_class] * 1e-4  # cm² -> m²
     with np.errstate(divide="ignore"):
-        return FRA_K * a_v * FRA_OMEGA_C**2 / (w**2 * (w**2 + FRA_OMEGA_C**2))
+        result: np.ndarray = FRA_K * a_v * FRA_OMEGA_C**2 / (w**2 * (w**2 + FRA_OMEGA_C**2))
+        return result
 
 
 def track_psd(psd_name: str, big_omega: np.ndarray) -> np.ndarray:
@@ -175,13 +177,15 @@ def _sample_periodic(y: np.ndarray, x0: float, dx: float, xq: np.ndarray) -> np.
         return np.empty(0)
     nearest = np.rint(u)
     if np.all(np.abs(u - nearest) < 1e-9):  # on the grid: the values themselves
-        return y[np.mod(nearest.astype(np.int64), n)]
+        result: np.ndarray = y[np.mod(nearest.astype(np.int64), n)]
+        return result
     lo = int(np.floor(u.min())) - _SPLINE_MARGIN
     hi = int(np.ceil(u.max())) + _SPLINE_MARGIN + 1
     idx = np.arange(lo, hi)
     seg = y[np.mod(idx, n)]
     spline = CubicSpline(idx.astype(float), seg)
-    return spline(u)
+    result = spline(u)
+    return result
 
 
 def axle_acceleration_along(
@@ -205,7 +209,8 @@ def axle_acceleration_along(
     out = curv * v**2
     if np.any(a != 0):
         out += _sample_periodic(d.slope, d.x0_m, d.dx_m, s) * a
-    return out
+    result: np.ndarray = out
+    return result
 
 
 def axle_acceleration(

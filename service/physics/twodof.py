@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,11 +41,14 @@ class SuspensionRates:
     """
 
     m1: float
-    m2: float
     omega1: float
     omega2: float
     zeta1: float
     zeta2: float
+    if TYPE_CHECKING:  # a field of TwoDof, a property of ModelSpec (mu * m1): read-only here
+
+        @property
+        def m2(self) -> float: ...
 
     @property
     def k1(self) -> float:
@@ -115,15 +119,17 @@ class Simulation:
     state: LtiState
 
 
-def _a(omega_k: float, zeta_k: float, w: np.ndarray) -> np.ndarray:
-    return omega_k**2 + 2j * zeta_k * omega_k * w
+def _a(omega_k: float, zeta_k: float | np.ndarray, w: np.ndarray) -> np.ndarray:
+    result: np.ndarray = omega_k**2 + 2j * zeta_k * omega_k * w
+    return result
 
 
-def frf_secondary(omega2: float, zeta2: float, omega: np.ndarray) -> np.ndarray:
+def frf_secondary(omega2: float, zeta2: float | np.ndarray, omega: np.ndarray) -> np.ndarray:
     """Body/bogie acceleration FRF a2/(a2 - ω²) from the secondary suspension alone."""
     w = np.asarray(omega, dtype=float)
     a2 = _a(omega2, zeta2, w)
-    return a2 / (a2 - w**2)
+    result: np.ndarray = a2 / (a2 - w**2)
+    return result
 
 
 def frf_x2x1(p: TwoDof, omega: np.ndarray) -> np.ndarray:
@@ -133,21 +139,24 @@ def frf_x2x1(p: TwoDof, omega: np.ndarray) -> np.ndarray:
 
 def _delta(p: TwoDof, w: np.ndarray) -> np.ndarray:
     a1, a2 = _a(p.omega1, p.zeta1, w), _a(p.omega2, p.zeta2, w)
-    return (a1 - w**2) * (a2 - w**2) - p.mu * a2 * w**2
+    result: np.ndarray = (a1 - w**2) * (a2 - w**2) - p.mu * a2 * w**2
+    return result
 
 
 def frf_x1x0(p: TwoDof, omega: np.ndarray) -> np.ndarray:
     """Bogie/axle acceleration FRF."""
     w = np.asarray(omega, dtype=float)
     a1, a2 = _a(p.omega1, p.zeta1, w), _a(p.omega2, p.zeta2, w)
-    return a1 * (a2 - w**2) / _delta(p, w)
+    result: np.ndarray = a1 * (a2 - w**2) / _delta(p, w)
+    return result
 
 
 def frf_x2x0(p: TwoDof, omega: np.ndarray) -> np.ndarray:
     """Body/axle acceleration FRF."""
     w = np.asarray(omega, dtype=float)
     a1, a2 = _a(p.omega1, p.zeta1, w), _a(p.omega2, p.zeta2, w)
-    return a1 * a2 / _delta(p, w)
+    result: np.ndarray = a1 * a2 / _delta(p, w)
+    return result
 
 
 def state_space(p: TwoDof) -> StateSpace:

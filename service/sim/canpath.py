@@ -39,12 +39,16 @@ class FrameEncoder:
             db = cantools.database.load_file(str(dbc_path), database_format="dbc")
         except Exception as exc:  # cantools raises many types on a bad file
             raise DbcError(f"cannot load DBC {dbc_path}: {exc}") from exc
+        if not isinstance(db, cantools.database.can.Database):
+            raise DbcError(f"{dbc_path} is not a CAN database")
         self._info: dict[str, MessageInfo] = {}
         for msg in db.messages:
             wanted = (self._decoder.value_signal, self._decoder.speed_signal)
             sig = next((s for s in msg.signals if s.name in wanted), None)
             if sig is None:
                 continue
+            if sig.minimum is None or sig.maximum is None:
+                raise DbcError(f"DBC {dbc_path}: signal {sig.name} has no minimum/maximum")
             self._info[msg.name] = MessageInfo(
                 msg.name, int(msg.frame_id),
                 SensorScale(float(sig.scale), float(sig.minimum), float(sig.maximum)),

@@ -64,7 +64,8 @@ class VehicleResponse:
     def channel(self, name: str) -> np.ndarray:
         if name not in ("axle", "bogie", "body"):
             raise ConfigError(f"unknown channel {name!r}; use axle, bogie or body")
-        return getattr(self, name)
+        result: np.ndarray = getattr(self, name)
+        return result
 
     @staticmethod
     def concatenate(parts: list[VehicleResponse]) -> VehicleResponse:

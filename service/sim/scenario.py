@@ -18,7 +18,7 @@ from service.physics.track import PSD_NAMES
 from service.physics.twodof import TwoDof
 from service.sim.response import TwoDofSchedule
 from service.sim.schedule import Schedule
-from service.sim.sensors import NodeReset, NodeTiming
+from service.sim.sensors import JitterKind, NodeReset, NodeTiming
 
 CHANNELS = ("axle", "bogie", "body")
 DEFAULT_OFFSETS_M = {"1": 0.0, "2": 2.56, "3": 19.0, "4": 21.56}
@@ -51,7 +51,7 @@ class Scenario:
     node_ppm: tuple[tuple[str, float], ...] = ()  # ... unless given here (message, ppm)
     ppm_drift_per_h: float = 0.0  # each node's crystal drift drawn uniformly in ±this, ppm/h
     jitter_s: float = 0.001
-    jitter_kind: str = "uniform"
+    jitter_kind: JitterKind = "uniform"
     latency_s: float = 0.0003
     loss: float = 0.005
     burst_rate_hz: float = 0.0
@@ -138,7 +138,7 @@ def draw_timings(scenario: Scenario, rng: np.random.Generator) -> dict[str, tupl
             out[m] = (pos, ch, NodeTiming(
                 ppm=ppm, ppm_drift_per_h=drift, offset_s=float(rng.uniform(0.0, base.period_s)),
                 latency_s=scenario.latency_s, jitter_s=scenario.jitter_s,
-                jitter_kind=scenario.jitter_kind,  # type: ignore[arg-type]
+                jitter_kind=scenario.jitter_kind,
                 loss=scenario.loss, burst_rate_hz=scenario.burst_rate_hz,
                 burst_mean_s=scenario.burst_mean_s, duplicate=scenario.duplicate,
                 reorder=scenario.reorder, counter_start=int(rng.integers(256)),

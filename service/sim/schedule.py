@@ -86,12 +86,14 @@ class Schedule:
         midpoint rule is exact on every piece."""
         t = np.asarray(t, dtype=float)
         if len(self.values) == 1:
-            return self.values[0] * t
+            constant: np.ndarray = self.values[0] * t
+            return constant
         tk = np.asarray(self.times_s, dtype=float)
         grid = np.unique(np.concatenate(([0.0], tk[tk > 0])))
         cum = np.concatenate(([0.0], np.cumsum(np.diff(grid) * self.value(0.5 * (grid[:-1] + grid[1:])))))
         k = np.clip(np.searchsorted(grid, t, side="right") - 1, 0, grid.size - 1)
-        return cum[k] + (t - grid[k]) * self.value(0.5 * (grid[k] + t))
+        piecewise: np.ndarray = cum[k] + (t - grid[k]) * self.value(0.5 * (grid[k] + t))
+        return piecewise
 
     def as_dict(self) -> dict[str, list[float]]:
         return {"times_s": list(self.times_s), "values": list(self.values)}

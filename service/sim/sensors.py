@@ -31,6 +31,7 @@ import numpy as np
 
 from service.errors import ConfigError
 
+JitterKind = Literal["uniform", "exponential"]  # the latency jitter's distribution
 NODE_FS_HZ = 200.0
 STATUS_SATURATED = 1
 STATUS_SELF_TEST_FAILED = 2
@@ -59,7 +60,7 @@ class NodeTiming:
     fs_nominal: float = NODE_FS_HZ
     latency_s: float = 0.0003
     jitter_s: float = 0.001
-    jitter_kind: Literal["uniform", "exponential"] = "uniform"
+    jitter_kind: JitterKind = "uniform"
     loss: float = 0.0  # independent loss probability per frame
     burst_rate_hz: float = 0.0  # loss bursts started per second
     burst_mean_s: float = 0.05  # mean burst length (exponential)
@@ -155,8 +156,10 @@ def _node_time(d: np.ndarray | float, rate0: float, slope: float) -> np.ndarray 
 def _true_time(tau: np.ndarray, rate0: float, slope: float) -> np.ndarray:
     """Inverse of _node_time (stable form of the quadratic root)."""
     if slope == 0.0:
-        return tau / rate0
-    return 2.0 * tau / (rate0 + np.sqrt(rate0 * rate0 + 2.0 * slope * tau))
+        linear: np.ndarray = tau / rate0
+        return linear
+    root: np.ndarray = 2.0 * tau / (rate0 + np.sqrt(rate0 * rate0 + 2.0 * slope * tau))
+    return root
 
 
 def sample_instants(timing: NodeTiming, t_from: float, t_to: float) -> SampleInstants:
@@ -245,7 +248,7 @@ class NodeStream:
 
     def _burst_mask(self, t: np.ndarray, t_from: float, t_to: float) -> np.ndarray:
         tm = self.timing
-        starts = []
+        starts: list[float] | np.ndarray = []
         if tm.burst_rate_hz > 0:
             n = self.rng.poisson(tm.burst_rate_hz * (t_to - t_from))
             starts = np.sort(self.rng.uniform(t_from, t_to, n))

@@ -56,10 +56,13 @@ class FitContext:
 
 
 class Augmentation(Protocol):
-    """One family of missing physics."""
+    """One family of missing physics (read-only members: the families are frozen dataclasses)."""
 
-    effect: str
-    params: tuple[Param, ...]
+    @property
+    def effect(self) -> str: ...
+
+    @property
+    def params(self) -> tuple[Param, ...]: ...
 
     def starts(self, core: ModelSpec, ctx: FitContext) -> list[tuple[float, ...]]:
         """Starting values (one tuple per start) for the extra parameters."""

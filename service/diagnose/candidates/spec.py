@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -65,14 +66,14 @@ class ModelSpec(SuspensionRates):
     def m2(self) -> float:
         return self.mu * self.m1
 
-    def replace(self, **changes: object) -> ModelSpec:
+    def replace(self, **changes: Any) -> ModelSpec:  # dataclasses.replace checks the field names
         return replace(self, **changes)
 
     def zeta2_at(self, amplitude_ratio: float) -> float:
         """Equivalent-linear ζ2 at a damper velocity ``amplitude_ratio`` × the reference."""
         if self.amp_exponent == 0.0:
             return self.zeta2
-        return self.zeta2 * float(amplitude_ratio) ** (-self.amp_exponent)
+        return float(self.zeta2 * float(amplitude_ratio) ** (-self.amp_exponent))
 
 
 def state_space(spec: ModelSpec, amplitude_ratio: float = 1.0) -> StateSpace:
@@ -123,7 +124,8 @@ def modal_frf(ss: StateSpace, omega: np.ndarray) -> np.ndarray:
     resp = 1.0 / (1j * w[None, :] - lam[:, None])  # (n, n_ω)
     # einsum, not @: a complex BLAS call on a (2, n)x(n, 10⁴) product is 5x slower here
     h = np.einsum("ij,jk->ik", left * right[None, :], resp) + ss.d[:, :1]
-    return h[:, None, :]
+    result: np.ndarray = h[:, None, :]
+    return result
 
 
 def model_frfs(spec: ModelSpec, omega: np.ndarray, amplitude_ratio: float = 1.0) -> tuple[np.ndarray, np.ndarray]:

@@ -194,8 +194,8 @@ class Eq18Constants(_Section):
 class EstimateConfig(_Section):
     mapping: Literal["eq18", "model", "weighted"] = "eq18"
     interval: Literal["random", "random+mapping"] = Field(
-        "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the other reading "
-        "(weighted for eq18 and model, eq18 for weighted)")
+        "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the "
+        "other reading (weighted for eq18 and model, eq18 for weighted)")
     eq18: Eq18Constants = Eq18Constants()
     confidence: Float = Field(0.90, gt=0.5, lt=1.0)
     coherence_correction: bool = Field(
@@ -275,7 +275,8 @@ class MetricsConfig(_Section):
 class DiagnoseConfig(_Section):
     """Tuning of ``dampwatch diagnose`` (offline); each default is the documented method."""
 
-    nperseg: Int = Field(1024, ge=64, le=65536, description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
+    nperseg: Int = Field(1024, ge=64, le=65536,
+                         description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
     f_min_hz: Float = Field(0.4, gt=0, le=50, description="below: too little track energy for a usable FRF")
     f_max_hz: Float = Field(30.0, gt=0, le=100, description="above: out of the suspension's range")
     settle_s: Float = Field(10.0, ge=0, le=600, description="simulation start-up transient dropped")
@@ -283,14 +284,16 @@ class DiagnoseConfig(_Section):
     amplitude_classes: Int = Field(2, ge=2, le=10, description="damper-velocity classes of the amplitude test")
     amplitude_window_s: Float = Field(15.0, gt=0, le=600, description="excitation level averaged over this")
     block_s: Float = Field(30.0, gt=0, le=3600, description="held-out split: alternating blocks")
-    margin_rel: Float = Field(0.02, ge=0, le=1, description="held-out chi2 must improve by this fraction of the baseline")
+    margin_rel: Float = Field(0.02, ge=0, le=1,
+                              description="held-out chi2 must improve by this fraction of the baseline")
     margin_abs: Float = Field(12.0, ge=0, description="... and by at least this much")
     band_width_hz: Float = Field(1.0, gt=0, le=50, description="width of the bands tested for mismatch")
     band_alpha: Float = Field(1e-3, gt=0, lt=1, description="family-wise false-alarm probability of the band test")
     amplitude_alpha: Float = Field(1e-4, gt=0, lt=1, description="significance of an unmodelled amplitude dependence")
     asymmetry_t: Float = Field(6.0, gt=0, description="|t| of the rebound/compression asymmetry regression")
     asymmetry_min: Float = Field(0.05, ge=0, le=10, description="... and relative damping difference above this")
-    unexplained_reduced_chi2: Float = Field(1.6, gt=0, description="chosen model still this far above the noise: unexplained")
+    unexplained_reduced_chi2: Float = Field(1.6, gt=0,
+                                            description="chosen model still this far above the noise: unexplained")
     nominal_uncertainty: Float = Field(0.10, ge=0, le=1, description="configured m1, m2, Ω1, Ω2 known to ± this")
     wheelbase_m: Float = Field(2.56, gt=0, le=20, description="bogie wheelbase 2a (Y32: 2.56 m)")
     max_delay_s: Float = Field(0.05, gt=0, le=1, description="sensor skew searched within ±")

@@ -15,6 +15,7 @@ the consumer thread, so ``InputStats`` is only ever touched by one thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import Counter, deque
@@ -169,10 +170,8 @@ class BusSource:
 
     @staticmethod
     def _shutdown_quietly(bus: Any) -> None:
-        try:
+        with contextlib.suppress(Exception):  # a broken bus may fail to close; it is being discarded anyway
             bus.shutdown()
-        except Exception:  # a broken bus may fail to close; it is being discarded anyway
-            pass
 
     def _teardown(self) -> None:
         with self._swap:
@@ -180,10 +179,8 @@ class BusSource:
             self._notifier = self._bus = None
             self.connected = False
         if notifier is not None:
-            try:
+            with contextlib.suppress(Exception):
                 notifier.stop(timeout=max(1.0, 5 * self._notifier_timeout))
-            except Exception:
-                pass
         if bus is not None:
             self._shutdown_quietly(bus)
         with self._swap:  # fold the finished listener's counts into the retired totals

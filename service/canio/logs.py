@@ -65,7 +65,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     reader: can.io.generic.MessageReader
     try:
         if _suffix(path) == ".asc.gz":
-            reader = can.ASCReader(gzip.open(path, "rt"), relative_timestamp=False)
+            reader = can.ASCReader(gzip.open(path, "rt"), relative_timestamp=False)  # noqa: SIM115 - the reader closes it
         elif _suffix(path) == ".asc":
             reader = can.ASCReader(path, relative_timestamp=False)
         else:

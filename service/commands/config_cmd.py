@@ -4,8 +4,9 @@
 environment overrides, then validation, including the bus interface's name, then the DBC
 with every message the positions and ``can.speed_message`` name) and prints ``OK`` or the
 message naming the field, variable or DBC problem (exit status 2 via the CLI). What the command
-line can still supply (``--store`` for an MQTT outbox) is a note, not an error. ``--show`` prints the effective configuration with
-secrets masked; ``--env`` lists every environment variable that overrides a setting.
+line can still supply (``--store`` for an MQTT outbox) is a note, not an error. ``--show``
+prints the effective configuration with secrets masked; ``--env`` lists every environment
+variable that overrides a setting.
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ from pathlib import Path
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("log", type=Path, help="recorded CAN log (candump -l, or any python-can format)")
     parser.add_argument("--config", type=Path, default=None, help="configuration file (default config/default.yaml)")
-    parser.add_argument("--position", default=None, help="damper position to diagnose (default: the first complete one)")
+    parser.add_argument("--position", default=None,
+                        help="damper position to diagnose (default: the first complete one)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--report", type=Path, default=None, metavar="DIR", help="write plots and index.html")
 

@@ -100,7 +100,7 @@ def diagnose_arrays(
     amp_chosen = change_test(ws, chosen.fit.spec, lo, hi, name="amplitude_low_vs_high_chosen", alpha=st.amplitude_alpha)
     effect, effects = chosen.effect, chosen.effects
     if _is_unexplained(ws, sel, core_bands, rem, amp_chosen):
-        effect, effects = "unexplained", ("unexplained",) + tuple(e for e in chosen.effects if e != "unexplained")
+        effect, effects = "unexplained", ("unexplained", *tuple(e for e in chosen.effects if e != "unexplained"))
     asym = asymmetry_test(bogie, body, fs, chosen.fit.spec, skip_s=st.settle_s)
     parameters, stderr = dict(chosen.fit.values), dict(chosen.fit.stderr)
     if abs(asym.t_stat) > st.asymmetry_t and abs(asym.ratio) > st.asymmetry_min and effect != "unexplained":

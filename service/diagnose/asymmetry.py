@@ -15,6 +15,7 @@ standard error, which is honest for coloured residuals (NOTES §8).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,7 @@ def asymmetry_test(
     r, p = resid[k0 : n - k0], reg[k0 : n - k0]
     edges = np.linspace(0, r.size, n_blocks + 1).astype(int)
     est = np.array([
-        np.dot(r[a:b], p[a:b]) / max(np.dot(p[a:b], p[a:b]), np.finfo(float).tiny) for a, b in zip(edges[:-1], edges[1:])
+        np.dot(r[a:b], p[a:b]) / max(np.dot(p[a:b], p[a:b]), np.finfo(float).tiny) for a, b in itertools.pairwise(edges)
     ])
     dc = float(np.mean(est))
     se = float(np.std(est, ddof=1) / np.sqrt(n_blocks))

@@ -248,7 +248,8 @@ def residuals(ws: Workspace, spec: ModelSpec, groups: list[Group], *, like_with_
     sim = simulate_groups(ws, spec, groups) if like_with_like else analytic_groups(ws, spec, groups)
     parts = []
     for g, s10, s21 in zip(groups, sim.h10, sim.h21):
-        for z in (scaled_difference(g.h10, s10, ws.settings.model_floor), scaled_difference(g.h21, s21, ws.settings.model_floor)):
+        floor = ws.settings.model_floor
+        for z in (scaled_difference(g.h10, s10, floor), scaled_difference(g.h21, s21, floor)):
             parts.append(z.real)
             parts.append(z.imag)
     return np.concatenate(parts)

@@ -96,7 +96,9 @@ def fit_model(
     if coarse_first:
         coarse = []
         for u0 in u_starts:
-            sol = scipy.optimize.least_squares(fun, u0, bounds=(lo, hi), method="trf", max_nfev=ws.settings.max_nfev_coarse, diff_step=1e-4, tr_solver=_TR_SOLVER, kwargs={"lwl": False})
+            sol = scipy.optimize.least_squares(fun, u0, bounds=(lo, hi), method="trf",
+                                               max_nfev=ws.settings.max_nfev_coarse, diff_step=1e-4,
+                                               tr_solver=_TR_SOLVER, kwargs={"lwl": False})
             coarse.append(sol)
         # the coarse optimum of each start, and the raw starts, compete like with like
         cands = [c.x for c in coarse] + u_starts
@@ -104,7 +106,8 @@ def fit_model(
         cands = u_starts
     costs = [float(np.sum(fun(u) ** 2)) for u in cands]
     u_best = cands[int(np.argmin(costs))]
-    best = scipy.optimize.least_squares(fun, u_best, bounds=(lo, hi), method="trf", max_nfev=nfev, diff_step=1e-4, tr_solver=_TR_SOLVER)
+    best = scipy.optimize.least_squares(fun, u_best, bounds=(lo, hi), method="trf", max_nfev=nfev, diff_step=1e-4,
+                                        tr_solver=_TR_SOLVER)
     vals = [p.from_internal(x) for p, x in zip(params, best.x)]
     spec = _build(start, augs, vals, fit_core)
     r = best.fun

@@ -56,7 +56,8 @@ def band_test(
                 run.append(int(s))
         for lo_i, hi_i in _merge(run, k):
             stat = float(np.sum(e[lo_i:hi_i]))
-            out.append(MismatchBand(name, float(f[lo_i]), float(f[hi_i - 1]), stat, hi_i - lo_i, chi2_sf(stat, hi_i - lo_i)))
+            n_bins = hi_i - lo_i
+            out.append(MismatchBand(name, float(f[lo_i]), float(f[hi_i - 1]), stat, n_bins, chi2_sf(stat, n_bins)))
     return out
 
 

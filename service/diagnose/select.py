@@ -100,13 +100,15 @@ def _aug_values(fit: FitResult, augs: Sequence[Augmentation]) -> list[float]:
 
 
 def _held_out(
-    ws: Workspace, nominal: ModelSpec, fit: FitResult, augs: Sequence[Augmentation], folds: tuple[list[Group], list[Group]]
+    ws: Workspace, nominal: ModelSpec, fit: FitResult, augs: Sequence[Augmentation],
+    folds: tuple[list[Group], list[Group]],
 ) -> float:
     """Refit on one fold (started at the full fit), score on the other; both ways."""
     total = 0.0
     extra = [_aug_values(fit, augs)] if augs else [[]]
     for train, test in (folds, folds[::-1]):
-        f = fit_model(ws, train, nominal, fit.spec, augs, extra, effect=fit.effect, max_nfev=ws.settings.max_nfev_held_out, coarse_first=False)
+        f = fit_model(ws, train, nominal, fit.spec, augs, extra, effect=fit.effect,
+                      max_nfev=ws.settings.max_nfev_held_out, coarse_first=False)
         total += evaluate(ws, test, f.spec)
     return total
 
@@ -169,7 +171,8 @@ def select_model(
                                          "the calibrated 2DOF fits within its error budget"))
             continue
         if b >= core_bic:
-            scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False, "criterion not better than the 2DOF"))
+            scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False,
+                                         "criterion not better than the 2DOF"))
             continue
         if tried >= st.max_held_out or explained:
             why = "a better candidate explains the data" if explained else "criterion behind the best candidates"

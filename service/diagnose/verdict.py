@@ -97,7 +97,8 @@ class Diagnosis:
             "effects": list(self.effects),
             "bands_hz": self.bands_hz,
             "bands": [
-                {"frf": b.frf, "low_hz": b.low_hz, "high_hz": b.high_hz, "chi2": b.chi2, "n_bins": b.n_bins, "p_value": b.p_value}
+                {"frf": b.frf, "low_hz": b.low_hz, "high_hz": b.high_hz, "chi2": b.chi2, "n_bins": b.n_bins,
+                 "p_value": b.p_value}
                 for b in self.bands
             ],
             "parameters": _clean(self.parameters),
@@ -134,7 +135,8 @@ class Diagnosis:
         """A short verdict in words: where, what, parameters, improvement, corrected ζ2."""
         lines = []
         where = ", ".join(f"{b.frf} {b.low_hz:.1f}-{b.high_hz:.1f} Hz" for b in self.bands) or "nowhere"
-        lines.append(f"effect: {self.effect}" + (f" (with {', '.join(self.effects[1:])})" if len(self.effects) > 1 else ""))
+        also = f" (with {', '.join(self.effects[1:])})" if len(self.effects) > 1 else ""
+        lines.append(f"effect: {self.effect}{also}")
         lines.append(f"mismatch of the 2DOF beyond its confidence bounds: {where}")
         lines.append(_what(self))
         extra = {k: v for k, v in self.parameters.items() if k not in _CORE}
@@ -154,7 +156,8 @@ class Diagnosis:
             lines.append("time series (rel. RMS error 0.5-20 Hz, bogie/body): " + "; ".join(
                 f"{k} {v['bogie_rel_rms']:.3f}/{v['body_rel_rms']:.3f}" for k, v in self.time_domain.items()))
         if self.remaining and self.effect != "unexplained":
-            lines.append("still misfit: " + ", ".join(f"{b.frf} {b.low_hz:.1f}-{b.high_hz:.1f} Hz" for b in self.remaining))
+            misfit = ", ".join(f"{b.frf} {b.low_hz:.1f}-{b.high_hz:.1f} Hz" for b in self.remaining)
+            lines.append("still misfit: " + misfit)
         return "\n".join(lines)
 
 
@@ -198,7 +201,8 @@ def _clean(d: dict[str, float]) -> dict[str, float | None]:
 
 
 def _change(t: ChangeTest) -> dict[str, Any]:
-    return {"name": t.name, "frf": t.frf, "chi2": t.chi2, "n_bins": t.n_bins, "p_value": t.p_value, "significant": t.significant}
+    return {"name": t.name, "frf": t.frf, "chi2": t.chi2, "n_bins": t.n_bins, "p_value": t.p_value,
+            "significant": t.significant}
 
 
 __all__ = ["EFFECTS", "METRIC", "CandidateSummary", "Diagnosis", "FrfComparison"]

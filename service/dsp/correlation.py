@@ -20,7 +20,8 @@ samples this reduces to the textbook (1 - ρ²)²/N.  When the body is nearly a 
 of the bogie the terms cancel and Var(ρ̂) is far below (1 - ρ²)²/N; the cancellation runs
 over long lags, so a tapered (Bartlett) window or a short one overstates the error by
 10-170 % (measured); the rectangular 24/B window matched the Monte Carlo spread of 200
-windows to within its own sampling error (ratio 0.93-1.16 over 8 runs).  ``n_eff = (1 - ρ²)² / Var`` is the equivalent number of independent samples.
+windows to within its own sampling error (ratio 0.93-1.16 over 8 runs).  ``n_eff = (1 - ρ²)² / Var``
+is the equivalent number of independent samples.
 Non-stationary excitation (band power changing within the window: speed, track) makes
 Var(ρ̂) scale with the mean fourth power of the envelope; :func:`envelope_factor` measures
 that from the 5 s band-power envelope and inflates the error (≈ 1.5 % for stationary data;

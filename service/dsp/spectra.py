@@ -139,4 +139,6 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
     return float(np.mean(np.where(np.isfinite(coh), coh, 0.0)))
 
 
-__all__ = ["FrfEstimate", "WelchSpectra", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra"]
+__all__ = [
+    "FrfEstimate", "WelchSpectra", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra",
+]

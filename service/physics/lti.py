@@ -15,8 +15,8 @@ linear interpolation loses sinc²(f/fs) of the input amplitude: -7.2 % at 30 Hz,
 Method ``"foh_eq"`` (default) is the exact FOH of the model fed through a fixed, causal
 6-tap equaliser (unit DC gain, zero group delay at DC) that undoes that sinc² loss up to
 0.16·fs.  It depends only on the hold, not on the model or on fs (it works in normalised
-frequency), so it is the same for every model.  Measured on the 2DOF, 0.5-30 Hz, against the exact continuous FRF: at fs = 200 Hz
-gain within 0.36 %, phase within 0.0034 rad; at fs = 1000 Hz 0.064 % and 0.0001 rad
+frequency), so it is the same for every model.  Measured on the 2DOF, 0.5-30 Hz, against the
+exact continuous FRF: at fs = 200 Hz gain within 0.36 %, phase within 0.0034 rad; at fs = 1000 Hz 0.064 % and 0.0001 rad
 (plain ``"foh"`` at 200 Hz: 7.4 % gain error, phase 0.0014 rad).  The equaliser's gain
 stays below 1.8, but above 0.16·fs the chain is not faithful (errors up to ~100 % near
 Nyquist): simulate at fs >= 6x the highest frequency that matters.

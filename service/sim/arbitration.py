@@ -18,6 +18,7 @@ frame at the end of its transmission.
 from __future__ import annotations
 
 import heapq
+import itertools
 
 import numpy as np
 
@@ -61,9 +62,9 @@ class BusArbiter:
         new_period[0] = True
         new_period[1:] = r[1:] >= start[:-1] + tx
         seq = np.arange(n)  # which frame takes slot i (FIFO within a busy period so far)
-        bounds = np.flatnonzero(new_period).tolist() + [n]
+        bounds = [*np.flatnonzero(new_period).tolist(), n]
         ids = allb.arbitration_id.astype(np.int64)
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        for a, b in itertools.pairwise(bounds):
             if b - a > 1 and start[a] < until:
                 seq[a:b] = a + _arbitrate(r[a:b], ids[a:b], start[a], tx)
         sent = start < until

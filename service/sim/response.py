@@ -15,6 +15,7 @@ through the same sensor and CAN path (``service.sim.recording.write_recording``)
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -189,8 +190,8 @@ class ResponseStream:
             k = int(np.ceil(knot * self.fs)) - int(idx[0])
             if 0 < k < n:
                 cuts.add(k)
-        edges = sorted(cuts) + [n]
-        return list(zip(edges[:-1], edges[1:]))
+        edges = [*sorted(cuts), n]
+        return list(itertools.pairwise(edges))
 
     def next_block(self, duration_s: float) -> VehicleResponse:
         return self._advance(max(1, int(round(duration_s * self.fs))))

@@ -133,7 +133,8 @@ def accuracy(duration: float, quick: bool) -> None:
     ppms = (0.0, 200.0) if quick else (0.0, 50.0, 200.0)
     jitters = (1e-3, 5e-3) if quick else (0.2e-3, 1e-3, 2e-3, 5e-3)
     laws = ("uniform", "exponential", "gauss", "mixed")
-    print(f"\n## Residual skew |bogie error - body error|, us (median / p99 / max), {duration:.0f} s, after {WARMUP_S:.0f} s")
+    print(f"\n## Residual skew |bogie error - body error|, us (median / p99 / max), {duration:.0f} s, "
+          f"after {WARMUP_S:.0f} s")
     print(f"{'law':12s} {'ppm':>4s} {'J ms':>5s} | {'naive':^24s} | {'lsq':^24s} | {'nodeclock':^24s} {'cover':>6s}"
           f" | {'bias us lsq/nc':>15s}")
     rng = np.random.default_rng(2026)
@@ -155,8 +156,8 @@ def accuracy(duration: float, quick: bool) -> None:
                 sk, ea = _pairs(sa, ta, na, sb, tb, nb)
                 cols.append(_stats(sk))
                 bias.append(float(np.mean(ea)) * 1e6 if ea.size else float("nan"))
-                print(f"{law:12s} {ppm:4.0f} {j * 1e3:5.1f} | {cols[0]} | {cols[1]} | {cols[2]} {min(cov_a, cov_b):6.1%}"
-                      f" | {bias[1]:7.0f}/{bias[2]:7.0f}", flush=True)
+                print(f"{law:12s} {ppm:4.0f} {j * 1e3:5.1f} | {cols[0]} | {cols[1]} | {cols[2]} "
+                      f"{min(cov_a, cov_b):6.1%} | {bias[1]:7.0f}/{bias[2]:7.0f}", flush=True)
 
 
 def quantised(duration: float, quick: bool) -> None:
@@ -237,22 +238,24 @@ def _lattice_rows(title: str, laws: tuple[tuple[str, float], ...], pairs: tuple[
             receiver = ReceiverEvidence()
             receiver.stream_lattice_s = told_s
             outs = run_clocks([_clock(receiver), _clock(receiver)], [sa, sb], 500)
-            (oa, sa_), (ob, sb_) = zip(outs, (sa, sb))
+            (oa, _), (ob, _) = zip(outs, (sa, sb))
             na, nb = oa.value.astype(np.int64), ob.value.astype(np.int64)
             sk, _ = _pairs(sa, oa.t[oa.settled], na[oa.settled], sb, ob.t[ob.settled], nb[ob.settled])
             cols.append(_stats(sk))
             walked = max(2.25 * q / (abs(p) * 1e-6 * 5.0 * q * FS) for p in (pa, pb))  # s to 2.25 walks
-            cover = min(float(o.settled[s.t_true[n] - T_START > walked].mean()) if (s.t_true[n] - T_START > walked).any()
-                        else float("nan") for o, s, n in ((oa, sa, na), (ob, sb, nb)))
+            cover = min(float(o.settled[s.t_true[n] - T_START > walked].mean())
+                        if (s.t_true[n] - T_START > walked).any() else float("nan")
+                        for o, s, n in ((oa, sa, na), (ob, sb, nb)))
             z = np.concatenate([np.abs(o.t - s.t_expect[n] - shift_s)[o.settled] / o.t_stderr[o.settled]
                                 for o, s, n in ((oa, sa, na), (ob, sb, nb))])
             zs = f"{np.median(z):7.2f} {np.percentile(z, 99):5.2f}" if z.size else f"{'-':>7s} {'-':>5s}"
-            a, b = (subset(o, o.settled & (s.t_true[n] - T_START > WARMUP_S)) for o, s, n in ((oa, sa, na), (ob, sb, nb)))
+            a, b = (subset(o, o.settled & (s.t_true[n] - T_START > WARMUP_S))
+                    for o, s, n in ((oa, sa, na), (ob, sb, nb)))
             skz = np.abs(skew(a, sa, b, sb)) / skew_stated(a, sa, b, sb)
             zs += f" {np.percentile(skz, 99):10.2f}" if skz.size else f" {'-':>10s}"
             line = "yes" if receiver.quantum_lattice_s or told_s else "no"
-            print(f"{law:12s} {j * 1e3:5.1f} {pa:+4.0f}/{pb:+4.0f} | {cols[0]} | {cols[1]} | {cols[2]} {cover:6.1%} {zs}"
-                  f" {line:>4s}", flush=True)
+            print(f"{law:12s} {j * 1e3:5.1f} {pa:+4.0f}/{pb:+4.0f} | {cols[0]} | {cols[1]} | {cols[2]} "
+                  f"{cover:6.1%} {zs} {line:>4s}", flush=True)
 
 
 def throughput(quick: bool) -> None:
@@ -280,8 +283,8 @@ def throughput(quick: bool) -> None:
             for b in batches:
                 c.update(b)
             best = min(best, time.process_time() - t0)
-        print(f"{'batches of ' + str(size):28s} {frames / best / 1e6:8.2f} M frames/s  ({frames / best / base:5.2f} x baseline,"
-              f" {best / len(batches) * 1e6:7.1f} us per call)")
+        print(f"{'batches of ' + str(size):28s} {frames / best / 1e6:8.2f} M frames/s  "
+              f"({frames / best / base:5.2f} x baseline, {best / len(batches) * 1e6:7.1f} us per call)")
 
 
 def main() -> None:

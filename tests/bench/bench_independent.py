@@ -140,7 +140,8 @@ def main() -> None:
     args = ap.parse_args()
     cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items()} | LONG_CASES
     cases = {k: v for k, v in cases.items() if args.only is None or args.only in k}
-    print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms | invalid reasons |")
+    print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms "
+          "| invalid reasons |")
     print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
         for row in pool.map(run_case, cases.keys(), cases.values(), [tmp] * len(cases)):

@@ -116,7 +116,8 @@ class Playback:
 
 
 def start_sender(channel: str, frames: FrameBatch, rate: float | None, *, chunk_s: float = CHUNK_S) -> Playback:
-    sent_wall, ready, done, cpu, built = np.zeros(len(frames)), threading.Event(), threading.Event(), [], threading.Event()
+    sent_wall, cpu = np.zeros(len(frames)), []
+    ready, done, built = threading.Event(), threading.Event(), threading.Event()
     th = threading.Thread(target=sender, args=(channel, frames, rate, sent_wall, ready, done, cpu, built),
                           kwargs={"chunk_s": chunk_s}, daemon=True)
     th.start()
@@ -276,7 +277,8 @@ def main() -> int:
             base, _ = receive_share(f, ours=False, chunk_s=chunk_s)
             share, consumer = receive_share(f, ours=True, chunk_s=chunk_s)
             pace = f"{1e3 * chunk_s:g} ms"
-            print(f"| {pace} | baseline: python-can Notifier + a listener that does nothing | {100 * base:.1f} % | – | |")
+            print(f"| {pace} | baseline: python-can Notifier + a listener that does nothing | {100 * base:.1f} % "
+                  "| – | |")
             print(f"| {pace} | ours: BusSource (listener, queue, watchdog) + a loop draining its batches | "
                   f"{100 * share:.1f} % | {100 * consumer:.1f} % | +{100 * (share - base):.1f} points |")
     return 0

@@ -15,6 +15,7 @@ hand-offs (``bench_live.py`` measures the whole). Baseline: the session-5 policy
 from __future__ import annotations
 
 import argparse
+import itertools
 import time
 
 import numpy as np
@@ -42,7 +43,7 @@ def run_policy(frames: FrameBatch, coalesce_s: float, burst_every_s: float, *, e
     try:
         co = live._Coalescer(cfg.window.hop_s, coalesce_s)
         late, feed_ms, calls, cpu = [], [], 0, 0.0
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in itertools.pairwise(cuts):
             batch = frames.take(slice(a, b))
             now = float(batch.timestamp.max())
             ready = co.add(batch, now)

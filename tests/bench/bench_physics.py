@@ -48,7 +48,8 @@ def table_discretisation() -> None:
                 if "prewarp" in name:  # bilinear with prewarping: scale the continuous frequency axis
                     w0 = 2 * np.pi * 8.0
                     k = w0 / (2 * fs * np.tan(w0 / (2 * fs)))
-                    ad, bd, cd, dd, _ = scipy.signal.cont2discrete((ss.a * k, ss.b * k, ss.c, ss.d), 1 / fs, method=method)
+                    ad, bd, cd, dd, _ = scipy.signal.cont2discrete((ss.a * k, ss.b * k, ss.c, ss.d), 1 / fs,
+                                                                   method=method)
                 z = np.exp(1j * w / fs)
                 hd = np.stack([cd @ np.linalg.solve(zz * np.eye(4) - ad, bd) + dd for zz in z], axis=-1)
             r = hd / h
@@ -69,7 +70,7 @@ def table_speed(hours: float) -> None:
     dsys = scipy.signal.cont2discrete((ss.a, ss.b, ss.c, ss.d), 1 / fs, method="foh")
     m = int(20 * fs)
     t = time.perf_counter()
-    scipy.signal.dlsim(dsys[:4] + (1 / fs,), u[:m])
+    scipy.signal.dlsim((*dsys[:4], 1 / fs), u[:m])
     dl = (time.perf_counter() - t) * n / m
     t = time.perf_counter()
     for row in range(2):

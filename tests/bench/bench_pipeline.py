@@ -71,7 +71,8 @@ def run_child(argv: list[str], *, capture: bool = False) -> tuple[float, float, 
     if proc.returncode != 0:
         raise RuntimeError(f"{argv[:4]} failed ({proc.returncode}): {text_err[-2000:]}")
     m = re.search(r"VMHWM_KB=(\d+)", text_err)
-    return wall, ru.ru_utime + ru.ru_stime, text_out if capture else text_err, int(m.group(1)) / 1e3 if m else float("nan")
+    peak_mb = int(m.group(1)) / 1e3 if m else float("nan")
+    return wall, ru.ru_utime + ru.ru_stime, text_out if capture else text_err, peak_mb
 
 
 HWM = ("import atexit, runpy, sys\n"
@@ -142,7 +143,7 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
 
     db = cantools.database.load_file(str(DEFAULT_DBC_PATH))
     log = tmp / "one_position.log"
-    g_w, g_c, info = _timed(lambda: simulate_recording(Scenario(positions=("1",), duration_s=60 * args.minutes), log))
+    g_w, _g_c, info = _timed(lambda: simulate_recording(Scenario(positions=("1",), duration_s=60 * args.minutes), log))
     size = log.stat().st_size / 1e6
     print(f"\n## Replay, one position, {args.minutes:g} min: {info.frames:,} frames, {size:.0f} MB candump log "
           f"(simulated in {g_w:.1f} s); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
@@ -211,7 +212,7 @@ def formats_table(log: Path, info, minutes: float, db, tmp: Path) -> None:  # ty
         except Exception as exc:  # e.g. .mf4 needs asammdf
             print(f"| {suffix + ': cannot write (' + type(exc).__name__ + ': ' + str(exc)[:30] + ')':58s} |")
             continue
-        b_w, b_c, n_b = _timed(lambda: baseline(path, db))
+        b_w, b_c, n_b = _timed(lambda path=path: baseline(path, db))
         rate = n_b / b_c if b_c > 0 else None
         print(_row(f"{suffix} baseline: LogReader + decode_message", n_b, b_w, b_c, None))
         try:
@@ -285,11 +286,12 @@ def memory_tables(args: argparse.Namespace) -> None:
 
         log = Path(tmp) / "four.log"
         info = simulate_recording(Scenario(positions=("1", "2", "3", "4"), duration_s=dur, seed=7), log)
-        w, c, err, rss = run_child(measured(["replay", str(log)]))
+        _w, c, err, rss = run_child(measured(["replay", str(log)]))
         m = re.search(r"(\d+) windows", err)
         met = "met" if rss <= TARGET_RSS_MB else "NOT met"
         print(f"| 4 (dampwatch replay LOG, whole process) | 60 | {info.frames:,} | {m.group(1) if m else '?'} | "
-              f"{rss:.0f} | - | {c:.1f} (incl. start-up) | {c / (dur / 3600):.1f} | - | <= {TARGET_RSS_MB:g} MB: {met} |")
+              f"{rss:.0f} | - | {c:.1f} (incl. start-up) | {c / (dur / 3600):.1f} | - | "
+              f"<= {TARGET_RSS_MB:g} MB: {met} |")
     runs = [(p, 60.0) for p in args.positions] + [(4, L) for L in args.lengths if L != 60.0]
     for p, L in runs:
         r = _spawn(p, L, dur, dur)

@@ -66,14 +66,16 @@ def main() -> None:
         return n, t_fmt
 
     t_frames, (n_frames, t_fmt) = _timed(frames_only)
-    rows.append(("format_candump alone (inside the next row)", t_fmt, f"{n_frames / max(t_fmt, 1e-9) / 1e6:.2f} M frames/s"))
+    rows.append(("format_candump alone (inside the next row)", t_fmt,
+                 f"{n_frames / max(t_fmt, 1e-9) / 1e6:.2f} M frames/s"))
     rows.append(("RecordingRun.batches + format (no disk)", t_frames, f"{n_frames / t_frames / 1e6:.2f} M frames/s"))
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.log"
         t_full, info = _timed(lambda: simulate_recording(sc, path))
         size = path.stat().st_size
-    rows.append(("simulate_recording -> candump file", t_full, f"{info.frames / 1e6:.2f} M frames, {size / 1e6:.0f} MB"))
+    rows.append(("simulate_recording -> candump file", t_full,
+                 f"{info.frames / 1e6:.2f} M frames, {size / 1e6:.0f} MB"))
     target = 60.0 * sc.duration_s / 3600.0 * len(sc.positions) / 4
     rows.append(("baseline: target (60 s per hour of 4 positions)", target, ""))
     rows.append(("baseline: real time", sc.duration_s, ""))

@@ -57,7 +57,8 @@ def replay(folder: Path, out: Path) -> None:
     for log in sorted(folder.glob("*.log")):
         run = subprocess.run([sys.executable, "-m", "service", "replay", str(log)], capture_output=True, text=True)
         summary = [re.sub(r" in [0-9.]+ s$", "", ln) for ln in run.stderr.splitlines()]  # wall time varies
-        (out / f"{log.stem}.out").write_text(run.stdout + "".join(f"# {ln}\n" for ln in summary) + f"# exit {run.returncode}\n")
+        comments = "".join(f"# {ln}\n" for ln in summary) + f"# exit {run.returncode}\n"
+        (out / f"{log.stem}.out").write_text(run.stdout + comments)
 
 
 def _windows(path: Path) -> dict[tuple[str, float], dict[str, object]]:

@@ -84,7 +84,7 @@ def test_full_queue_drops_are_counted_never_silent() -> None:
     cfg = _config()
     stats = InputStats()
     with BusSource(cfg, stats=stats, queue_size=100) as src, can.Bus(interface="virtual", channel=cfg.channel) as tx:
-        for i in range(1000):  # nobody consumes meanwhile
+        for _i in range(1000):  # nobody consumes meanwhile
             tx.send(can.Message(arbitration_id=0x111, data=bytes(8)))
         assert _wait(lambda: src.health()["received"] == 1000)
         got = _cat(_collect(src, 100, timeout_s=1.0))
@@ -125,7 +125,8 @@ def test_bus_fault_is_detected_and_reconnected(kind: type[BaseException], monkey
 
     cfg = _config()
     stats = InputStats()
-    with BusSource(cfg, stats=stats, bus_factory=factory) as src, can.Bus(interface="virtual", channel=cfg.channel) as tx:
+    with (BusSource(cfg, stats=stats, bus_factory=factory) as src,
+          can.Bus(interface="virtual", channel=cfg.channel) as tx):
         tx.send(can.Message(arbitration_id=0x110, data=bytes(8)))
         assert len(_cat(_collect(src, 1))) == 1
         fault.set()
@@ -159,7 +160,8 @@ def test_bus_that_cannot_be_opened_backs_off_exponentially() -> None:
         gaps = np.diff(calls)
         # 0.05, 0.1, 0.2, 0.3 (capped), 0.3: each gap at least its backoff, and growing
         expected = np.array([0.05, 0.1, 0.2, 0.3, 0.3])
-        assert len(calls) == 6 and np.all(gaps >= expected - 0.01) and np.all(gaps < 2 * expected + 0.3)  # loose: shared CI cores
+        # loose: shared CI cores
+        assert len(calls) == 6 and np.all(gaps >= expected - 0.01) and np.all(gaps < 2 * expected + 0.3)
         h = src.health()
         assert h["open_failures"] == 5 and h["reconnects"] == 1 and "adapter unplugged" in str(h["last_error"])
     finally:
@@ -168,7 +170,7 @@ def test_bus_that_cannot_be_opened_backs_off_exponentially() -> None:
 
 def test_unknown_interface_is_a_config_error_naming_it() -> None:
     # a typo to fix (exit 2), not a bus fault to retry
-    with pytest.raises(ConfigError, match="bus.interface 'no_such_iface' is not a python-can interface"):
+    with pytest.raises(ConfigError, match=r"bus\.interface 'no_such_iface' is not a python-can interface"):
         BusSource(BusConfig(interface="no_such_iface", channel="x"), stats=InputStats(), require_initial=False)
 
 

@@ -118,7 +118,7 @@ def test_odd_lines_inside_a_log_are_skipped_and_counted(tmp_path: Path) -> None:
     p = tmp_path / "good.log"
     write_candump(p, good)
     lines = p.read_bytes().splitlines(keepends=True)
-    odd = [l.encode("latin-1") + b"\n" for l in ODD_LINES]
+    odd = [line.encode("latin-1") + b"\n" for line in ODD_LINES]
     mixed = lines[:200] + odd + lines[200:] + [b"(1700000009.000000) can0 110#01020"]  # truncated tail
     p.write_bytes(b"".join(mixed))
     got, st = _read(p)
@@ -140,7 +140,7 @@ def test_odd_lines_inside_a_log_are_skipped_and_counted(tmp_path: Path) -> None:
     assert got.data[200].tobytes() == bytes.fromhex("0102030400000000")
     assert got.dlc[200 + 1] == 2 and got.is_extended[200 + 2] and got.dlc[200 + 2] == 3
     # python-can's own reader gives up at the first of these lines
-    with pytest.raises(Exception):
+    with pytest.raises(Exception):  # noqa: B017 - the type python-can raises differs between its versions
         list(can.LogReader(str(p)))
 
 
@@ -173,7 +173,7 @@ def test_strict_mode_stops_at_first_bad_line_with_its_number(tmp_path: Path) -> 
     assert sum(len(b) for b in got) == 1  # the one good frame before the bad line was delivered
     assert st.lines == 7 and st.frames == 1
     # the same file in tolerant mode: all lines accounted for
-    tol, st2 = _read(p)
+    _tol, st2 = _read(p)
     assert st2.lines == len(body) and st2.skipped["malformed"] == 1 and st2.frames == 6
 
 
@@ -192,7 +192,7 @@ def test_overlong_line_is_counted_once_and_memory_bounded(tmp_path: Path) -> Non
     p = tmp_path / "o.log"
     p.write_bytes(b"(1.0) can0 110#01\n" + b"A" * (3 * MAX_LINE_BYTES) + b"\n(2.0) can0 110#02\n")
     for chunk in (8192, 1 << 20):  # split across chunks, or whole inside one
-        got, st = _read(p, chunk_bytes=chunk)
+        _got, st = _read(p, chunk_bytes=chunk)
         assert st.lines == 3 and st.frames == 2 and dict(st.skipped) == {"overlong": 1}
     with pytest.raises(LogFormatError):
         _read(p, strict=True, chunk_bytes=8192)
@@ -206,11 +206,11 @@ def test_gzip_and_missing_file(tmp_path: Path) -> None:
     gz = tmp_path / "z.log.gz"
     gz.write_bytes(gzip.compress(p.read_bytes()))
     _assert_same(_read(gz)[0], ref)
-    with pytest.raises(InputError, match="nope.log"):
+    with pytest.raises(InputError, match=r"nope\.log"):
         _read(tmp_path / "nope.log")
     broken = tmp_path / "broken.log.gz"
     broken.write_bytes(gzip.compress(p.read_bytes())[:500])
-    with pytest.raises(InputError, match="broken.log.gz"):
+    with pytest.raises(InputError, match=r"broken\.log\.gz"):
         _read(broken)
 
 

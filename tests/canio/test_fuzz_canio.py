@@ -55,7 +55,7 @@ def log_files(draw: st.DrawFn) -> tuple[list[bytes], bool]:
             lines += [draw(frame_lines())] * draw(st.integers(1, 150))
         else:
             lines += draw(st.lists(any_line, max_size=30))
-    return [l.encode("latin-1") for l in lines], draw(st.booleans())
+    return [line.encode("latin-1") for line in lines], draw(st.booleans())
 
 
 _READER_SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
@@ -93,7 +93,7 @@ def _check_reader(tmp_path: Path, case: tuple[list[bytes], bool], chunk: int) ->
     assert stats.lines == n_lines == stats.frames + stats.skipped_total
     assert sum(len(b) for b in got) == stats.frames
     # oracle: the per-line parser, line by line
-    ref = [classify_line(l) for l in lines[:n_lines]]
+    ref = [classify_line(line) for line in lines[:n_lines]]
     if unterminated and (ref[-1] == "malformed" or not isinstance(ref[-1], str)):
         ref[-1] = "truncated"  # a cut last line is never trusted, even if it parses
     frames = [r for r in ref if not isinstance(r, str)]

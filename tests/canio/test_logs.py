@@ -117,22 +117,22 @@ def test_writer_refuses_bad_input(tmp_path: Path) -> None:
 
 
 def test_missing_unknown_and_corrupt_files(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="missing.asc"):
+    with pytest.raises(InputError, match=r"missing\.asc"):
         _read(tmp_path / "missing.asc")
     odd = tmp_path / "x.weird"
     odd.write_text("hello")
-    with pytest.raises(InputError, match="x.weird"):
+    with pytest.raises(InputError, match=r"x\.weird"):
         _read(odd)
     try:
         import asammdf  # noqa: F401
     except ImportError:  # python-can needs asammdf for .mf4: a missing extra is a named InputError
         mf4 = tmp_path / "x.mf4"
         mf4.write_bytes(b"MDF")
-        with pytest.raises(InputError, match="x.mf4"):
+        with pytest.raises(InputError, match=r"x\.mf4"):
             _read(mf4)
     blf = tmp_path / "corrupt.blf"
     blf.write_bytes(b"LOGG" + bytes(200))
-    with pytest.raises(InputError, match="corrupt.blf"):
+    with pytest.raises(InputError, match=r"corrupt\.blf"):
         _read(blf)
 
 
@@ -140,7 +140,7 @@ def test_corrupt_asc_is_counted_or_refused_in_strict(tmp_path: Path) -> None:
     ref = _frames(50)
     p = _written(tmp_path / "c.asc", ref)
     text = p.read_text().splitlines()
-    body = [i for i, l in enumerate(text) if " Rx " in l]
+    body = [i for i, line in enumerate(text) if " Rx " in line]
     text[body[20]] = text[body[20]].replace(" Rx ", " Rx d ZZ ")
     p.write_text("\n".join(text) + "\n")
     got, st = _read(p)

@@ -67,7 +67,7 @@ def test_environment_overrides_file(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_bad_environment_value_is_a_config_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("DAMPWATCH_WINDOW__HOP_S", "-3")
-    with pytest.raises(ConfigError, match="window.hop_s"):
+    with pytest.raises(ConfigError, match=r"window\.hop_s"):
         load_config()
 
 
@@ -227,7 +227,7 @@ def test_booleans_are_refused_for_integer_settings_but_env_strings_parse(
     monkeypatch.delenv("DAMPWATCH_ALARMS__RAISE_WINDOWS")
     assert load_config(f).alarms.raise_windows == 5
     f.write_text("alarms:\n  zeta2_low: true\n")  # floats too: true is not 1.0
-    with pytest.raises(ConfigError, match="alarms.zeta2_low: Value error, must be a number, not a boolean"):
+    with pytest.raises(ConfigError, match=r"alarms\.zeta2_low: Value error, must be a number, not a boolean"):
         load_config(f)
     monkeypatch.setenv("DAMPWATCH_ALARMS__ZETA2_LOW", "0.18")
     assert load_config().alarms.zeta2_low == 0.18

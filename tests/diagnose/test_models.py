@@ -31,7 +31,7 @@ def test_modal_frf_equals_lti_frf_for_every_structure() -> None:
 
 def test_limits_reduce_to_the_2dof() -> None:
     spec = nominal_spec()
-    h10, h21 = model_frfs(spec, W)
+    _h10, h21 = model_frfs(spec, W)
     _, h21_stiff = model_frfs(spec.replace(series_corner_hz=1e6), W)  # rigid series spring
     _, h21_weak = model_frfs(spec.replace(flex=Flex(10.0, 0.02, 1e-7, 1.0)), W)  # no coupling
     np.testing.assert_allclose(h21_stiff, h21, rtol=1e-4)
@@ -54,9 +54,10 @@ def test_delays_and_wheelbase_are_exact_factors() -> None:
     np.testing.assert_allclose(d10, h10 * np.exp(-1j * W * 0.002), rtol=1e-12)
     np.testing.assert_allclose(d21, h21 * np.exp(-1j * W * 0.003), rtol=1e-12)
     lag = 2.56 / (128 / 3.6)
-    w10, w21 = model_frfs(spec.replace(wheelbase=Wheelbase(lag, 0.5)), W)
+    _w10, w21 = model_frfs(spec.replace(wheelbase=Wheelbase(lag, 0.5)), W)
     np.testing.assert_allclose(w21, h21)
     # first null of the comb at f = 1 / (2 lag) = 6.94 Hz
     f_null = 1.0 / (2 * lag)
     assert abs(f_null - 6.944) < 0.01
-    np.testing.assert_allclose(np.abs(model_frfs(spec.replace(wheelbase=Wheelbase(lag, 0.5)), np.array([2 * np.pi * f_null]))[0]), 0.0, atol=1e-12)
+    at_null = model_frfs(spec.replace(wheelbase=Wheelbase(lag, 0.5)), np.array([2 * np.pi * f_null]))
+    np.testing.assert_allclose(np.abs(at_null[0]), 0.0, atol=1e-12)

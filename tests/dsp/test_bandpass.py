@@ -95,7 +95,8 @@ def test_fast_len_is_a_small_5_smooth_number() -> None:
         assert k == 1
 
 
-@pytest.mark.parametrize("low, high, fs", [(0.0, 12.0, 200.0), (12.0, 5.0, 200.0), (5.0, 120.0, 200.0), (5.0, 12.0, -1.0)])
+@pytest.mark.parametrize("low, high, fs",
+                         [(0.0, 12.0, 200.0), (12.0, 5.0, 200.0), (5.0, 120.0, 200.0), (5.0, 12.0, -1.0)])
 def test_bad_band_is_refused(low: float, high: float, fs: float) -> None:
     with pytest.raises(EstimationError):
         bandpass_gain2(np.array([1.0]), low, high, fs)

@@ -59,7 +59,8 @@ def test_run_receives_can_player_over_udp_multicast(tmp_path: Path) -> None:
         ip link set lo up
         ip link set lo multicast on
         ip route add 239.0.0.0/8 dev lo
-        {py} -m service run --config {cfg_path} --interface udp_multicast --channel {GROUP} --health > {out} 2> {tmp_path}/run.err &
+        {py} -m service run --config {cfg_path} --interface udp_multicast --channel {GROUP} --health \
+            > {out} 2> {tmp_path}/run.err &
         RUN=$!
         sleep 3
         {py} -m can.player -i udp_multicast -c {GROUP} {log} > /dev/null

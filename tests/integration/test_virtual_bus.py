@@ -34,7 +34,7 @@ def _sender(channel: str, frames, ready: threading.Event, done: threading.Event)
 def test_live_virtual_bus_worn_damper_raises_low_damping() -> None:
     # 80 s: the first window waits for every clock to settle (~10 s, later when a loaded
     # machine delivers the frames in other batches), then 30 s windows every 5 s.
-    frames, t0 = worn_damper_frames(80.0)
+    frames, _t0 = worn_damper_frames(80.0)
     channel = f"dampwatch-{uuid.uuid4().hex[:8]}"
     config = short_window_config(interface="virtual", channel=channel)
     stats = InputStats()

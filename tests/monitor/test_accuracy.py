@@ -70,7 +70,7 @@ def test_worn_damper_low_alarm_within_3_minutes() -> None:
 
 
 def test_seized_damper_raises_high_damping() -> None:
-    frames, t0 = simulated(0.80, 240.0, seed=22)
+    frames, _t0 = simulated(0.80, 240.0, seed=22)
     sink = _replay(split(frames, 20000))
     raised = [a for a in sink.alarms if a.state == "raised"]
     assert [a.kind for a in raised] == ["high_damping"], [(w.zeta2, w.reasons) for w in sink.windows]

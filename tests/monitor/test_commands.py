@@ -123,7 +123,7 @@ def test_run_stops_on_signal_with_exit_0(sig: signal.Signals, tmp_path: Path) ->
         assert "listening on virtual" in line, (line, proc.poll())
         time.sleep(0.5)
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
+        _out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -51,7 +51,7 @@ def test_log2asc_gives_the_same_windows(tmp_path: Path) -> None:
 
 
 def test_replay_of_missing_log_names_it(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="nope.log"):
+    with pytest.raises(InputError, match=r"nope\.log"):
         replay([tmp_path / "nope.log"], CONFIG, MemorySink())
 
 

@@ -50,7 +50,8 @@ def test_wearing_damper_one_raise_at_the_right_time_memory_flat() -> None:
     assert [a.kind for a in raised] == ["low_damping"], sink.alarms
     t_cross = (0.30 - 0.20) / (0.30 - 0.12) * DAY  # truth crosses the limit at 13.3 h
     t_raise = raised[0].at - sc.start_epoch
-    assert abs(t_raise - t_cross) <= 3600.0, f"raised at {t_raise / 3600:.2f} h, truth crossed at {t_cross / 3600:.2f} h"
+    assert abs(t_raise - t_cross) <= 3600.0, \
+        f"raised at {t_raise / 3600:.2f} h, truth crossed at {t_cross / 3600:.2f} h"
     assert not any(a.kind == "low_damping" and a.state == "cleared" for a in sink.alarms)
     assert sink.n_windows >= 8600 and sink.n_invalid <= 0.01 * sink.n_windows
     after_warmup = [m for t, m in rss if t >= 2 * 3600.0]

@@ -67,7 +67,7 @@ def test_mapping_is_monotone_continuous_and_clipped(mapping: SignedMapping) -> N
     z = np.asarray(mapping.zeta2(rho))
     assert np.all(np.diff(z) >= 0)
     assert np.max(np.diff(z)) < 0.01  # no jumps on a 1e-4 grid
-    lo, hi = mapping.valid_rho
+    _lo, hi = mapping.valid_rho
     assert mapping.zeta2(hi) == pytest.approx(2.0, abs=1e-6)
     assert mapping.zeta2(0.99) == pytest.approx(2.0, abs=1e-6) and not mapping.in_range(0.99)
     assert mapping.in_range(-0.25) and mapping.in_range(0.2)

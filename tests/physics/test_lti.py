@@ -90,7 +90,7 @@ def _reference_ode(p_list: list[TwoDof], u: np.ndarray, fs: float, switch: int) 
     for p, sl in ((p_list[0], slice(0, switch + 1)), (p_list[1], slice(switch, u.size))):
         ss = state_space(p)
         tt, uu = t[sl], u[sl]
-        sol = solve_ivp(lambda tau, z: ss.a @ z + ss.b[:, 0] * np.interp(tau, tt, uu),
+        sol = solve_ivp(lambda tau, z, ss=ss, tt=tt, uu=uu: ss.a @ z + ss.b[:, 0] * np.interp(tau, tt, uu),
                         (tt[0], tt[-1]), x, t_eval=tt, rtol=1e-11, atol=1e-13, max_step=0.5 / fs)
         y = ss.c @ sol.y
         outs.append(y if sl.start == 0 else y[:, 1:])  # sample `switch` belongs to p1

@@ -57,7 +57,7 @@ def test_saturated_bogie_without_status_bit_detected_from_dbc_range() -> None:
 
 def test_dead_body_node_never_sends() -> None:
     b = _base()
-    sink, pipe = run(b.take(b.arbitration_id != IDS["body"]))
+    sink, _pipe = run(b.take(b.arbitration_id != IDS["body"]))
     assert sink.windows, "windows are still computed and flagged, not silently skipped"
     assert all(w.status == "invalid" and any(f.endswith(":body") for f in w.faults) for w in sink.windows)
     assert {a.kind for a in sink.alarms} == {"sensor_fault"}

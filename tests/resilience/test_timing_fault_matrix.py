@@ -35,7 +35,7 @@ SCENARIOS = {
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
 def test_timing_fault_within_tolerance_or_flagged(name: str) -> None:
-    sink, pipe = run(frames(_scenario(**SCENARIOS[name])))
+    sink, _pipe = run(frames(_scenario(**SCENARIOS[name])))
     v = assert_never_silently_wrong(sink.windows, TRUTH)
     assert not any(a.kind.endswith("damping") for a in sink.alarms), sink.alarms
     print(name, v.valid, "/", v.windows, "mean err", v.mean_error, "worst", v.worst_error)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -58,7 +60,7 @@ def test_random_load_obeys_the_bus_rules_and_spans_do_not_matter() -> None:
     bus = BusArbiter(500_000)
     parts = []
     edges = [0.0, 0.137, 0.5, 0.5001, 0.83, 1.0]
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in itertools.pairwise(edges):
         sel = (ready >= a) & (ready < b)
         f = _frames(ready, ids)
         f = FrameBatch(f.timestamp[sel], f.arbitration_id[sel], f.is_extended[sel], f.dlc[sel], f.data[sel])

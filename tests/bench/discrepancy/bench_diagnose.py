@@ -76,7 +76,8 @@ def write_case_recording(case: Case, realised: Realised, path: Path) -> None:
     timings = {}
     for node, t in case.timing:
         resets = () if t.reset_at_fraction is None else (
-            NodeReset(at_s=t.reset_at_fraction * case.duration_s, downtime_s=0.5, offset_s=float(rng.uniform(0, 0.005))),)
+            NodeReset(at_s=t.reset_at_fraction * case.duration_s, downtime_s=0.5,
+                      offset_s=float(rng.uniform(0, 0.005))),)
         timings[msgs[node]] = NodeTiming(
             ppm=t.ppm, ppm_drift_per_h=t.ppm_drift_per_h, offset_s=t.offset_s, latency_s=t.latency_s,
             jitter_s=t.jitter_s, loss=t.loss, counter_start=int(rng.integers(256)), resets=resets)

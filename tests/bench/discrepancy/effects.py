@@ -72,7 +72,7 @@ class TruthModel:
         return self.damper is None and self.friction is None
 
     def _with(self, name: str, **changes: object) -> TruthModel:
-        return dataclasses.replace(self, effects=self.effects + (name,), **changes)
+        return dataclasses.replace(self, effects=(*self.effects, name), **changes)
 
 
 # --- one function per effect -------------------------------------------------------------

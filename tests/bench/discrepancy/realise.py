@@ -94,8 +94,5 @@ def realise(case: Case, *, fs: float = FS_FINE, t0: float = 0.0) -> Realised:
     if not case.effects:
         return Realised(case, model, truth, rho_with, rho_with)
     reference = fx.without_effects(model, case.vehicle, truth.zeta2)
-    if reference == plain and base_run is not None:
-        ref_run = base_run
-    else:
-        ref_run = fx.simulate_truth(reference, ex, t0=t0)
+    ref_run = base_run if reference == plain and base_run is not None else fx.simulate_truth(reference, ex, t0=t0)
     return Realised(case, model, truth, rho_with, eq17_rho(ref_run))

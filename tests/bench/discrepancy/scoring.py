@@ -82,6 +82,11 @@ class Outcome:
         return self.fit_augmented < self.fit_baseline
 
 
+def _nanmedian(a: np.ndarray) -> float:
+    """Median of the finite values; NaN when there is none (without numpy's warning)."""
+    return float(np.nanmedian(a)) if np.any(np.isfinite(a)) else math.nan
+
+
 def _fmt(x: float, spec: str = ".3f") -> str:
     return "—" if x is None or not math.isfinite(x) else format(x, spec)
 
@@ -94,10 +99,10 @@ def confusion_table(outcomes: list[Outcome]) -> str:
     rows = [o for o in outcomes]
     row_keys = [c for c in CLASSES if any(o.tier == "library" and o.label == c for o in rows)]
     row_keys += sorted({o.label for o in rows if o.tier != "library"})
-    cols = list(CLASSES) + [UNEXPLAINED]
+    cols = [*CLASSES, UNEXPLAINED]
     cols += sorted({o.diagnosed for o in rows} - set(cols))
     abbrev = {c: _abbrev(c) for c in cols}
-    counts = Counter((o.label if o.tier != "library" else o.label, o.diagnosed) for o in rows)
+    counts = Counter((o.label, o.diagnosed) for o in rows)
     width = max([len(r) for r in row_keys] + [18])
     corner = "true \\ diagnosed"
     cw = {c: max(5, len(abbrev[c])) for c in cols}
@@ -124,7 +129,7 @@ def summary_lines(outcomes: list[Outcome]) -> list[str]:
     counted = [o for o in lib if o.label != NONE and o.delta_id > DELTA_ID_COUNTS]
     nones = [o for o in lib if o.label == NONE]
     effect_cases = [o for o in lib if o.label != NONE]
-    correct_all = [o for o in outcomes if o.correct]
+    correct_found = [o for o in outcomes if o.correct and o.label != NONE]
     lines = [
         f"identification, library cases with |dId| > {DELTA_ID_COUNTS}: "
         f"{_rate(sum(o.correct for o in counted), len(counted))}  (target >= 90 %)",
@@ -135,7 +140,7 @@ def summary_lines(outcomes: list[Outcome]) -> list[str]:
         f"effect cases diagnosed `none` (misses):              "
         f"{_rate(sum(o.diagnosed == NONE for o in effect_cases), len(effect_cases))}",
         f"augmented error < baseline, correctly diagnosed:     "
-        f"{_rate(sum(o.improved for o in correct_all if o.label != NONE), sum(1 for o in correct_all if o.label != NONE))}"
+        f"{_rate(sum(o.improved for o in correct_found), len(correct_found))}"
         "  (target: all)",
     ]
     lin = [o for o in lib if o.label in LINEAR and o.label != NONE]
@@ -181,8 +186,7 @@ def fit_table(outcomes: list[Outcome]) -> str:
             ratio = np.nanmedian(aug / base) if np.any(np.isfinite(aug / base)) else math.nan
         ok = [o for o in g if o.correct]
         lines.append(
-            f"{key:<50} {len(g):>3} {_fmt(float(np.nanmedian(base)) if np.any(np.isfinite(base)) else math.nan, '.4g'):>10} "
-            f"{_fmt(float(np.nanmedian(aug)) if np.any(np.isfinite(aug)) else math.nan, '.4g'):>10} "
+            f"{key:<50} {len(g):>3} {_fmt(_nanmedian(base), '.4g'):>10} {_fmt(_nanmedian(aug), '.4g'):>10} "
             f"{_fmt(ratio, '.3f'):>9} {sum(o.improved for o in g):>4}/{len(g):<4} "
             f"{sum(o.improved for o in ok):>8}/{len(ok):<8}"
         )

@@ -15,13 +15,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/dampwatch demo
 
-# -n auto: one pytest-xdist worker per core; loadfile keeps each file's tests (and its
-# module-scoped fixtures) on one worker, so a fixture is built once, not once per worker.
+# pytest-xdist: 3 workers on the 2-core machines, as the kill, live and multicast tests spend
+# much of their time waiting on paced senders and restarts; loadfile keeps each file's tests
+# (and module-scoped fixtures) on one worker; --no-loadscope-reorder keeps the order of
+# tests/conftest.py (the longest files first).
+XDIST := -n 3 --dist loadfile --no-loadscope-reorder
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q $(XDIST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m tests.bench.run_all

@@ -9,6 +9,30 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import matplotlib
+import pytest
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Files with slow tests first, the longest-budgeted (``timeout`` marker) first.
+
+    Under pytest-xdist (``make test``: ``--dist loadfile --no-loadscope-reorder``) files are
+    handed to the workers in this order, so the hour-long and minutes-long files start at
+    once on separate workers instead of arriving last and running alone at the end. Each
+    file's tests stay together and in their order (module-scoped fixtures are built once);
+    a serial run only changes the order of independent files.
+    """
+
+    def key(item: pytest.Item) -> tuple[int, float]:
+        timeout = item.get_closest_marker("timeout")
+        budget = float(timeout.args[0]) if timeout is not None and timeout.args else 0.0
+        return (0 if item.get_closest_marker("slow") is not None else 1, -budget)
+
+    by_file: dict[object, tuple[int, float]] = {}
+    for item in items:
+        k = key(item)
+        by_file[item.path] = min(by_file.get(item.path, k), k)
+    items.sort(key=lambda item: by_file[item.path])

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench clean
+.PHONY: demo test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -15,14 +15,24 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/dampwatch demo
 
+# pytest-xdist: 3 workers on the 2-core machines, as the kill, live and multicast tests spend
+# much of their time waiting on paced senders and restarts; loadfile keeps each file's tests
+# (and module-scoped fixtures) on one worker; --no-loadscope-reorder keeps the order of
+# tests/conftest.py (the longest files first).
+XDIST := -n 3 --dist loadfile --no-loadscope-reorder
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(XDIST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q $(XDIST) -m "not slow"
+
+lint: $(STAMP)
+	$(BIN)/ruff check service tests
+	$(BIN)/mypy --strict service
 
 bench: $(STAMP)
-	$(BIN)/python tests/bench/run_all.py
+	$(BIN)/python -m tests.bench.run_all
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -36,7 +36,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
             if seen:
                 raise _DuplicateKeyError(key, line, first[key])
             first[key] = line
-        return super().construct_mapping(node, deep=deep)
+        result: dict[Any, Any] = super().construct_mapping(node, deep=deep)
+        return result
 
 
 def read_config_file(path: Path) -> dict[str, Any]:
@@ -57,7 +58,7 @@ def read_config_file(path: Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path} is not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset "
                           f"{exc.start} (line {line}); save it as UTF-8") from exc
     try:
-        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_UniqueKeyLoader) or {}  # a SafeLoader subclass
     except _DuplicateKeyError as exc:
         raise ConfigError(f"config file {path}: {exc}") from exc
     except yaml.YAMLError as exc:

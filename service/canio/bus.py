@@ -15,6 +15,7 @@ the consumer thread, so ``InputStats`` is only ever touched by one thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import Counter, deque
@@ -38,11 +39,11 @@ class _Counts:
         self.skipped: Counter[str] = Counter()
 
 
-def _make_listener(base: type, q: deque, maxsize: int, counts: _Counts,  # type: ignore[type-arg]
+def _make_listener(base: type, q: deque[Any], maxsize: int, counts: _Counts,
                    on_fault: Callable[[BaseException], None]) -> Any:
     """A ``can.Listener`` subclass instance (built lazily: python-can is imported at run time)."""
 
-    class QueueListener(base):  # type: ignore[misc, valid-type]
+    class QueueListener(base):  # type: ignore[misc]
         def on_message_received(self, msg: Any) -> None:
             counts.received += 1
             reason = ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
@@ -103,7 +104,7 @@ class BusSource:
         self._factory = bus_factory or can.Bus
         self._filters = list(can_filters) if can_filters is not None else None
         self._maxsize = int(queue_size)
-        self._q: deque = deque()  # type: ignore[type-arg]
+        self._q: deque[Any] = deque()  # python-can Messages
         self._notifier_timeout = notifier_timeout_s
         self._interval = watchdog_interval_s
         self._closed = threading.Event()
@@ -169,10 +170,8 @@ class BusSource:
 
     @staticmethod
     def _shutdown_quietly(bus: Any) -> None:
-        try:
+        with contextlib.suppress(Exception):  # a broken bus may fail to close; it is being discarded anyway
             bus.shutdown()
-        except Exception:  # a broken bus may fail to close; it is being discarded anyway
-            pass
 
     def _teardown(self) -> None:
         with self._swap:
@@ -180,10 +179,8 @@ class BusSource:
             self._notifier = self._bus = None
             self.connected = False
         if notifier is not None:
-            try:
+            with contextlib.suppress(Exception):
                 notifier.stop(timeout=max(1.0, 5 * self._notifier_timeout))
-            except Exception:
-                pass
         if bus is not None:
             self._shutdown_quietly(bus)
         with self._swap:  # fold the finished listener's counts into the retired totals
@@ -244,7 +241,7 @@ class BusSource:
             return t
 
     def _drain(self, limit: int) -> FrameBatch:
-        items = []
+        items: list[Any] = []
         q = self._q
         while q and len(items) < limit:
             items.append(q.popleft())

@@ -12,7 +12,7 @@ counts without a share). The command decides whether to draw at all (a terminal,
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 

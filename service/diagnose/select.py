@@ -20,7 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.diagnose.candidates import Augmentation, FitContext, ModelSpec, library
-from service.diagnose.compare import Group, Workspace, amplitude_groups, block_rows, make_group, scaled_difference, simulate_groups
+from service.diagnose.compare import (
+    Group,
+    Workspace,
+    amplitude_groups,
+    block_rows,
+    make_group,
+    scaled_difference,
+    simulate_groups,
+)
 from service.diagnose.fit import FitResult, evaluate, fit_model
 from service.diagnose.locate import ChangeTest, MismatchBand, band_test, change_test
 from service.diagnose.settings import DiagnoseSettings
@@ -92,13 +100,15 @@ def _aug_values(fit: FitResult, augs: Sequence[Augmentation]) -> list[float]:
 
 
 def _held_out(
-    ws: Workspace, nominal: ModelSpec, fit: FitResult, augs: Sequence[Augmentation], folds: tuple[list[Group], list[Group]]
+    ws: Workspace, nominal: ModelSpec, fit: FitResult, augs: Sequence[Augmentation],
+    folds: tuple[list[Group], list[Group]],
 ) -> float:
     """Refit on one fold (started at the full fit), score on the other; both ways."""
     total = 0.0
     extra = [_aug_values(fit, augs)] if augs else [[]]
     for train, test in (folds, folds[::-1]):
-        f = fit_model(ws, train, nominal, fit.spec, augs, extra, effect=fit.effect, max_nfev=ws.settings.max_nfev_held_out, coarse_first=False)
+        f = fit_model(ws, train, nominal, fit.spec, augs, extra, effect=fit.effect,
+                      max_nfev=ws.settings.max_nfev_held_out, coarse_first=False)
         total += evaluate(ws, test, f.spec)
     return total
 
@@ -161,7 +171,8 @@ def select_model(
                                          "the calibrated 2DOF fits within its error budget"))
             continue
         if b >= core_bic:
-            scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False, "criterion not better than the 2DOF"))
+            scored.append(CandidateScore(fr.effect, (fr.effect,), fr, b, None, False,
+                                         "criterion not better than the 2DOF"))
             continue
         if tried >= st.max_held_out or explained:
             why = "a better candidate explains the data" if explained else "criterion behind the best candidates"
@@ -188,9 +199,9 @@ def select_model(
             if other.effect == chosen.effect:
                 continue
             pair = (by_effect[chosen.effect], by_effect[other.effect])
-            starts = [_aug_values(chosen.fit, pair[:1]) + list(s) for s in pair[1].starts(chosen.fit.spec, ctx)]
-            starts.append(_aug_values(chosen.fit, pair[:1]) + _aug_values(other.fit, pair[1:]))
-            fr = fit_model(ws, groups, nominal, chosen.fit.spec, pair, starts, effect=chosen.effect)
+            pair_starts = [_aug_values(chosen.fit, pair[:1]) + list(s) for s in pair[1].starts(chosen.fit.spec, ctx)]
+            pair_starts.append(_aug_values(chosen.fit, pair[:1]) + _aug_values(other.fit, pair[1:]))
+            fr = fit_model(ws, groups, nominal, chosen.fit.spec, pair, pair_starts, effect=chosen.effect)
             b = _bic(fr)
             if b >= chosen.bic:
                 continue

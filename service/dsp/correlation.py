@@ -20,7 +20,8 @@ samples this reduces to the textbook (1 - ρ²)²/N.  When the body is nearly a 
 of the bogie the terms cancel and Var(ρ̂) is far below (1 - ρ²)²/N; the cancellation runs
 over long lags, so a tapered (Bartlett) window or a short one overstates the error by
 10-170 % (measured); the rectangular 24/B window matched the Monte Carlo spread of 200
-windows to within its own sampling error (ratio 0.93-1.16 over 8 runs).  ``n_eff = (1 - ρ²)² / Var`` is the equivalent number of independent samples.
+windows to within its own sampling error (ratio 0.93-1.16 over 8 runs).  ``n_eff = (1 - ρ²)² / Var``
+is the equivalent number of independent samples.
 Non-stationary excitation (band power changing within the window: speed, track) makes
 Var(ρ̂) scale with the mean fourth power of the envelope; :func:`envelope_factor` measures
 that from the 5 s band-power envelope and inflates the error (≈ 1.5 % for stationary data;
@@ -37,7 +38,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-
 from statistics import NormalDist
 
 import numpy as np
@@ -124,7 +124,8 @@ def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
     i = np.arange(x.shape[0])
     hi = np.minimum(i + (width - 1) // 2 + 1, x.shape[0])
     lo = np.maximum(i - width // 2, 0)
-    return c[hi] - c[lo]
+    result: np.ndarray = c[hi] - c[lo]
+    return result
 
 
 def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: int) -> float:

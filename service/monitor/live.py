@@ -25,7 +25,6 @@ from service.monitor.pipeline import Pipeline
 from service.records import RestoredAlarm
 from service.sinks.base import Sink
 
-
 WINDOW_EDGE_S = 0.02  # a window is computed once every channel is a little past its end
 # ... but a node clock releases its newest samples only once later frames have arrived (its
 # reorder hold-back, adaptive, at most 0.25 s): until the windows ending there are out, at

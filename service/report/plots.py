@@ -18,13 +18,13 @@ from datetime import UTC, datetime
 import matplotlib
 
 matplotlib.use("Agg")  # no display on a gateway; harmless if already selected
-import matplotlib.dates as mdates  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+import matplotlib.dates as mdates
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
 
-from service.records import AlarmEvent  # noqa: E402
-from service.sinks.store_reader import WindowSeries  # noqa: E402
+from service.records import AlarmEvent
+from service.sinks.store_reader import WindowSeries
 
 HEALTHY = "#2e7d32"
 ALARM = "#c62828"

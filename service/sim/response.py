@@ -15,6 +15,7 @@ through the same sensor and CAN path (``service.sim.recording.write_recording``)
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -23,12 +24,7 @@ import scipy.signal
 
 from service.errors import ConfigError
 from service.physics.lti import LtiState
-from service.physics.track import (
-    ProfileDerivatives,
-    axle_acceleration_along,
-    profile_derivatives,
-    synthesise_profile,
-)
+from service.physics.track import ProfileDerivatives, axle_acceleration_along, profile_derivatives, synthesise_profile
 from service.physics.twodof import TwoDof, simulate
 from service.sim.schedule import Schedule
 
@@ -56,7 +52,7 @@ class VehicleResponse:
             raise ConfigError(f"VehicleResponse needs fs > 0 and a finite t0, got {self.fs}, {self.t0}")
 
     def __len__(self) -> int:
-        return int(len(self.axle))
+        return len(self.axle)
 
     @property
     def t_end(self) -> float:
@@ -69,7 +65,8 @@ class VehicleResponse:
     def channel(self, name: str) -> np.ndarray:
         if name not in ("axle", "bogie", "body"):
             raise ConfigError(f"unknown channel {name!r}; use axle, bogie or body")
-        return getattr(self, name)
+        result: np.ndarray = getattr(self, name)
+        return result
 
     @staticmethod
     def concatenate(parts: list[VehicleResponse]) -> VehicleResponse:
@@ -193,8 +190,8 @@ class ResponseStream:
             k = int(np.ceil(knot * self.fs)) - int(idx[0])
             if 0 < k < n:
                 cuts.add(k)
-        edges = sorted(cuts) + [n]
-        return list(zip(edges[:-1], edges[1:]))
+        edges = [*sorted(cuts), n]
+        return list(itertools.pairwise(edges))
 
     def next_block(self, duration_s: float) -> VehicleResponse:
         return self._advance(max(1, int(round(duration_s * self.fs))))

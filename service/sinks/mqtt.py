@@ -235,7 +235,7 @@ class MqttSink:
             return
         try:
             self._acknowledge(seq)
-        except Exception as exc:  # noqa: BLE001 - never kill paho's thread; the row is resent later
+        except Exception as exc:
             log.error("mqtt: could not delete acknowledged message %d from the outbox: %s", seq, exc)
             return
         self._pump()

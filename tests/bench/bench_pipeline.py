@@ -1,7 +1,7 @@
 """Whole-pipeline replay speed and memory: log file to window results (issue 6, "Replay",
 "Per window", "Memory").
 
-Usage: .venv/bin/python tests/bench/bench_pipeline.py [--minutes 60] [--formats-minutes 5]
+Usage: .venv/bin/python -m tests.bench.bench_pipeline [--minutes 60] [--formats-minutes 5]
        [--positions 1,4,16] [--lengths 30,60,120] [--scale-minutes 20] [--flat-hours 24]
 
 Tables:
@@ -40,12 +40,10 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the target says
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config  # noqa: E402
+from tests.bench.bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config
 
 REPO = Path(__file__).resolve().parents[2]
 TARGET_FPS = 2e6
@@ -73,7 +71,8 @@ def run_child(argv: list[str], *, capture: bool = False) -> tuple[float, float, 
     if proc.returncode != 0:
         raise RuntimeError(f"{argv[:4]} failed ({proc.returncode}): {text_err[-2000:]}")
     m = re.search(r"VMHWM_KB=(\d+)", text_err)
-    return wall, ru.ru_utime + ru.ru_stime, text_out if capture else text_err, int(m.group(1)) / 1e3 if m else float("nan")
+    peak_mb = int(m.group(1)) / 1e3 if m else float("nan")
+    return wall, ru.ru_utime + ru.ru_stime, text_out if capture else text_err, peak_mb
 
 
 HWM = ("import atexit, runpy, sys\n"
@@ -144,7 +143,7 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
 
     db = cantools.database.load_file(str(DEFAULT_DBC_PATH))
     log = tmp / "one_position.log"
-    g_w, g_c, info = _timed(lambda: simulate_recording(Scenario(positions=("1",), duration_s=60 * args.minutes), log))
+    g_w, _g_c, info = _timed(lambda: simulate_recording(Scenario(positions=("1",), duration_s=60 * args.minutes), log))
     size = log.stat().st_size / 1e6
     print(f"\n## Replay, one position, {args.minutes:g} min: {info.frames:,} frames, {size:.0f} MB candump log "
           f"(simulated in {g_w:.1f} s); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
@@ -157,13 +156,13 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
     m = re.search(r"(\d+) frames, (\d+) windows", err)
     frames = int(m.group(1)) if m else info.frames
     rows.append(_row("ours, whole process: dampwatch replay LOG > /dev/null", frames, w, c, base_rate,
-                     f">= 2 M/s, 10x"))
+                     ">= 2 M/s, 10x"))
     imp_w, imp_c, _, imp_rss = run_child([py, "-c", HWM + "import service.monitor.replay, service.sinks.factory, "
                                           "service.timing.factory, service.cli"])
     rows.append(_row("  of which start-up: interpreter + imports", 0, imp_w, imp_c, None))
     res = ours_in_process([log])
     rows.append(_row("ours, in process after imports: replay()", int(res["frames"]), float(res["wall"]),  # type: ignore[arg-type]
-                     float(res["cpu"]), base_rate, f">= 2 M/s, 10x"))  # type: ignore[arg-type]
+                     float(res["cpu"]), base_rate, ">= 2 M/s, 10x"))  # type: ignore[arg-type]
     print(HEADER)
     print("\n".join(rows))
     whole = frames / c
@@ -213,7 +212,7 @@ def formats_table(log: Path, info, minutes: float, db, tmp: Path) -> None:  # ty
         except Exception as exc:  # e.g. .mf4 needs asammdf
             print(f"| {suffix + ': cannot write (' + type(exc).__name__ + ': ' + str(exc)[:30] + ')':58s} |")
             continue
-        b_w, b_c, n_b = _timed(lambda: baseline(path, db))
+        b_w, b_c, n_b = _timed(lambda path=path: baseline(path, db))
         rate = n_b / b_c if b_c > 0 else None
         print(_row(f"{suffix} baseline: LogReader + decode_message", n_b, b_w, b_c, None))
         try:
@@ -269,7 +268,7 @@ def child_main(positions: int, length_s: float, duration_s: float, sample_every_
 
 
 def _spawn(positions: int, length_s: float, duration_s: float, sample_every_s: float) -> dict[str, object]:
-    argv = [sys.executable, str(Path(__file__).resolve()), "--child", str(positions), str(length_s),
+    argv = [sys.executable, "-m", "tests.bench.bench_pipeline", "--child", str(positions), str(length_s),
             str(duration_s), str(sample_every_s)]
     _, _, out, _ = run_child(argv, capture=True)
     return json.loads(out.strip().splitlines()[-1])
@@ -287,11 +286,12 @@ def memory_tables(args: argparse.Namespace) -> None:
 
         log = Path(tmp) / "four.log"
         info = simulate_recording(Scenario(positions=("1", "2", "3", "4"), duration_s=dur, seed=7), log)
-        w, c, err, rss = run_child(measured(["replay", str(log)]))
+        _w, c, err, rss = run_child(measured(["replay", str(log)]))
         m = re.search(r"(\d+) windows", err)
         met = "met" if rss <= TARGET_RSS_MB else "NOT met"
         print(f"| 4 (dampwatch replay LOG, whole process) | 60 | {info.frames:,} | {m.group(1) if m else '?'} | "
-              f"{rss:.0f} | - | {c:.1f} (incl. start-up) | {c / (dur / 3600):.1f} | - | <= {TARGET_RSS_MB:g} MB: {met} |")
+              f"{rss:.0f} | - | {c:.1f} (incl. start-up) | {c / (dur / 3600):.1f} | - | "
+              f"<= {TARGET_RSS_MB:g} MB: {met} |")
     runs = [(p, 60.0) for p in args.positions] + [(4, L) for L in args.lengths if L != 60.0]
     for p, L in runs:
         r = _spawn(p, L, dur, dur)

@@ -1,6 +1,6 @@
 """Simulator speed: wall time per simulated hour, and where it goes.
 
-Usage: .venv/bin/python tests/bench/bench_simulate.py [--duration 3600] [--positions 1,2,3,4]
+Usage: .venv/bin/python -m tests.bench.bench_simulate [--duration 3600] [--positions 1,2,3,4]
 
 Prints one table: the full `simulate_recording` (log on disk) next to its stages run
 alone on the same scenario — track synthesis, the 2DOF response of every position, the
@@ -19,11 +19,11 @@ from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as `dampwatch simulate` does (see there)
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from service.canio.logs import format_candump  # noqa: E402
-from service.sim.recording import RecordingRun, Scenario, simulate_recording  # noqa: E402
-from service.sim.response import ResponseStream, TrackRun, kmh_to_m_s, synthesise_track  # noqa: E402
+from service.canio.logs import format_candump
+from service.sim.recording import RecordingRun, Scenario, simulate_recording
+from service.sim.response import ResponseStream, TrackRun, kmh_to_m_s, synthesise_track
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]
@@ -66,14 +66,16 @@ def main() -> None:
         return n, t_fmt
 
     t_frames, (n_frames, t_fmt) = _timed(frames_only)
-    rows.append(("format_candump alone (inside the next row)", t_fmt, f"{n_frames / max(t_fmt, 1e-9) / 1e6:.2f} M frames/s"))
+    rows.append(("format_candump alone (inside the next row)", t_fmt,
+                 f"{n_frames / max(t_fmt, 1e-9) / 1e6:.2f} M frames/s"))
     rows.append(("RecordingRun.batches + format (no disk)", t_frames, f"{n_frames / t_frames / 1e6:.2f} M frames/s"))
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.log"
         t_full, info = _timed(lambda: simulate_recording(sc, path))
         size = path.stat().st_size
-    rows.append(("simulate_recording -> candump file", t_full, f"{info.frames / 1e6:.2f} M frames, {size / 1e6:.0f} MB"))
+    rows.append(("simulate_recording -> candump file", t_full,
+                 f"{info.frames / 1e6:.2f} M frames, {size / 1e6:.0f} MB"))
     target = 60.0 * sc.duration_s / 3600.0 * len(sc.positions) / 4
     rows.append(("baseline: target (60 s per hour of 4 positions)", target, ""))
     rows.append(("baseline: real time", sc.duration_s, ""))

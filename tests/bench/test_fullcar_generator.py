@@ -14,18 +14,7 @@ import pytest
 import scipy.signal as ss
 
 from tests.bench.fullcar.logs import Nuisances, Run, load_dbc, write_log
-from tests.bench.fullcar.multibody import (
-    N_DOF,
-    TC,
-    ZB1,
-    ZB2,
-    ZC,
-    Q,
-    Response,
-    integrate,
-    simulate,
-    system,
-)
+from tests.bench.fullcar.multibody import N_DOF, TC, ZB1, ZB2, ZC, Q, Response, integrate, simulate, system
 from tests.bench.fullcar.track import Array, WheelInputs, wheel_delays, wheel_inputs
 from tests.bench.fullcar.vehicles import Bending, Vehicle, zhou2009_coach
 
@@ -146,11 +135,7 @@ def test_wheelsets_meet_the_rail_spacing_over_speed_apart(kmh: float) -> None:
 
 
 def test_track_variance_is_the_psd_integral() -> None:
-    from tests.bench.fullcar.track import (
-        WAVELENGTH_MAX_M,
-        WAVELENGTH_MIN_M,
-        low_disturbance_psd,
-    )
+    from tests.bench.fullcar.track import WAVELENGTH_MAX_M, WAVELENGTH_MIN_M, low_disturbance_psd
 
     speed, n = 40.0, 2**20
     z = wheel_inputs(np.zeros(1), speed, FS, n, np.random.default_rng(5)).z[0]

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from monitor_frames import assert_same_windows, modified, simulated
 from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import iter_log, write_candump
 from service.config import load_config
 from service.errors import InputError
 from service.monitor.replay import replay
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import assert_same_windows, modified, simulated
 
 CONFIG = load_config()
 
@@ -51,7 +51,7 @@ def test_log2asc_gives_the_same_windows(tmp_path: Path) -> None:
 
 
 def test_replay_of_missing_log_names_it(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match="nope.log"):
+    with pytest.raises(InputError, match=r"nope\.log"):
         replay([tmp_path / "nope.log"], CONFIG, MemorySink())
 
 

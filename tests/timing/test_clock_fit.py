@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from service.errors import EstimationError
 from service.timing.counter import nearest_congruent, unwrap_counter
 from service.timing.fit import fit_sample_clock
-from service.errors import EstimationError
 
 FS = 200.0
 

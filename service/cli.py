@@ -25,6 +25,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("replay", "run the monitor over recorded CAN logs"),
     ("run", "run the monitor live on a CAN bus"),
     ("diagnose", "find and explain where the 2DOF model and a recording disagree"),
+    ("commission", "choose each position's band and mapping from the full vehicle model"),
     ("status", "print the latest state held in a store"),
     ("report", "draw trends and spectra from a store as PNG + HTML"),
     ("config", "validate a configuration file"),

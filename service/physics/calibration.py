@@ -128,8 +128,7 @@ class SignedMapping:
     # -- construction -------------------------------------------------------------------
     @classmethod
     def _from_curve(cls, model_rho: np.ndarray, eq18: Eq18 | None, blend_rho: tuple[float, float],
-                    source: str) -> SignedMapping:
-        zs = _TABLE_ZETA2
+                    source: str, zs: np.ndarray = _TABLE_ZETA2) -> SignedMapping:
         if np.any(np.diff(model_rho) <= 0):
             raise EstimationError(f"model curve for {source} is not monotone in ζ2")
         if eq18 is None:
@@ -188,6 +187,17 @@ class SignedMapping:
         # rho_weighted for every ζ2 row at once
         curve = (h.real @ wt) / np.sqrt(wt.sum() * ((np.abs(h) ** 2) @ wt))
         return cls._from_curve(curve, None, (0.0, 0.0), f"eq.17-weighted model Ω2={omega2:g}")
+
+    @classmethod
+    def from_model_table(cls, zeta2: np.ndarray, rho: np.ndarray, source: str) -> SignedMapping:
+        """Only a model's curve, tabulated at ``zeta2`` (ascending): e.g. the full vehicle's
+        expected eq.-17 ρ per ζ2 from a calibration. Outside ZETA2_VALID, or beyond the table's
+        ends, ρ is clipped and flagged as for every mapping."""
+        z = np.asarray(zeta2, dtype=float)
+        r = np.asarray(rho, dtype=float)
+        if z.ndim != 1 or z.shape != r.shape or np.any(np.diff(z) <= 0):
+            raise EstimationError("a model table needs ascending ζ2 and one ρ per ζ2")
+        return cls._from_curve(r, None, (0.0, 0.0), source, z)
 
     # -- use ----------------------------------------------------------------------------
     def zeta2(self, rho: float | np.ndarray) -> float | np.ndarray:

@@ -48,9 +48,20 @@ def rho_weighted(h_x2x1: np.ndarray, weight: np.ndarray) -> float:
     """
     h = np.asarray(h_x2x1, dtype=complex)
     w = np.asarray(weight, dtype=float)
-    if h.shape != w.shape or np.any(w < 0) or not np.all(np.isfinite(w)) or w.sum() <= 0:
+    if h.shape != w.shape:
         raise EstimationError("rho_weighted needs a non-negative weight with the shape of h")
-    return float(np.sum(w * h.real) / np.sqrt(np.sum(w) * np.sum(w * np.abs(h) ** 2)))
+    return float(rho_weighted_rows(h, w))
 
 
-__all__ = ["PAPER_OMEGA_GRID", "id_frf", "mean_cos_phase", "rho_frf", "rho_weighted"]
+def rho_weighted_rows(h_x2x1: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """:func:`rho_weighted` along the last axis, for every row of ``h_x2x1`` and ``weight``
+    (broadcast against each other): e.g. one row per ζ2 of a model, each with its own
+    bogie spectrum."""
+    h = np.asarray(h_x2x1, dtype=complex)
+    w = np.asarray(weight, dtype=float)
+    if np.any(w < 0) or not np.all(np.isfinite(w)) or np.any(np.sum(w, axis=-1) <= 0):
+        raise EstimationError("rho_weighted needs a non-negative weight with the shape of h")
+    return np.asarray(np.sum(w * h.real, axis=-1) / np.sqrt(np.sum(w, axis=-1) * np.sum(w * np.abs(h) ** 2, axis=-1)))
+
+
+__all__ = ["PAPER_OMEGA_GRID", "id_frf", "mean_cos_phase", "rho_frf", "rho_weighted", "rho_weighted_rows"]

@@ -274,6 +274,9 @@ class EstimateConfig(_Section):
     coherence_correction: bool = Field(
         True, description="read zeta2 from rho / sqrt(coherent share of the body's band power): "
         "sensor noise otherwise reads as extra damping")
+    calibration: Path | None = Field(
+        None, description="calibration file (dampwatch commission): each position's band and "
+        "rho -> zeta2 mapping per speed; replaces band and mapping")
 
 
 class AlarmConfig(_Section):
@@ -505,6 +508,9 @@ def load_config(path: Path | str | None = None) -> Config:
     can = data.get("can")
     if isinstance(can, dict) and isinstance(can.get("dbc"), str) and not Path(can["dbc"]).is_absolute():
         can["dbc"] = str(base / can["dbc"])
+    est = data.get("estimate")
+    if isinstance(est, dict) and isinstance(est.get("calibration"), str) and not Path(est["calibration"]).is_absolute():
+        est["calibration"] = str(base / est["calibration"])
     store = data.get("store")
     if isinstance(store, dict) and isinstance(store.get("path"), str) and not Path(store["path"]).is_absolute():
         store["path"] = str(base / store["path"])

@@ -1,5 +1,6 @@
-"""The calibration file: per position its band, the ρ → ζ2 table per speed bin and the
-model's body/bogie gain (the model-mismatch gate's reference), as YAML.
+"""The calibration file: per position its band and the ρ → ζ2 table per speed bin, and the
+vehicle it was derived for (from which the monitor rebuilds the model-mismatch gate's
+reference transfer), as YAML.
 
 ``format: dampwatch-calibration/1``. Written by ``dampwatch commission`` (and meant for
 ``diagnose --calibration``); read by the monitor when ``estimate.calibration`` names it.
@@ -19,10 +20,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from service.errors import ConfigError
+from service.config import Config
+from service.errors import ConfigError, EstimationError
 from service.physics.calibration import SignedMapping
+from service.physics.fullcar_model import Bending, FullVehicle
 
 FORMAT = "dampwatch-calibration/1"
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # the tables are large: libyaml when present
 
 
 @dataclass(frozen=True)
@@ -35,16 +39,12 @@ class PositionTable:
     speeds_kmh: tuple[float, ...]
     zeta2: tuple[float, ...]
     rho: tuple[tuple[float, ...], ...]  # [speed bin][ζ2]
-    gain_f_hz: tuple[float, ...]  # where the model's |body/bogie| is tabulated
-    gain: tuple[tuple[float, ...], ...]  # [speed bin][f], at the nominal ζ2
     source: str = "commission"
 
     def __post_init__(self) -> None:
         nz, ns = len(self.zeta2), len(self.speeds_kmh)
         if ns < 1 or nz < 2 or len(self.rho) != ns or any(len(r) != nz for r in self.rho):
             raise ConfigError(f"calibration of position {self.name}: the ρ table must be speeds × ζ2")
-        if len(self.gain) != ns or any(len(g) != len(self.gain_f_hz) for g in self.gain):
-            raise ConfigError(f"calibration of position {self.name}: the gain table must be speeds × f")
         if not 0 < self.band_hz[0] < self.band_hz[1]:
             raise ConfigError(f"calibration of position {self.name}: band must satisfy 0 < low < high")
         if any(b <= a for a, b in zip(self.speeds_kmh, self.speeds_kmh[1:])):
@@ -62,21 +62,26 @@ class PositionTable:
 
     def rho_row(self, speed_kmh: float | None) -> np.ndarray:
         i, j, t = self._bin(speed_kmh)
-        return (1.0 - t) * np.asarray(self.rho[i]) + t * np.asarray(self.rho[j])
+        return np.asarray((1.0 - t) * np.asarray(self.rho[i]) + t * np.asarray(self.rho[j]))
 
     def mapping_at(self, speed_kmh: float | None) -> SignedMapping:
         return SignedMapping.from_model_table(np.asarray(self.zeta2), self.rho_row(speed_kmh),
                                               f"calibration {self.source} position {self.name}")
 
-    def gain_at(self, speed_kmh: float | None) -> np.ndarray:
-        i, j, t = self._bin(speed_kmh)
-        return (1.0 - t) * np.asarray(self.gain[i]) + t * np.asarray(self.gain[j])
-
 
 @dataclass(frozen=True)
 class Calibration:
     positions: dict[str, PositionTable]
-    vehicle: dict[str, Any]  # the vehicle it was derived for, as configured (for the record)
+    vehicle: dict[str, Any]  # the full vehicle it was derived for (``FullVehicle``'s fields)
+
+    def full_vehicle(self) -> FullVehicle:
+        """The vehicle of the calibration (ConfigError when the record is not one)."""
+        data = dict(self.vehicle)
+        bending = data.pop("bending", None)
+        try:
+            return FullVehicle(**data, bending=None if bending is None else Bending(**bending))
+        except (TypeError, EstimationError) as exc:
+            raise ConfigError(f"the calibration's vehicle record is not a full vehicle: {exc}") from exc
 
     def position(self, name: str) -> PositionTable:
         try:
@@ -104,20 +109,21 @@ def to_dict(cal: Calibration) -> dict[str, Any]:
         "positions": {
             p.name: {"over": p.over, "source": p.source, "band_hz": list(p.band_hz),
                      "speeds_kmh": list(p.speeds_kmh), "zeta2": list(p.zeta2),
-                     "rho": [list(r) for r in p.rho], "gain_f_hz": list(p.gain_f_hz),
-                     "gain": [list(g) for g in p.gain]}
+                     "rho": [list(r) for r in p.rho]}
             for p in cal.positions.values()},
     }
 
 
 def write_calibration(cal: Calibration, path: Path) -> None:
-    path.write_text(yaml.safe_dump(to_dict(cal), sort_keys=False, width=120), encoding="utf-8")
+    # flow style for the innermost lists: one table row per line, a file a person can read
+    path.write_text(yaml.safe_dump(to_dict(cal), sort_keys=False, width=1 << 16, default_flow_style=None),
+                    encoding="utf-8")
 
 
 def read_calibration(path: Path) -> Calibration:
     """ConfigError (exit status 2) for a missing, unreadable or malformed file."""
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_LOADER)
     except (OSError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read calibration {path}: {exc}") from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
@@ -135,10 +141,21 @@ def read_calibration(path: Path) -> Calibration:
         out[str(name)] = PositionTable(
             name=str(name), over=str(p.get("over", "")), band_hz=(band[0], band[1]),
             speeds_kmh=_floats(p.get("speeds_kmh"), "speeds_kmh"), zeta2=_floats(p.get("zeta2"), "zeta2"),
-            rho=_table(p.get("rho"), "rho"), gain_f_hz=_floats(p.get("gain_f_hz"), "gain_f_hz"),
-            gain=_table(p.get("gain"), "gain"), source=str(p.get("source", "commission")))
+            rho=_table(p.get("rho"), "rho"), source=str(p.get("source", "commission")))
     vehicle = data.get("vehicle")
     return Calibration(positions=out, vehicle=vehicle if isinstance(vehicle, dict) else {})
 
 
-__all__ = ["FORMAT", "Calibration", "PositionTable", "read_calibration", "to_dict", "write_calibration"]
+def calibration_from_config(config: Config) -> Calibration | None:
+    """The calibration ``estimate.calibration`` names, checked to cover every configured
+    position; None when none is named (today's band and mapping)."""
+    path = config.estimate.calibration
+    if path is None:
+        return None
+    cal = read_calibration(path)
+    for p in config.can.positions:
+        cal.position(p.name)
+    return cal
+
+
+__all__ = ["FORMAT", "Calibration", "calibration_from_config", "PositionTable", "read_calibration", "to_dict", "write_calibration"]

@@ -194,31 +194,20 @@ def commission_side(v: FullVehicle, side: Side, s: Setup) -> SideCalibration:
     z, t = zgrid[span], table[:, span]
     budget = _budget(v, side, s, band, spectra, table, zgrid)
     return SideCalibration(
-        over=side, band_hz=band, speeds_kmh=s.speeds_kmh, zeta2=tuple(float(x) for x in z),
-        rho=tuple(tuple(float(x) for x in r) for r in t), min_slope=slope, nominal_zeta2=z0, budget=budget)
-
-
-GAIN_F_HZ = np.arange(0.5, 20.01, 0.25)  # the mismatch gate's reference grid
-
-
-def model_gain(v: FullVehicle, side: Side, speeds_kmh: tuple[float, ...]) -> tuple[tuple[float, ...], ...]:
-    """|body/bogie| of the model at the nominal damping, per speed bin on ``GAIN_F_HZ``."""
-    z0 = np.array([v.zeta2(side)])
-    return tuple(tuple(float(g) for g in np.abs(model_spectra(v, side, sp, z0, GAIN_F_HZ).ratio[0]))
-                 for sp in speeds_kmh)
+        over=side, band_hz=band, speeds_kmh=s.speeds_kmh, zeta2=tuple(float(f"{x:.6g}") for x in z),
+        rho=tuple(tuple(float(f"{x:.6g}") for x in r) for r in t), min_slope=slope, nominal_zeta2=z0, budget=budget)
 
 
 def commission_vehicle(v: FullVehicle, sides: dict[str, Side], s: Setup) -> tuple[Calibration, dict[Side, SideCalibration]]:
     """Every position's calibration (positions over one bogie share it); refuses as
     :func:`commission_side` does."""
     per_side = {side: commission_side(v, side, s) for side in dict.fromkeys(sides.values())}
-    gains = {side: model_gain(v, side, s.speeds_kmh) for side in per_side}
     tables = {
         name: PositionTable(name=name, over=side, band_hz=c.band_hz, speeds_kmh=c.speeds_kmh, zeta2=c.zeta2,
-                            rho=c.rho, gain_f_hz=tuple(float(f) for f in GAIN_F_HZ), gain=gains[side])
+                            rho=c.rho)
         for name, side in sides.items() for c in (per_side[side],)}
     return Calibration(positions=tables, vehicle=dataclasses.asdict(v)), per_side
 
 
-__all__ = ["GAIN_F_HZ", "MIN_SLOPE", "commission_vehicle", "model_gain", "CommissionRefused", "ErrorBudget", "Setup", "SideCalibration",
+__all__ = ["MIN_SLOPE", "commission_vehicle", "CommissionRefused", "ErrorBudget", "Setup", "SideCalibration",
            "candidate_bands", "commission_side", "speed_bins"]

@@ -43,14 +43,18 @@ Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from service.calibration.calfile import Calibration, calibration_from_config
+from service.calibration.reference import TransferTable, references
 from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
+from service.monitor import quality
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
@@ -179,7 +183,9 @@ def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order
 
 
 def mapping_from_config(config: Config) -> SignedMapping:
-    """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve."""
+    """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve.
+    (With ``estimate.calibration`` each window's mapping comes from the calibration instead:
+    ``EstimateSettings.mapping_for``.)"""
     est = config.estimate
     band_omega = (2.0 * math.pi * config.band.low_hz, 2.0 * math.pi * config.band.high_hz)
     omega2 = config.vehicle.omega2_rad_s
@@ -274,11 +280,36 @@ class EstimateSettings:
     coherence_correction: bool  # read ζ2 from ρ/sqrt(coherent share)
     weighted_point: bool  # the weighted-model reading is the point estimate and interval
     interval_spans_both: bool  # the interval also spans the other reading's random interval
+    calibration: Calibration | None = None  # per position band and mapping (estimate.calibration)
+    reference: Mapping[str, TransferTable] | None = None  # the calibration vehicle's transfer, per position
+
+    def band_for(self, position: str | None) -> tuple[float, float]:
+        """Hz: the calibration's band of the position, else the configured band."""
+        if self.calibration is None or position is None:
+            return self.band
+        return self.calibration.position(position).band_hz
+
+    def mapping_for(self, position: str | None, speed_kmh: float | None) -> SignedMapping:
+        """ρ -> ζ2 of one window: the calibration's, at the window's speed, else the run's."""
+        if self.calibration is None or position is None:
+            return self.mapping
+        return self.calibration.position(position).mapping_at(speed_kmh)
+
+    def model_transfer(self, position: str | None, speed_kmh: float | None, f_hz: np.ndarray,
+                       zeta2: np.ndarray) -> np.ndarray:
+        """Body/bogie the model expects at ``f_hz``, one row per damping of ``zeta2``: the
+        2DOF share's, or the calibration's at the window's speed."""
+        z = np.asarray(zeta2, dtype=float)
+        if self.reference is None or position is None:
+            om = 2.0 * math.pi * np.asarray(f_hz)
+            return np.asarray(frf_secondary(self.omega2, z[:, None], om[None, :]))
+        return self.reference[position].at(speed_kmh, z, np.asarray(f_hz))
 
     @classmethod
     def from_config(cls, config: Config) -> EstimateSettings:
         fs = config.can.sample_rate_hz
         est = config.estimate
+        cal = calibration_from_config(config)
         return cls(
             fs=fs,
             band=(config.band.low_hz, config.band.high_hz),
@@ -290,6 +321,8 @@ class EstimateSettings:
             coherence_correction=est.coherence_correction,
             weighted_point=est.mapping == "weighted",
             interval_spans_both=est.interval == "random+mapping",
+            calibration=cal,
+            reference=None if cal is None else references(cal),
         )
 
 
@@ -312,11 +345,19 @@ class Estimate:
     bogie_band_rms: float  # m/s², band-passed
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
     transfer: BandTransfer  # in-band H1 body/bogie: the wiring and coherence gates, the spectra
+    model_misfit: float = float("nan")  # quality.model_misfit against the model: the mismatch gate
 
 
-def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tuple[float, float, float, float | None]:
-    """Point ζ2, interval and the weighted-model reading (the module docstring says why both)."""
-    weight = excitation_weight(tr.f, tr.gxx, s.band, s.fs, s.order)
+def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings,
+              band: tuple[float, float]) -> tuple[float, float, float, float | None]:
+    """Point ζ2, interval and the weighted-model reading (the module docstring says why both).
+
+    With a calibration the mapping already is the full model's eq.-17 expectation, weighted by
+    its own bogie spectrum, and the 2DOF's weighted reading would contradict it: there is then
+    no weighted reading, and the interval is the mapping's."""
+    if s.calibration is not None:
+        return est.zeta2, est.zeta2_low, est.zeta2_high, None
+    weight = excitation_weight(tr.f, tr.gxx, band, s.fs, s.order)
     zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), s.omega2, tr.f, weight)
     have_w = bool(np.all(np.isfinite(zw)))
     if s.weighted_point and have_w:
@@ -330,24 +371,31 @@ def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tu
     return z, lo, hi, (float(zw[0]) if have_w else None)
 
 
-def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings) -> Estimate:
+def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings, *,
+                    position: str | None = None, speed_kmh: float | None = None) -> Estimate:
     """ρ, its interval with the timing error, and ζ2 of one aligned window.
 
     ``timing_stderr_s``: standard error of the bogie/body skew, scaled by ``rho_skew_slope``
-    into ρ's error. Raises ``EstimationError`` when the window gives no estimate (e.g. a
-    channel all zero in band).
+    into ρ's error. ``position`` and ``speed_kmh`` choose the band and the mapping when a
+    calibration is configured. Raises ``EstimationError`` when the window gives no estimate
+    (e.g. a channel all zero in band).
     """
     bogie = aligned.channels["bogie"].value
     body = aligned.channels["body"].value
-    tr = band_transfer(bogie, body, s.fs, band=s.band, nperseg=s.nperseg)
-    slope = rho_skew_slope(tr.frf, s.band, s.fs, s.order)
-    share = coherent_share(tr.frf, s.band, s.fs, s.order) if s.coherence_correction else None
+    band = s.band_for(position)
+    tr = band_transfer(bogie, body, s.fs, band=band, nperseg=s.nperseg)
+    slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
+    share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
     est = estimate_damping(
-        bogie, body, s.fs, aligned.valid, mapping=s.mapping, band=s.band, order=s.order,
+        bogie, body, s.fs, aligned.valid, mapping=s.mapping_for(position, speed_kmh), band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
     )
-    z, lo, hi, zw = _readings(est, tr, s)
+    z, lo, hi, zw = _readings(est, tr, s, band)
+    f = tr.frf
+    model = s.model_transfer(position, speed_kmh, f.f, np.array([lo, z, hi]))  # at what the window reads
+    misfit = quality.model_misfit(f.f, f.h, f.phase_error_rad, model, band)
     return Estimate(
         rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
         n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
+        model_misfit=misfit,
     )

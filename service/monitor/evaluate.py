@@ -56,7 +56,8 @@ def estimate_reasons(est: Estimate, cfg: QualityConfig) -> list[str]:
     tr = est.transfer
     reasons = [*quality.excitation_reasons(est.bogie_band_rms, cfg),
                *quality.coherence_reasons(tr.coherence, cfg),
-               *quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, cfg)]
+               *quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, cfg),
+               *quality.mismatch_reasons(est.model_misfit)]
     if not est.rho_in_range:
         reasons.append("rho_outside_mapping")
     return reasons
@@ -130,7 +131,8 @@ class WindowEvaluator:
         if not inputs.estimable:
             return decide(inputs, None, self.quality, self.alarms)
         try:
-            est = estimate_window(inputs.aligned, inputs.timing_stderr_s, self.estimate)
+            est = estimate_window(inputs.aligned, inputs.timing_stderr_s, self.estimate,
+                                  position=inputs.position, speed_kmh=inputs.speed_kmh)
         except EstimationError:  # e.g. a channel all zero in band: no estimate
             return estimation_failed(inputs)
         return decide(inputs, est, self.quality, self.alarms)

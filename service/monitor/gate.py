@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.calibration.calfile import calibration_from_config
 from service.config import Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
 from service.errors import DbcError
@@ -62,13 +63,16 @@ class GateSettings:
 
     @classmethod
     def from_config(cls, config: Config) -> GateSettings:
-        """Reads the DBC once, for the value ranges of every configured message."""
+        """Reads the DBC once, for the value ranges of every configured message. With a
+        calibration, the settling time is the longest of its positions' bands."""
         b = config.band
         fs = config.can.sample_rate_hz
         messages = [getattr(p, r) for p in config.can.positions for r in ("axle", "bogie", "body")]
+        cal = calibration_from_config(config)
+        bands = [(b.low_hz, b.high_hz)] if cal is None else [t.band_hz for t in cal.positions.values()]
         return cls(
             fs=fs,
-            settle=settling_samples(b.low_hz, b.high_hz, fs, b.order),
+            settle=max(settling_samples(lo, hi, fs, b.order) for lo, hi in bands),
             interpolation=config.window.interpolation,
             max_gap=config.window.max_gap_samples,
             hop_s=config.window.hop_s,

@@ -18,6 +18,18 @@ correlation ρ is symmetric in its two channels, so swapped wiring leaves ρ unc
 gives it away is |H| ≫ 1 in band (the "body" moves more than the "bogie") together with a
 phase lead. A significant phase lead alone (inverted sensor, wrong channel, broken timing)
 is ``implausible_phase``. A seized damper shows |H| → 1⁻ with a small lag: neither flag.
+
+Telling the model from the car. A body resonance the model lacks (a bending mode in band)
+swings the body/bogie phase by up to π over a few bins around it, and then ρ reads the
+mode, not the damper. ``model_misfit`` compares the window's H1 phase with the model's at
+the damping the window reads (its point estimate and interval ends; the best of the three
+counts): the weighted mean square of the phase differences about their mean, each over its
+standard error plus a model floor (``MODEL_MISMATCH_FLOOR_RAD``). The phase is used, not
+the gain, because noise on either sensor leaves H1's phase unbiased while it biases the
+gain, most where the bogie is weak (a wheelbase null); removing the mean leaves a constant
+phase offset alone, and a timing skew adds only a gentle slope. Above
+``MODEL_MISMATCH_MISFIT`` the window is invalid with ``model_mismatch`` (a condition: it
+raises no damping alarm and no sensor fault).
 """
 
 from __future__ import annotations
@@ -48,6 +60,9 @@ def is_fault(reason: str) -> bool:
 def faults_of(reasons: Iterable[str]) -> tuple[str, ...]:
     return tuple(r for r in reasons if is_fault(r))
 
+
+MODEL_MISMATCH_MISFIT = 2.0  # mean (phase deviation / its error)² above it: the model does not fit
+MODEL_MISMATCH_FLOOR_RAD = 0.15  # the model's own phase error, added to the random one
 
 INFORMATIVE: frozenset[str] = frozenset({"rho_outside_mapping"})
 
@@ -134,3 +149,32 @@ def phase_reasons(band_gain: float, phase_lead: float, phase_lead_sigma: float, 
     if lead:
         out.append("implausible_phase")
     return out
+
+
+def model_misfit(f_hz: np.ndarray, h: np.ndarray, phase_error_rad: np.ndarray, model_h: np.ndarray,
+                 band: tuple[float, float], *, floor_rad: float = MODEL_MISMATCH_FLOOR_RAD) -> float:
+    """Σ w·(d − d̄)² / n over the in-band bins, d = arg(h / model_h), w = 1/(σ² + floor²),
+    d̄ the w-weighted mean of d; with one row of ``model_h`` per candidate damping, the
+    smallest over the rows.
+
+    All arrays on the grid ``f_hz`` (``phase_error_rad``: the standard error of arg h per
+    bin); bins outside ``band`` or not finite are left out. NaN with fewer than two usable
+    bins (nothing to compare).
+    """
+    f = np.asarray(f_hz, dtype=float)
+    hh = np.asarray(h, dtype=complex)
+    m = np.atleast_2d(np.asarray(model_h, dtype=complex))
+    sig = np.asarray(phase_error_rad, dtype=float)
+    ok = ((f >= band[0]) & (f <= band[1]) & np.isfinite(hh) & (np.abs(hh) > 0) & np.isfinite(sig)
+          & np.all(np.isfinite(m) & (np.abs(m) > 0), axis=0))
+    if np.count_nonzero(ok) < 2:
+        return float("nan")
+    d = np.angle(hh[ok][None, :] / m[:, ok])  # (candidates, bins)
+    w = 1.0 / (sig[ok] ** 2 + floor_rad**2)
+    mean = (d @ w) / w.sum()
+    return float(np.min(((d - mean[:, None]) ** 2 @ w) / w.size))
+
+
+def mismatch_reasons(misfit: float) -> list[str]:
+    """``model_mismatch`` when the window's spectra contradict the model (see the module docstring)."""
+    return ["model_mismatch"] if misfit > MODEL_MISMATCH_MISFIT else []

@@ -19,7 +19,7 @@ import numpy as np
 
 from service.dsp.bandpass import power_response
 from service.physics.efficiency import rho_weighted_rows
-from service.physics.fullcar_frf import body_over_bogie_by_zeta2
+from service.physics.fullcar_frf import body_over_bogie_by_zeta2, vehicle_frf
 from service.physics.fullcar_model import FullVehicle, Side
 from service.physics.track import track_psd
 
@@ -62,4 +62,18 @@ def expected_rho(spec: ModelSpectra, band_hz: tuple[float, float], fs: float, or
     return rho_weighted_rows(h, w[None, :] * np.abs(spec.bogie) ** 2)
 
 
-__all__ = ["F_GRID_HZ", "TRACK_PSD", "ZETA2_GRID", "ModelSpectra", "expected_rho", "kmh_to_m_s", "model_spectra"]
+def model_window(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free bogie and body accelerations (n samples at ``fs``) of the model on a random
+    track of the ``TRACK_PSD`` shape (random phases, periodic): what a perfect car with
+    perfect sensors would give, for calibrating estimators' own biases."""
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    speed = kmh_to_m_s(speed_kmh)
+    w = 2.0 * math.pi * np.maximum(f, f[1])
+    amp = np.sqrt(track_psd(TRACK_PSD, w / speed) / speed) * np.exp(2j * math.pi * rng.random(f.size))
+    amp[0] = 0.0
+    p = vehicle_frf(v, w, speed).at(side)
+    return np.fft.irfft(amp * p.bogie, n), np.fft.irfft(amp * p.body, n)
+
+
+__all__ = ["F_GRID_HZ", "model_window", "TRACK_PSD", "ZETA2_GRID", "ModelSpectra", "expected_rho", "kmh_to_m_s", "model_spectra"]

@@ -49,6 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.calibration.calfile import Calibration, calibration_from_config
+from service.calibration.model_rho import model_window
 from service.calibration.reference import TransferTable, references
 from service.config import Config
 from service.dsp.bandpass import power_response
@@ -57,6 +58,7 @@ from service.dsp.spectra import FrfEstimate, frf_h1
 from service.monitor import quality
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
+from service.physics.fullcar_model import Side
 from service.physics.twodof import frf_secondary
 
 
@@ -182,6 +184,39 @@ def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order
     return abs(float(np.sum(2.0 * math.pi * frf.f * gxy.imag * w)) / norm)
 
 
+MODEL_SHARE_SEEDS = 4  # noise-free model windows averaged per speed bin
+
+
+def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
+                         n: int) -> dict[str, tuple[float, ...]]:
+    """Per position and speed bin, the coherent share :func:`coherent_share` finds on the
+    calibrated model's own noise-free windows (``calibration.model_rho.model_window``).
+
+    On a full car it is below 1 without any noise: each body sensor also sees the other
+    bogie's motion, L/V later (or earlier), and a Welch segment not much longer than that
+    delay loses part of it from the cross-spectrum. Dividing the measured share by this one
+    leaves the share lost to noise, which is what the correction is for.
+    """
+    v = cal.full_vehicle()
+    out: dict[str, tuple[float, ...]] = {}
+    per_side: dict[str, tuple[float, ...]] = {}
+    rng = np.random.default_rng(20261224)  # fixed: a run's settings do not depend on chance
+    for name, p in cal.positions.items():
+        side: Side = "rear" if p.over == "rear" else "front"
+        if side not in per_side:
+            shares = []
+            for speed in p.speeds_kmh:
+                vals = []
+                for _ in range(MODEL_SHARE_SEEDS):
+                    bogie, body = model_window(v, side, speed, fs, n, rng)
+                    frf = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
+                    vals.append(coherent_share(frf, p.band_hz, fs, order).fraction)
+                shares.append(float(np.clip(np.mean(vals), 0.05, 1.0)))
+            per_side[side] = tuple(shares)
+        out[name] = per_side[side]
+    return out
+
+
 def mapping_from_config(config: Config) -> SignedMapping:
     """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve.
     (With ``estimate.calibration`` each window's mapping comes from the calibration instead:
@@ -282,6 +317,7 @@ class EstimateSettings:
     interval_spans_both: bool  # the interval also spans the other reading's random interval
     calibration: Calibration | None = None  # per position band and mapping (estimate.calibration)
     reference: Mapping[str, TransferTable] | None = None  # the calibration vehicle's transfer, per position
+    model_share: Mapping[str, tuple[float, ...]] | None = None  # per position, per speed bin: see model_coherent_share
 
     def band_for(self, position: str | None) -> tuple[float, float]:
         """Hz: the calibration's band of the position, else the configured band."""
@@ -323,7 +359,21 @@ class EstimateSettings:
             interval_spans_both=est.interval == "random+mapping",
             calibration=cal,
             reference=None if cal is None else references(cal),
+            model_share=None if cal is None or not est.coherence_correction else model_coherent_share(
+                cal, fs, int(2 ** math.ceil(math.log2(fs))), config.band.order,
+                int(round(config.window.length_s * fs))),
         )
+
+    def coherent(self, share: CoherentShare, position: str | None, speed_kmh: float | None) -> CoherentShare:
+        """The share due to noise alone: the measured one over what the calibrated model gives
+        without noise (``model_coherent_share``), at most 1; unchanged without a calibration."""
+        if self.model_share is None or self.calibration is None or position is None:
+            return share
+        table = self.calibration.position(position)
+        speeds = np.asarray(table.speeds_kmh)
+        v = 0.5 * (speeds[0] + speeds[-1]) if speed_kmh is None or not math.isfinite(speed_kmh) else speed_kmh
+        c0 = float(np.interp(v, speeds, self.model_share[position]))
+        return CoherentShare(min(1.0, share.fraction / c0), share.stderr / c0)
 
 
 @dataclass(frozen=True)
@@ -385,7 +435,8 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     band = s.band_for(position)
     tr = band_transfer(bogie, body, s.fs, band=band, nperseg=s.nperseg)
     slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
-    share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
+    share = s.coherent(coherent_share(tr.frf, band, s.fs, s.order), position, speed_kmh) \
+        if s.coherence_correction else None
     est = estimate_damping(
         bogie, body, s.fs, aligned.valid, mapping=s.mapping_for(position, speed_kmh), band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,

@@ -87,7 +87,8 @@ class Calibration:
         try:
             return self.positions[name]
         except KeyError:
-            raise ConfigError(f"the calibration has no position {name!r} (it has {', '.join(self.positions)})") from None
+            have = ", ".join(self.positions)
+            raise ConfigError(f"the calibration has no position {name!r} (it has {have})") from None
 
 
 def _floats(x: Any, what: str) -> tuple[float, ...]:
@@ -158,4 +159,5 @@ def calibration_from_config(config: Config) -> Calibration | None:
     return cal
 
 
-__all__ = ["FORMAT", "Calibration", "calibration_from_config", "PositionTable", "read_calibration", "to_dict", "write_calibration"]
+__all__ = ["FORMAT", "Calibration", "PositionTable", "calibration_from_config", "read_calibration", "to_dict",
+           "write_calibration"]

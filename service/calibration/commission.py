@@ -198,7 +198,8 @@ def commission_side(v: FullVehicle, side: Side, s: Setup) -> SideCalibration:
         rho=tuple(tuple(float(f"{x:.6g}") for x in r) for r in t), min_slope=slope, nominal_zeta2=z0, budget=budget)
 
 
-def commission_vehicle(v: FullVehicle, sides: dict[str, Side], s: Setup) -> tuple[Calibration, dict[Side, SideCalibration]]:
+def commission_vehicle(v: FullVehicle, sides: dict[str, Side],
+                       s: Setup) -> tuple[Calibration, dict[Side, SideCalibration]]:
     """Every position's calibration (positions over one bogie share it); refuses as
     :func:`commission_side` does."""
     per_side = {side: commission_side(v, side, s) for side in dict.fromkeys(sides.values())}

@@ -76,4 +76,5 @@ def model_window(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int
     return np.fft.irfft(amp * p.bogie, n), np.fft.irfft(amp * p.body, n)
 
 
-__all__ = ["F_GRID_HZ", "model_window", "TRACK_PSD", "ZETA2_GRID", "ModelSpectra", "expected_rho", "kmh_to_m_s", "model_spectra"]
+__all__ = ["F_GRID_HZ", "TRACK_PSD", "ZETA2_GRID", "ModelSpectra", "expected_rho", "kmh_to_m_s", "model_spectra",
+           "model_window"]

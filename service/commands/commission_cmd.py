@@ -39,7 +39,8 @@ def main(args: argparse.Namespace) -> int:
 
     config = load_config(args.config)
     lo, hi = args.speed_range or (config.quality.speed_min_kmh, config.quality.speed_max_kmh)
-    setup = Setup(speeds_kmh=speed_bins(lo, hi), alarm_range=(config.alarms.zeta2_low / 2, config.alarms.zeta2_high * 2),
+    alarm_range = (config.alarms.zeta2_low / 2, config.alarms.zeta2_high * 2)
+    setup = Setup(speeds_kmh=speed_bins(lo, hi), alarm_range=alarm_range,
                   fs=config.can.sample_rate_hz, order=config.band.order,
                   configured_band=(config.band.low_hz, config.band.high_hz))
     sides = position_sides(config.can)

@@ -43,22 +43,19 @@ Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from service.calibration.calfile import Calibration, calibration_from_config
-from service.calibration.model_rho import model_window
-from service.calibration.reference import TransferTable, references
 from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
 from service.monitor import quality
+from service.monitor.calibrated import CalibratedModel
+from service.monitor.coherence import CoherentShare, coherent_share
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
-from service.physics.fullcar_model import Side
 from service.physics.twodof import frf_secondary
 
 
@@ -107,44 +104,6 @@ class BandTransfer:
         return self.frf.gxx
 
 
-@dataclass(frozen=True)
-class CoherentShare:
-    """Share of the body's eq.-17-weighted band power that is coherent with the bogie."""
-
-    fraction: float
-    stderr: float
-
-
-def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
-    """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
-
-    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ in
-    band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol §9.1.4):
-    uncorrected, part of the response would read as noise. τ comes
-    from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
-    γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
-    sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
-    """
-    w = power_response(frf.f, band[0], band[1], fs, order) * np.nan_to_num(frf.gyy)
-    total = float(np.sum(w))
-    if not total > 0 or frf.f.size < 2:
-        return CoherentShare(float("nan"), float("nan"))
-    n = max(float(frf.n_effective), 1.0)
-    g = np.nan_to_num(frf.coherence)
-    keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h))
-    if keep.size >= 3 and np.all(np.diff(keep) == 1):
-        h = frf.h[keep]
-        phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])  # unwrapped
-        x, wt = frf.f[keep], w[keep] * g[keep]
-        dx = x - np.average(x, weights=wt)
-        slope = float(np.sum(wt * dx * phase) / np.sum(wt * dx * dx))  # rad/Hz: −2π τ
-        lag = min(abs(slope) * (frf.f[1] - frf.f[0]) / (2.0 * math.pi), 0.25)  # τ/T
-        g = g / (1.0 - lag) ** 2
-    g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
-    se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)
-    return CoherentShare(float(np.sum(w * g)) / total, float(np.sum(w * se)) / total)
-
-
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
 
 
@@ -182,39 +141,6 @@ def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order
     if not norm > 0:
         return 0.0
     return abs(float(np.sum(2.0 * math.pi * frf.f * gxy.imag * w)) / norm)
-
-
-MODEL_SHARE_SEEDS = 4  # noise-free model windows averaged per speed bin
-
-
-def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
-                         n: int) -> dict[str, tuple[float, ...]]:
-    """Per position and speed bin, the coherent share :func:`coherent_share` finds on the
-    calibrated model's own noise-free windows (``calibration.model_rho.model_window``).
-
-    On a full car it is below 1 without any noise: each body sensor also sees the other
-    bogie's motion, L/V later (or earlier), and a Welch segment not much longer than that
-    delay loses part of it from the cross-spectrum. Dividing the measured share by this one
-    leaves the share lost to noise, which is what the correction is for.
-    """
-    v = cal.full_vehicle()
-    out: dict[str, tuple[float, ...]] = {}
-    per_side: dict[str, tuple[float, ...]] = {}
-    rng = np.random.default_rng(20261224)  # fixed: a run's settings do not depend on chance
-    for name, p in cal.positions.items():
-        side: Side = "rear" if p.over == "rear" else "front"
-        if side not in per_side:
-            shares = []
-            for speed in p.speeds_kmh:
-                vals = []
-                for _ in range(MODEL_SHARE_SEEDS):
-                    bogie, body = model_window(v, side, speed, fs, n, rng)
-                    frf = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
-                    vals.append(coherent_share(frf, p.band_hz, fs, order).fraction)
-                shares.append(float(np.clip(np.mean(vals), 0.05, 1.0)))
-            per_side[side] = tuple(shares)
-        out[name] = per_side[side]
-    return out
 
 
 def mapping_from_config(config: Config) -> SignedMapping:
@@ -315,37 +241,32 @@ class EstimateSettings:
     coherence_correction: bool  # read ζ2 from ρ/sqrt(coherent share)
     weighted_point: bool  # the weighted-model reading is the point estimate and interval
     interval_spans_both: bool  # the interval also spans the other reading's random interval
-    calibration: Calibration | None = None  # per position band and mapping (estimate.calibration)
-    reference: Mapping[str, TransferTable] | None = None  # the calibration vehicle's transfer, per position
-    model_share: Mapping[str, tuple[float, ...]] | None = None  # per position, per speed bin: see model_coherent_share
+    calibrated: CalibratedModel | None = None  # per position band, mapping, model (estimate.calibration)
 
     def band_for(self, position: str | None) -> tuple[float, float]:
         """Hz: the calibration's band of the position, else the configured band."""
-        if self.calibration is None or position is None:
-            return self.band
-        return self.calibration.position(position).band_hz
+        return self.band if self.calibrated is None or position is None else self.calibrated.band(position)
 
     def mapping_for(self, position: str | None, speed_kmh: float | None) -> SignedMapping:
         """ρ -> ζ2 of one window: the calibration's, at the window's speed, else the run's."""
-        if self.calibration is None or position is None:
+        if self.calibrated is None or position is None:
             return self.mapping
-        return self.calibration.position(position).mapping_at(speed_kmh)
+        return self.calibrated.mapping(position, speed_kmh)
 
     def model_transfer(self, position: str | None, speed_kmh: float | None, f_hz: np.ndarray,
                        zeta2: np.ndarray) -> np.ndarray:
         """Body/bogie the model expects at ``f_hz``, one row per damping of ``zeta2``: the
         2DOF share's, or the calibration's at the window's speed."""
         z = np.asarray(zeta2, dtype=float)
-        if self.reference is None or position is None:
+        if self.calibrated is None or position is None:
             om = 2.0 * math.pi * np.asarray(f_hz)
             return np.asarray(frf_secondary(self.omega2, z[:, None], om[None, :]))
-        return self.reference[position].at(speed_kmh, z, np.asarray(f_hz))
+        return self.calibrated.transfer(position, speed_kmh, z, np.asarray(f_hz))
 
     @classmethod
     def from_config(cls, config: Config) -> EstimateSettings:
         fs = config.can.sample_rate_hz
         est = config.estimate
-        cal = calibration_from_config(config)
         return cls(
             fs=fs,
             band=(config.band.low_hz, config.band.high_hz),
@@ -357,23 +278,8 @@ class EstimateSettings:
             coherence_correction=est.coherence_correction,
             weighted_point=est.mapping == "weighted",
             interval_spans_both=est.interval == "random+mapping",
-            calibration=cal,
-            reference=None if cal is None else references(cal),
-            model_share=None if cal is None or not est.coherence_correction else model_coherent_share(
-                cal, fs, int(2 ** math.ceil(math.log2(fs))), config.band.order,
-                int(round(config.window.length_s * fs))),
+            calibrated=CalibratedModel.from_config(config),
         )
-
-    def coherent(self, share: CoherentShare, position: str | None, speed_kmh: float | None) -> CoherentShare:
-        """The share due to noise alone: the measured one over what the calibrated model gives
-        without noise (``model_coherent_share``), at most 1; unchanged without a calibration."""
-        if self.model_share is None or self.calibration is None or position is None:
-            return share
-        table = self.calibration.position(position)
-        speeds = np.asarray(table.speeds_kmh)
-        v = 0.5 * (speeds[0] + speeds[-1]) if speed_kmh is None or not math.isfinite(speed_kmh) else speed_kmh
-        c0 = float(np.interp(v, speeds, self.model_share[position]))
-        return CoherentShare(min(1.0, share.fraction / c0), share.stderr / c0)
 
 
 @dataclass(frozen=True)
@@ -405,7 +311,7 @@ def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings,
     With a calibration the mapping already is the full model's eq.-17 expectation, weighted by
     its own bogie spectrum, and the 2DOF's weighted reading would contradict it: there is then
     no weighted reading, and the interval is the mapping's."""
-    if s.calibration is not None:
+    if s.calibrated is not None:
         return est.zeta2, est.zeta2_low, est.zeta2_high, None
     weight = excitation_weight(tr.f, tr.gxx, band, s.fs, s.order)
     zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), s.omega2, tr.f, weight)
@@ -435,8 +341,9 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     band = s.band_for(position)
     tr = band_transfer(bogie, body, s.fs, band=band, nperseg=s.nperseg)
     slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
-    share = s.coherent(coherent_share(tr.frf, band, s.fs, s.order), position, speed_kmh) \
-        if s.coherence_correction else None
+    share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
+    if share is not None and s.calibrated is not None and position is not None:
+        share = s.calibrated.noise_share(share, position, speed_kmh)
     est = estimate_damping(
         bogie, body, s.fs, aligned.valid, mapping=s.mapping_for(position, speed_kmh), band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,

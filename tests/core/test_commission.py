@@ -38,6 +38,7 @@ def test_the_default_vehicle_is_todays_2dof() -> None:
 def test_the_full_vehicle_derives_its_2dof_share() -> None:
     v = VehicleConfig.model_validate(FULL)
     m, mb, kp, cp, ks, cs = 36000.0, 2800.0, 1.6e6, 12e3, 0.6e6, 30e3
+    assert v.zeta1 == pytest.approx(cp / (2 * math.sqrt(kp * mb / 2)))
     assert v.m1_kg == mb / 2 and v.m2_kg == m / 4
     assert v.omega1_rad_s == pytest.approx(math.sqrt(2 * kp / mb))
     assert v.omega2_rad_s == pytest.approx(math.sqrt(2 * ks / m))
@@ -133,7 +134,8 @@ def test_commission_writes_the_calibration_that_run_and_replay_use(tmp_path: Pat
     rho = float(np.interp(0.25, table.zeta2, table.rho_row(120.0)))
     assert s.mapping_for("1", 120.0).zeta2(rho) == pytest.approx(0.25, abs=1e-3)
     plain = EstimateSettings.from_config(Config())
-    assert plain.calibration is None and plain.band_for("1") == (5.0, 12.0) and plain.mapping_for("1", 120.0) is plain.mapping
+    assert plain.calibrated is None and plain.band_for("1") == (5.0, 12.0)
+    assert plain.mapping_for("1", 120.0) is plain.mapping
 
 
 def test_a_band_that_cannot_discriminate_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

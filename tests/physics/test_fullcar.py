@@ -10,8 +10,8 @@ import pytest
 
 from service.physics.fullcar_frf import displacement_response, vehicle_frf
 from service.physics.fullcar_model import (
-    Bending,
     SIDES,
+    Bending,
     FullVehicle,
     Side,
     body_line,

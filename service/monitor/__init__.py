@@ -5,6 +5,8 @@
     quality.py   gates: sensor faults and conditions, as reasons
     gate.py      stage 1 of a window: align + channel and speed gates -> WindowInputs
     estimate.py  stage 2: signed ρ (eq. 17), ζ2 via the chosen mapping, interval -> Estimate
+    coherence.py the coherent share of the body's band power (stage 2's noise correction)
+    calibrated.py  a calibration's band, mapping and model per position (estimate.calibration)
     evaluate.py  stage 3 (decide -> WindowResult) and WindowEvaluator, which calls the three
     alarms.py    AlarmMachine: low/high damping and sensor-fault alarms per position
     pipeline.py  Pipeline: frames -> decode -> clocks -> rings -> windows -> sink

@@ -35,9 +35,13 @@ its interval and ``zeta2_weighted`` come from the corrected ρ.
 
 Stage 2 of a window. ``estimate_window`` takes the aligned channels of stage 1
 (``gate.WindowInputs``) and makes every choice between readings here, and only here: the
-mapping (``EstimateSettings.mapping``, from ``mapping_from_config``), whether the weighted
-model gives the point estimate, the coherence correction and how wide the interval is.
-Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
+mapping (``EstimateSettings.mapping_for``: the run's ``mapping_from_config``, or with
+``estimate.calibration`` the position's calibrated mapping at the window's speed, see
+``monitor.calibrated``), the band, whether the weighted model gives the point estimate,
+the coherence correction and how wide the interval is. It also measures how far the
+window's phase is from the model's at the damping it reads (``quality.model_misfit``, the
+model-mismatch gate). Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and
+reports.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ class PositionTable:
             raise ConfigError(f"calibration of position {self.name}: the ρ table must be speeds × ζ2")
         if not 0 < self.band_hz[0] < self.band_hz[1]:
             raise ConfigError(f"calibration of position {self.name}: band must satisfy 0 < low < high")
-        if any(b <= a for a, b in zip(self.speeds_kmh, self.speeds_kmh[1:])):
+        if any(b <= a for a, b in zip(self.speeds_kmh[:-1], self.speeds_kmh[1:], strict=True)):
             raise ConfigError(f"calibration of position {self.name}: speeds must ascend")
 
     def _bin(self, speed_kmh: float | None) -> tuple[int, int, float]:

@@ -2,6 +2,11 @@
 
 Built once per run from the calibration's vehicle, per bogie: log gain and phase (unwrapped
 along frequency) on a grid of speeds, dampings of that position's damper and frequencies.
+Like is compared with like: the table holds the H1 a Welch estimate with the window's
+segment length would give on the model's own signals, G_xy/G_xx with both spectra smoothed
+by the Hann window's spectral kernel |W(δ)|². A lightly damped bending mode is narrower
+than a Welch bin, and its sharp model phase would otherwise not match the smoothed
+estimate.
 A window asks for it at its speed, at the dampings it reads and on its own Welch grid:
 interpolated linearly in speed, in log ζ2 (clamped to the grid) and in frequency (NaN
 outside the grid, so those bins are left out).
@@ -21,6 +26,7 @@ REFERENCE_ZETA2 = np.geomspace(0.02, 3.0, 16)
 REFERENCE_ZETA2.setflags(write=False)
 REFERENCE_F_HZ = np.arange(0.5, 25.01, 0.1)
 REFERENCE_F_HZ.setflags(write=False)
+FINE_DF_HZ = 0.025  # the model's own grid, before the Welch smoothing
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays
@@ -48,13 +54,29 @@ class TransferTable:
         return np.array(rows)
 
 
-def transfer_table(v: FullVehicle, side: Side, speeds_kmh: tuple[float, ...]) -> TransferTable:
-    h = np.array([model_spectra(v, side, sp, np.asarray(REFERENCE_ZETA2), REFERENCE_F_HZ).ratio
-                  for sp in speeds_kmh])
+def hann_kernel(delta_hz: np.ndarray, segment_s: float) -> np.ndarray:
+    """|W(δ)|² of a Hann window ``segment_s`` long (any scale: H1 is a ratio)."""
+    x = np.asarray(delta_hz) * segment_s
+    w = 0.5 * np.sinc(x) + 0.25 * (np.sinc(x - 1.0) + np.sinc(x + 1.0))
+    return np.asarray(w**2)
+
+
+def transfer_table(v: FullVehicle, side: Side, speeds_kmh: tuple[float, ...], segment_s: float) -> TransferTable:
+    """The expected Welch H1 (segments ``segment_s`` long) per speed, per ζ2, on REFERENCE_F_HZ."""
+    reach = 4.0 / segment_s  # the kernel's main lobe and first side lobes
+    fine = np.arange(max(REFERENCE_F_HZ[0] - reach, FINE_DF_HZ), REFERENCE_F_HZ[-1] + reach, FINE_DF_HZ)
+    kernel = hann_kernel(REFERENCE_F_HZ[:, None] - fine[None, :], segment_s)  # (ref, fine)
+    kernel[np.abs(REFERENCE_F_HZ[:, None] - fine[None, :]) > reach] = 0.0
+    rows = []
+    for sp in speeds_kmh:
+        spec = model_spectra(v, side, sp, np.asarray(REFERENCE_ZETA2), fine)
+        gxx = np.abs(spec.bogie) ** 2 * spec.track[None, :]
+        rows.append((gxx * spec.ratio) @ kernel.T / (gxx @ kernel.T))
+    h = np.array(rows)
     return TransferTable(np.asarray(speeds_kmh, float), np.log(np.abs(h)) + 1j * np.unwrap(np.angle(h), axis=-1))
 
 
-def references(cal: Calibration) -> dict[str, TransferTable]:
+def references(cal: Calibration, segment_s: float) -> dict[str, TransferTable]:
     """Each position's reference; positions over one bogie share one table."""
     v = cal.full_vehicle()
     per_side: dict[str, TransferTable] = {}
@@ -62,9 +84,9 @@ def references(cal: Calibration) -> dict[str, TransferTable]:
     for name, p in cal.positions.items():
         side: Side = "rear" if p.over == "rear" else "front"
         if side not in per_side:
-            per_side[side] = transfer_table(v, side, p.speeds_kmh)
+            per_side[side] = transfer_table(v, side, p.speeds_kmh, segment_s)
         out[name] = per_side[side]
     return out
 
 
-__all__ = ["REFERENCE_F_HZ", "REFERENCE_ZETA2", "TransferTable", "references", "transfer_table"]
+__all__ = ["REFERENCE_F_HZ", "REFERENCE_ZETA2", "TransferTable", "hann_kernel", "references", "transfer_table"]

@@ -1,7 +1,9 @@
 """`dampwatch diagnose LOG`: where the 2DOF and a recording disagree, and why.
 
 Prints a short verdict in words; ``--json`` writes the machine-readable result
-(``Diagnosis.to_json_dict``); ``--report DIR`` writes PNG plots and an index.html.
+(``Diagnosis.to_json_dict``); ``--report DIR`` writes PNG plots and an index.html;
+``--calibration OUT`` fits the full vehicle and writes a calibration
+(``commands.diagnose_calibration``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--position", default=None, help="damper position to diagnose (default: the first complete one)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the result as JSON")
     parser.add_argument("--report", type=Path, default=None, metavar="DIR", help="write plots and index.html")
+    parser.add_argument("--calibration", type=Path, default=None, metavar="OUT",
+                        help="fit the full vehicle (vehicle.model: full) to this healthy recording and write "
+                             "a calibration for estimate.calibration")
 
 
 def _writable_place(path: Path, *, parents_made: bool) -> bool:
@@ -39,7 +44,8 @@ def main(args: argparse.Namespace) -> int:
     from service.errors import InputError
 
     config = load_config(args.config)
-    for flag, out, made in (("--json", args.json, False), ("--report", args.report, True)):  # before the fits
+    outputs = (("--json", args.json, False), ("--report", args.report, True), ("--calibration", args.calibration, False))
+    for flag, out, made in outputs:  # before the fits
         if out is not None and not _writable_place(out, parents_made=made):
             raise InputError(f"{flag} {out}: its folder does not exist or is not writable")
     diagnosis = diagnose_recording(args.log, config, position=args.position)
@@ -54,4 +60,9 @@ def main(args: argparse.Namespace) -> int:
 
         index = write_report(diagnosis, args.report)
         print(f"report: {index}")
+    if args.calibration is not None:
+        from service.commands.diagnose_calibration import calibrate_from_log
+
+        for line in calibrate_from_log(args.log, config, args.calibration):
+            print(line)
     return 0

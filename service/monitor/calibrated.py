@@ -67,11 +67,11 @@ class CalibratedModel:
         if cal is None:
             return None
         fs = config.can.sample_rate_hz
+        nperseg = int(2 ** math.ceil(math.log2(fs)))  # the window's Welch segment (EstimateSettings)
         share = None
         if config.estimate.coherence_correction:
-            share = model_coherent_share(cal, fs, int(2 ** math.ceil(math.log2(fs))), config.band.order,
-                                         int(round(config.window.length_s * fs)))
-        return cls(calibration=cal, reference=references(cal), model_share=share)
+            share = model_coherent_share(cal, fs, nperseg, config.band.order, int(round(config.window.length_s * fs)))
+        return cls(calibration=cal, reference=references(cal, nperseg / fs), model_share=share)
 
     def band(self, position: str) -> tuple[float, float]:
         return self.calibration.position(position).band_hz

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,16 +12,21 @@ from pydantic import ValidationError
 
 from service.calibration.calfile import Calibration, PositionTable, read_calibration, write_calibration
 from service.calibration.commission import Setup, commission_side, speed_bins
-from service.calibration.model_rho import expected_rho, model_spectra
+from service.calibration.fit import fit_vehicle, measured_transfer
+from service.calibration.model_rho import expected_rho, model_spectra, model_window
 from service.calibration.vehicle import full_vehicle, position_sides
 from service.cli import main as cli_main
+from service.commands.diagnose_calibration import calibrate_from_log
 from service.config import CanConfig, Config, PositionConfig, VehicleConfig, load_config
 from service.dsp.bandpass import power_response
 from service.errors import ConfigError
-from service.monitor.estimate import EstimateSettings
+from service.monitor import quality
+from service.monitor.estimate import EstimateSettings, estimate_window
 from service.physics.efficiency import rho_weighted
-from service.physics.fullcar_model import share_twodof
+from service.diagnose.load import Recording
+from service.physics.fullcar_model import SIDES, Bending, FullVehicle, Side, share_twodof
 from service.physics.track import track_psd
+from tests.monitor.test_model_mismatch import _aligned
 from service.physics.twodof import frf_x1x0, frf_x2x1
 
 FULL = {"model": "full", "body_mass_kg": 36000.0, "body_pitch_inertia_kgm2": 2.3e6, "bogie_spacing_m": 17.2,
@@ -160,3 +166,58 @@ def test_a_calibration_without_a_configured_position_is_refused(tmp_path: Path) 
     config = Config.model_validate({"estimate": {"calibration": tmp_path / "c.yaml"}})
     with pytest.raises(ConfigError, match="no position '2'"):
         EstimateSettings.from_config(config)
+
+
+def _recording_of(truth: FullVehicle, side: Side, name: str) -> Recording:
+    """Four minutes of a position at 140 km/h, body sensor noise 30 % of its signal."""
+    bogie, body = model_window(truth, side, 140.0, 200.0, 200 * 240, np.random.default_rng(2))
+    body = body + 0.3 * np.std(body) * np.random.default_rng(3).standard_normal(body.size)
+    return Recording(position=name, axle=0 * bogie, bogie=bogie, body=body, fs=200.0, t0=0.0, speed_kmh=140.0)
+
+
+@pytest.mark.parametrize("bending", [None, Bending(10.0, 0.02, 30000.0, -0.6)])
+def test_the_full_vehicle_fit_finds_the_dampers_and_a_missing_bending_mode(bending: Bending | None) -> None:
+    v0 = full_vehicle(VehicleConfig.model_validate(FULL))
+    truth = replace(v0, secondary_c_front_ns_m=0.8 * v0.secondary_c_front_ns_m, bending=bending)
+    data = {side: measured_transfer(r.bogie, r.body, r.fs)
+            for side in SIDES for r in (_recording_of(truth, side, side),)}
+    fit = fit_vehicle(v0, data, 140.0)
+    for side in SIDES:
+        assert fit.zeta2[side] == pytest.approx(truth.zeta2(side), abs=0.005)
+    if bending is None:
+        assert fit.vehicle.bending is None and fit.lacks == ()
+    else:
+        b = fit.vehicle.bending
+        assert b is not None and b.freq_hz == pytest.approx(10.0, abs=0.05)
+        assert b.modal_mass_kg / b.shape_pivot**2 == pytest.approx(30000.0 / 0.36, rel=0.1)
+        assert fit.lacks[0].startswith("carbody bending at 10.0")
+
+
+def test_diagnose_calibration_writes_a_calibration_of_the_fitted_car(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import service.diagnose.load as load
+
+    config = load_config(_config(tmp_path))
+    truth = replace(full_vehicle(config.vehicle), bending=Bending(10.0, 0.02, 30000.0, -0.6))
+    sides = position_sides(config.can)
+    monkeypatch.setattr(load, "load_recording",
+                        lambda log, cfg, position: _recording_of(truth, sides[position], position))
+    quick = config.model_copy(update={"quality": config.quality.model_copy(
+        update={"speed_min_kmh": 120.0, "speed_max_kmh": 160.0})})
+    lines = calibrate_from_log(tmp_path / "healthy.log", quick, tmp_path / "cal.yaml")
+    assert any("lacks: carbody bending at 10.0" in line for line in lines)
+    cal = read_calibration(tmp_path / "cal.yaml")
+    assert {p.source for p in cal.positions.values()} == {"diagnose"}
+    fitted = cal.full_vehicle()
+    assert fitted.bending is not None and fitted.bending.freq_hz == pytest.approx(10.0, abs=0.05)
+    assert fitted.secondary_c_front_ns_m == truth.secondary_c_front_ns_m  # the nominal stays the configured one
+    # monitoring with it: the bending car's windows read the share ζ2, healthy and worn, no mismatch
+    monitored = quick.model_copy(update={"estimate": quick.estimate.model_copy(
+        update={"calibration": tmp_path / "cal.yaml"})})
+    s = EstimateSettings.from_config(monitored)
+    for factor in (1.0, 0.5):
+        car = truth.with_secondary_c("front", factor * truth.secondary_c_front_ns_m)
+        bogie, body = model_window(car, "front", 140.0, 200.0, 12000, np.random.default_rng(9))
+        est = estimate_window(_aligned(bogie, body), 0.0, s, position="1", speed_kmh=140.0)
+        assert est.zeta2 == pytest.approx(car.zeta2("front"), abs=0.02)
+        assert quality.mismatch_reasons(est.model_misfit) == []

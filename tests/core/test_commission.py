@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from service.calibration.calfile import Calibration, PositionTable, read_calibration, write_calibration
+from service.calibration.calfile import (
+    Calibration,
+    PositionTable,
+    read_calibration,
+    write_calibration,
+)
 from service.calibration.commission import Setup, commission_side, speed_bins
 from service.calibration.fit import fit_vehicle, measured_transfer
 from service.calibration.model_rho import expected_rho, model_spectra, model_window
@@ -18,16 +23,22 @@ from service.calibration.vehicle import full_vehicle, position_sides
 from service.cli import main as cli_main
 from service.commands.diagnose_calibration import calibrate_from_log
 from service.config import CanConfig, Config, PositionConfig, VehicleConfig, load_config
+from service.diagnose.load import Recording
 from service.dsp.bandpass import power_response
 from service.errors import ConfigError
 from service.monitor import quality
 from service.monitor.estimate import EstimateSettings, estimate_window
 from service.physics.efficiency import rho_weighted
-from service.diagnose.load import Recording
-from service.physics.fullcar_model import SIDES, Bending, FullVehicle, Side, share_twodof
+from service.physics.fullcar_model import (
+    SIDES,
+    Bending,
+    FullVehicle,
+    Side,
+    share_twodof,
+)
 from service.physics.track import track_psd
-from tests.monitor.test_model_mismatch import _aligned
 from service.physics.twodof import frf_x1x0, frf_x2x1
+from tests.monitor.test_model_mismatch import _aligned
 
 FULL = {"model": "full", "body_mass_kg": 36000.0, "body_pitch_inertia_kgm2": 2.3e6, "bogie_spacing_m": 17.2,
         "bogie_mass_kg": 2800.0, "bogie_pitch_inertia_kgm2": 1800.0, "wheelbase_m": 2.6, "primary_k_n_m": 1.6e6,
@@ -81,7 +92,7 @@ def test_the_decoupled_car_gives_the_2dof_shares_eq17_expectation() -> None:
     spec = model_spectra(v, "rear", 120.0, zeta2)
     got = expected_rho(spec, (5.0, 12.0), 200.0, 4)
     speed, w = 120 / 3.6, 2 * math.pi * spec.f_hz
-    for z, g in zip(zeta2, got):
+    for z, g in zip(zeta2, got, strict=True):
         share = share_twodof(v.with_secondary_c("rear", v.c_for_zeta2(float(z))), "rear")
         weight = track_psd("german-low", w / speed) * np.abs(w**2 * frf_x1x0(share, w)) ** 2
         weight *= power_response(spec.f_hz, 5.0, 12.0, 200.0, 4)

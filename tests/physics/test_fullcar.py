@@ -138,7 +138,7 @@ def test_frf_matches_time_domain_integration(f_hz: float) -> None:
     t_end = 40.0
     t = np.linspace(t_end - 6.0, t_end, 2401)
     sol = solve_ivp(rhs, (0.0, t_end), np.zeros(2 * n), method="DOP853", t_eval=t, rtol=1e-10, atol=1e-13)
-    qdd = np.array([accel(ti, yi) for ti, yi in zip(sol.t, sol.y.T)])
+    qdd = np.array([accel(ti, yi) for ti, yi in zip(sol.t, sol.y.T, strict=True)])
     frf = vehicle_frf(v, np.array([w]), speed)
     basis = np.column_stack([np.sin(w * t), np.cos(w * t)])
     for side in SIDES:

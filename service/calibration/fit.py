@@ -47,7 +47,7 @@ class VehicleFit:
     vehicle: FullVehicle  # the fitted vehicle (dampers, and the bending when kept)
     zeta2: dict[Side, float]  # each position's fitted share ζ2
     cost_plain: float  # of the configured structure, dampers free
-    cost_bending: float  # with a bending mode free
+    cost_bending: float  # with a bending mode free (at most cost_plain: the mode's absence is its limit)
     lacks: tuple[str, ...]  # what the configured model lacked, in words
 
 
@@ -97,8 +97,9 @@ def fit_vehicle(v0: FullVehicle, data: dict[Side, MeasuredTransfer], speed_kmh: 
                                            bounds=(lo, hi), max_nfev=60)
         if best is None or 2.0 * res.cost < best[0]:
             best = (float(2.0 * res.cost), res.x)
-    assert best is not None
-    cost_bending, xb = best
+    if best is None:  # no start: the loop above always has one
+        raise EstimationError("no starting frequency for the bending fit")
+    cost_bending, xb = min(best[0], cost_plain), best[1]  # the plain fit is the bending fit's limit
     keep = cost_plain - cost_bending > max(BENDING_GAIN * cost_plain, BENDING_MIN_DROP)
     v = _with(v0, xb if keep else plain.x, shape)
     lacks: tuple[str, ...] = ()

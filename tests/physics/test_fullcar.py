@@ -42,9 +42,9 @@ def test_reduces_exactly_to_the_2dof_share(side: Side, speed: float) -> None:
     v = decoupled(CAR)
     p = vehicle_frf(v, OMEGA, speed).at(side)
     share = share_twodof(v, side)
-    np.testing.assert_allclose(p.body / p.axle, frf_x2x0(share, OMEGA), rtol=1e-9)
-    np.testing.assert_allclose(p.bogie / p.axle, frf_x1x0(share, OMEGA), rtol=1e-9)
-    np.testing.assert_allclose(p.body_over_bogie, frf_x2x1(share, OMEGA), rtol=1e-9)
+    np.testing.assert_allclose(p.body / p.axle, frf_x2x0(share, OMEGA), rtol=1e-12)
+    np.testing.assert_allclose(p.bogie / p.axle, frf_x1x0(share, OMEGA), rtol=1e-12)
+    np.testing.assert_allclose(p.body_over_bogie, frf_x2x1(share, OMEGA), rtol=1e-12)
     assert share.zeta2 == pytest.approx(v.zeta2(side))
 
 
@@ -115,7 +115,7 @@ def test_wheelset_delays() -> None:
 
 @pytest.mark.parametrize("f_hz", [1.1, 6.9, 10.3])
 def test_frf_matches_time_domain_integration(f_hz: float) -> None:
-    """Steady sine response of the same matrices integrated by solve_ivp: relative error < 1e-4."""
+    """Steady sine response of the same matrices integrated by solve_ivp: relative error < 1e-6."""
     from scipy.integrate import solve_ivp
 
     v = replace(CAR, bending=Bending(freq_hz=10.0, zeta=0.03, modal_mass_kg=30000.0, shape_pivot=-0.6))
@@ -148,4 +148,4 @@ def test_frf_matches_time_domain_integration(f_hz: float) -> None:
         for series, want in ((bogie, p.bogie[0]), (body, p.body[0])):
             (s, c), *_ = np.linalg.lstsq(basis, series, rcond=None)
             got = complex(s, c)  # Im e^{iωt}·H for a sin input: s sin + c cos = Im(H e^{iωt})
-            assert abs(got - want) / abs(want) < 1e-4
+            assert abs(got - want) / abs(want) < 1e-6

@@ -62,19 +62,29 @@ def expected_rho(spec: ModelSpectra, band_hz: tuple[float, float], fs: float, or
     return rho_weighted_rows(h, w[None, :] * np.abs(spec.bogie) ** 2)
 
 
-def model_window(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Noise-free bogie and body accelerations (n samples at ``fs``) of the model on a random
-    track of the ``TRACK_PSD`` shape (random phases, periodic): what a perfect car with
-    perfect sensors would give, for calibrating estimators' own biases."""
+def model_windows(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int,
+                  rng: np.random.Generator, count: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``count`` pairs of noise-free bogie and body accelerations (n samples at ``fs``) of the
+    model, each on its own random track of the ``TRACK_PSD`` shape (random phases, periodic):
+    what a perfect car with perfect sensors would give, for calibrating estimators' own biases."""
     f = np.fft.rfftfreq(n, 1.0 / fs)
     speed = kmh_to_m_s(speed_kmh)
     w = 2.0 * math.pi * np.maximum(f, f[1])
-    amp = np.sqrt(track_psd(TRACK_PSD, w / speed) / speed) * np.exp(2j * math.pi * rng.random(f.size))
-    amp[0] = 0.0
     p = vehicle_frf(v, w, speed).at(side)
-    return np.fft.irfft(amp * p.bogie, n), np.fft.irfft(amp * p.body, n)
+    level = np.sqrt(track_psd(TRACK_PSD, w / speed) / speed)
+    level[0] = 0.0
+    out = []
+    for _ in range(count):
+        amp = level * np.exp(2j * math.pi * rng.random(f.size))
+        out.append((np.fft.irfft(amp * p.bogie, n), np.fft.irfft(amp * p.body, n)))
+    return out
+
+
+def model_window(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int,
+                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One pair of :func:`model_windows`."""
+    return model_windows(v, side, speed_kmh, fs, n, rng)[0]
 
 
 __all__ = ["F_GRID_HZ", "TRACK_PSD", "ZETA2_GRID", "ModelSpectra", "expected_rho", "kmh_to_m_s", "model_spectra",
-           "model_window"]
+           "model_window", "model_windows"]

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.calibration.calfile import Calibration, calibration_from_config
-from service.calibration.model_rho import model_window
+from service.calibration.model_rho import model_windows
 from service.calibration.reference import TransferTable, references
 from service.config import Config
 from service.dsp.spectra import frf_h1
@@ -44,11 +44,9 @@ def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
         if side not in per_side:
             shares = []
             for speed in p.speeds_kmh:
-                vals = []
-                for _ in range(MODEL_SHARE_SEEDS):
-                    bogie, body = model_window(v, side, speed, fs, n, rng)
-                    frf = frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0)
-                    vals.append(coherent_share(frf, p.band_hz, fs, order).fraction)
+                vals = [coherent_share(frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0), p.band_hz, fs,
+                                       order).fraction
+                        for bogie, body in model_windows(v, side, speed, fs, n, rng, MODEL_SHARE_SEEDS)]
                 shares.append(float(np.clip(np.mean(vals), 0.05, 1.0)))
             per_side[side] = tuple(shares)
         out[name] = per_side[side]

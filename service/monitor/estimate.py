@@ -35,9 +35,13 @@ its interval and ``zeta2_weighted`` come from the corrected ρ.
 
 Stage 2 of a window. ``estimate_window`` takes the aligned channels of stage 1
 (``gate.WindowInputs``) and makes every choice between readings here, and only here: the
-mapping (``EstimateSettings.mapping``, from ``mapping_from_config``), whether the weighted
-model gives the point estimate, the coherence correction and how wide the interval is.
-Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
+mapping (``EstimateSettings.mapping_for``: the run's ``mapping_from_config``, or with
+``estimate.calibration`` the position's calibrated mapping at the window's speed, see
+``monitor.calibrated``), the band, whether the weighted model gives the point estimate,
+the coherence correction and how wide the interval is. It also measures how far the
+window's phase is from the model's at the damping it reads (``quality.model_misfit``, the
+model-mismatch gate). Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and
+reports.
 """
 
 from __future__ import annotations
@@ -51,6 +55,9 @@ from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
+from service.monitor import quality
+from service.monitor.calibrated import CalibratedModel
+from service.monitor.coherence import CoherentShare, coherent_share
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
@@ -101,44 +108,6 @@ class BandTransfer:
         return self.frf.gxx
 
 
-@dataclass(frozen=True)
-class CoherentShare:
-    """Share of the body's eq.-17-weighted band power that is coherent with the bogie."""
-
-    fraction: float
-    stderr: float
-
-
-def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
-    """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
-
-    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ in
-    band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol §9.1.4):
-    uncorrected, part of the response would read as noise. τ comes
-    from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
-    γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
-    sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
-    """
-    w = power_response(frf.f, band[0], band[1], fs, order) * np.nan_to_num(frf.gyy)
-    total = float(np.sum(w))
-    if not total > 0 or frf.f.size < 2:
-        return CoherentShare(float("nan"), float("nan"))
-    n = max(float(frf.n_effective), 1.0)
-    g = np.nan_to_num(frf.coherence)
-    keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h))
-    if keep.size >= 3 and np.all(np.diff(keep) == 1):
-        h = frf.h[keep]
-        phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])  # unwrapped
-        x, wt = frf.f[keep], w[keep] * g[keep]
-        dx = x - np.average(x, weights=wt)
-        slope = float(np.sum(wt * dx * phase) / np.sum(wt * dx * dx))  # rad/Hz: −2π τ
-        lag = min(abs(slope) * (frf.f[1] - frf.f[0]) / (2.0 * math.pi), 0.25)  # τ/T
-        g = g / (1.0 - lag) ** 2
-    g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
-    se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)
-    return CoherentShare(float(np.sum(w * g)) / total, float(np.sum(w * se)) / total)
-
-
 _WEIGHT_ZETA2 = np.geomspace(0.01, 4.0, 240)  # ζ2 grid of the weighted-model curve
 
 
@@ -179,7 +148,9 @@ def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order
 
 
 def mapping_from_config(config: Config) -> SignedMapping:
-    """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve."""
+    """eq18: the configured eq. 18 constants with the sign rule; model: the vehicle's curve.
+    (With ``estimate.calibration`` each window's mapping comes from the calibration instead:
+    ``EstimateSettings.mapping_for``.)"""
     est = config.estimate
     band_omega = (2.0 * math.pi * config.band.low_hz, 2.0 * math.pi * config.band.high_hz)
     omega2 = config.vehicle.omega2_rad_s
@@ -274,6 +245,27 @@ class EstimateSettings:
     coherence_correction: bool  # read ζ2 from ρ/sqrt(coherent share)
     weighted_point: bool  # the weighted-model reading is the point estimate and interval
     interval_spans_both: bool  # the interval also spans the other reading's random interval
+    calibrated: CalibratedModel | None = None  # per position band, mapping, model (estimate.calibration)
+
+    def band_for(self, position: str | None) -> tuple[float, float]:
+        """Hz: the calibration's band of the position, else the configured band."""
+        return self.band if self.calibrated is None or position is None else self.calibrated.band(position)
+
+    def mapping_for(self, position: str | None, speed_kmh: float | None) -> SignedMapping:
+        """ρ -> ζ2 of one window: the calibration's, at the window's speed, else the run's."""
+        if self.calibrated is None or position is None:
+            return self.mapping
+        return self.calibrated.mapping(position, speed_kmh)
+
+    def model_transfer(self, position: str | None, speed_kmh: float | None, f_hz: np.ndarray,
+                       zeta2: np.ndarray) -> np.ndarray:
+        """Body/bogie the model expects at ``f_hz``, one row per damping of ``zeta2``: the
+        2DOF share's, or the calibration's at the window's speed."""
+        z = np.asarray(zeta2, dtype=float)
+        if self.calibrated is None or position is None:
+            om = 2.0 * math.pi * np.asarray(f_hz)
+            return np.asarray(frf_secondary(self.omega2, z[:, None], om[None, :]))
+        return self.calibrated.transfer(position, speed_kmh, z, np.asarray(f_hz))
 
     @classmethod
     def from_config(cls, config: Config) -> EstimateSettings:
@@ -290,6 +282,7 @@ class EstimateSettings:
             coherence_correction=est.coherence_correction,
             weighted_point=est.mapping == "weighted",
             interval_spans_both=est.interval == "random+mapping",
+            calibrated=CalibratedModel.from_config(config),
         )
 
 
@@ -312,11 +305,19 @@ class Estimate:
     bogie_band_rms: float  # m/s², band-passed
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
     transfer: BandTransfer  # in-band H1 body/bogie: the wiring and coherence gates, the spectra
+    model_misfit: float = float("nan")  # quality.model_misfit against the model: the mismatch gate
 
 
-def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tuple[float, float, float, float | None]:
-    """Point ζ2, interval and the weighted-model reading (the module docstring says why both)."""
-    weight = excitation_weight(tr.f, tr.gxx, s.band, s.fs, s.order)
+def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings,
+              band: tuple[float, float]) -> tuple[float, float, float, float | None]:
+    """Point ζ2, interval and the weighted-model reading (the module docstring says why both).
+
+    With a calibration the mapping already is the full model's eq.-17 expectation, weighted by
+    its own bogie spectrum, and the 2DOF's weighted reading would contradict it: there is then
+    no weighted reading, and the interval is the mapping's."""
+    if s.calibrated is not None:
+        return est.zeta2, est.zeta2_low, est.zeta2_high, None
+    weight = excitation_weight(tr.f, tr.gxx, band, s.fs, s.order)
     zw = weighted_zeta2(np.array([est.rho_read, est.rho_low, est.rho_high]), s.omega2, tr.f, weight)
     have_w = bool(np.all(np.isfinite(zw)))
     if s.weighted_point and have_w:
@@ -330,24 +331,33 @@ def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings) -> tu
     return z, lo, hi, (float(zw[0]) if have_w else None)
 
 
-def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings) -> Estimate:
+def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateSettings, *,
+                    position: str | None = None, speed_kmh: float | None = None) -> Estimate:
     """ρ, its interval with the timing error, and ζ2 of one aligned window.
 
     ``timing_stderr_s``: standard error of the bogie/body skew, scaled by ``rho_skew_slope``
-    into ρ's error. Raises ``EstimationError`` when the window gives no estimate (e.g. a
-    channel all zero in band).
+    into ρ's error. ``position`` and ``speed_kmh`` choose the band and the mapping when a
+    calibration is configured. Raises ``EstimationError`` when the window gives no estimate
+    (e.g. a channel all zero in band).
     """
     bogie = aligned.channels["bogie"].value
     body = aligned.channels["body"].value
-    tr = band_transfer(bogie, body, s.fs, band=s.band, nperseg=s.nperseg)
-    slope = rho_skew_slope(tr.frf, s.band, s.fs, s.order)
-    share = coherent_share(tr.frf, s.band, s.fs, s.order) if s.coherence_correction else None
+    band = s.band_for(position)
+    tr = band_transfer(bogie, body, s.fs, band=band, nperseg=s.nperseg)
+    slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
+    share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
+    if share is not None and s.calibrated is not None and position is not None:
+        share = s.calibrated.noise_share(share, position, speed_kmh)
     est = estimate_damping(
-        bogie, body, s.fs, aligned.valid, mapping=s.mapping, band=s.band, order=s.order,
+        bogie, body, s.fs, aligned.valid, mapping=s.mapping_for(position, speed_kmh), band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
     )
-    z, lo, hi, zw = _readings(est, tr, s)
+    z, lo, hi, zw = _readings(est, tr, s, band)
+    f = tr.frf
+    model = s.model_transfer(position, speed_kmh, f.f, np.array([lo, z, hi]))  # at what the window reads
+    misfit = quality.model_misfit(f.f, f.h, f.phase_error_rad, model, band)
     return Estimate(
         rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
         n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
+        model_misfit=misfit,
     )

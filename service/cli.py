@@ -10,6 +10,7 @@ output that cannot be written too), 141 when the reader of stdout went away, 130
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -25,6 +26,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("replay", "run the monitor over recorded CAN logs"),
     ("run", "run the monitor live on a CAN bus"),
     ("diagnose", "find and explain where the 2DOF model and a recording disagree"),
+    ("commission", "choose each position's band and mapping from the full vehicle model"),
     ("status", "print the latest state held in a store"),
     ("report", "draw trends and spectra from a store as PNG + HTML"),
     ("config", "validate a configuration file"),
@@ -79,10 +81,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _silence_stdout() -> None:
     """Point stdout at /dev/null so that the interpreter's flush at exit does not fail again."""
-    try:
+    with contextlib.suppress(OSError, ValueError):
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-    except (OSError, ValueError):
-        pass
 
 
 if __name__ == "__main__":

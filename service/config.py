@@ -15,15 +15,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_origin
 
-from pydantic import (
-    BaseModel,
-    BeforeValidator,
-    ConfigDict,
-    Field,
-    SecretStr,
-    ValidationError,
-    model_validator,
-)
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, SecretStr, ValidationError, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 from pydantic_settings.exceptions import SettingsError
 
@@ -70,15 +62,77 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class VehicleConfig(_Section):
-    """Nominal 2DOF parameters per wheelset share (paper eq. 14/15, labels corrected)."""
+class BendingConfig(_Section):
+    """First vertical bending of the car body (``vehicle.bending`` of the full model)."""
 
+    freq_hz: Float = Field(gt=0, le=100, description="natural frequency")
+    zeta: Float = Field(ge=0, le=1, description="modal damping ratio")
+    modal_mass_kg: Float = Field(gt=0, le=1e7, description="modal mass of the mode shape as scaled")
+    shape_pivot: Float = Field(ge=-10, le=10, description="mode shape at the pivots (where the body sensors sit)")
+
+
+# The keys of ``model: full``; without them the vehicle is the 2DOF share of today's keys.
+FULL_VEHICLE_KEYS: tuple[str, ...] = (
+    "body_mass_kg", "body_pitch_inertia_kgm2", "bogie_spacing_m", "bogie_mass_kg",
+    "bogie_pitch_inertia_kgm2", "wheelbase_m", "primary_k_n_m", "primary_c_ns_m",
+    "secondary_k_n_m", "secondary_c_ns_m",
+)
+TWODOF_KEYS: tuple[str, ...] = ("m1_kg", "m2_kg", "omega1_rad_s", "omega2_rad_s", "zeta1", "zeta2")
+
+
+class VehicleConfig(_Section):
+    """The vehicle: ``model: 2dof`` (default) gives the 2DOF parameters per wheelset share
+    (paper eq. 14/15, labels corrected); ``model: full`` gives the full vertical vehicle,
+    from which the 2DOF share keys are derived (m1 = m_b/2, m2 = M/4, Ω1² = 2k_p/m_b,
+    Ω2² = 2k_s/M, ζ1, ζ2 = c_s/(2·sqrt(k_s·M/2))) so that every 2DOF reader keeps working
+    and ζ2 keeps the meaning of the alarm limits. Writing a 2DOF key with ``model: full``,
+    or a full key with ``model: 2dof``, is refused: one of them would be silently ignored."""
+
+    model: Literal["2dof", "full"] = Field("2dof", description="2dof: the paper's share; full: car body, bogies, wheelsets")
     m1_kg: Float = Field(485.0, gt=0, le=1e5, description="bogie mass per wheelset")
     m2_kg: Float = Field(9000.0, gt=0, le=1e6, description="car-body mass per wheelset")
     omega1_rad_s: Float = Field(38.0, gt=0, le=1000, description="primary natural frequency")
     omega2_rad_s: Float = Field(8.2, gt=0, le=1000, description="secondary natural frequency")
     zeta1: Float = Field(0.1, gt=0, le=2.0, description="primary damping ratio (nominal)")
     zeta2: Float = Field(0.3, gt=0, le=2.0, description="secondary damping ratio (nominal)")
+    body_mass_kg: Float | None = Field(None, gt=0, le=1e6, description="full: car body mass")
+    body_pitch_inertia_kgm2: Float | None = Field(None, gt=0, le=1e9, description="full: car body pitch inertia")
+    bogie_spacing_m: Float | None = Field(None, gt=0, le=100, description="full: between bogie centres")
+    bogie_mass_kg: Float | None = Field(None, gt=0, le=1e5, description="full: bogie frame mass")
+    bogie_pitch_inertia_kgm2: Float | None = Field(None, gt=0, le=1e6, description="full: bogie pitch inertia")
+    wheelbase_m: Float | None = Field(None, ge=0, le=20, description="full: bogie wheelbase")
+    primary_k_n_m: Float | None = Field(None, gt=0, le=1e9, description="full: primary stiffness per wheelset, both sides")
+    primary_c_ns_m: Float | None = Field(None, ge=0, le=1e8, description="full: primary damping per wheelset")
+    secondary_k_n_m: Float | None = Field(None, gt=0, le=1e9, description="full: secondary stiffness per bogie, both sides")
+    secondary_c_ns_m: Float | None = Field(None, gt=0, le=1e8, description="full: secondary damping per bogie (nominal)")
+    bending: BendingConfig | None = Field(None, description="full: first vertical bending of the body, or null")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _derive_share(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or data.get("model", "2dof") != "full":
+            if isinstance(data, dict):
+                given = [k for k in (*FULL_VEHICLE_KEYS, "bending") if data.get(k) is not None]
+                if given:
+                    raise ValueError(f"{', '.join(given)} belong to the full vehicle: set vehicle.model: full")
+            return data
+        twodof = [k for k in TWODOF_KEYS if k in data]
+        if twodof:
+            raise ValueError(f"vehicle.model: full derives {', '.join(twodof)} from the full vehicle: remove them")
+        missing = [k for k in FULL_VEHICLE_KEYS if data.get(k) is None]
+        if missing:
+            raise ValueError(f"vehicle.model: full needs {', '.join(missing)}")
+        try:
+            m, mb = float(data["body_mass_kg"]), float(data["bogie_mass_kg"])
+            kp, cp = float(data["primary_k_n_m"]), float(data["primary_c_ns_m"])
+            ks, cs = float(data["secondary_k_n_m"]), float(data["secondary_c_ns_m"])
+        except (TypeError, ValueError):
+            return data  # the field validators name the bad value
+        if min(m, mb, kp, ks) <= 0:
+            return data
+        return {**data, "m1_kg": mb / 2, "m2_kg": m / 4, "omega1_rad_s": (2 * kp / mb) ** 0.5,
+                "omega2_rad_s": (2 * ks / m) ** 0.5, "zeta1": cp / (2 * (kp * mb / 2) ** 0.5),
+                "zeta2": cs / (2 * (ks * m / 2) ** 0.5)}
 
 
 class BusConfig(_Section):
@@ -150,9 +204,11 @@ def _role_layout(spec: str | RoleLayout) -> RoleLayout:
 
 class PositionConfig(_Section):
     """One damper position: its three nodes, each a DBC message name (the CAN contract) or a
-    ``RoleLayout`` mapping."""
+    ``RoleLayout`` mapping, and the bogie it sits over (the full vehicle model only; None:
+    by order, the first position front, the second rear, and so on alternating)."""
 
     name: str = Field(min_length=1, max_length=32)
+    over: Literal["front", "rear"] | None = Field(None, description="the bogie of the position (full vehicle)")
     axle: Name | RoleLayout
     bogie: Name | RoleLayout
     body: Name | RoleLayout
@@ -283,13 +339,16 @@ class Eq18Constants(_Section):
 class EstimateConfig(_Section):
     mapping: Literal["eq18", "model", "weighted"] = "eq18"
     interval: Literal["random", "random+mapping"] = Field(
-        "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the other reading "
-        "(weighted for eq18 and model, eq18 for weighted)")
+        "random+mapping", description="random: rho's random error and the timing error; +mapping: also spans the "
+        "other reading (weighted for eq18 and model, eq18 for weighted)")
     eq18: Eq18Constants = Eq18Constants()
     confidence: Float = Field(0.90, gt=0.5, lt=1.0)
     coherence_correction: bool = Field(
         True, description="read zeta2 from rho / sqrt(coherent share of the body's band power): "
         "sensor noise otherwise reads as extra damping")
+    calibration: Path | None = Field(
+        None, description="calibration file (dampwatch commission): each position's band and "
+        "rho -> zeta2 mapping per speed; replaces band and mapping")
 
 
 class AlarmConfig(_Section):
@@ -364,7 +423,8 @@ class MetricsConfig(_Section):
 class DiagnoseConfig(_Section):
     """Tuning of ``dampwatch diagnose`` (offline); each default is the documented method."""
 
-    nperseg: Int = Field(1024, ge=64, le=65536, description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
+    nperseg: Int = Field(1024, ge=64, le=65536,
+                         description="Welch segment: 0.2 Hz bins at 200 Hz resolve a 1 %-damped 8 Hz mode")
     f_min_hz: Float = Field(0.4, gt=0, le=50, description="below: too little track energy for a usable FRF")
     f_max_hz: Float = Field(30.0, gt=0, le=100, description="above: out of the suspension's range")
     settle_s: Float = Field(10.0, ge=0, le=600, description="simulation start-up transient dropped")
@@ -372,14 +432,16 @@ class DiagnoseConfig(_Section):
     amplitude_classes: Int = Field(2, ge=2, le=10, description="damper-velocity classes of the amplitude test")
     amplitude_window_s: Float = Field(15.0, gt=0, le=600, description="excitation level averaged over this")
     block_s: Float = Field(30.0, gt=0, le=3600, description="held-out split: alternating blocks")
-    margin_rel: Float = Field(0.02, ge=0, le=1, description="held-out chi2 must improve by this fraction of the baseline")
+    margin_rel: Float = Field(0.02, ge=0, le=1,
+                              description="held-out chi2 must improve by this fraction of the baseline")
     margin_abs: Float = Field(12.0, ge=0, description="... and by at least this much")
     band_width_hz: Float = Field(1.0, gt=0, le=50, description="width of the bands tested for mismatch")
     band_alpha: Float = Field(1e-3, gt=0, lt=1, description="family-wise false-alarm probability of the band test")
     amplitude_alpha: Float = Field(1e-4, gt=0, lt=1, description="significance of an unmodelled amplitude dependence")
     asymmetry_t: Float = Field(6.0, gt=0, description="|t| of the rebound/compression asymmetry regression")
     asymmetry_min: Float = Field(0.05, ge=0, le=10, description="... and relative damping difference above this")
-    unexplained_reduced_chi2: Float = Field(1.6, gt=0, description="chosen model still this far above the noise: unexplained")
+    unexplained_reduced_chi2: Float = Field(1.6, gt=0,
+                                            description="chosen model still this far above the noise: unexplained")
     nominal_uncertainty: Float = Field(0.10, ge=0, le=1, description="configured m1, m2, Ω1, Ω2 known to ± this")
     wheelbase_m: Float = Field(2.56, gt=0, le=20, description="bogie wheelbase 2a (Y32: 2.56 m)")
     max_delay_s: Float = Field(0.05, gt=0, le=1, description="sensor skew searched within ±")
@@ -525,7 +587,7 @@ def load_config(path: Path | str | None = None) -> Config:
     data = read_config_file(path)
     env = env_overrides(os.environ)
     base = path.resolve().parent
-    for section, key in (("can", "dbc"), ("store", "path")):
+    for section, key in (("can", "dbc"), ("estimate", "calibration"), ("store", "path")):
         part = data.get(section)
         if isinstance(part, dict) and isinstance(part.get(key), str) and not Path(part[key]).is_absolute():
             part[key] = os.path.normpath(base / part[key])

@@ -26,13 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from service.canio.encode import encode_fast, encode_per_frame, node_signal_values
-from service.canio.frames import (
-    EXTENDED_FLAG,
-    FrameBatch,
-    InputStats,
-    SampleBatch,
-    SpeedBatch,
-)
+from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.canio.layout import NodeSpec, node_spec
 from service.canio.payload import MessageLayout, message_layout
 from service.config import RoleLayout

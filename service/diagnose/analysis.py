@@ -10,9 +10,7 @@ import numpy as np
 from service.config import Config
 from service.diagnose.asymmetry import asymmetry_test
 from service.diagnose.candidates import ModelSpec
-from service.diagnose.compare import (
-    Workspace, make_group, prepare, simulate_groups,
-)
+from service.diagnose.compare import Workspace, make_group, prepare, simulate_groups
 from service.diagnose.locate import ChangeTest, MismatchBand, change_test, drift_groups, skew_tests
 from service.diagnose.select import CandidateScore, Selection, remaining_mismatch, select_model
 from service.diagnose.settings import DiagnoseSettings
@@ -102,7 +100,7 @@ def diagnose_arrays(
     amp_chosen = change_test(ws, chosen.fit.spec, lo, hi, name="amplitude_low_vs_high_chosen", alpha=st.amplitude_alpha)
     effect, effects = chosen.effect, chosen.effects
     if _is_unexplained(ws, sel, core_bands, rem, amp_chosen):
-        effect, effects = "unexplained", ("unexplained",) + tuple(e for e in chosen.effects if e != "unexplained")
+        effect, effects = "unexplained", ("unexplained", *tuple(e for e in chosen.effects if e != "unexplained"))
     asym = asymmetry_test(bogie, body, fs, chosen.fit.spec, skip_s=st.settle_s)
     parameters, stderr = dict(chosen.fit.values), dict(chosen.fit.stderr)
     if abs(asym.t_stat) > st.asymmetry_t and abs(asym.ratio) > st.asymmetry_min and effect != "unexplained":
@@ -125,11 +123,6 @@ def diagnose_arrays(
     g_all = make_group(ws, "all", np.arange(ws.starts.size))
     models = {"nominal": nominal, "calibrated 2DOF": core.spec, f"chosen: {chosen.effect}": chosen.fit.spec}
     sims = {k: simulate_groups(ws, s, [g_all]) for k, s in models.items()}
-    comparison_args = dict(
-        f=ws.f, h10=g_all.h10.h, h21=g_all.h21.h, eps10=g_all.h10.eps, eps21=g_all.h21.eps,
-        coh10=g_all.h10.coherence, coh21=g_all.h21.coherence,
-        models={k: (v.h10[0], v.h21[0]) for k, v in sims.items()},
-    )
     ts = {label: time_series_fit(axle, bogie, body, fs, s, settle_s=st.settle_s) for label, s in models.items()}
     time_domain = {label: {"bogie_rel_rms": t.bogie_rel_rms, "body_rel_rms": t.body_rel_rms} for label, t in ts.items()}
     n_show = min(int(10.0 * fs), np.asarray(axle).size)
@@ -140,7 +133,11 @@ def diagnose_arrays(
         **{f"bogie {k}": t.bogie_sim[k0 : k0 + n_show] for k, t in ts.items()},
         **{f"body {k}": t.body_sim[k0 : k0 + n_show] for k, t in ts.items()},
     }
-    comparison = FrfComparison(**comparison_args, excerpt=excerpt)  # type: ignore[arg-type]
+    comparison = FrfComparison(
+        f=ws.f, h10=g_all.h10.h, h21=g_all.h21.h, eps10=g_all.h10.eps, eps21=g_all.h21.eps,
+        coh10=g_all.h10.coherence, coh21=g_all.h21.coherence,
+        models={k: (v.h10[0], v.h21[0]) for k, v in sims.items()}, excerpt=excerpt,
+    )
     n_obs = core.n_obs
     run_info = {
         "fs_hz": float(fs), "duration_s": float(np.asarray(axle).size / fs), "segments": int(ws.starts.size),

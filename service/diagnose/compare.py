@@ -187,7 +187,8 @@ def simulated_segments(ws: Workspace, spec: ModelSpec) -> tuple[np.ndarray, np.n
 
 def segment_amplitude_ratio(ws: Workspace) -> np.ndarray:
     """Per segment: damper-velocity proxy / its RMS over the record."""
-    return ws.velocity_proxy / np.sqrt(np.mean(ws.velocity_proxy**2))
+    result: np.ndarray = ws.velocity_proxy / np.sqrt(np.mean(ws.velocity_proxy**2))
+    return result
 
 
 def _amplitude_segments(ws: Workspace, spec: ModelSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -219,7 +220,8 @@ def scaled_difference(meas: H1Estimate, sim: np.ndarray, floor: float, *, bias_a
     """
     bias = (1.0 - meas.coherence) if bias_allowance else 0.0
     sigma = np.abs(meas.h) * np.sqrt(meas.eps**2 + floor**2 + bias**2)
-    return (meas.h - sim) / np.maximum(sigma, np.finfo(float).tiny)
+    result: np.ndarray = (meas.h - sim) / np.maximum(sigma, np.finfo(float).tiny)
+    return result
 
 
 def analytic_groups(ws: Workspace, spec: ModelSpec, groups: list[Group]) -> Simulated:
@@ -246,7 +248,8 @@ def residuals(ws: Workspace, spec: ModelSpec, groups: list[Group], *, like_with_
     sim = simulate_groups(ws, spec, groups) if like_with_like else analytic_groups(ws, spec, groups)
     parts = []
     for g, s10, s21 in zip(groups, sim.h10, sim.h21):
-        for z in (scaled_difference(g.h10, s10, ws.settings.model_floor), scaled_difference(g.h21, s21, ws.settings.model_floor)):
+        floor = ws.settings.model_floor
+        for z in (scaled_difference(g.h10, s10, floor), scaled_difference(g.h21, s21, floor)):
             parts.append(z.real)
             parts.append(z.imag)
     return np.concatenate(parts)
@@ -258,6 +261,18 @@ def chi2(ws: Workspace, spec: ModelSpec, groups: list[Group]) -> float:
 
 
 __all__ = [
-    "Group", "Simulated", "analytic_groups", "Workspace", "amplitude_groups", "block_rows", "chi2", "make_group",
-    "prepare", "residuals", "segment_amplitude_ratio", "simulated_segments", "scaled_difference", "simulate_groups",
+    "Group",
+    "Simulated",
+    "Workspace",
+    "amplitude_groups",
+    "analytic_groups",
+    "block_rows",
+    "chi2",
+    "make_group",
+    "prepare",
+    "residuals",
+    "scaled_difference",
+    "segment_amplitude_ratio",
+    "simulate_groups",
+    "simulated_segments",
 ]

@@ -60,7 +60,8 @@ def segment_window(window: str, nperseg: int) -> np.ndarray:
         return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(nperseg) / nperseg)
     import scipy.signal  # any other window name scipy knows
 
-    return scipy.signal.get_window(window, nperseg)
+    result: np.ndarray = scipy.signal.get_window(window, nperseg)
+    return result
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays
@@ -138,4 +139,6 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
     return float(np.mean(np.where(np.isfinite(coh), coh, 0.0)))
 
 
-__all__ = ["FrfEstimate", "band_coherence", "equivalent_averages", "frf_h1", "WelchSpectra", "segment_window", "welch_spectra"]
+__all__ = [
+    "FrfEstimate", "WelchSpectra", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra",
+]

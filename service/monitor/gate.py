@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.calibration.calfile import calibration_from_config
 from service.canio.decode import DbcDecoder
 from service.config import Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
@@ -45,12 +46,15 @@ class GateSettings:
 
     @classmethod
     def from_config(cls, config: Config) -> GateSettings:
-        """Reads the DBC once, for the value ranges of every configured message."""
+        """Reads the DBC once, for the value ranges of every configured message. With a
+        calibration, the settling time is the longest of its positions' bands."""
         b = config.band
         fs = config.can.sample_rate_hz
+        cal = calibration_from_config(config)
+        bands = [(b.low_hz, b.high_hz)] if cal is None else [t.band_hz for t in cal.positions.values()]
         return cls(
             fs=fs,
-            settle=settling_samples(b.low_hz, b.high_hz, fs, b.order),
+            settle=max(settling_samples(lo, hi, fs, b.order) for lo, hi in bands),
             interpolation=config.window.interpolation,
             max_gap=config.window.max_gap_samples,
             hop_s=config.window.hop_s,

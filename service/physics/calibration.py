@@ -67,7 +67,8 @@ def fit_eq18(zeta2: np.ndarray, id: np.ndarray) -> Eq18:
         raise EstimationError("fit_eq18 needs >= 3 finite (ζ2, Id) pairs of equal length")
 
     def model(xx: np.ndarray, a: float, b: float, r: float) -> np.ndarray:
-        return a + b * np.exp(-xx / r)
+        result: np.ndarray = a + b * np.exp(-xx / r)
+        return result
 
     try:
         import scipy.optimize  # only when fitting; the monitor only evaluates eq. 18
@@ -92,7 +93,8 @@ def rho_curve(omega2: float, zeta2: np.ndarray, band_omega: tuple[float, float] 
     w = band_grid(band_omega, n_freq)
     z = np.atleast_1d(np.asarray(zeta2, dtype=float))
     h = frf_secondary(omega2, z[:, None], w[None, :])
-    return np.mean(h.real / np.abs(h), axis=1)
+    result: np.ndarray = np.mean(h.real / np.abs(h), axis=1)
+    return result
 
 
 def fit_vehicle_eq18(omega2: float, band_omega: tuple[float, float] = PAPER_BAND_OMEGA) -> Eq18:
@@ -102,7 +104,8 @@ def fit_vehicle_eq18(omega2: float, band_omega: tuple[float, float] = PAPER_BAND
 
 def _smoothstep(x: np.ndarray, lo: float, hi: float) -> np.ndarray:
     t = np.clip((x - lo) / (hi - lo), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    result: np.ndarray = t * t * (3.0 - 2.0 * t)
+    return result
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -128,8 +131,7 @@ class SignedMapping:
     # -- construction -------------------------------------------------------------------
     @classmethod
     def _from_curve(cls, model_rho: np.ndarray, eq18: Eq18 | None, blend_rho: tuple[float, float],
-                    source: str) -> SignedMapping:
-        zs = _TABLE_ZETA2
+                    source: str, zs: np.ndarray = _TABLE_ZETA2) -> SignedMapping:
         if np.any(np.diff(model_rho) <= 0):
             raise EstimationError(f"model curve for {source} is not monotone in ζ2")
         if eq18 is None:
@@ -188,6 +190,17 @@ class SignedMapping:
         # rho_weighted for every ζ2 row at once
         curve = (h.real @ wt) / np.sqrt(wt.sum() * ((np.abs(h) ** 2) @ wt))
         return cls._from_curve(curve, None, (0.0, 0.0), f"eq.17-weighted model Ω2={omega2:g}")
+
+    @classmethod
+    def from_model_table(cls, zeta2: np.ndarray, rho: np.ndarray, source: str) -> SignedMapping:
+        """Only a model's curve, tabulated at ``zeta2`` (ascending): e.g. the full vehicle's
+        expected eq.-17 ρ per ζ2 from a calibration. Outside ZETA2_VALID, or beyond the table's
+        ends, ρ is clipped and flagged as for every mapping."""
+        z = np.asarray(zeta2, dtype=float)
+        r = np.asarray(rho, dtype=float)
+        if z.ndim != 1 or z.shape != r.shape or np.any(np.diff(z) <= 0):
+            raise EstimationError("a model table needs ascending ζ2 and one ρ per ζ2")
+        return cls._from_curve(r, None, (0.0, 0.0), source, z)
 
     # -- use ----------------------------------------------------------------------------
     def zeta2(self, rho: float | np.ndarray) -> float | np.ndarray:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib import cm
-from matplotlib.colors import Normalize
 from matplotlib.axes import Axes
+from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
 from service.physics.calibration import PAPER_EQ18, SignedMapping
@@ -22,7 +22,7 @@ from service.reproduce.paper import (
 _DPI = 130
 
 
-def _hz_axis(ax) -> None:  # noqa: ANN001 - matplotlib Axes
+def _hz_axis(ax) -> None:
     top = ax.secondary_xaxis("top", functions=(lambda w: w / (2 * np.pi), lambda f: f * 2 * np.pi))
     top.set_xlabel("frequency f [Hz]")
 

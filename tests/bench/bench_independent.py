@@ -11,22 +11,19 @@ A second table (``--diagnose``) hides physics the 2DOF model leaves out in such 
 ``dampwatch diagnose``: which effect it names, what it fitted against the truth, and the
 corrected ζ2.
 
-Usage: .venv/bin/python tests/bench/bench_independent.py [--duration 200] [--jobs 2] [--only NAME] [--diagnose]
+Usage: .venv/bin/python -m tests.bench.bench_independent [--duration 200] [--jobs 2] [--only NAME] [--diagnose]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from independent_log import LogSpec, diagnose_json, replay_lines, write_log  # noqa: E402
+from tests.bench.independent_log import LogSpec, diagnose_json, replay_lines, write_log
 
 BASE = LogSpec()
 # 200 s: standing, accelerating to 160 km/h, braking to a stop, on again to 128 km/h
@@ -143,7 +140,8 @@ def main() -> None:
     args = ap.parse_args()
     cases = {k: replace(v, duration_s=args.duration) for k, v in CASES.items()} | LONG_CASES
     cases = {k: v for k, v in cases.items() if args.only is None or args.only in k}
-    print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms | invalid reasons |")
+    print("| case | ζ2 true | valid | mean ζ2 | worst err | intervals missing truth | weighted | alarms "
+          "| invalid reasons |")
     print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.jobs) as pool:
         for row in pool.map(run_case, cases.keys(), cases.values(), [tmp] * len(cases)):

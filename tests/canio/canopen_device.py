@@ -38,7 +38,8 @@ def eds_text() -> str:
         text += _record(0x1A00 + n, f"TPDO{n + 1} mapping parameter", subs)
     text += _record(0x2000, "Sample counter", [("Number of entries", u8, "3"), ("Counter axle", u8, "0"),
                                                 ("Counter bogie", u8, "0"), ("Counter body", u8, "0")], 0x8)
-    text += _record(0x6401, "Read analog input 16 bit", [("Number of entries", u8, "3"), ("Acceleration axle", i16, "0"),
+    text += _record(0x6401, "Read analog input 16 bit", [("Number of entries", u8, "3"),
+                                                          ("Acceleration axle", i16, "0"),
                                                           ("Acceleration bogie", i16, "0"),
                                                           ("Acceleration body", i16, "0")], 0x8)
     return text

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from layout_dbcs import simulate_and_replay
+
+from tests.canio.layout_dbcs import simulate_and_replay
 
 
 @pytest.fixture(scope="session")

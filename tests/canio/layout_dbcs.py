@@ -95,7 +95,8 @@ def _bare() -> Layout:
 
 def _packed() -> Layout:
     """Four int16 samples a frame, no counter, no status (50 frames/s at 200 Hz)."""
-    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + "".join(_value(f"AccelZ_{j}", 16 * j, r) for j in range(4))
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n"
+                   + "".join(_value(f"AccelZ_{j}", 16 * j, r) for j in range(4))
                    + "\n" for i, r in enumerate(ROLES))
     return Layout("packed_4_samples", _messages(body + SPEED), _positions(
         "{{message: {name}, value: [AccelZ_0, AccelZ_1, AccelZ_2, AccelZ_3], counter: null, status: null}}"))

@@ -9,11 +9,10 @@ import pytest
 
 pytest.importorskip("canopen")
 
-from canopen_device import write_eds
-from layout_dbcs import ZETA2_TOLERANCE, simulate_and_replay
-
 from service.canio.canopen_eds import main as eds_main
 from service.canio.canopen_eds import read_tpdos
+from tests.canio.canopen_device import write_eds
+from tests.canio.layout_dbcs import ZETA2_TOLERANCE, simulate_and_replay
 
 SCALES = {"Acceleration_axle": 0.004, "Acceleration_bogie": 0.001, "Acceleration_body": 0.0005}
 
@@ -32,7 +31,8 @@ def test_an_eds_gives_a_working_config(tmp_path: Path, contract_zeta2: list[floa
     eds = write_eds(tmp_path)
     scale_args = [a for name, f in SCALES.items() for a in ("--scale", f"{name}={f}")]
     assert eds_main([str(eds), "--node-id", "5", *scale_args, "--out", str(tmp_path / "nodes.dbc")]) == 0
-    roles = "".join(f"      {r}: {{message: TPDO{k}_NODE_5, value: Acceleration_{r}, counter: Counter_{r}, status: null}}\n"
+    roles = "".join(f"      {r}: {{message: TPDO{k}_NODE_5, value: Acceleration_{r}, counter: Counter_{r}, "
+                    f"status: null}}\n"
                     for k, r in enumerate(("axle", "bogie", "body"), start=1))
     cfg = tmp_path / "dampwatch.yaml"
     cfg.write_text(f"can:\n  dbc: nodes.dbc\n  speed_message: null\n  positions:\n    - name: \"1\"\n{roles}")

@@ -8,18 +8,19 @@ from pathlib import Path
 import cantools
 import numpy as np
 import pytest
-from layout_dbcs import LAYOUTS, Layout
 
 from service.canio.decode import DbcDecoder
 from service.canio.frames import FrameBatch, InputStats
 from service.config import load_config
+from tests.canio.layout_dbcs import LAYOUTS, Layout
 
 BY_NAME = {lay.name: lay for lay in LAYOUTS}
 
 
 def _decoder(layout: Layout, tmp_path: Path) -> tuple[DbcDecoder, dict[str, str]]:
     can = load_config(layout.write(tmp_path)).can
-    return DbcDecoder.for_config(can), {p.node(r): p.layout(r).message for p in can.positions for r in ("axle", "bogie", "body")}
+    roles = ("axle", "bogie", "body")
+    return DbcDecoder.for_config(can), {p.node(r): p.layout(r).message for p in can.positions for r in roles}
 
 
 @pytest.mark.parametrize("name", sorted(BY_NAME))

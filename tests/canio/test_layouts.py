@@ -14,15 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from layout_dbcs import (
-    DURATION_S,
-    LAYOUTS,
-    REFUSED,
-    ZETA2_TOLERANCE,
-    Layout,
-    cli,
-    simulate_and_replay,
-)
 
 from service.canio.asc_classic import edl_of
 from service.canio.decode import DbcDecoder
@@ -30,6 +21,7 @@ from service.canio.frames import InputStats
 from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
+from tests.canio.layout_dbcs import DURATION_S, LAYOUTS, REFUSED, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
 
 
 @pytest.mark.parametrize("layout", LAYOUTS, ids=[lay.name for lay in LAYOUTS])
@@ -100,7 +92,8 @@ def test_the_saturation_limits_are_the_value_signals_not_the_lowest_bit_signals(
 
 @pytest.mark.parametrize(("rows", "message"), [
     ("      axle: {message: M, mux: 1}\n      bogie: {message: M, mux: 1}\n      body: C\n",
-     "each CAN message must be used once per multiplexer page (mux): message M is used by position 1 axle and position 1 bogie"),
+     "each CAN message must be used once per multiplexer page (mux): "
+     "message M is used by position 1 axle and position 1 bogie"),
     ("      axle: {message: M, mux: 1}\n      bogie: M\n      body: C\n", "message M is used by"),
     ("      axle: {message: A, value: [X, X]}\n      bogie: B\n      body: C\n", "value lists a signal twice"),
     ("      axle: {message: A, counter: X, value: X}\n      bogie: B\n      body: C\n", "must be different signals"),
@@ -178,8 +171,9 @@ def test_a_node_without_counter_and_status_is_refused_naming_both_and_the_key(tm
 
 def test_packed_samples_under_a_bare_role_are_refused_naming_the_signals_to_list(tmp_path: Path) -> None:
     packed = next(lay for lay in LAYOUTS if lay.name == "packed_4_samples")
-    run = cli("config", "--check", str(Layout("packed_bare", packed.dbc, "  positions:\n    - {name: \"1\", "
-                                               "axle: AXLE_ACCEL, bogie: BOGIE_ACCEL, body: BODY_ACCEL}\n").write(tmp_path)))
+    bare = Layout("packed_bare", packed.dbc, "  positions:\n    - {name: \"1\", "
+                  "axle: AXLE_ACCEL, bogie: BOGIE_ACCEL, body: BODY_ACCEL}\n")
+    run = cli("config", "--check", str(bare.write(tmp_path)))
     assert run.code == 2
     assert ("message AXLE_ACCEL lacks signals AccelZ, Counter, Status (set `counter: null` if it has none and "
             "`status: null` if it has none and `value` naming its sample signal(s), oldest first, among "

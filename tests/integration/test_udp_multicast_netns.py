@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from integration_frames import worn_damper_frames
 from service.canio.logs import write_candump
+from tests.integration.integration_frames import worn_damper_frames
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 GROUP = "239.74.163.2"
@@ -59,7 +59,8 @@ def test_run_receives_can_player_over_udp_multicast(tmp_path: Path) -> None:
         ip link set lo up
         ip link set lo multicast on
         ip route add 239.0.0.0/8 dev lo
-        {py} -m service run --config {cfg_path} --interface udp_multicast --channel {GROUP} --health > {out} 2> {tmp_path}/run.err &
+        {py} -m service run --config {cfg_path} --interface udp_multicast --channel {GROUP} --health \
+            > {out} 2> {tmp_path}/run.err &
         RUN=$!
         sleep 3
         {py} -m can.player -i udp_multicast -c {GROUP} {log} > /dev/null

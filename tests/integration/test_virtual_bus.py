@@ -9,11 +9,11 @@ import uuid
 
 import can
 
-from integration_frames import short_window_config, worn_damper_frames
 from service.canio.bus import BusSource
 from service.canio.frames import InputStats
 from service.monitor.live import run_live
 from service.sinks.base import MemorySink
+from tests.integration.integration_frames import short_window_config, worn_damper_frames
 
 
 def _sender(channel: str, frames, ready: threading.Event, done: threading.Event) -> None:  # type: ignore[no-untyped-def]
@@ -34,7 +34,7 @@ def _sender(channel: str, frames, ready: threading.Event, done: threading.Event)
 def test_live_virtual_bus_worn_damper_raises_low_damping() -> None:
     # 80 s: the first window waits for every clock to settle (~10 s, later when a loaded
     # machine delivers the frames in other batches), then 30 s windows every 5 s.
-    frames, t0 = worn_damper_frames(80.0)
+    frames, _t0 = worn_damper_frames(80.0)
     channel = f"dampwatch-{uuid.uuid4().hex[:8]}"
     config = short_window_config(interface="virtual", channel=channel)
     stats = InputStats()

@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor_frames import replay_batches, simulated, split
 from service.config import load_config
 from service.monitor.pipeline import Pipeline
 from service.sim.recording import RecordingRun, Scenario
 from service.sinks.base import MemorySink
+from tests.monitor.monitor_frames import replay_batches, simulated, split
 
 CONFIG = load_config()
 
@@ -70,7 +70,7 @@ def test_worn_damper_low_alarm_within_3_minutes() -> None:
 
 
 def test_seized_damper_raises_high_damping() -> None:
-    frames, t0 = simulated(0.80, 240.0, seed=22)
+    frames, _t0 = simulated(0.80, 240.0, seed=22)
     sink = _replay(split(frames, 20000))
     raised = [a for a in sink.alarms if a.state == "raised"]
     assert [a.kind for a in raised] == ["high_damping"], [(w.zeta2, w.reasons) for w in sink.windows]

@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from monitor_frames import simulated
 from service.canio.logs import write_candump
 from service.cli import main
+from tests.monitor.monitor_frames import simulated
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -126,7 +126,7 @@ def test_run_stops_on_signal_with_exit_0(sig: signal.Signals, tmp_path: Path) ->
         assert "listening on virtual" in line, (line, proc.poll())
         time.sleep(0.5)
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
+        _out, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -14,14 +14,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from service.timing.clock import NodeClock, TimedSamples
 from service.canio.frames import SampleBatch
 from service.errors import ConfigError
+from service.timing.clock import NodeClock, TimedSamples
 
-try:  # package or rootdir import mode
-    from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
-except ImportError:
-    from test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
+from .test_clock_synth import FS, T_START, NodeSpec, Synth, errors, run_clock, skew, subset, synthesise
 
 TARGET_S = 100e-6
 

@@ -17,8 +17,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from service.timing.clock import NodeClock, TimedSamples
 from service.canio.frames import SampleBatch
+from service.timing.clock import NodeClock, TimedSamples
 
 FS = 200.0
 T_START = 1.7e9

@@ -16,7 +16,7 @@ from service.timing.tuning import DEFAULT_TUNING
 try:  # package or rootdir import mode
     from .test_clock_synth import FS, NodeSpec, run_clock, synthesise
 except ImportError:
-    from test_clock_synth import FS, NodeSpec, run_clock, synthesise
+    from tests.timing.test_clock_synth import FS, NodeSpec, run_clock, synthesise
 
 
 def _good(n: int = 5) -> TrustEvidence:

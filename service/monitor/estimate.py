@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -56,11 +57,13 @@ from service.dsp.bandpass import power_response
 from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
 from service.monitor import quality
-from service.monitor.calibrated import CalibratedModel
 from service.monitor.coherence import CoherentShare, coherent_share
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
+
+if TYPE_CHECKING:
+    from service.monitor.calibrated import CalibratedModel
 
 
 @dataclass(frozen=True)
@@ -282,8 +285,18 @@ class EstimateSettings:
             coherence_correction=est.coherence_correction,
             weighted_point=est.mapping == "weighted",
             interval_spans_both=est.interval == "random+mapping",
-            calibrated=CalibratedModel.from_config(config),
+            calibrated=_calibrated(config),
         )
+
+
+def _calibrated(config: Config) -> CalibratedModel | None:
+    """The calibration's model, or None; imported only when one is configured (the full
+    vehicle model's modules cost a tenth of a second of start-up that replay then spares)."""
+    if config.estimate.calibration is None:
+        return None
+    from service.monitor.calibrated import CalibratedModel
+
+    return CalibratedModel.from_config(config)
 
 
 @dataclass(frozen=True)

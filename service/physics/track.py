@@ -31,8 +31,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.fft
-from scipy.interpolate import CubicSpline
 
 from service.errors import EstimationError
 
@@ -131,6 +129,8 @@ def synthesise_profile(
     """
     if not (length_m > 0 and dx_m > 0 and length_m >= 4 * dx_m):
         raise EstimationError(f"need length_m >= 4*dx_m > 0, got length_m={length_m}, dx_m={dx_m}")
+    import scipy.fft  # here, not at the top: the monitor imports this module for track_psd alone
+
     n = scipy.fft.next_fast_len(int(np.ceil(length_m / dx_m)), real=True)  # FFT-friendly
     while n % 2:  # even length: the Nyquist bin is real
         n = scipy.fft.next_fast_len(n + 1, real=True)
@@ -183,6 +183,8 @@ def _sample_periodic(y: np.ndarray, x0: float, dx: float, xq: np.ndarray) -> np.
     hi = int(np.ceil(u.max())) + _SPLINE_MARGIN + 1
     idx = np.arange(lo, hi)
     seg = y[np.mod(idx, n)]
+    from scipy.interpolate import CubicSpline  # 0.4 s to import: only the simulator samples profiles
+
     spline = CubicSpline(idx.astype(float), seg)
     result = spline(u)
     return result

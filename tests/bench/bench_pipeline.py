@@ -52,16 +52,16 @@ TARGET_WINDOW_MS = 5.0
 TARGET_RSS_MB = 150.0
 
 
-def run_child(argv: list[str], *, capture: bool = False) -> tuple[float, float, str, float]:
-    """Wall and CPU seconds of a child process, its stdout (``capture``) or stderr, and its
-    own peak RSS in MB (VmHWM printed at exit by a wrapper: ``ru_maxrss`` survives fork +
-    exec and would report this big parent's peak)."""
+def run_child(argv: list[str], *, capture: bool = False, root: Path = REPO) -> tuple[float, float, str, float]:
+    """Wall and CPU seconds of a child process run in ``root`` with its code, its stdout
+    (``capture``) or stderr, and its own peak RSS in MB (VmHWM printed at exit by a wrapper:
+    ``ru_maxrss`` survives fork + exec and would report this big parent's peak)."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("DAMPWATCH_")}
-    env["PYTHONPATH"] = str(REPO)
+    env["PYTHONPATH"] = str(root)
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         w0 = time.perf_counter()
         proc = subprocess.Popen(argv, stdout=out if capture else subprocess.DEVNULL, stderr=err, text=True,
-                                cwd=REPO, env=env)
+                                cwd=root, env=env)
         _, status, ru = os.wait4(proc.pid, 0)
         proc.returncode = os.waitstatus_to_exitcode(status)
         wall = time.perf_counter() - w0

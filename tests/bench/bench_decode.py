@@ -28,6 +28,7 @@ def contract_frames(n: int, seed: int = 0) -> FrameBatch:
     can = CanConfig()
     dec = DbcDecoder.for_config(can)
     db = cantools.database.load_file(str(can.dbc))
+    assert isinstance(db, cantools.database.can.Database)
     rng = np.random.default_rng(seed)
     messages = can.node_messages()
     which = np.arange(n) % (len(messages) + 1)

@@ -27,6 +27,7 @@ def _decoder(layout: Layout, tmp_path: Path) -> tuple[DbcDecoder, dict[str, str]
 def test_what_a_layout_encodes_decodes_back(name: str, tmp_path: Path) -> None:
     dec, messages = _decoder(BY_NAME[name], tmp_path)
     db = cantools.database.load_file(str(tmp_path / "nodes.dbc"))
+    assert isinstance(db, cantools.database.can.Database)
     rng = np.random.default_rng(1)
     frames = []
     want = {}
@@ -39,9 +40,10 @@ def test_what_a_layout_encodes_decodes_back(name: str, tmp_path: Path) -> None:
         data = dec.encode(node, value, counter, status)
         msg = db.get_message_by_name(message)
         raw = msg.decode(data[0][:msg.length].tobytes(), decode_choices=False)
+        assert isinstance(raw, dict)
         assert raw[spec.values[0]] == pytest.approx(value[0, 0], abs=0.0021)  # within half the coarsest factor
         if spec.status is not None and spec.status_bits == (4, 5):
-            assert int(raw[spec.status]) == ((status[0] & 1) << 4) | ((status[0] >> 1 & 1) << 5)
+            assert raw[spec.status] == ((status[0] & 1) << 4) | ((status[0] >> 1 & 1) << 5)
         frames.append(FrameBatch(np.arange(n) * 0.005, np.full(n, msg.frame_id, np.uint32),
                                  np.full(n, msg.is_extended_frame, bool), np.full(n, msg.length, np.uint8), data))
         want[node] = (value, counter, status, spec)

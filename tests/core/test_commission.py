@@ -143,7 +143,7 @@ def test_commission_writes_the_calibration_that_run_and_replay_use(tmp_path: Pat
     assert "per 0.01 of rho" in text and "per ms of bogie/body skew" in text and "per +10 % body_mass_kg" in text
     cal = read_calibration(out)
     assert set(cal.positions) == {"1", "2", "3", "4"} and cal.positions["2"].over == "rear"
-    config = load_config(_config(tmp_path, "estimate:\n  calibration: ../cal.yaml\n"))  # relative to the file, as can.dbc
+    config = load_config(_config(tmp_path, "estimate:\n  calibration: ../cal.yaml\n"))  # as can.dbc: from the file
     assert config.estimate.calibration == out
     s = EstimateSettings.from_config(config)
     table = cal.positions["1"]

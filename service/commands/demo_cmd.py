@@ -51,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=argtypes.seed, default=1,
                         help="random seed of track and timing, a non-negative integer (default 1)")
     parser.add_argument("--keep", type=Path, default=None, metavar="DIR",
-                        help="write the log, its store and the report into this folder (created if missing) and keep them")
+                        help="write the log, its store and the report into this folder"
+                             " (created if missing) and keep them")
     parser.add_argument("--config", type=Path, default=None, help="YAML config (default config/default.yaml)")
     parser.add_argument("--live", action="store_true",
                         help="play the log onto a python-can virtual bus in real time and monitor it live")

@@ -36,7 +36,7 @@ def format_zeta2(value: float | None, low: float | None, high: float | None) -> 
 
 def _line(cells: tuple[str, ...]) -> str:
     padded = [c.ljust(w) for c, (_, w) in zip(cells, COLUMNS)]
-    return " ".join(padded + [cells[-1]]).rstrip()
+    return " ".join([*padded, cells[-1]]).rstrip()
 
 
 def header(confidence: float) -> str:

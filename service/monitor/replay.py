@@ -8,6 +8,7 @@ is read, so a typo in the third of three logs fails at once, naming it.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -70,7 +71,7 @@ def _paced(batches: Iterator[FrameBatch], clock: Callable[[], float],
             origin = (float(ts[0]), clock())
         k = np.floor((ts - ts[0]) / PACE_SLICE_S).astype(np.int64)
         cuts = [0, *(np.nonzero(np.diff(k))[0] + 1).tolist(), len(batch)]
-        for a, b in zip(cuts[:-1], cuts[1:]):
+        for a, b in itertools.pairwise(cuts):
             wait = origin[1] + (float(ts[a]) - origin[0]) - clock()
             if wait > 0:
                 sleep(wait)

@@ -168,7 +168,8 @@ def _stats_html(stats: StoreStats) -> str:
     rejected = ", ".join(f"{html.escape(k)} {v}" for k, v in r.rejected.items()) or "none"
     lost = ", ".join(f"{html.escape(n)} {h.lost_samples}" for n, h in r.nodes.items()) or "none reported"
     return (f"<p>Latest run #{r.run_id} (started {_utc(r.started_at)}): {r.lines} lines, {r.frames} frames, "
-            f"{r.unknown_ids} of unknown IDs, {r.capture_drops} dropped by the capture; rejected {r.rejected_total} ({rejected}); lost samples: {lost}. "
+            f"{r.unknown_ids} of unknown IDs, {r.capture_drops} dropped by the capture; "
+            f"rejected {r.rejected_total} ({rejected}); lost samples: {lost}. "
             f"All {len(stats.runs)} run(s): {stats.total('frames')} frames, "
             f"{stats.total('rejected_total')} rejected.</p>")
 

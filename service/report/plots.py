@@ -9,6 +9,10 @@ median (robust to the window-to-window scatter), red spans are periods with a da
 alarm raised, and the strip underneath shows which windows were invalid and why.
 """
 
+# matplotlib ships no type hints for matplotlib.dates (every other module it uses here is typed);
+# DateFormatter is called with a literal format and a tzinfo only.
+# mypy: untyped-calls-exclude=matplotlib.dates
+
 from __future__ import annotations
 
 import io

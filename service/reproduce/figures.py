@@ -9,6 +9,7 @@ from matplotlib import cm
 from matplotlib.axes import Axes
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
 
 from service.physics.calibration import PAPER_EQ18, SignedMapping
 from service.reproduce.paper import (
@@ -22,12 +23,21 @@ from service.reproduce.paper import (
 _DPI = 130
 
 
-def _hz_axis(ax) -> None:
-    top = ax.secondary_xaxis("top", functions=(lambda w: w / (2 * np.pi), lambda f: f * 2 * np.pi))
+def _rad_s_to_hz(omega: ArrayLike) -> np.ndarray:
+    return np.asanyarray(omega, dtype=np.float64) / (2 * np.pi)
+
+
+def _hz_to_rad_s(f: ArrayLike) -> np.ndarray:
+    return np.asanyarray(f, dtype=np.float64) * 2 * np.pi
+
+
+def _hz_axis(ax: Axes) -> None:
+    top = ax.secondary_xaxis("top", functions=(_rad_s_to_hz, _hz_to_rad_s))
     top.set_xlabel("frequency f [Hz]")
 
 
-def _zeta_colours(n: int) -> list:
+def _zeta_colours(n: int) -> list[tuple[float, float, float, float]]:
+    """``n`` RGBA colours, one per ζ2 curve, from the dark to the light end of viridis."""
     return [cm.viridis(x) for x in np.linspace(0.0, 0.9, n)]
 
 
@@ -79,7 +89,8 @@ def fig6(rep: Reproduction, path: Path) -> Path:
     bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap="plasma"), ax=ax, pad=0.01)
     bar.set_label("ω of the thin curves [rad/s]")
     return _finish_zeta2_plot(fig, ax, path, ylabel="Id [-]",
-                              title="Fig. 6 — Id vs ζ2 at 20 frequencies 30…75 rad/s and their average", xlim=(0.09, 0.46))
+                              title="Fig. 6 — Id vs ζ2 at 20 frequencies 30…75 rad/s and their average",
+                              xlim=(0.09, 0.46))
 
 
 def fig7(rep: Reproduction, path: Path) -> Path:
@@ -113,7 +124,8 @@ def fig9(rep: Reproduction, path: Path) -> Path:
     ax.plot(t.zeta2, REFERENCE_ID_WHITE_NOISE, ls="none", marker="x", color="tab:red", ms=8,
             label="reference (docs/method.md, ζ1 = 0.1)")
     return _finish_zeta2_plot(fig, ax, path, ylabel="Id = |ρ| (eq. 17, 5–12 Hz band-pass) [-]",
-                              title=f"Fig. 9 — time domain, {t.input_name}, {t.duration_s:.0f} s, 90 % error bars", xlim=(0.08, 0.47))
+                              title=f"Fig. 9 — time domain, {t.input_name}, {t.duration_s:.0f} s, 90 % error bars",
+                              xlim=(0.08, 0.47))
 
 
 def fig10(rep: Reproduction, path: Path) -> Path:
@@ -138,7 +150,8 @@ def fig11(rep: Reproduction, path: Path) -> Path:
     f = rep.fit
     ax.plot(ids, f.zeta2(ids), color="tab:blue", lw=1.5, ls="--",
             label=f"eq. 18, own fit (a={f.a:.4f}, b={f.b:.4f}, r={f.r:.4f})")
-    ax.plot([r.id for r in rep.table], rep.white.zeta2, ls="none", marker="o", color="tab:blue", label="FRF Id (eq. 16)")
+    ax.plot([r.id for r in rep.table], rep.white.zeta2, ls="none", marker="o", color="tab:blue",
+            label="FRF Id (eq. 16)")
     ax.plot(np.abs(rep.white.rho[0]), rep.white.zeta2, ls="none", marker="^", color="tab:orange",
             label="eq. 17, white noise, ζ1 = 0.1")
     ax.plot([PAPER_CHECK_ID], [PAPER_CHECK_ZETA2], marker="*", ms=14, color="tab:red", ls="none",
@@ -155,12 +168,12 @@ def fig11(rep: Reproduction, path: Path) -> Path:
     for mapping, style, name in ((SignedMapping.paper(), "-", "eq. 18 + signed model curve (default)"),
                                  (SignedMapping.for_vehicle(8.2), "--", "model curve only (mapping: model)")):
         bx.plot(rho, mapping.zeta2(rho), ls=style, lw=1.8, label=name)
-    folded = PAPER_EQ18.zeta2(np.abs(rho))
-    bx.plot(rho[rho > 0], folded[rho > 0], color="tab:red", lw=1.2, ls=":",
+    positive = rho[rho > 0]  # |ρ| = ρ here, so eq. 18 on |ρ| is eq. 18 on these
+    bx.plot(positive, PAPER_EQ18.zeta2(positive), color="tab:red", lw=1.2, ls=":",
             label="eq. 18 on |ρ| (sign ignored): seized reads healthy")
     bx.axhspan(0.2, 0.45, color="tab:green", alpha=0.08)
     bx.axvline(0.0, color="grey", lw=0.8)
-    lo, hi = SignedMapping.paper().valid_rho
+    _, hi = SignedMapping.paper().valid_rho
     bx.axvline(hi, color="grey", lw=0.8, ls="--")
     bx.annotate(f"valid range ends at ρ = {hi:.3f}\n(ζ2 = 2.0; beyond: clipped, flagged)", (hi, 2.0),
                 xytext=(-0.6, 1.3), fontsize=8, arrowprops=dict(arrowstyle="->", lw=0.8))

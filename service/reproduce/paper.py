@@ -121,7 +121,8 @@ def frequency_curves(omega2: float = 8.2, n_omega: int = 181) -> FrequencyCurves
 def white_noise_input(rng: np.random.Generator, n: int, fs: float) -> np.ndarray:
     """Band-limited white noise 0.5-30 Hz (6th-order Butterworth, zero phase), unit-free."""
     sos = scipy.signal.butter(6, WHITE_BAND_HZ, btype="bandpass", fs=fs, output="sos")
-    return scipy.signal.sosfiltfilt(sos, rng.standard_normal(n))
+    noise: np.ndarray = scipy.signal.sosfiltfilt(sos, rng.standard_normal(n))
+    return noise
 
 
 def track_input(rng: np.random.Generator, n: int, fs: float) -> np.ndarray:
@@ -185,12 +186,12 @@ def reproduce(*, duration_s: float = 600.0, fs: float = 200.0, seed: int = 0, wi
     )
 
 
-def to_json_dict(rep: Reproduction) -> dict:
+def to_json_dict(rep: Reproduction) -> dict[str, object]:
     """The ``--json`` object: eq18_fit, id_table, paper_check, plus the time-domain results."""
-    def eq(e: Eq18) -> dict:
+    def eq(e: Eq18) -> dict[str, float]:
         return {"a": round(e.a, 6), "b": round(e.b, 6), "r": round(e.r, 6)}
 
-    def td(t: TimeDomain | None) -> dict | None:
+    def td(t: TimeDomain | None) -> dict[str, object] | None:
         if t is None:
             return None
         return {"input": t.input_name, "duration_s": t.duration_s, "zeta1": list(t.zeta1),

@@ -25,7 +25,8 @@ from service.canio.frames import FrameBatch
 SLICE_S = 0.005  # wall-time pacing granularity: frames due within one slice go out together
 
 
-def paced_slices(ts: np.ndarray, first: float, speedup: float, slice_s: float = SLICE_S) -> Iterator[tuple[int, int, float]]:
+def paced_slices(ts: np.ndarray, first: float, speedup: float,
+                 slice_s: float = SLICE_S) -> Iterator[tuple[int, int, float]]:
     """Split one batch's stamps ``ts`` (s, in time order) into ``(start, stop, due)`` runs:
     frames ``start:stop`` are due ``due`` wall seconds after the first frame (stamp
     ``first``) was, each run spanning at most ``slice_s`` of wall time."""
@@ -98,7 +99,8 @@ class BusPlayer:
             ts = batch.timestamp
             if origin is None:
                 origin = (float(ts[0]), time.monotonic())
-            stamps, ids, ext, dlc = ts.tolist(), batch.arbitration_id.tolist(), batch.is_extended.tolist(), batch.dlc.tolist()
+            stamps, ids = ts.tolist(), batch.arbitration_id.tolist()
+            ext, dlc = batch.is_extended.tolist(), batch.dlc.tolist()
             for a, b, due in paced_slices(ts, origin[0], self._speedup):
                 if self._stop.wait(max(0.0, origin[1] + due - time.monotonic())):
                     return

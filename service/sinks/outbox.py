@@ -8,6 +8,7 @@ queued once.
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 import threading
 import time
@@ -58,10 +59,8 @@ class Outbox:
                 row = self._conn.execute("SELECT seq FROM outbox WHERE dedup_key = ?", (key,)).fetchone()
                 self._conn.execute("COMMIT")
             except sqlite3.Error as exc:
-                try:
+                with contextlib.suppress(sqlite3.Error):
                     self._conn.execute("ROLLBACK")
-                except sqlite3.Error:
-                    pass
                 raise StoreError(f"outbox {self.path}: cannot queue {topic}: {exc}") from exc
         return int(row[0])
 

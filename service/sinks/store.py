@@ -11,6 +11,7 @@ back after a restart.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -279,7 +280,5 @@ class _Transaction:
 
 
 def _rollback(conn: sqlite3.Connection) -> None:
-    try:
+    with contextlib.suppress(sqlite3.Error):  # no transaction left to roll back: the original error is what matters
         conn.execute("ROLLBACK")
-    except sqlite3.Error:
-        pass  # no transaction left to roll back: the original error is what matters

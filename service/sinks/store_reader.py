@@ -125,7 +125,8 @@ class StoreReader:
                  _conn: sqlite3.Connection | None = None) -> None:
         self.path = Path(path)
         self._lock = threading.RLock()
-        self._conn: sqlite3.Connection | None = _conn if _conn is not None else connect(path, readonly=True, busy_timeout_s=busy_timeout_s)
+        self._conn: sqlite3.Connection | None = (
+            _conn if _conn is not None else connect(path, readonly=True, busy_timeout_s=busy_timeout_s))
 
     @contextmanager
     def _query(self) -> Iterator[sqlite3.Connection]:

@@ -81,7 +81,7 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
                           ) -> tuple[np.ndarray, ...]:
     """Edge (intercept of a quadratic in the plotting position through the lowest order
     statistics), and the median and 99th percentile above it, of each sorted row."""
-    nb, width = rows.shape
+    nb = rows.shape[0]
     ar = np.arange(nb)
     m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
     mw = int(m.max())

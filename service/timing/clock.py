@@ -223,9 +223,9 @@ class NodeClock:
             gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4)
             if gap is not None:  # commit up to a long gap, emit, then go on after it
                 cut, reset_at, pend = gap, None, None
-            if cut > 0 and self._last_index is not None and len(self._held):
-                if int(pl.index[:cut].min()) > self._last_index + self._hold:
-                    outs.append(self._emit(everything=True))  # before a gap slides the fit away
+            if (cut > 0 and self._last_index is not None and len(self._held)
+                    and int(pl.index[:cut].min()) > self._last_index + self._hold):
+                outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
                 self._commit(fr, pl, cut)
             if self._sc.step_sign:

@@ -141,10 +141,7 @@ def choose_estimator(profile: ReceiverProfile, *, closed_bins: int, warm_points:
         # a coarse quantum timed as a poll lattice: its line replaces the envelope's, as a
         # poll's does (the bin means may fail on a weakly dithered staircase)
         q = 0.0 if profile.quantum_lattice and profile.poll_s else profile.quantum_s
-        if q > tuning.edge_quantum_max_s:
-            base = QuantisedMeans(q)
-        else:
-            base = EnvelopeFit(q, tuning.quantum_negligible_s)
+        base = QuantisedMeans(q) if q > tuning.edge_quantum_max_s else EnvelopeFit(q, tuning.quantum_negligible_s)
     elif warm_points >= 2:
         base = WarmUp()
     else:

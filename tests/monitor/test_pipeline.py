@@ -67,7 +67,7 @@ def test_one_huge_batch_gives_the_same_windows_as_small_batches() -> None:
 
 def test_window_pending_until_the_window_is_out() -> None:
     """What the live loop's burst waits for: a window due at ``end`` and not yet emitted."""
-    frames, t0 = simulated(0.3, 90.0, positions=("1", "2"))
+    frames, _ = simulated(0.3, 90.0, positions=("1", "2"))
     sink = MemorySink()
     pipe = Pipeline(CONFIG, sink)
     first = None
@@ -208,7 +208,7 @@ def test_bad_dbc_refused_with_name(tmp_path, bad) -> None:  # type: ignore[no-un
     p = tmp_path / "broken.dbc"
     p.write_text("this is not a dbc")
     cfg = CONFIG.model_copy(update={"can": CONFIG.can.model_copy(update={"dbc": p})})
-    with pytest.raises(DbcError, match="broken.dbc"):
+    with pytest.raises(DbcError, match=r"broken\.dbc"):
         Pipeline(cfg, MemorySink())
 
 

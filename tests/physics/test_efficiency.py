@@ -1,4 +1,5 @@
-"""The FRF damping efficiency index against the reference table of docs/method.md#numerical-checks (computed independently of the project)."""
+"""The FRF damping efficiency index against the reference table of docs/method.md#numerical-checks
+(computed independently of the project)."""
 
 from __future__ import annotations
 

@@ -79,7 +79,7 @@ def test_position_without_valid_window_reports_infinite_age() -> None:
 def test_port_in_use_is_a_config_error() -> None:
     first = MetricsSink(MetricsConfig(enabled=True, port=0))
     try:
-        with pytest.raises(ConfigError, match="metrics.host/port"):
+        with pytest.raises(ConfigError, match=r"metrics\.host/port"):
             MetricsSink(MetricsConfig(enabled=True, port=first.port))
     finally:
         first.close()

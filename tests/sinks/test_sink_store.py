@@ -155,11 +155,11 @@ def test_errors_are_store_errors(tmp_path: Path) -> None:
         StoreReader(tmp_path / "missing.db")
     junk = tmp_path / "junk.db"
     junk.write_bytes(b"this is not sqlite" * 100)
-    with pytest.raises(StoreError, match="not a usable dampwatch database|not a dampwatch store"):
+    with pytest.raises(StoreError, match=r"not a usable dampwatch database|not a dampwatch store"):
         StoreSink(junk)
     other = tmp_path / "other.db"
     sqlite3.connect(other).execute("CREATE TABLE x (a)").connection.close()
-    with pytest.raises(StoreError, match="not a dampwatch store|schema version"):
+    with pytest.raises(StoreError, match=r"not a dampwatch store|schema version"):
         StoreReader(other)
     s = StoreSink(tmp_path / "s.db")
     with pytest.raises(StoreError, match="non-finite"):

@@ -110,7 +110,7 @@ def test_run_stops_cleanly_on_signal(tmp_path: Path, sig: signal.Signals) -> Non
         time.sleep(0.05)
     time.sleep(1.0)  # past start-up, into the receive loop
     proc.send_signal(sig)
-    out, err = proc.communicate(timeout=30)
+    _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     r = StoreReader(store)
     runs = r.input_stats().runs

@@ -70,7 +70,8 @@ SCENARIOS = {
     "receiver_clock_steps_back": (BOGIE, BODY, ((40.0, -0.7),)),
     "receiver_clock_steps_forward_a_little": (BOGIE, BODY, ((40.0, 0.004),)),
     "receiver_clock_steps_back_a_little": (BOGIE, BODY, ((40.0, -0.001),)),
-    "symmetric_gaussian_jitter": (replace(BOGIE, jitter="gauss", jitter_s=2e-3), replace(BODY, jitter="gauss", jitter_s=2e-3), ()),
+    "symmetric_gaussian_jitter": (replace(BOGIE, jitter="gauss", jitter_s=2e-3),
+                                  replace(BODY, jitter="gauss", jitter_s=2e-3), ()),
     "node_reset": (replace(BOGIE, resets=((40.0, 0.5, 0.0013, 0),)), BODY, ()),
     "node_reset_counter_lands_near_expected": (replace(BOGIE, resets=((40.0, 0.5, 0.002, 116),)), BODY, ()),
 }

@@ -268,7 +268,8 @@ def test_weakly_dithered_1ms_stamps_are_timed_by_the_line_under_them(law: str, j
     assert sk.size > 20_000
     assert np.all(np.abs(sk) <= 3.0 * stated), f"worst |z| {np.max(np.abs(sk) / stated):.2f}"
     line = stated < 0.1e-3  # (not the grid's q/√12)
-    assert np.percentile(np.abs(sk[line]), 99) < TARGET_S, f"skew p99 {np.percentile(np.abs(sk[line]), 99) * 1e6:.1f} us"
+    p99 = np.percentile(np.abs(sk[line]), 99)
+    assert p99 < TARGET_S, f"skew p99 {p99 * 1e6:.1f} us"
     slow = outs[0]
     t = syns[0].t_true[slow.value.astype(np.int64)] - T_START
     walk_s = 1e-3 / (abs(ppm_slow) * 1e-6)  # s for the phase to cross the quantum once

@@ -145,7 +145,8 @@ def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[Chan
     if position is not None:
         p = wanted[position]
         if not complete(p):
-            raise InputError(f"{path}: position {position} lacks samples of {[p.node(r) for r in ROLES if p.node(r) not in timed]}")
+            absent = [p.node(r) for r in ROLES if p.node(r) not in timed]
+            raise InputError(f"{path}: position {position} lacks samples of {absent}")
         return p
     for p in wanted.values():
         if complete(p):

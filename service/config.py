@@ -13,269 +13,57 @@ import os
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_origin
+from typing import Literal, get_origin
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, SecretStr, ValidationError, model_validator
+from pydantic import BaseModel, Field, SecretStr, ValidationError, model_validator
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 from pydantic_settings.exceptions import SettingsError
 
+from service.config_base import (
+    DEFAULT_CONFIG_PATH,
+    DEFAULT_DBC_PATH,
+    ENV_NOT_SETTINGS,
+    ENV_PREFIX,
+    REPO_ROOT,
+    ROLES,
+    Float,
+    Int,
+    _Section,
+)
+from service.config_can import BusConfig, CanConfig, PositionConfig, RoleLayout
 from service.config_file import read_config_file
+from service.config_vehicle import BendingConfig, VehicleConfig
 from service.errors import ConfigError
 
+__all__ = [
+    "DEFAULT_CONFIG_PATH",
+    "DEFAULT_DBC_PATH",
+    "ENV_NOT_SETTINGS",
+    "ENV_PREFIX",
+    "REPO_ROOT",
+    "ROLES",
+    "AlarmConfig",
+    "BandConfig",
+    "BendingConfig",
+    "BusConfig",
+    "CanConfig",
+    "ClockConfig",
+    "Config",
+    "DiagnoseConfig",
+    "Eq18Constants",
+    "EstimateConfig",
+    "MetricsConfig",
+    "MqttConfig",
+    "PositionConfig",
+    "QualityConfig",
+    "RoleLayout",
+    "StoreConfig",
+    "VehicleConfig",
+    "WindowConfig",
+    "env_overrides",
+    "load_config",
+]
 
-def _find_home() -> Path:
-    """The folder holding ``config/`` and ``dbc/``: $DAMPWATCH_HOME, else the source tree
-    (editable install, checkout), else the working directory (``pip install .`` elsewhere)."""
-    env = os.environ.get("DAMPWATCH_HOME")
-    if env:
-        return Path(env)
-    source_tree = Path(__file__).resolve().parents[1]
-    if (source_tree / "config" / "default.yaml").is_file():
-        return source_tree
-    return Path.cwd()
-
-
-REPO_ROOT = _find_home()
-DEFAULT_CONFIG_PATH = REPO_ROOT / "config" / "default.yaml"
-DEFAULT_DBC_PATH = REPO_ROOT / "dbc" / "dampwatch.dbc"
-ENV_PREFIX = "DAMPWATCH_"
-# DAMPWATCH_* variables that are not settings (read by _find_home; set by the systemd unit
-# and the Dockerfile): every other DAMPWATCH_* variable must name a setting.
-ENV_NOT_SETTINGS = frozenset({"DAMPWATCH_HOME"})
-ROLES: tuple[str, ...] = ("axle", "bogie", "body")  # the node messages of one position
-
-
-def _refuse_bool(value: Any) -> Any:
-    """YAML reads ``true`` as a bool and pydantic would take it as 1: a number written as
-    ``true`` is a mistake, not a 1. Strings (the environment's ``"4"``) still parse."""
-    if isinstance(value, bool):
-        raise ValueError("must be a number, not a boolean")
-    return value
-
-
-Int = Annotated[int, BeforeValidator(_refuse_bool)]
-Name = Annotated[str, Field(min_length=1)]
-Float = Annotated[float, BeforeValidator(_refuse_bool)]
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class BendingConfig(_Section):
-    """First vertical bending of the car body (``vehicle.bending`` of the full model)."""
-
-    freq_hz: Float = Field(gt=0, le=100, description="natural frequency")
-    zeta: Float = Field(ge=0, le=1, description="modal damping ratio")
-    modal_mass_kg: Float = Field(gt=0, le=1e7, description="modal mass of the mode shape as scaled")
-    shape_pivot: Float = Field(ge=-10, le=10, description="mode shape at the pivots (where the body sensors sit)")
-
-
-# The keys of ``model: full``; without them the vehicle is the 2DOF share of today's keys.
-FULL_VEHICLE_KEYS: tuple[str, ...] = (
-    "body_mass_kg", "body_pitch_inertia_kgm2", "bogie_spacing_m", "bogie_mass_kg",
-    "bogie_pitch_inertia_kgm2", "wheelbase_m", "primary_k_n_m", "primary_c_ns_m",
-    "secondary_k_n_m", "secondary_c_ns_m",
-)
-TWODOF_KEYS: tuple[str, ...] = ("m1_kg", "m2_kg", "omega1_rad_s", "omega2_rad_s", "zeta1", "zeta2")
-
-
-class VehicleConfig(_Section):
-    """The vehicle: ``model: 2dof`` (default) gives the 2DOF parameters per wheelset share
-    (paper eq. 14/15, labels corrected); ``model: full`` gives the full vertical vehicle,
-    from which the 2DOF share keys are derived (m1 = m_b/2, m2 = M/4, Ω1² = 2k_p/m_b,
-    Ω2² = 2k_s/M, ζ1, ζ2 = c_s/(2·sqrt(k_s·M/2))) so that every 2DOF reader keeps working
-    and ζ2 keeps the meaning of the alarm limits. Writing a 2DOF key with ``model: full``,
-    or a full key with ``model: 2dof``, is refused: one of them would be silently ignored."""
-
-    model: Literal["2dof", "full"] = Field("2dof", description="2dof: the paper's share; full: car body, bogies, wheelsets")
-    m1_kg: Float = Field(485.0, gt=0, le=1e5, description="bogie mass per wheelset")
-    m2_kg: Float = Field(9000.0, gt=0, le=1e6, description="car-body mass per wheelset")
-    omega1_rad_s: Float = Field(38.0, gt=0, le=1000, description="primary natural frequency")
-    omega2_rad_s: Float = Field(8.2, gt=0, le=1000, description="secondary natural frequency")
-    zeta1: Float = Field(0.1, gt=0, le=2.0, description="primary damping ratio (nominal)")
-    zeta2: Float = Field(0.3, gt=0, le=2.0, description="secondary damping ratio (nominal)")
-    body_mass_kg: Float | None = Field(None, gt=0, le=1e6, description="full: car body mass")
-    body_pitch_inertia_kgm2: Float | None = Field(None, gt=0, le=1e9, description="full: car body pitch inertia")
-    bogie_spacing_m: Float | None = Field(None, gt=0, le=100, description="full: between bogie centres")
-    bogie_mass_kg: Float | None = Field(None, gt=0, le=1e5, description="full: bogie frame mass")
-    bogie_pitch_inertia_kgm2: Float | None = Field(None, gt=0, le=1e6, description="full: bogie pitch inertia")
-    wheelbase_m: Float | None = Field(None, ge=0, le=20, description="full: bogie wheelbase")
-    primary_k_n_m: Float | None = Field(None, gt=0, le=1e9, description="full: primary stiffness per wheelset, both sides")
-    primary_c_ns_m: Float | None = Field(None, ge=0, le=1e8, description="full: primary damping per wheelset")
-    secondary_k_n_m: Float | None = Field(None, gt=0, le=1e9, description="full: secondary stiffness per bogie, both sides")
-    secondary_c_ns_m: Float | None = Field(None, gt=0, le=1e8, description="full: secondary damping per bogie (nominal)")
-    bending: BendingConfig | None = Field(None, description="full: first vertical bending of the body, or null")
-
-    @model_validator(mode="before")
-    @classmethod
-    def _derive_share(cls, data: Any) -> Any:
-        if not isinstance(data, dict) or data.get("model", "2dof") != "full":
-            if isinstance(data, dict):
-                given = [k for k in (*FULL_VEHICLE_KEYS, "bending") if data.get(k) is not None]
-                if given:
-                    raise ValueError(f"{', '.join(given)} belong to the full vehicle: set vehicle.model: full")
-            return data
-        twodof = [k for k in TWODOF_KEYS if k in data]
-        if twodof:
-            raise ValueError(f"vehicle.model: full derives {', '.join(twodof)} from the full vehicle: remove them")
-        missing = [k for k in FULL_VEHICLE_KEYS if data.get(k) is None]
-        if missing:
-            raise ValueError(f"vehicle.model: full needs {', '.join(missing)}")
-        try:
-            m, mb = float(data["body_mass_kg"]), float(data["bogie_mass_kg"])
-            kp, cp = float(data["primary_k_n_m"]), float(data["primary_c_ns_m"])
-            ks, cs = float(data["secondary_k_n_m"]), float(data["secondary_c_ns_m"])
-        except (TypeError, ValueError):
-            return data  # the field validators name the bad value
-        if min(m, mb, kp, ks) <= 0:
-            return data
-        return {**data, "m1_kg": mb / 2, "m2_kg": m / 4, "omega1_rad_s": (2 * kp / mb) ** 0.5,
-                "omega2_rad_s": (2 * ks / m) ** 0.5, "zeta1": cp / (2 * (kp * mb / 2) ** 0.5),
-                "zeta2": cs / (2 * (ks * m / 2) ** 0.5)}
-
-
-class BusConfig(_Section):
-    """Any python-can interface; extra keyword arguments go to ``can.Bus`` unchanged."""
-
-    interface: str = Field("socketcan", min_length=1)
-    channel: str = Field("can0", min_length=1)
-    bitrate: Int | None = Field(None, ge=10_000, le=8_000_000)
-    options: dict[str, Any] = Field(default_factory=dict)
-    reconnect_initial_s: Float = Field(0.5, gt=0, le=60)
-    reconnect_max_s: Float = Field(30.0, gt=0, le=3600)
-
-
-CONTRACT_VALUE, CONTRACT_COUNTER, CONTRACT_STATUS = "AccelZ", "Counter", "Status"
-
-
-class RoleLayout(_Section):
-    """Where one node's samples sit in its DBC message (a role written as a bare message
-    name is this with every default: the CAN contract's ``AccelZ``/``Counter``/``Status``).
-
-    ``value``: one signal, or the ordered signals of the samples a frame carries (oldest
-    first). ``counter``: the node's sequence counter (1-16 bits, it wraps at 2**bits as the
-    DBC defines it), counting ``samples`` or ``frames``; ``None``: the node has none and
-    samples are numbered from their reception stamps at ``can.sample_rate_hz``. ``status``:
-    an unsigned status signal whose ``saturated_bit`` and ``self_test_bit`` mean what the
-    contract's bits 0 and 1 mean (``None``: the node reports no such bit). ``mux``: the
-    multiplexer value of the message's page this node's signals are on. ``limits``: the
-    sample values (m/s²) at which the sensor saturates; default the value signal's DBC range.
-    """
-
-    message: str = Field(min_length=1)
-    value: Name | Annotated[list[Name], Field(min_length=1)] = CONTRACT_VALUE
-    counter: str | None = CONTRACT_COUNTER
-    status: str | None = CONTRACT_STATUS
-    mux: Int | None = Field(None, ge=0)
-    counts: Literal["samples", "frames"] = "samples"
-    saturated_bit: Int | None = Field(0, ge=0, le=31)
-    self_test_bit: Int | None = Field(1, ge=0, le=31)
-    limits: tuple[Float, Float] | None = None
-
-    @model_validator(mode="after")
-    def _consistent(self) -> RoleLayout:
-        values = self.values
-        if len(set(values)) != len(values):
-            raise ValueError(f"value lists a signal twice: {list(values)}")
-        named = [*values, *(s for s in (self.counter, self.status) if s is not None)]
-        if len(set(named)) != len(named):
-            raise ValueError(f"value, counter and status must be different signals, got {named}")
-        if self.limits is not None and not self.limits[0] < self.limits[1]:
-            raise ValueError("limits must be [low, high] with low < high")
-        if self.saturated_bit is not None and self.saturated_bit == self.self_test_bit:
-            raise ValueError("saturated_bit and self_test_bit must differ")
-        return self
-
-    @property
-    def values(self) -> tuple[str, ...]:
-        """The value signals in sample order (one for one sample per frame)."""
-        return (self.value,) if isinstance(self.value, str) else tuple(self.value)
-
-    @property
-    def node(self) -> str:
-        """The node's name in health output and logs: the message, with the page if multiplexed."""
-        return self.message if self.mux is None else f"{self.message}[{self.mux}]"
-
-
-def _role_layout(spec: str | RoleLayout) -> RoleLayout:
-    return RoleLayout(message=spec) if isinstance(spec, str) else spec
-
-
-class PositionConfig(_Section):
-    """One damper position: its three nodes, each a DBC message name (the CAN contract) or a
-    ``RoleLayout`` mapping, and the bogie it sits over (the full vehicle model only; None:
-    by order, the first position front, the second rear, and so on alternating)."""
-
-    name: str = Field(min_length=1, max_length=32)
-    over: Literal["front", "rear"] | None = Field(None, description="the bogie of the position (full vehicle)")
-    axle: Name | RoleLayout
-    bogie: Name | RoleLayout
-    body: Name | RoleLayout
-
-    def layout(self, role: str) -> RoleLayout:
-        """The layout of ``role`` (``axle``, ``bogie`` or ``body``), a bare name expanded."""
-        spec: str | RoleLayout = getattr(self, role)
-        return _role_layout(spec)
-
-    def node(self, role: str) -> str:
-        """The node name of ``role``: the key of its samples, clock and health."""
-        return self.layout(role).node
-
-
-def _default_positions() -> list[PositionConfig]:
-    names = [("1", "")] + [(str(k), f"_{k}") for k in (2, 3, 4)]
-    return [
-        PositionConfig(name=n, axle=f"AXLE_ACCEL{s}", bogie=f"BOGIE_ACCEL{s}", body=f"BODY_ACCEL{s}")
-        for n, s in names
-    ]
-
-
-class CanConfig(_Section):
-    dbc: Path = DEFAULT_DBC_PATH
-    positions: list[PositionConfig] = Field(default_factory=_default_positions, min_length=1)
-    speed_message: str | None = Field("VEHICLE_SPEED", description="None: no speed message on this bus")
-    sample_rate_hz: Float = Field(200.0, gt=0, le=10_000, description="nominal node rate")
-
-    @model_validator(mode="after")
-    def _unique_positions(self) -> CanConfig:
-        names = [p.name for p in self.positions]
-        if len(set(names)) != len(names):
-            raise ValueError(f"position names must be unique, got {names}")
-        return self
-
-    def node_messages(self) -> list[str]:
-        """The node names of every position, position by position (``RoleLayout.node``: the
-        DBC message, with the multiplexer page when there is one)."""
-        return [p.node(role) for p in self.positions for role in ROLES]
-
-    def nodes(self) -> dict[str, RoleLayout]:
-        """Every configured node by name, position by position."""
-        return {p.node(role): p.layout(role) for p in self.positions for role in ROLES}
-
-    @model_validator(mode="after")
-    def _unique_messages(self) -> CanConfig:
-        """Each DBC message (each page of a multiplexed one) feeds one role of one position:
-        a message used twice makes one position disappear (its channels are taken by the
-        other) or, the speed message read as an accelerometer, raises false sensor_fault
-        alarms. Roles may share a multiplexed message, each on its own page."""
-        uses: dict[str, list[str]] = {}
-        pages: dict[str, list[int | None]] = {}
-        for p in self.positions:
-            for role in ROLES:
-                lay = p.layout(role)
-                uses.setdefault(lay.message, []).append(f"position {p.name} {role}")
-                pages.setdefault(lay.message, []).append(lay.mux)
-        if self.speed_message is not None:
-            uses.setdefault(self.speed_message, []).append("speed_message")
-            pages.setdefault(self.speed_message, []).append(None)
-        twice = [f"message {m} is used by {' and '.join(where)}" for m, where in uses.items()
-                 if len(where) > 1 and (None in pages[m] or len(set(pages[m])) != len(pages[m]))]
-        if twice:
-            paged = any(mux is not None for muxes in pages.values() for mux in muxes)
-            raise ValueError(f"each CAN message must be used once{' per multiplexer page (mux)' if paged else ''}: "
-                             + "; ".join(twice))
-        return self
 
 
 class ClockConfig(_Section):

@@ -210,5 +210,14 @@ def commission_vehicle(v: FullVehicle, sides: dict[str, Side],
     return Calibration(positions=tables, vehicle=dataclasses.asdict(v)), per_side
 
 
-__all__ = ["MIN_SLOPE", "commission_vehicle", "CommissionRefused", "ErrorBudget", "Setup", "SideCalibration",
-           "candidate_bands", "commission_side", "speed_bins"]
+__all__ = [
+    "MIN_SLOPE",
+    "CommissionRefused",
+    "ErrorBudget",
+    "Setup",
+    "SideCalibration",
+    "candidate_bands",
+    "commission_side",
+    "commission_vehicle",
+    "speed_bins",
+]

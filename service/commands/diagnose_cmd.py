@@ -45,7 +45,8 @@ def main(args: argparse.Namespace) -> int:
     from service.errors import InputError
 
     config = load_config(args.config)
-    outputs = (("--json", args.json, False), ("--report", args.report, True), ("--calibration", args.calibration, False))
+    outputs = (("--json", args.json, False), ("--report", args.report, True),
+               ("--calibration", args.calibration, False))
     for flag, out, made in outputs:  # before the fits
         if out is not None and not _writable_place(out, parents_made=made):
             raise InputError(f"{flag} {out}: its folder does not exist or is not writable")

@@ -127,7 +127,8 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
     info = {
         "log": str(path), "position": pos.name, "input": stats.as_dict(),
         "clock": {r: ingest.clocks[pos.node(r)].stats.as_dict() for r in ROLES},
-        "grid_samples": int(grid.size), "used_samples": int(b - a), "used_from_s": float(grid[a] - grid[0]) if b > a else 0.0,
+        "grid_samples": int(grid.size), "used_samples": int(b - a),
+        "used_from_s": float(grid[a] - grid[0]) if b > a else 0.0,
         "speed_source": "log" if speed is not None else None,
         "bridged_samples": lost,  # lost samples filled by interpolation, whole record
     }
@@ -161,7 +162,8 @@ def diagnose_recording(path: str | Path, config: Config, *, position: str | None
     from service.diagnose.analysis import diagnose_arrays
 
     rec = load_recording(path, config, position=position)
-    return diagnose_arrays(rec.axle, rec.bogie, rec.body, rec.fs, config, speed_kmh=rec.speed_kmh, settings=settings, info=rec.info)
+    return diagnose_arrays(rec.axle, rec.bogie, rec.body, rec.fs, config, speed_kmh=rec.speed_kmh, settings=settings,
+                           info=rec.info)
 
 
 __all__ = ["Recording", "diagnose_recording", "load_recording"]

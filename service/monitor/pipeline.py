@@ -1,8 +1,9 @@
 """The monitor: frames in, window results and alarm events out to a sink.
 
 ``feed(batch)`` -> input stage (``service.ingest.Ingest``: screening, DBC decoding,
-per-node clock recovery) -> per-channel rings -> due windows (ends at multiples of ``window.hop_s`` on the receiver's time base) -> align ->
-quality gates -> estimate -> alarm state machine -> ``sink.window`` / ``sink.alarm``.
+per-node clock recovery) -> per-channel rings -> due windows (ends at multiples of
+``window.hop_s`` on the receiver's time base) -> align -> quality gates -> estimate ->
+alarm state machine -> ``sink.window`` / ``sink.alarm``.
 
 When is a window due? When every channel of the position has a sample past its end, or,
 if a node has gone quiet, once the bus (any frame) is a hop past the end: the window is
@@ -10,13 +11,15 @@ then computed with that channel flagged ``silent``. Windows of all positions are
 in order of their end time. The first window of a position starts at its first settled
 sample (at most ``START_SLACK_S`` before it: no half-empty start-up windows); if the whole
 bus falls silent over a window, the window is skipped (counted in
-``health().windows_skipped``) and the position restarts after the gap. Large batches (a log chunk may hold minutes) are cut into slices of
-reception time so that no ring overruns before its windows are computed.
+``health().windows_skipped``) and the position restarts after the gap. Large batches (a
+log chunk may hold minutes) are cut into slices of reception time so that no ring overruns
+before its windows are computed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 from collections import Counter, deque
@@ -113,7 +116,7 @@ class Pipeline:
             k = np.floor((np.maximum.accumulate(ts) - ts[0]) / self._slice_s).astype(np.int64)
             edges = [0, *(np.nonzero(np.diff(k))[0] + 1).tolist()]
         edges.append(n)
-        for a, b in zip(edges[:-1], edges[1:]):
+        for a, b in itertools.pairwise(edges):
             part = batch if (a == 0 and b == n) else batch.take(slice(a, b))
             self._note_bus_time(part.timestamp)
             self._store(self.ingest.feed_screened(part))

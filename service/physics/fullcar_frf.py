@@ -18,15 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.errors import EstimationError
-from service.physics.fullcar_model import (
-    SIDES,
-    FullVehicle,
-    Matrices,
-    Side,
-    body_line,
-    matrices,
-    wheelset_delays,
-)
+from service.physics.fullcar_model import SIDES, FullVehicle, Matrices, Side, body_line, matrices, wheelset_delays
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays

@@ -10,12 +10,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from service.calibration.calfile import (
-    Calibration,
-    PositionTable,
-    read_calibration,
-    write_calibration,
-)
+from service.calibration.calfile import Calibration, PositionTable, read_calibration, write_calibration
 from service.calibration.commission import Setup, commission_side, speed_bins
 from service.calibration.fit import fit_vehicle, measured_transfer
 from service.calibration.model_rho import expected_rho, model_spectra, model_window
@@ -29,13 +24,7 @@ from service.errors import ConfigError
 from service.monitor import quality
 from service.monitor.estimate import EstimateSettings, estimate_window
 from service.physics.efficiency import rho_weighted
-from service.physics.fullcar_model import (
-    SIDES,
-    Bending,
-    FullVehicle,
-    Side,
-    share_twodof,
-)
+from service.physics.fullcar_model import SIDES, Bending, FullVehicle, Side, share_twodof
 from service.physics.track import track_psd
 from service.physics.twodof import frf_x1x0, frf_x2x1
 from tests.monitor.test_model_mismatch import _aligned

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -28,7 +30,7 @@ def _run(ts: np.ndarray, cuts: list[int]) -> tuple[np.ndarray, InputStats]:
     f = ForwardJumpFilter(stats)
     out = []
     edges = [0, *cuts, ts.shape[0]]
-    for a, b in zip(edges[:-1], edges[1:]):
+    for a, b in itertools.pairwise(edges):
         out.append(f.push(_batch(ts[a:b])).timestamp)
     out.append(f.flush().timestamp)
     return np.concatenate(out), stats

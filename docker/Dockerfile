@@ -21,8 +21,8 @@ RUN groupadd --system --gid 10001 dampwatch \
  && mkdir -p /var/lib/dampwatch \
  && chown dampwatch:dampwatch /var/lib/dampwatch
 
-# The repository copy stays in /opt/dampwatch: the config's relative paths (dbc/...) resolve
-# against it.
+# The repository copy stays in /opt/dampwatch: the config's relative paths (../dbc/...)
+# resolve against the config file's own folder, config/.
 WORKDIR /opt/dampwatch
 COPY pyproject.toml README.md ./
 COPY service ./service

@@ -34,9 +34,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tests.bench.fullcar.calibrate import (
+    SPEED_RANGE_KMH,
+    CalibrationFit,
+    bending_calibration_path,
+    calibration_run,
+    commission,
+    commission_path,
+    fit_table,
+    fits_within,
+    tag,
+)
 from tests.bench.fullcar.diagnosis import TOLERANCE, diagnose, diagnosis_table
 from tests.bench.fullcar.logs import Run, write_log
-from tests.bench.fullcar.vehicles import VEHICLES, Bending, Vehicle, share_2dof
+from tests.bench.fullcar.vehicles import VEHICLES, Bending, Vehicle, full_vehicle, share_2dof
 from tests.bench.independent_log import replay_lines
 
 LOW_LIMIT, HIGH_LIMIT = 0.7, 2.0  # alarm limits as multiples of the vehicle's nominal ζ2
@@ -67,24 +78,53 @@ def alarm_limits(base: Vehicle) -> tuple[float, float]:
     return LOW_LIMIT * base.nominal_zeta2, HIGH_LIMIT * base.nominal_zeta2
 
 
-def monitor_config(base: Vehicle) -> dict[str, object]:
-    """The config the monitor replays a log of ``base`` with (JSON, which YAML reads)."""
+MONITORS = ("full", "2dof")
+POSITIONS = (("1", "front", ""), ("2", "rear", "_2"))  # name, bogie, DBC message suffix
+
+
+def monitor_config(base: Vehicle, monitor: str = "full", calibration: Path | None = None) -> dict[str, object]:
+    """The config the monitor replays a log of ``base`` with (JSON, which YAML reads).
+
+    ``full``: the full vehicle as configured (``vehicles.full_vehicle``: nominal dampers, no
+    bending), positions over their bogies, the speed range the car runs at, and
+    ``estimate.calibration`` when given (commissioning's, or a diagnose calibration's).
+    ``2dof``: the baseline, the 2DOF share of the front bogie with ``estimate.mapping: model``."""
     low, high = alarm_limits(base)
-    # HOOK (full-vehicle monitor): once `vehicle: model: full` and `dampwatch commission`
-    # exist on main, give the full vehicle here (model: full, body_mass_kg, ...,
-    # secondary_c_ns_m, bending) with positions saying which bogie they sit over, run
-    # `python -m service commission --config CFG --out calibration.yaml` once per vehicle and
-    # add `estimate.calibration: calibration.yaml`; bending cases then also take a
-    # `diagnose --calibration` run on a healthy log first. Today: the 2DOF share.
-    return {
-        "vehicle": share_2dof(base),
-        "estimate": {"mapping": "model"},
+    positions = [{"name": name, **({"over": over} if monitor == "full" else {}), "axle": f"AXLE_ACCEL{suffix}",
+                  "bogie": f"BOGIE_ACCEL{suffix}", "body": f"BODY_ACCEL{suffix}"} for name, over, suffix in POSITIONS]
+    config: dict[str, object] = {
+        "vehicle": full_vehicle(base) if monitor == "full" else share_2dof(base),
+        "estimate": {"mapping": "model", **({"calibration": str(calibration)} if calibration else {})},
         "alarms": {"zeta2_low": low, "zeta2_high": high},
-        "can": {"positions": [
-            {"name": "1", "axle": "AXLE_ACCEL", "bogie": "BOGIE_ACCEL", "body": "BODY_ACCEL"},
-            {"name": "2", "axle": "AXLE_ACCEL_2", "bogie": "BOGIE_ACCEL_2", "body": "BODY_ACCEL_2"},
-        ]},
+        "can": {"positions": positions},
     }
+    if monitor == "full":
+        lo, hi = SPEED_RANGE_KMH
+        config["quality"] = {"speed_min_kmh": lo, "speed_max_kmh": hi}
+    return config
+
+
+def write_config(path: Path, config: dict[str, object]) -> Path:
+    path.write_text(json.dumps(config, indent=1))
+    return path
+
+
+def prepare_full(base: Vehicle, folder: Path, duration_s: float, bending: bool, reuse: bool
+                 ) -> tuple[dict[bool, Path], CalibrationFit | None]:
+    """Commission ``base``'s configured full vehicle and, with ``bending``, calibrate from a
+    healthy bending run: the calibration each kind of case (bending or not) is monitored
+    with, and the diagnose fit (None without ``bending``)."""
+    plain = write_config(folder / f"{tag(base)}.full.config.yaml", monitor_config(base, "full"))
+    commissioned = commission_path(base, folder)
+    commission(plain, commissioned)
+    calibrations = {False: commissioned}
+    fit = None
+    if bending:
+        cfg = write_config(folder / f"{tag(base)}.commissioned.config.yaml", monitor_config(base, "full", commissioned))
+        fit = calibration_run(base, folder, duration_s, cfg, reuse)
+        if not fit.failure:
+            calibrations[True] = bending_calibration_path(base, folder)
+    return calibrations, fit
 
 
 @dataclass(frozen=True)
@@ -156,14 +196,14 @@ def score(lines: Sequence[dict[str, Any]], truth: dict[str, float], limits: tupl
 
 
 def run_case(base_factory: Callable[[], Vehicle], case: Case, speed_kmh: float, duration_s: float,
-             folder: Path, reuse: bool = False) -> CaseScore:
-    """Write (or with ``reuse``, keep an existing) log of one case, replay and score it."""
+             folder: Path, config: dict[str, object], reuse: bool = False) -> CaseScore:
+    """Write (or with ``reuse``, keep an existing) log of one case, replay it with ``config``
+    and score it."""
     start = time.perf_counter()
     base = base_factory()
-    tag = f"{base.name.split()[0]}_{case.name.replace(', ', '_').replace(' ', '_')}_{int(speed_kmh)}"
-    cfg = folder / f"{tag}.config.yaml"  # one per case: parallel cases never share a file being written
-    cfg.write_text(json.dumps(monitor_config(base), indent=1))
-    log = folder / f"{tag}.log"
+    name = f"{tag(base)}_{case.name.replace(', ', '_').replace(' ', '_')}_{int(speed_kmh)}"
+    cfg = write_config(folder / f"{name}.config.yaml", config)  # one per case: parallel cases never share one
+    log = folder / f"{name}.log"
     truth_path = log.with_suffix(".truth.json")
     if not (reuse and log.is_file() and truth_path.is_file()):
         truth_path = write_log(Run(case.vehicle(base), speed_kmh, duration_s), log)
@@ -267,6 +307,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "speed (one of --speeds; about 15 s CPU a position)")
     ap.add_argument("--reuse", action="store_true", help="with --keep: replay the logs already there (same "
                     "duration and speeds) instead of writing them again")
+    ap.add_argument("--monitor", choices=MONITORS, default="full",
+                    help="full: the full vehicle, commissioned (and diagnose-calibrated for the bending cases); "
+                    "2dof: the baseline 2DOF share (default full)")
     args = ap.parse_args(argv)
     speeds = [float(x) for x in args.speeds.split(",")]
     factories = [f for f in VEHICLES if not args.only or f().name[0] in args.only.upper()]
@@ -275,13 +318,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         low, high = alarm_limits(v)
         print(f"{v.name}: {v.source}; primary {v.primary_hz:.1f} Hz, nominal ζ2 {v.nominal_zeta2:.3f}, "
               f"bending cases at {v.in_band_bending_hz:.0f} Hz; alarm limits {low:.3f} / {high:.3f}")
-    tasks = [(f, c, s) for f in factories for c in CASES for s in speeds]
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="fullcar_") as tmp:
         folder = args.keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            futures = [pool.submit(run_case, f, c, s, args.duration, folder, args.reuse) for f, c, s in tasks]
+            calibrations: dict[str, dict[bool, Path]] = {}
+            fits: list[tuple[str, CalibrationFit]] = []
+            if args.monitor == "full":
+                prepared = [(f(), pool.submit(prepare_full, f(), folder, args.duration, True, args.reuse))
+                            for f in factories]
+                for base, fut in prepared:
+                    calibrations[base.name], fit = fut.result()
+                    if fit is not None:
+                        fits.append((tag(base), fit))
+
+            def config(base: Vehicle, case: Case) -> dict[str, object]:
+                if args.monitor == "2dof":
+                    return monitor_config(base, "2dof")
+                cal = calibrations[base.name]
+                return monitor_config(base, "full", cal.get(case.bending, cal[False]))
+
+            tasks = [(f, c, s) for f in factories for c in CASES for s in speeds]
+            futures = [pool.submit(run_case, f, c, s, args.duration, folder, config(f(), c), args.reuse)
+                       for f, c, s in tasks]
             scores = [fut.result() for fut in futures]
             jobs = [(s, str(i + 1), p.truth) for s in scores
                     if s.speed_kmh == args.diagnose and (s.case.bending or s.case.front_factor == 1.0)
@@ -289,7 +349,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             futures_d = [pool.submit(diagnose, s.log, s.config, pos, truth) for s, pos, truth in jobs]
             diagnoses = [(s.vehicle.split()[0], s.case.name, s.speed_kmh, fut.result())
                          for (s, _, _), fut in zip(jobs, futures_d)]
-    print(f"\n{len(scores)} runs of {args.duration:.0f} s logs in {time.perf_counter() - start:.0f} s wall\n")
+    print(f"\n{len(scores)} runs of {args.duration:.0f} s logs, monitor {args.monitor}, in "
+          f"{time.perf_counter() - start:.0f} s wall\n")
+    if fits:
+        print("diagnose --calibration on a healthy bending run (seed 2, not scored), the calibration the bending "
+              "cases are monitored with:\n")
+        print(fit_table(fits, TOLERANCE))
+        ok, n = fits_within(fits, TOLERANCE)
+        print(f"\nfitted ζ2 within {TOLERANCE}: {ok}/{n} bogies\n")
+    missing = [t for t, f in fits if f.failure]
+    if missing:
+        print(f"no diagnose calibration for {', '.join(missing)}: their bending cases use the commissioning's\n")
     print(table(scores))
     print(f"\nOver the speeds {args.speeds} km/h (counts are of speeds; false alarms of positions):\n")
     print(compact_table(scores))

@@ -57,6 +57,6 @@ def diagnosis_table(rows: Sequence[tuple[str, str, float, Diagnosis]]) -> str:
            "within 0.03 |"), "|" + "---|" * 9]
     for vehicle, case, kmh, d in rows:
         named = ", ".join(d.effects) or (f"failed: {d.failure}" if d.failure else "–")
-        out.append(f"| {vehicle} | {case} | {kmh:.0f} | {d.position} | {d.truth:.3f} | {named} | {_value(d.baseline)} | "
-                   f"{_value(d.corrected)} | {'yes' if d.accurate else '**no**'} |")
+        out.append(f"| {vehicle} | {case} | {kmh:.0f} | {d.position} | {d.truth:.3f} | {named} | "
+                   f"{_value(d.baseline)} | {_value(d.corrected)} | {'yes' if d.accurate else '**no**'} |")
     return "\n".join(out)

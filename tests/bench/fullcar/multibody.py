@@ -83,7 +83,7 @@ def system(v: Vehicle) -> System:
     wq = 2.0 * math.pi * (v.bending.freq_hz if v.bending else _UNBENT_HZ)
     k[Q, Q] = v.body_mass_kg * wq**2
     c[Q, Q] = 2.0 * (v.bending.zeta if v.bending else 0.0) * wq * v.body_mass_kg
-    for i, (zb, tb) in enumerate(((ZB1, TB1), (ZB2, TB2))):
+    for i, zb in enumerate((ZB1, ZB2)):
         h = np.zeros(N_DOF)  # bogie centre minus the body point above it
         h[zb], h[ZC], h[TC], h[Q] = 1.0, -1.0, -pivots[i], -phi[i]
         k += v.secondary_k_n_m * np.outer(h, h)

@@ -84,6 +84,27 @@ def share_2dof(v: Vehicle) -> dict[str, float]:
     }
 
 
+def full_vehicle(v: Vehicle) -> dict[str, object]:
+    """The monitor's ``vehicle:`` keys for its full model, as a user who knows the car's
+    drawings would write them: the nominal (front) damper, and no bending mode, because a
+    bending mode is what nobody measured. The body length has no key (it only shapes the
+    bending the monitor is not told about)."""
+    return {
+        "model": "full",
+        "body_mass_kg": v.body_mass_kg,
+        "body_pitch_inertia_kgm2": v.body_pitch_inertia_kgm2,
+        "bogie_spacing_m": v.bogie_spacing_m,
+        "bogie_mass_kg": v.bogie_mass_kg,
+        "bogie_pitch_inertia_kgm2": v.bogie_pitch_inertia_kgm2,
+        "wheelbase_m": v.wheelbase_m,
+        "primary_k_n_m": v.primary_k_n_m,
+        "primary_c_ns_m": v.primary_c_ns_m,
+        "secondary_k_n_m": v.secondary_k_n_m,
+        "secondary_c_ns_m": v.secondary_c_ns_m[0],
+        "bending": None,
+    }
+
+
 def zhou2009_coach() -> Vehicle:
     """Passenger coach after Zhou, Goodall, Ren & Zhang (2009), "Influences of car body
     vertical flexibility on ride quality of passenger railway vehicles", Proc. IMechE Part F

@@ -41,6 +41,7 @@ from tests.bench.fullcar.calibrate import (
     calibration_run,
     commission,
     commission_path,
+    fit_log,
     fit_table,
     fits_within,
     tag,
@@ -349,6 +350,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             futures_d = [pool.submit(diagnose, s.log, s.config, pos, truth) for s, pos, truth in jobs]
             diagnoses = [(s.vehicle.split()[0], s.case.name, s.speed_kmh, fut.result())
                          for (s, _, _), fut in zip(jobs, futures_d)]
+            fitted = [s for s in scores if args.monitor == "full" and s.speed_kmh == args.diagnose
+                      and (s.case.bending or s.case.front_factor == 1.0)]
+            futures_f = [pool.submit(fit_log, s.log, s.config, s.log.with_suffix(".fit.calibration.yaml"))
+                         for s in fitted]
+            case_fits = [(f"{s.vehicle.split()[0]} {s.case.name}", fut.result()) for s, fut in zip(fitted, futures_f)]
     print(f"\n{len(scores)} runs of {args.duration:.0f} s logs, monitor {args.monitor}, in "
           f"{time.perf_counter() - start:.0f} s wall\n")
     if fits:
@@ -367,6 +373,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if diagnoses:
         print("\n" + diagnosis_table(diagnoses))
         print(f"\ncorrected ζ2 within {TOLERANCE}: {sum(d.accurate for *_, d in diagnoses)}/{len(diagnoses)}")
+    if case_fits:
+        print(f"\ndiagnose --calibration (the full-vehicle fit) on the scored logs at {args.diagnose:.0f} km/h:\n")
+        print(fit_table(case_fits, TOLERANCE))
+        ok, n = fits_within(case_fits, TOLERANCE)
+        print(f"\nfitted ζ2 within {TOLERANCE}: {ok}/{n} bogies")
     return 0
 
 

@@ -81,24 +81,28 @@ def diagnose_calibration(log: Path, config: Path, out: Path) -> tuple[dict[str, 
     return zeta, lacks, text
 
 
+def fit_log(log: Path, config: Path, out: Path) -> CalibrationFit:
+    """``diagnose --calibration`` on a benchmark log (its truth beside it): what it fitted
+    against the truth per bogie. The command's output goes beside the log."""
+    t = json.loads(log.with_suffix(".truth.json").read_text())
+    by_side = {"front": float(t["zeta2"]["1"]), "rear": float(t["zeta2"]["2"])}
+    try:
+        zeta, lacks, text = diagnose_calibration(log, config, out)
+    except RuntimeError as exc:
+        return CalibrationFit(log, float(t["speed_kmh"]), {}, by_side, (), failure=str(exc))
+    log.with_suffix(".diagnose_calibration.txt").write_text(text)
+    return CalibrationFit(log, float(t["speed_kmh"]), zeta, by_side, lacks)
+
+
 def calibration_run(base: Vehicle, folder: Path, duration_s: float, config: Path, reuse: bool) -> CalibrationFit:
     """Write (or with ``reuse`` keep) the healthy bending run of ``base``, diagnose it with
     ``--calibration`` into ``<tag>.bending.calibration.yaml`` and return what the fit said."""
     car = base.with_bending(Bending(base.in_band_bending_hz))
     speed, seed = int(CALIBRATION_SPEED_KMH), CALIBRATION_SEED
     log = folder / f"{tag(base)}_calibration_run_bending_healthy_{speed}_seed{seed}.log"
-    truth_path = log.with_suffix(".truth.json")
-    if not (reuse and log.is_file() and truth_path.is_file()):
-        truth_path = write_log(Run(car, CALIBRATION_SPEED_KMH, duration_s, seed=CALIBRATION_SEED), log)
-    truth = json.loads(truth_path.read_text())["zeta2"]
-    by_side = {"front": float(truth["1"]), "rear": float(truth["2"])}
-    out = bending_calibration_path(base, folder)
-    try:
-        zeta, lacks, text = diagnose_calibration(log, config, out)
-    except RuntimeError as exc:
-        return CalibrationFit(log, CALIBRATION_SPEED_KMH, {}, by_side, (), failure=str(exc))
-    log.with_suffix(".diagnose_calibration.txt").write_text(text)
-    return CalibrationFit(log, CALIBRATION_SPEED_KMH, zeta, by_side, lacks)
+    if not (reuse and log.is_file() and log.with_suffix(".truth.json").is_file()):
+        write_log(Run(car, CALIBRATION_SPEED_KMH, duration_s, seed=CALIBRATION_SEED), log)
+    return fit_log(log, config, bending_calibration_path(base, folder))
 
 
 def commission_path(base: Vehicle, folder: Path) -> Path:
@@ -116,7 +120,7 @@ def fit_errors(fit: CalibrationFit) -> dict[str, float | None]:
 
 def fit_table(rows: Sequence[tuple[str, CalibrationFit]], tolerance: float) -> str:
     """Rows of (vehicle, fit) as one markdown table, a row per bogie."""
-    out = ["| vehicle | calibration run | bogie | truth ζ2 | fitted ζ2 | within tolerance | the model lacks |",
+    out = ["| vehicle | log | bogie | truth ζ2 | fitted ζ2 | within tolerance | the model lacks |",
            "|" + "---|" * 7]
     for vehicle, fit in rows:
         for side, err in fit_errors(fit).items():

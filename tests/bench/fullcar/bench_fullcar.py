@@ -117,7 +117,7 @@ def prepare_full(base: Vehicle, folder: Path, duration_s: float, bending: bool, 
     with, and the diagnose fit (None without ``bending``)."""
     plain = write_config(folder / f"{tag(base)}.full.config.yaml", monitor_config(base, "full"))
     commissioned = commission_path(base, folder)
-    commission(plain, commissioned)
+    (folder / f"{tag(base)}.commission.txt").write_text(commission(plain, commissioned))
     calibrations = {False: commissioned}
     fit = None
     if bending:

@@ -9,14 +9,21 @@ Logs are short (150 s by default: nine 60 s windows a position, three needed to 
 alarm) so that a whole run stays within minutes on one core; one seed, the same track for
 every case at one speed.
 
+The monitor (``--monitor``): ``full`` (default) configures the full vehicle as a user who
+knows the car would (nominal dampers, no bending mode: nobody measured it), commissions it
+once per vehicle over 80–200 km/h and monitors with that calibration; the bending cases
+are monitored with the calibration ``diagnose --calibration`` makes from a separate healthy
+bending run (``calibrate.py``). ``2dof`` is the baseline: the 2DOF share with
+``estimate.mapping: model``.
+
 The monitor's alarm limits are set per vehicle around its nominal ζ2 (low at 0.7×, high at
 2×), so that a healthy car sits between them, a worn damper below and a seized one above.
 The target: mean ζ2 within 0.03 of the truth per position, damping alarms right position
 by position (the one the truth calls for, no other), no false damping alarm on a bending
-case.
+case; with ``--diagnose``, diagnose's corrected ζ2 within 0.03 of the truth.
 
-Usage: python -m tests.bench.fullcar.bench_fullcar [--duration 150] [--jobs 1]
-           [--speeds 80,140,200] [--only A] [--keep DIR [--reuse]]
+Usage: python -m tests.bench.fullcar.bench_fullcar [--monitor full|2dof] [--duration 150]
+           [--jobs 1] [--speeds 80,140,200] [--only A] [--keep DIR [--reuse]]
            [--diagnose KMH]
 """
 

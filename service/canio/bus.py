@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats
+from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, frame_skip_reason
 from service.config import BusConfig
 from service.errors import BusError, ConfigError
 
@@ -47,17 +47,17 @@ def _make_listener(base: type, q: deque[Any], maxsize: int, counts: _Counts,
     class QueueListener(base):  # type: ignore[misc]
         def on_message_received(self, msg: Any) -> None:
             counts.received += 1
-            reason = ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
-                      else "canfd" if msg.is_fd else "malformed" if len(msg.data) > 8 else None)
+            reason = frame_skip_reason(msg)
             if reason is not None:
                 counts.skipped[reason] += 1
-                if reason == "canfd":
-                    counts.fd_ids[msg.arbitration_id | (EXTENDED_FLAG if msg.is_extended_id else 0)] += 1
-            elif len(q) >= maxsize:  # single producer: the length can only shrink meanwhile
+                return
+            if msg.is_fd:
+                counts.fd_ids[msg.arbitration_id | (EXTENDED_FLAG if msg.is_extended_id else 0)] += 1
+            if len(q) >= maxsize:  # single producer: the length can only shrink meanwhile
                 counts.drops += 1
                 counts.skipped["queue_full"] += 1
             else:
-                q.append((msg.timestamp, msg.arbitration_id, msg.is_extended_id, bytes(msg.data)))
+                q.append((msg.timestamp, msg.arbitration_id, msg.is_extended_id, bytes(msg.data), bool(msg.is_fd)))
 
         def on_error(self, exc: Exception) -> None:
             counts.errors += 1
@@ -256,11 +256,8 @@ class BusSource:
         self._account(len(items))
         if not items:
             return FrameBatch.empty()
-        ts, aid, ext, payload = zip(*items)
-        n = len(items)
-        dlc = np.fromiter((len(p) for p in payload), np.uint8, n)
-        data = np.frombuffer(b"".join(p.ljust(8, b"\0") for p in payload), np.uint8).reshape(n, 8).copy()
-        return FrameBatch(np.asarray(ts, np.float64), np.asarray(aid, np.uint32), np.asarray(ext, bool), dlc, data)
+        ts, aid, ext, payload, fd = zip(*items)
+        return FrameBatch.from_payloads(ts, aid, ext, payload, fd)
 
     def hold(self, seconds: float) -> None:
         """Let frames gather in the queue for ``seconds`` before the next batch: a caller

@@ -5,14 +5,16 @@ lines and truncated last lines, and it builds one ``can.Message`` per frame (doc
 below the replay target (BENCHMARKS.md). Here the file is read in bounded chunks; within a chunk
 the lines are found with numpy, the dominant fixed-width line shapes (one per line length,
 derived from a sample line) are parsed with column arithmetic (``candump_columns``), and
-*every* character is validated (CAN FD and error-frame lines are recognised there too).
-Only lines that fail validation go to the per-line parser ``classify_line`` (this module),
+*every* character is validated (error-frame lines are recognised there too). CAN FD lines
+(``ID##<flags><data>``, up to 64 bytes) are frames read by the per-line parser, so that
+the classic fast path keeps its (n, 8) shape. Only lines that fail validation go to the
+per-line parser ``classify_line`` (this module),
 the reference grammar, which decides whether they are frames or why they are skipped; the
 fuzz tests check that both paths give the same verdict for every line.
 
 Skip reasons counted in ``InputStats.skipped``: ``blank``, ``comment`` (``#``, ``;`` or
 ``//``), ``dropcount`` (the frames it says were lost add up in ``stats.capture_drops``),
-``error_frame`` (ID with ``CAN_ERR_FLAG``), ``remote``, ``canfd``,
+``error_frame`` (ID with ``CAN_ERR_FLAG``), ``remote``,
 ``canxl``, ``malformed``, ``truncated`` (a frame or garbage as the last line without its
 newline: candump terminates every line, so such a line was cut while being written, and a
 cut data field can still look valid, e.g. ``110#0102`` from ``110#0102030405060708``) and
@@ -20,7 +22,7 @@ cut data field can still look valid, e.g. ``110#0102`` from ``110#01020304050607
 so ``lines == frames + skipped_total`` always holds.
 
 ``strict=True`` refuses only lines that are not valid candump content at all: ``malformed``,
-``truncated`` and ``overlong``. Comments, ``DROPCOUNT``, blank lines, error/remote/FD/XL frames
+``truncated`` and ``overlong``. Comments, ``DROPCOUNT``, blank lines, error/remote/XL frames
 are legitimate parts of real logs and are skipped and counted in both modes.
 
 All channels are accepted (a ``FrameBatch`` has no channel column).
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from service.canio.candump_columns import ChunkColumns, parse_fixed_width
-from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats
+from service.canio.frames import FrameBatch, InputStats
 from service.errors import InputError, LogFormatError
 
 DEFAULT_CHUNK_BYTES = 4 << 20
@@ -49,7 +51,7 @@ _ID = re.compile(rb"[0-9A-Fa-f]{3}|[0-9A-Fa-f]{8}")
 # digit counts bounded: int() refuses > 4300 digits, and no clock needs more than 18
 _LINE = re.compile(rb"\((\d{1,18})(?:\.(\d{0,18}))?\)\s+(\S+)\s+(\S+)(?:\s+[RrTt])?")
 _XL = re.compile(rb"[0-9A-Fa-f]{3,5}#[0-9A-Fa-f]{2}:[0-9A-Fa-f]{2}:[0-9A-Fa-f]{8}#[0-9A-Fa-f.]*")
-_FD = re.compile(rb"#[0-9A-Fa-f](?:[0-9A-Fa-f]{2}|\.)*")
+_FD = re.compile(rb"#[0-9A-Fa-f]((?:[0-9A-Fa-f]{2}|\.)*)")  # flags nibble, then the payload
 _RTR = re.compile(rb"[Rr][0-8]?(?:_[0-9A-Fa-f])?")
 _DROPS = re.compile(rb"DROPCOUNT: dropped (\d{1,12}) CAN frame")
 _DATA = re.compile(rb"((?:[0-9A-Fa-f]{2}|\.)*)(?:_[9A-Fa-f])?")
@@ -57,12 +59,13 @@ _DATA = re.compile(rb"((?:[0-9A-Fa-f]{2}|\.)*)(?:_[9A-Fa-f])?")
 
 @dataclass(frozen=True)
 class ParsedFrame:
-    """One classic data frame from the per-line parser."""
+    """One data frame (classic, or CAN FD up to 64 bytes) from the per-line parser."""
 
     timestamp: float
     arbitration_id: int
     is_extended: bool
     data: bytes
+    is_fd: bool = False
 
 
 def _timestamp(ip: bytes, fp: bytes | None) -> float:
@@ -101,7 +104,13 @@ def classify_line(line: bytes) -> ParsedFrame | str:
     if can_id > (0x1FFFFFFF if len(id_s) == 8 else 0x7FF):
         return "malformed"
     if rest.startswith(b"#"):
-        return "canfd" if _FD.fullmatch(rest) else "malformed"
+        fd = _FD.fullmatch(rest)
+        if fd is None:
+            return "malformed"
+        payload = bytes.fromhex(fd.group(1).replace(b".", b"").decode())
+        if len(payload) > 64:
+            return "malformed"
+        return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload, is_fd=True)
     if rest[:1] in (b"R", b"r"):
         return "remote" if _RTR.fullmatch(rest) else "malformed"
     d = _DATA.fullmatch(rest)
@@ -111,13 +120,6 @@ def classify_line(line: bytes) -> ParsedFrame | str:
     if len(payload) > 8 or (b"_" in rest and len(payload) != 8):
         return "malformed"
     return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload)
-
-
-def fd_id(line: bytes) -> int:
-    """The ID of a line ``classify_line`` called ``canfd`` (``EXTENDED_FLAG`` set for 29 bits)."""
-    m = _LINE.fullmatch(line.strip())
-    id_s = m.group(4).partition(b"#")[0] if m else b"0"
-    return int(id_s, 16) | (EXTENDED_FLAG if len(id_s) == 8 else 0)
 
 
 def _line_number_error(path: Path, lineno: int, reason: str, line: bytes) -> LogFormatError:
@@ -132,10 +134,11 @@ def iter_candump(
     strict: bool = False,
     chunk_bytes: int = DEFAULT_CHUNK_BYTES,
 ) -> Iterator[FrameBatch]:
-    """Yield the classic data frames of a ``candump -l`` log, one ``FrameBatch`` per chunk.
+    """Yield the data frames (classic and CAN FD) of a ``candump -l`` log, one ``FrameBatch``
+    per chunk; the IDs of FD frames are counted in ``stats.fd_ids``.
 
     Memory stays bounded by ``chunk_bytes`` (plus one line). Everything that is not a
-    classic data frame is skipped and counted in ``stats.skipped`` (module docstring);
+    data frame is skipped and counted in ``stats.skipped`` (module docstring);
     with ``strict=True`` the first malformed line raises ``LogFormatError``.
     """
     path = Path(path)
@@ -210,7 +213,6 @@ def _parse_chunk(
     else:
         slow = parse_fixed_width(buf, starts, lengths, out)
     reasons: dict[str, int] = {}
-    fd: list[int] = []
     first_bad: tuple[int, str] | None = None
     for i in slow.tolist():
         line = body[starts[i] : starts[i] + lengths[i]]
@@ -222,20 +224,17 @@ def _parse_chunk(
                 first_bad = (i, res)
                 break
             reasons[res] = reasons.get(res, 0) + 1
-            if res == "canfd":
-                fd.append(fd_id(line))
             if res == "dropcount" and (m := _DROPS.match(line.strip())):
                 stats.capture_drops += int(m.group(1))  # the kernel lost these: report them
         else:
             out.put(i, res.timestamp, res.arbitration_id, res.is_extended, len(res.data),
-                    np.frombuffer(res.data, np.uint8))
+                    np.frombuffer(res.data, np.uint8), fd=res.is_fd)
     upto = n if first_bad is None else first_bad[0]  # ``slow`` is sorted: reasons are all < upto
-    for reason, k in out.skipped_before(upto).items():  # error/FD lines the vectorised pass saw
+    for reason, k in out.skipped_before(upto).items():  # error lines the vectorised pass saw
         reasons[reason] = reasons.get(reason, 0) + k
-    fd_ids = np.concatenate([out.fd_ids_before(upto).astype(np.int64), np.asarray(fd, np.int64)])
-    if fd_ids.size:
-        stats.note_fd(fd_ids, False)
     batch = out.batch(upto)
+    if batch.is_fd is not None:
+        stats.note_fd(batch.arbitration_id[batch.is_fd], batch.is_extended[batch.is_fd])
     stats.lines += upto + (first_bad is not None)
     stats.frames += len(batch)
     for reason, k in reasons.items():

@@ -5,11 +5,11 @@ A chunk's lines are grouped by length; each length gets a template from one samp
 runs of equal-length lines are parsed as zero-copy 2-D views of the buffer, other groups
 are gathered. The variable fields are copied into small contiguous matrices, then every
 character is validated and converted with flat numpy or 64-bit SWAR arithmetic (no
-per-row Python or per-row numpy overhead). Besides classic data frames, two skip-only
-shapes are recognised here because real buses carry many of them: CAN FD lines
-(``ID##F...``, counted ``canfd``) and error frames (8-digit ID with ``CAN_ERR_FLAG``,
-counted ``error_frame``), with the same verdicts as the per-line parser (the fuzz tests
-check this). Rows that fail any check go back to the caller for the per-line parser.
+per-row Python or per-row numpy overhead). Besides classic data frames, one skip-only
+shape is recognised here because real buses carry many of them: error frames (8-digit ID
+with ``CAN_ERR_FLAG``, counted ``error_frame``), with the same verdicts as the per-line
+parser (the fuzz tests check this). Rows that fail any check (CAN FD lines among them)
+go back to the caller for the per-line parser.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.frames import EXTENDED_FLAG, FrameBatch
+from service.canio.frames import FrameBatch
 
 MIN_RUN = 64  # consecutive equal-length lines parsed as a zero-copy 2-D view
 MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-line parser
@@ -28,7 +28,6 @@ MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-lin
 _HEAD = rb"\((\d{1,15})\.(\d{1,8})\) +\S+ ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})"
 _TAIL = rb"(?: [RT])?\r?"
 _TEMPLATE = re.compile(_HEAD + rb"#((?:[0-9A-Fa-f]{2}){0,8})" + _TAIL)
-_FD_TEMPLATE = re.compile(_HEAD + rb"##([0-9A-Fa-f](?:[0-9A-Fa-f]{2}){0,64})" + _TAIL)
 CAN_ERR_FLAG = 0x20000000
 _Rows = int | slice | np.ndarray  # one line index, a run of lines, or line indices
 _Column = float | np.ndarray  # one frame's value or one value per frame
@@ -94,14 +93,10 @@ class _Template:
     fixed_expect: np.ndarray  # (m,) uint64
     extended: bool
     n_bytes: int
-    fd: bool = False  # a CAN FD line shape: validated and counted, never a frame
 
     @staticmethod
     def from_line(line: bytes) -> _Template | None:
-        fd = False
         m = _TEMPLATE.fullmatch(line)
-        if m is None:
-            m, fd = _FD_TEMPLATE.fullmatch(line), True
         if m is None:
             return None
         (ia, ib), (fa, fb), (da, db), (pa, pb) = (m.span(k) for k in (1, 2, 3, 4))
@@ -123,7 +118,6 @@ class _Template:
             fixed_expect=np.frombuffer(exp, "<u8").copy(),
             extended=db - da == 8,
             n_bytes=(pb - pa) // 2,
-            fd=fd,
         )
 
 
@@ -148,21 +142,14 @@ def _hex_ok(h: np.ndarray) -> np.ndarray:
 
 def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice | np.ndarray) -> np.ndarray:
     """Parse rows of ``block`` (n, >= t.length) against ``t``; write the frames to ``out`` at
-    ``rows``, count error/FD lines in ``out.skipped``; return the mask of rows left for the
+    ``rows``, count error lines in ``out.skipped``; return the mask of rows left for the
     per-line parser (``classify_line``)."""
     d = _gather(block, t.digits, 24, 48)
-    if t.fd:  # only the ID is decoded; flags and payload are validated
-        h = _gather(block, (t.ident,), 8, 48)
-        pay = block[:, t.payload[0] : t.payload[1]]
-        ok = np.ones(block.shape[0], bool)
-        ok[_bad_rows(_hex_ok(np.ascontiguousarray(pay)))] = False
-    else:
-        h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 24, 48)
+    h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 24, 48)
     fx = _gather(block, t.fixed, 8 * t.fixed_expect.shape[0], 0).view("<u8")
-    fixed_ok = fx[:, 0] == t.fixed_expect[0]
+    ok = fx[:, 0] == t.fixed_expect[0]
     for j in range(1, t.fixed_expect.shape[0]):
-        fixed_ok &= fx[:, j] == t.fixed_expect[j]
-    ok = fixed_ok & ok if t.fd else fixed_ok
+        ok &= fx[:, j] == t.fixed_expect[j]
     ok[_bad_rows((d - 48) < 10)] = False
     ok[_bad_rows(_hex_ok(h))] = False
     hv = _nibbles_to_bytes(h.view("<u8"))
@@ -175,11 +162,6 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     ok &= ~err & (aid <= (0x1FFFFFFF if t.extended else 0x7FF))
     if err.any():
         out.skip("error_frame", _rows_of(rows, err))
-    if t.fd:
-        if ok.any():
-            out.skip("canfd", _rows_of(rows, ok), ids=aid[ok] | np.uint32(EXTENDED_FLAG if t.extended else 0))
-        fd_rejected: np.ndarray = ~(ok | err)
-        return fd_rejected
     dv = _parse8(d.view("<u8"))
     whole = dv[:, 0].astype(np.int64) * 100_000_000 + dv[:, 1].astype(np.int64)
     ts = whole.astype(np.float64) + dv[:, 2].astype(np.float64) / 1e8
@@ -211,7 +193,7 @@ class ChunkColumns:
         self.n = n
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
-        self._fd: list[tuple[np.ndarray, np.ndarray]] = []  # (line indices, IDs) of CAN FD lines
+        self._fd: list[int] = []  # line indices of CAN FD frames (per-line parser)
         self._whole: _Whole | None = None
         self._cols: tuple[np.ndarray, ...] | None = None
 
@@ -225,16 +207,8 @@ class ChunkColumns:
                 self._store(slice(0, n), *w)
         return self._cols
 
-    def skip(self, reason: str, lines: np.ndarray, ids: np.ndarray | None = None) -> None:
-        """``ids``: the frames' IDs (``EXTENDED_FLAG`` set for 29-bit), kept for CAN FD lines."""
+    def skip(self, reason: str, lines: np.ndarray) -> None:
         self._skipped.setdefault(reason, []).append(lines)
-        if ids is not None:
-            self._fd.append((lines, ids))
-
-    def fd_ids_before(self, upto: int) -> np.ndarray:
-        """The IDs of the CAN FD lines before ``upto`` that this pass skipped."""
-        parts = [ids[lines < upto] for lines, ids in self._fd]
-        return np.concatenate(parts) if parts else np.empty(0, np.uint32)
 
     def skipped_before(self, upto: int) -> dict[str, int]:
         """Counts by reason of the lines before ``upto`` that this pass classified as skips."""
@@ -245,19 +219,27 @@ class ChunkColumns:
                payload: np.ndarray) -> None:
         t, a, e, d, data = self._materialise()
         t[rows], a[rows], e[rows], d[rows] = ts, aid, ext, k
-        data[rows] = payload
+        if np.ndim(payload) == 1:  # one frame's k bytes
+            if payload.shape[0] > data.shape[1]:  # a CAN FD frame wider than the rows so far
+                data = np.pad(data, ((0, 0), (0, payload.shape[0] - data.shape[1])))
+                self._cols = (t, a, e, d, data)
+            data[rows, : payload.shape[0]] = payload
+            data[rows, payload.shape[0] :] = 0
+        else:
+            data[rows, : payload.shape[1]] = payload
         self.is_frame[rows] = True
 
     def put(self, rows: _Rows, ts: _Column, aid: _Column, ext: _Flag, k: _Count,
-            payload: np.ndarray) -> None:
-        """``payload``: (m, 8) rows zero-padded past ``k`` bytes (or one row of k bytes)."""
+            payload: np.ndarray, *, fd: bool = False) -> None:
+        """``payload``: (m, 8) rows zero-padded past ``k`` bytes (or one row of k bytes, up
+        to 64 for a CAN FD frame, ``fd``)."""
         whole = isinstance(rows, slice) and rows == slice(0, self.n) and self._whole is None and self._cols is None
         if whole and isinstance(ts, np.ndarray) and isinstance(aid, np.ndarray):
             self._whole = (ts, aid, ext, k, payload)
             self.is_frame[:] = True
             return
-        if np.ndim(payload) == 1:
-            payload = np.concatenate([payload, np.zeros(8 - payload.shape[0], np.uint8)])
+        if fd:
+            self._fd.append(int(rows))  # type: ignore
         self._store(rows, ts, aid, ext, k, payload)
 
     def batch(self, upto: int | None = None) -> FrameBatch:
@@ -268,7 +250,12 @@ class ChunkColumns:
         t, a, e, d, data = self._materialise()
         m = self.is_frame[:upto]
         idx = np.flatnonzero(m)
-        return FrameBatch(t[idx], a[idx], e[idx], d[idx], data[idx])
+        fd = None
+        if self._fd:
+            marks = np.zeros(self.n, bool)
+            marks[self._fd] = True
+            fd = marks[idx] if marks[idx].any() else None
+        return FrameBatch(t[idx], a[idx], e[idx], d[idx], data[idx], fd)
 
 
 def _template_for(buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, rows: np.ndarray) -> _Template | None:

@@ -2,12 +2,13 @@
 
 The fast path is *derived* from the cantools signal definitions at load time
 (``canio.payload``: each signal's place in a 64-bit view of the payload); a message it
-cannot express exactly (multiplexed, float signals, longer than 8 bytes) is decoded frame
-by frame with cantools instead; tests check both paths against
+cannot express exactly (multiplexed, float signals, CAN FD messages longer than 8 bytes)
+is decoded frame by frame with cantools instead; tests check both paths against
 ``cantools.decode_message``/``encode_message`` on random payloads. Encoding:
 ``canio.encode``.
 
-Frames whose DLC is shorter than their message are skipped and counted
+CAN FD frames decode like classic ones: an 8-byte message sent as FD reads its first 8
+bytes. Frames whose payload is shorter than their message are skipped and counted
 (``stats.short_frames``); frames of IDs not in the DBC are counted in ``stats.unknown_ids``
 (an ID is matched together with its frame format, 11 or 29 bit). Which messages become
 ``SampleBatch``: the configured nodes' (``RoleLayout``, checked by ``canio.layout``; one
@@ -186,12 +187,15 @@ class DbcDecoder:
 
     # ---------------------------------------------------------------- decoding
     def decode_signals(self, name: str, data: np.ndarray, stats: InputStats | None = None) -> dict[str, np.ndarray]:
-        """Physical values of every signal of ``name`` for payload rows ``data`` (n, 8)."""
+        """Physical values of every signal of ``name`` for payload rows ``data`` (n, w), w >= 8
+        (one row of 8 bytes may be given flat); bytes past the message's length are ignored."""
         lay = self._layout(name)
-        data = np.ascontiguousarray(data, np.uint8).reshape(-1, 8)
-        if lay.matrix is not None:
-            return lay.matrix.decode(data)
-        if lay.signals is not None:
+        data = np.ascontiguousarray(data, np.uint8)
+        data = data.reshape(-1, 8) if data.ndim == 1 else data
+        if lay.signals is not None:  # an 8-byte message (maybe sent as CAN FD in a wider batch)
+            data = data if data.shape[1] == 8 else np.ascontiguousarray(data[:, :8])
+            if lay.matrix is not None:
+                return lay.matrix.decode(data)
             le = data.view("<u8")[:, 0]
             be = data.view(">u8")[:, 0].astype(np.uint64) if any(s.big_endian for s in lay.signals.values()) else None
             return {s.name: s.decode(le, be) for s in lay.signals.values()}
@@ -298,7 +302,7 @@ class DbcDecoder:
 
     # ---------------------------------------------------------------- encoding
     def encode_signals(self, name: str, values: Mapping[str, np.ndarray]) -> np.ndarray:
-        """(n, 8) payloads; every signal of the message must be given; values saturate to
+        """(n, 8) payloads of an 8-byte message; every signal must be given; values saturate to
         the DBC range and are rounded half to even like cantools."""
         return encode_fast(self._layout(name), values)
 

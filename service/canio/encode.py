@@ -74,7 +74,7 @@ def encode_per_frame(msg: Any, spec: NodeSpec, values: Mapping[str, np.ndarray])
         lo = -np.inf if s.minimum is None else s.minimum
         hi = np.inf if s.maximum is None else s.maximum
         cols[s.name] = np.clip(v, lo, hi)
-    out = np.zeros((n, 8), np.uint8)
+    out = np.zeros((n, max(8, int(msg.length))), np.uint8)  # CAN FD: up to 64 bytes
     for i in range(n):
         row: dict[str, float] = {k: float(c[i]) for k, c in cols.items()}
         if spec.selector is not None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -15,16 +16,39 @@ EXTENDED_FLAG = 0x80000000  # a DBC's mark of a 29-bit ID (``BO_`` numbers)
 
 @dataclass(frozen=True)
 class FrameBatch:
-    """Classic CAN data frames, in reception order."""
+    """CAN data frames, classic and FD, in reception order.
+
+    ``data`` is (n, w) with w = 8 for a batch of classic frames and the widest payload
+    (up to 64) otherwise, so that the classic bus keeps its (n, 8) shape; ``dlc`` is each
+    frame's payload length in bytes. ``is_fd`` None: every frame is classic.
+    """
 
     timestamp: np.ndarray  # float64, seconds (epoch for logs and live buses)
     arbitration_id: np.ndarray  # uint32
     is_extended: np.ndarray  # bool
-    dlc: np.ndarray  # uint8, 0..8
-    data: np.ndarray  # uint8, shape (n, 8), zero-padded past dlc
+    dlc: np.ndarray  # uint8, payload bytes: 0..8 classic, 0..64 FD
+    data: np.ndarray  # uint8, shape (n, w), w >= 8, zero-padded past dlc
+    is_fd: np.ndarray | None = None  # bool per frame: sent as a CAN FD frame
 
     def __len__(self) -> int:
         return int(self.timestamp.shape[0])
+
+    @staticmethod
+    def from_payloads(timestamp: Sequence[float], arbitration_id: Sequence[int], is_extended: Sequence[bool],
+                      payloads: Sequence[bytes], is_fd: Sequence[bool] | None = None) -> FrameBatch:
+        """Frames from one payload per frame (readers of per-frame sources)."""
+        n = len(payloads)
+        dlc = np.fromiter((len(p) for p in payloads), np.uint8, n)
+        width = max(8, int(dlc.max())) if n else 8
+        flat = np.frombuffer(b"".join(p.ljust(width, b"\0") for p in payloads), np.uint8)
+        fd = None if is_fd is None or not any(is_fd) else np.asarray(is_fd, bool)
+        return FrameBatch(np.asarray(timestamp, np.float64), np.asarray(arbitration_id, np.uint32),
+                          np.asarray(is_extended, bool), dlc, flat.reshape(n, width).copy(), fd)
+
+    @property
+    def fd_mask(self) -> np.ndarray:
+        """``is_fd`` as a bool column (all False for a classic batch)."""
+        return np.zeros(len(self), bool) if self.is_fd is None else self.is_fd
 
     @staticmethod
     def empty() -> FrameBatch:
@@ -39,11 +63,11 @@ class FrameBatch:
     def take(self, sel: np.ndarray | slice) -> FrameBatch:
         """The frames at ``sel``: a boolean mask, indices or a slice."""
         return FrameBatch(self.timestamp[sel], self.arbitration_id[sel], self.is_extended[sel],
-                          self.dlc[sel], self.data[sel])
+                          self.dlc[sel], self.data[sel], None if self.is_fd is None else self.is_fd[sel])
 
     def with_timestamps(self, timestamp: np.ndarray) -> FrameBatch:
         return FrameBatch(np.asarray(timestamp, np.float64), self.arbitration_id, self.is_extended,
-                          self.dlc, self.data)
+                          self.dlc, self.data, self.is_fd)
 
     @staticmethod
     def concat(batches: Sequence[FrameBatch]) -> FrameBatch:
@@ -52,8 +76,20 @@ class FrameBatch:
             return FrameBatch.empty()
         if len(batches) == 1:
             return batches[0]
+        width = max(b.data.shape[1] for b in batches)
+        data = np.concatenate([b.data if b.data.shape[1] == width
+                               else np.pad(b.data, ((0, 0), (0, width - b.data.shape[1]))) for b in batches])
+        fd = None if all(b.is_fd is None for b in batches) else np.concatenate([b.fd_mask for b in batches])
         return FrameBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in
-                            ("timestamp", "arbitration_id", "is_extended", "dlc", "data")))
+                            ("timestamp", "arbitration_id", "is_extended", "dlc")), data, fd)
+
+
+def frame_skip_reason(msg: Any) -> str | None:
+    """Why a python-can message is not a data frame dampwatch reads, or None: error and
+    remote frames are skipped, and so is a payload longer than its frame format allows."""
+    limit = 64 if msg.is_fd else 8
+    return ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
+            else "malformed" if len(msg.data) > limit else None)
 
 
 @dataclass(frozen=True)
@@ -102,8 +138,8 @@ class InputStats:
     out_of_order: int = 0  # frames stamped > 1 s before a frame read earlier (a log not in time order)
     out_of_order_max_s: float = 0.0  # ... by up to this much
     reader_errors: list[str] = field(default_factory=list)  # why a reader stopped early, per log
-    # CAN FD frames (skipped as ``canfd``) by ID, 29-bit IDs with bit 31 set as in a DBC: the
-    # replay names the configured messages among them
+    # CAN FD frames (read and decoded like classic ones) by ID, 29-bit IDs with bit 31 set as
+    # in a DBC: the replay names the configured messages among them
     fd_ids: Counter[int] = field(default_factory=Counter)
 
     def note_fd(self, ids: np.ndarray, extended: np.ndarray | bool) -> None:

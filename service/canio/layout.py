@@ -125,8 +125,8 @@ def node_spec(node: str, msg: Any, lay: RoleLayout) -> tuple[NodeSpec | None, li
     """``lay`` read against the cantools message ``msg``: the spec, or None and the problems."""
     if msg.is_container:
         return None, [f"message {msg.name} is a container message, which is not supported"]
-    if msg.length > 8:
-        return None, [f"message {msg.name} is {msg.length} bytes: CAN FD messages over 8 bytes are not supported"]
+    if msg.length > 64:
+        return None, [f"message {msg.name} is {msg.length} bytes: CAN FD frames carry at most 64"]
     sigs = {s.name: s for s in msg.signals}
     wanted = [*lay.values, *(n for n in (lay.counter, lay.status) if n is not None)]
     missing = [n for n in wanted if n not in sigs]

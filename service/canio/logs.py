@@ -3,8 +3,8 @@
 ``iter_log`` dispatches by suffix: candump logs (``.log``, ``.log.gz``) go to the tolerant
 vectorised reader; every other format python-can reads (``.asc``, ``.blf``, ``.trc``,
 ``.csv``, ``.mf4``, ``.db``, and their ``.gz``) goes through python-can's own ``LogReader``,
-whose messages are filtered like the candump reader does (error, remote, CAN FD frames are
-skipped and counted) and batched into ``FrameBatch``. ``stats.lines`` counts the records
+whose messages are filtered like the candump reader does (error and remote frames are
+skipped and counted; CAN FD frames are read and their IDs counted) and batched into ``FrameBatch``. ``stats.lines`` counts the records
 read, so ``lines == frames + skipped_total`` holds for every format. Limits that come from
 python-can: lines its readers ignore are invisible here; when a reader raises it cannot
 resume, so the rest of the file is lost and counted once as ``reader_error``, with the
@@ -27,7 +27,7 @@ import numpy as np
 
 from service.canio.asc_classic import asc_reader
 from service.canio.candump import STRICT_REFUSED, iter_candump
-from service.canio.frames import FrameBatch, InputStats
+from service.canio.frames import FrameBatch, InputStats, frame_skip_reason
 from service.errors import InputError, LogFormatError
 
 CANDUMP_SUFFIXES = (".log", ".log.gz")
@@ -77,6 +77,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
     aid: list[int] = []
     ext: list[bool] = []
     payload: list[bytes] = []
+    fd: list[bool] = []
     first = stats.lines
     dropped = _DroppedLines(stats, strict=strict)
     trc_log = logging.getLogger("can.io.trc")
@@ -99,22 +100,22 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
                 stats.reader_errors.append(f"record {stats.lines - first}: {type(exc).__name__}: {exc}")
                 break
             stats.lines += 1
-            reason = ("error_frame" if msg.is_error_frame else "remote" if msg.is_remote_frame
-                      else "canfd" if msg.is_fd else "malformed" if len(msg.data) > 8 else None)
+            reason = frame_skip_reason(msg)
             if reason is not None:
                 stats.skip(reason)
-                if reason == "canfd":
-                    stats.note_fd(np.array([msg.arbitration_id]), bool(msg.is_extended_id))
                 continue
+            if msg.is_fd:
+                stats.note_fd(np.array([msg.arbitration_id]), bool(msg.is_extended_id))
             ts.append(msg.timestamp)
             aid.append(msg.arbitration_id)
             ext.append(msg.is_extended_id)
             payload.append(bytes(msg.data))
+            fd.append(bool(msg.is_fd))
             if len(ts) >= BATCH_FRAMES:
-                yield _batch(ts, aid, ext, payload, stats)
-                ts, aid, ext, payload = [], [], [], []
+                yield _batch(ts, aid, ext, payload, fd, stats)
+                ts, aid, ext, payload, fd = [], [], [], [], []
         if ts:
-            yield _batch(ts, aid, ext, payload, stats)
+            yield _batch(ts, aid, ext, payload, fd, stats)
         short = _short_of_header(reader, path, stats.lines - first)
         if short is not None:
             if strict:
@@ -164,14 +165,10 @@ def _short_of_header(reader: object, path: Path, records: int) -> str | None:
     return None
 
 
-def _batch(ts: list[float], aid: list[int], ext: list[bool], payload: list[bytes],
+def _batch(ts: list[float], aid: list[int], ext: list[bool], payload: list[bytes], fd: list[bool],
            stats: InputStats) -> FrameBatch:
-    n = len(ts)
-    dlc = np.fromiter((len(p) for p in payload), np.uint8, n)
-    flat = np.frombuffer(b"".join(p.ljust(8, b"\0") for p in payload), np.uint8)
-    stats.frames += n
-    return FrameBatch(np.asarray(ts, np.float64), np.asarray(aid, np.uint32),
-                      np.asarray(ext, bool), dlc, flat.reshape(n, 8).copy())
+    stats.frames += len(ts)
+    return FrameBatch.from_payloads(ts, aid, ext, payload, fd)
 
 
 _HEXCHARS = np.frombuffer(b"0123456789ABCDEF", np.uint8)
@@ -192,7 +189,8 @@ def _dec_cols(values: np.ndarray, width: int) -> np.ndarray:
 
 
 def format_candump(batch: FrameBatch, *, channel: str = "can0") -> bytes:
-    """``candump -l`` lines (``(sec.usec) channel ID#DATA``) for every frame of ``batch``."""
+    """``candump -l`` lines for every frame of ``batch``: ``(sec.usec) channel ID#DATA`` for a
+    classic frame, ``ID##0DATA`` (flags nibble 0, then up to 64 bytes) for a CAN FD one."""
     chan = channel.encode("ascii", "replace")
     if not chan or b" " in chan or not channel.isascii() or not channel.isprintable():
         raise InputError(f"channel name {channel!r} is not a single printable ASCII word")
@@ -201,48 +199,51 @@ def format_candump(batch: FrameBatch, *, channel: str = "can0") -> bytes:
     dlc = np.asarray(batch.dlc, np.int64)
     aid = np.asarray(batch.arbitration_id, np.uint64)
     ext = np.asarray(batch.is_extended, bool)
+    fd = batch.fd_mask
     if n and (not np.all(np.isfinite(ts)) or ts.min() < 0):
         raise InputError("write_candump: timestamps must be finite and non-negative")
-    if n and (dlc.max() > 8 or np.any(aid > np.where(ext, 0x1FFFFFFF, 0x7FF))):
-        raise InputError("write_candump: dlc > 8 or arbitration id out of range")
+    if n and (np.any(dlc > np.where(fd, 64, 8)) or np.any(aid > np.where(ext, 0x1FFFFFFF, 0x7FF))):
+        raise InputError("write_candump: dlc over 8 (64 for CAN FD) or arbitration id out of range")
     sec = np.floor(ts)  # split first: ts * 1e6 alone would round at 0.25 us near 1.7e15
     us = sec.astype(np.int64) * 1_000_000 + np.rint((ts - sec) * 1e6).astype(np.int64)
     sec_w = max(10, len(str(int(us.max() // 1_000_000)))) if n else 10
     parts = [_format_rows(us[i : i + BATCH_FRAMES], aid[i : i + BATCH_FRAMES], ext[i : i + BATCH_FRAMES],
-                          dlc[i : i + BATCH_FRAMES], np.asarray(batch.data[i : i + BATCH_FRAMES], np.uint8),
-                          chan, sec_w)
+                          dlc[i : i + BATCH_FRAMES], fd[i : i + BATCH_FRAMES],
+                          np.asarray(batch.data[i : i + BATCH_FRAMES], np.uint8), chan, sec_w)
              for i in range(0, n, BATCH_FRAMES)]
     return b"".join(parts)
 
 
-def _format_rows(us: np.ndarray, aid: np.ndarray, ext: np.ndarray, dlc: np.ndarray, data: np.ndarray,
-                 chan: bytes, sec_w: int) -> bytes:
+def _format_rows(us: np.ndarray, aid: np.ndarray, ext: np.ndarray, dlc: np.ndarray, fd: np.ndarray,
+                 data: np.ndarray, chan: bytes, sec_w: int) -> bytes:
     """One slice of rows; a single line shape (the usual case) needs no scatter."""
     n = us.shape[0]
     ones = np.ones((n, 1), np.uint8)
     head = np.concatenate([ones * ord("("), _dec_cols(us // 1_000_000, sec_w), ones * ord("."),
                            _dec_cols(us % 1_000_000, 6),
                            np.frombuffer(b") " + chan + b" ", np.uint8)[None].repeat(n, 0)], axis=1)
-    shapes = sorted({(bool(e), int(k)) for e, k in zip(ext[:1].tolist() + ext[-1:].tolist(),
-                                                        dlc[:1].tolist() + dlc[-1:].tolist())})
-    single = len(shapes) == 1 and np.all(ext == ext[0]) and np.all(dlc == dlc[0])
+    shapes = sorted({(bool(e), int(k), bool(f)) for e, k, f in zip(ext[:1].tolist() + ext[-1:].tolist(),
+                                                                   dlc[:1].tolist() + dlc[-1:].tolist(),
+                                                                   fd[:1].tolist() + fd[-1:].tolist())})
+    single = len(shapes) == 1 and np.all(ext == ext[0]) and np.all(dlc == dlc[0]) and np.all(fd == fd[0])
     if not single:
-        shapes = sorted({(bool(e), int(k)) for e, k in zip(ext.tolist(), dlc.tolist())})
-    length = head.shape[1] + np.where(ext, 8, 3) + 2 + 2 * dlc
+        shapes = sorted({(bool(e), int(k), bool(f)) for e, k, f in zip(ext.tolist(), dlc.tolist(), fd.tolist())})
+    length = head.shape[1] + np.where(ext, 8, 3) + 2 + 2 * dlc + 2 * fd
     offsets = np.concatenate(([0], np.cumsum(length)[:-1]))
     out = np.empty(int(length.sum()), np.uint8)
-    for is_ext, k in shapes:
+    for is_ext, k, is_fd in shapes:
         rows: slice | np.ndarray
         if single:
             rows, m = slice(0, n), n
         else:
-            rows = np.flatnonzero((ext == is_ext) & (dlc == k))
+            rows = np.flatnonzero((ext == is_ext) & (dlc == k) & (fd == is_fd))
             m = rows.size
         nib = np.empty((m, 2 * k), np.uint8)
         nib[:, 0::2] = _HEXCHARS[data[rows, :k] >> 4]
         nib[:, 1::2] = _HEXCHARS[data[rows, :k] & 15]
         line = np.concatenate([head[rows], _hex_cols(aid[rows], 8 if is_ext else 3),
-                               np.full((m, 1), ord("#"), np.uint8), nib, np.full((m, 1), 10, np.uint8)], axis=1)
+                               np.frombuffer(b"##0" if is_fd else b"#", np.uint8)[None].repeat(m, 0), nib,
+                               np.full((m, 1), 10, np.uint8)], axis=1)
         if single:
             return line.tobytes()
         out[offsets[rows][:, None] + np.arange(line.shape[1])] = line

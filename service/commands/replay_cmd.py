@@ -36,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def layout_notes(config: Config, h: InputHealth) -> list[str]:
     """What the input says of the configured layout: CAN FD frames of configured messages
-    (not decoded), nodes sampling at another rate than configured, nodes without a counter."""
+    (named, so that a user sees which messages arrived as FD), nodes sampling at another rate than configured, nodes without a counter."""
     from service.canio.decode import DbcDecoder
 
     notes = []
@@ -49,8 +49,8 @@ def layout_notes(config: Config, h: InputHealth) -> list[str]:
             if msg is not None and msg in wanted:
                 named[msg] = named.get(msg, 0) + count
         if named:
-            notes.append(f"{sum(named.values())} CAN FD frames of configured messages were not decoded (CAN FD "
-                         f"frames are not supported, only classic ones): "
+            notes.append(f"{sum(named.values())} frames of configured messages arrived as CAN FD frames "
+                         f"(decoded like classic ones): "
                          + ", ".join(f"{m} {k}" for m, k in sorted(named.items())))
     fs = config.can.sample_rate_hz
     for node, n in h.nodes.items():

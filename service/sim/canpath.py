@@ -30,6 +30,7 @@ class MessageInfo:
     length: int  # bytes
     scale: SensorScale  # of the node's value signal(s) (or the speed signal)
     samples_per_frame: int = 1
+    fd: bool = False  # sent as CAN FD frames (the DBC's frame format, or longer than 8 bytes)
 
 
 class FrameEncoder:
@@ -60,7 +61,8 @@ class FrameEncoder:
             lo = -np.inf if sig.minimum is None else float(sig.minimum)
             hi = np.inf if sig.maximum is None else float(sig.maximum)
             self._info[node] = MessageInfo(node, int(msg.frame_id), bool(msg.is_extended_frame), int(msg.length),
-                                           SensorScale(float(sig.scale), lo, hi), k)
+                                           SensorScale(float(sig.scale), lo, hi), k,
+                                           bool(msg.is_fd) or int(msg.length) > 8)
         return self._info[node]
 
     def encode(self, node: str, value: np.ndarray, counter: np.ndarray, status: np.ndarray) -> FrameBatch:
@@ -76,7 +78,8 @@ class FrameEncoder:
             arbitration_id=np.full(n, info.frame_id, np.uint32),
             is_extended=np.full(n, info.extended, bool),
             dlc=np.full(n, info.length, np.uint8),
-            data=np.asarray(data, np.uint8).reshape(n, 8),
+            data=np.asarray(data, np.uint8).reshape(n, max(8, info.length)),
+            is_fd=np.full(n, True) if info.fd else None,
         )
 
 

@@ -136,9 +136,33 @@ def _big_endian_extended() -> Layout:
                   _positions("{{message: {name}, saturated_bit: 4, self_test_bit: 5}}"))
 
 
+# The DBC's frame format attribute: value 14 (StandardCAN_FD) marks a message sent as CAN FD
+FD_FORMAT = ('BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN","reserved","J1939PG",'
+             + ",".join(['"reserved"'] * 10) + ',"StandardCAN_FD","ExtendedCAN_FD";\n'
+             'BA_DEF_DEF_ "VFrameFormat" "StandardCAN";\n')
+
+
+def _fd_64_bytes() -> Layout:
+    """A 64-byte CAN FD message: eight int16 samples, a frame counter, spare bytes (25 frames/s)."""
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 64 NODE\n"
+                   + "".join(_value(f"AccelZ_{j}", 16 * j, r) for j in range(8))
+                   + _uint("Counter", 128, 8) + "\n" for i, r in enumerate(ROLES))
+    values = ", ".join(f"AccelZ_{j}" for j in range(8))
+    return Layout("fd_64_bytes_8_samples", _messages(body + SPEED), _positions(
+        f"{{{{message: {{name}}, value: [{values}], counter: Counter, status: null, counts: frames}}}}"))
+
+
+def _contract_sent_as_fd() -> Layout:
+    """The CAN contract's 8-byte layout, its node messages sent as CAN FD frames."""
+    body = "".join(f"BO_ {272 + i} {r.upper()}_ACCEL: 8 NODE\n" + _value("AccelZ", 0, r) + _uint("Counter", 16, 8)
+                   + _uint("Status", 24, 8) + "\n" for i, r in enumerate(ROLES))
+    marks = "".join(f'BA_ "VFrameFormat" BO_ {272 + i} 14;\n' for i in range(len(ROLES)))
+    return Layout("contract_sent_as_fd", _messages(body + SPEED + FD_FORMAT + marks), _positions("{name}"))
+
+
 LAYOUTS: tuple[Layout, ...] = (
     _renamed(), _counter(16), _counter(4), _bare(), _packed(), _packed_counted("frames"),
-    _packed_counted("samples"), _multiplexed(), _big_endian_extended(),
+    _packed_counted("samples"), _multiplexed(), _big_endian_extended(), _fd_64_bytes(), _contract_sent_as_fd(),
 )
 
 # Layouts refused at start (exit 2), and what the message must name.
@@ -147,11 +171,6 @@ UNCONFIGURED_SAMPLES = Layout(
     _messages(_per_role("BO_ {id} {name}: 8 NODE\n" + "".join(
         f' SG_ AccelZ{s} : {16 * j}|16@1- (0.001,0) [-32.768|32.767] "m/s^2" GATEWAY\n'
         for j, s in enumerate(("", "_1", "_2"))) + _uint("Counter", 48, 8) + _uint("Status", 56, 8) + "\n") + SPEED),
-    _positions("{name}"))
-FD_MESSAGE = Layout(
-    "fd_64_bytes",
-    _messages(_per_role("BO_ {id} {name}: 64 NODE\n" + _value("AccelZ", 0, "bogie") + _uint("Counter", 16, 8)
-                        + _uint("Status", 24, 8) + "\n") + SPEED),
     _positions("{name}"))
 NESTED_MUX = Layout(
     "nested_multiplexing",
@@ -162,7 +181,6 @@ NESTED_MUX = Layout(
                                                   for p, r in enumerate(ROLES, start=1)))
 REFUSED: tuple[tuple[Layout, str], ...] = (
     (UNCONFIGURED_SAMPLES, "further samples AccelZ_1, AccelZ_2"),
-    (FD_MESSAGE, "CAN FD messages over 8 bytes are not supported"),
     (NESTED_MUX, "nested or extended multiplexing"),
 )
 

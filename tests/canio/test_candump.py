@@ -86,8 +86,9 @@ ODD_LINES = {
     "(1700000000.000300) can0 20000004#0004000000000000": "error_frame",
     "(1700000000.000400) can0 123#R": "remote",
     "(1700000000.000500) can0 123#R5": "remote",
-    "(1700000000.000600) can0 123##1112233": "canfd",
-    "(1700000000.000700) can0 12345678##0": "canfd",
+    "(1700000000.000600) can0 123##1112233": None,  # CAN FD, flags BRS, 3 bytes
+    "(1700000000.000700) can0 12345678##0": None,  # CAN FD, no payload
+    "(1700000000.000750) can0 123##0" + "11" * 65: "malformed",  # 65 bytes: over CAN FD's 64
     "(1700000000.000800) can0 45123#81:00:12345678#11223344.556677": "canxl",
     "(1700000000.000900) can0 123#1122": None,  # DLC 2
     "(1700000000.001000) can0 1ABCDEF0#11.22.33": None,  # extended, '.' separators
@@ -274,7 +275,7 @@ def test_interleaved_shapes_of_one_length_and_a_stray_first_line_stay_vectorised
     assert got.arbitration_id[400:].tolist() == [0x110, 0x1F0] * 400
 
 
-def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
+def test_error_frame_runs_are_counted_by_the_vectorised_path_and_fd_frames_are_read(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import service.canio.candump as mod
 
@@ -286,8 +287,11 @@ def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
     calls: list[bytes] = []
     monkeypatch.setattr(mod, "classify_line", lambda line: calls.append(line) or classify_line(line))
     got, st = _read(p)
-    assert calls == [] and st.frames == 600 == len(got)
-    assert dict(st.skipped) == {"canfd": 300, "error_frame": 300}
+    assert calls == fd and st.frames == 900 == len(got)  # FD lines: the per-line parser
+    assert dict(st.skipped) == {"error_frame": 300} and st.fd_ids == {0x1A3: 300}
+    assert got.data.shape == (900, 64) and got.dlc[300:600].tolist() == [64] * 300
+    assert got.data[300].tobytes() == b"\xab" * 64 and got.data[0, 8:].tolist() == [0] * 56
+    assert got.fd_mask.tolist() == [False] * 300 + [True] * 300 + [False] * 300
     # strict mode: a bad line after the FD run; counts stop at the bad line
     lines = good + fd + [b"(1.0) can0 110#0"] + err
     p.write_bytes(b"\n".join(lines) + b"\n")
@@ -295,4 +299,4 @@ def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
     with pytest.raises(LogFormatError) as e:
         list(iter_candump(p, st2, strict=True))
     assert e.value.line_number == 601
-    assert st2.lines == 601 == st2.frames + st2.skipped_total and st2.skipped["canfd"] == 300
+    assert st2.lines == 601 == st2.frames + st2.skipped_total and st2.frames == 600

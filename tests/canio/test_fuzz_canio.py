@@ -102,7 +102,7 @@ def _check_reader(tmp_path: Path, case: tuple[list[bytes], bool], chunk: int) ->
     if frames:
         ts = np.concatenate([b.timestamp for b in got])
         ids = np.concatenate([b.arbitration_id for b in got])
-        data = np.concatenate([b.data for b in got])
+        data = FrameBatch.concat(got).data
         dlc = np.concatenate([b.dlc for b in got])
         np.testing.assert_array_equal(ts, [f.timestamp for f in frames])
         np.testing.assert_array_equal(ids, [f.arbitration_id for f in frames])

@@ -17,7 +17,7 @@ import pytest
 
 from service.canio.asc_classic import edl_of
 from service.canio.decode import DbcDecoder
-from service.canio.frames import InputStats
+from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
@@ -125,13 +125,13 @@ def test_fd_frames_of_configured_messages_are_named_by_replay(tmp_path: Path) ->
     lines += [f"({1767225602 + i * 0.005:.6f}) can0 7FF##0{'00' * 12}\n" for i in range(10)]
     log.write_text("".join(lines))
     rep = cli("replay", str(log))
-    assert rep.code == 2  # a log of only CAN FD frames, as before
-    assert "400 CAN FD frames of configured messages were not decoded" in rep.err
+    assert rep.code == 0, rep.err  # the FD frames are decoded like classic ones
+    assert "400 frames of configured messages arrived as CAN FD frames" in rep.err
     assert "BOGIE_ACCEL 400" in rep.err
     stats = InputStats()
-    for _ in iter_log(log, stats):
-        pass
-    assert stats.fd_ids == {0x111: 400, 0x7FF: 10} and stats.skipped == {"canfd": 410}
+    frames = FrameBatch.concat(list(iter_log(log, stats)))
+    assert stats.fd_ids == {0x111: 400, 0x7FF: 10} and stats.skipped == {} and stats.frames == 410
+    assert frames.dlc.tolist() == [8] * 400 + [12] * 10 and frames.data.shape == (410, 12)
 
 
 def _asc_record(flags: int) -> str:
@@ -147,8 +147,34 @@ def test_an_asc_canfd_record_with_edl_0_is_a_classic_frame(tmp_path: Path) -> No
     path.write_text(header + _asc_record(0x0) + _asc_record(0x1000) + "End TriggerBlock\n")
     stats = InputStats()
     frames = [b for b in iter_log(path, stats)]
-    assert sum(len(b) for b in frames) == 1 and stats.skipped == {"canfd": 1}
-    assert bytes(frames[0].data[0]) == bytes([0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88])
+    batch = FrameBatch.concat(frames)
+    assert len(batch) == 2 and stats.skipped == {} and stats.fd_ids == {0x111: 1}
+    assert batch.fd_mask.tolist() == [False, True]
+    assert bytes(batch.data[0]) == bytes([0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88])
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf"])
+def test_fd_frames_written_by_python_can_decode(suffix: str, tmp_path: Path) -> None:
+    """A 64-byte FD message and the 8-byte contract sent as FD, in python-can's own formats."""
+    import can
+
+    from tests.canio.layout_dbcs import LAYOUTS
+
+    wide = next(lay for lay in LAYOUTS if lay.name.startswith("fd_64_bytes"))
+    dec = DbcDecoder.for_config(load_config(wide.write(tmp_path / "cfg")).can)
+    n = 20
+    payload = dec.encode("BOGIE_ACCEL", np.tile(np.linspace(-1.0, 1.0, 8), (n, 1)), np.arange(n), np.zeros(n, np.uint8))
+    path = tmp_path / f"fd{suffix}"
+    with can.Logger(str(path)) as writer:
+        for i in range(n):
+            writer.on_message_received(can.Message(timestamp=1.7e9 + i * 0.04, arbitration_id=0x111, is_fd=True,
+                                                   is_extended_id=False, data=bytes(payload[i])))
+    stats = InputStats()
+    frames = FrameBatch.concat(list(iter_log(path, stats)))
+    assert stats.fd_ids == {0x111: n} and frames.dlc.tolist() == [64] * n
+    got = dec.decode(frames, stats).samples["BOGIE_ACCEL"]
+    np.testing.assert_allclose(got.value, np.tile(np.linspace(-1.0, 1.0, 8), (n, 1)), atol=0.001)
+    assert got.counter.tolist() == list(range(n))
 
 
 def test_no_speed_message_with_speed_required_is_refused(tmp_path: Path) -> None:

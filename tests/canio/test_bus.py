@@ -55,7 +55,7 @@ def _wait(cond, timeout_s: float = 5.0) -> bool:  # type: ignore[no-untyped-def]
     return False
 
 
-def test_receives_frames_in_order_and_skips_non_classic() -> None:
+def test_receives_frames_in_order_fd_ones_too_and_skips_error_and_remote() -> None:
     cfg = _config()
     stats = InputStats()
     with BusSource(cfg, stats=stats) as src, can.Bus(interface="virtual", channel=cfg.channel) as tx:
@@ -66,18 +66,19 @@ def test_receives_frames_in_order_and_skips_non_classic() -> None:
         tx.send(can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=4))
         tx.send(can.Message(arbitration_id=0x123, is_fd=True, data=bytes(12)))
         tx.send(can.Message(arbitration_id=0x1ABCDEF, is_extended_id=True, data=b"\x01\x02\x03"))
-        b = _cat(_collect(src, 501))
-        assert len(b) == 501
+        b = _cat(_collect(src, 502))
+        assert len(b) == 502
         np.testing.assert_array_equal(b.arbitration_id[:500], 0x110 + np.arange(500) % 3)
         np.testing.assert_array_equal(b.data[:500, :2].copy().view("<u2")[:, 0], np.arange(500))
-        assert b.is_extended[500] and b.dlc[500] == 3 and b.arbitration_id[500] == 0x1ABCDEF
+        assert b.fd_mask[500] and b.dlc[500] == 12 and b.data.shape == (502, 12) and not b.fd_mask[501]
+        assert b.is_extended[501] and b.dlc[501] == 3 and b.arbitration_id[501] == 0x1ABCDEF
         assert np.all(np.diff(b.timestamp) >= 0)
         assert _wait(lambda: src.health()["received"] == 504)
         list(itertools.islice(src.batches(0.01), 1))  # move the skip counts into stats
         h = src.health()
         assert h["connected"] and h["reconnects"] == 0 and h["errors"] == 0 and h["queue_drops"] == 0
-    assert stats.frames == 501 and stats.lines == 504
-    assert dict(stats.skipped) == {"error_frame": 1, "remote": 1, "canfd": 1}
+    assert stats.frames == 502 and stats.lines == 504
+    assert dict(stats.skipped) == {"error_frame": 1, "remote": 1}
     assert stats.fd_ids == {0x80000123: 1}  # python-can's default is a 29-bit ID: bit 31 set, as in a DBC
 
 

@@ -139,7 +139,9 @@ def test_odd_lines_inside_a_log_are_skipped_and_counted(tmp_path: Path) -> None:
                  FrameBatch(good.timestamp[:200], good.arbitration_id[:200], good.is_extended[:200],
                             good.dlc[:200], good.data[:200]))
     assert got.data[200].tobytes() == bytes.fromhex("0102030400000000")
-    assert got.dlc[200 + 1] == 2 and got.is_extended[200 + 2] and got.dlc[200 + 2] == 3
+    assert got.fd_mask[201] and got.dlc[201] == 3 and got.data[201, :3].tobytes() == bytes.fromhex("112233")
+    assert got.fd_mask[202] and got.is_extended[202] and got.dlc[202] == 0
+    assert got.dlc[203] == 2 and got.is_extended[204] and got.dlc[204] == 3 and not got.fd_mask[203:].any()
     # python-can's own reader gives up at the first of these lines
     with pytest.raises(Exception):  # noqa: B017 - the type python-can raises differs between its versions
         list(can.LogReader(str(p)))
@@ -171,11 +173,11 @@ def test_strict_mode_stops_at_first_bad_line_with_its_number(tmp_path: Path) -> 
         for b in iter_candump(p, st, strict=True):
             got.append(b)
     assert err.value.line_number == 7 and "line 7" in str(err.value)
-    assert sum(len(b) for b in got) == 1  # the one good frame before the bad line was delivered
-    assert st.lines == 7 and st.frames == 1
+    assert sum(len(b) for b in got) == 2  # the good frames before the bad line (one CAN FD) were delivered
+    assert st.lines == 7 and st.frames == 2
     # the same file in tolerant mode: all lines accounted for
     _tol, st2 = _read(p)
-    assert st2.lines == len(body) and st2.skipped["malformed"] == 1 and st2.frames == 6
+    assert st2.lines == len(body) and st2.skipped["malformed"] == 1 and st2.frames == 7
 
 
 def test_strict_line_number_across_chunks(tmp_path: Path) -> None:
@@ -289,8 +291,8 @@ def test_error_frame_runs_are_counted_by_the_vectorised_path_and_fd_frames_are_r
     got, st = _read(p)
     assert calls == fd and st.frames == 900 == len(got)  # FD lines: the per-line parser
     assert dict(st.skipped) == {"error_frame": 300} and st.fd_ids == {0x1A3: 300}
-    assert got.data.shape == (900, 64) and got.dlc[300:600].tolist() == [64] * 300
-    assert got.data[300].tobytes() == b"\xab" * 64 and got.data[0, 8:].tolist() == [0] * 56
+    assert got.data.shape == (900, 32) and got.dlc[300:600].tolist() == [32] * 300
+    assert got.data[300].tobytes() == b"\xab" * 32 and got.data[0, 8:].tolist() == [0] * 24
     assert got.fd_mask.tolist() == [False] * 300 + [True] * 300 + [False] * 300
     # strict mode: a bad line after the FD run; counts stop at the bad line
     lines = good + fd + [b"(1.0) can0 110#0"] + err

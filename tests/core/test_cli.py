@@ -62,7 +62,7 @@ def test_log_of_another_format_is_refused_by_name_after_the_others(capsys: pytes
 
 def test_logs_that_gave_less_than_they_hold_are_named(capsys: pytest.CaptureFixture[str], tmp_path) -> None:
     """A python-can reader that stops at a bad record loses the rest of the file (it
-    cannot resume); a log of CAN FD frames only gives nothing: both exit 2 naming the log
+    cannot resume); a log of CAN XL frames only gives nothing: both exit 2 naming the log
     (they were exit 0, "skipped {'reader_error': 1}"); an empty file is a note."""
     import can
 
@@ -74,15 +74,15 @@ def test_logs_that_gave_less_than_they_hold_are_named(capsys: pytest.CaptureFixt
     rows = csv.read_text().splitlines()
     rows[20] = "garbage"
     csv.write_text("\n".join(rows) + "\n")
-    fd = tmp_path / "fd.log"
-    fd.write_text("(1700000000.000000) can0 110##0" + "00" * 12 + "\n" * 1)
+    fd = tmp_path / "xl.log"
+    fd.write_text("(1700000000.000000) can0 45123#81:00:12345678#11223344\n")
     empty = tmp_path / "empty.log"
     empty.write_text("")
     assert main(["replay", str(csv), str(fd), str(empty)]) == 2
     err = capsys.readouterr().err
     assert f"error: {csv}: the reader stopped at record 20: ValueError" in err
     assert "the rest of the file was not read (19 frames before it were replayed)" in err
-    assert f"error: {fd}: not one classic CAN data frame in 1 lines (skipped {{'canfd': 1}})" in err
+    assert f"error: {fd}: not one classic CAN data frame in 1 lines (skipped {{'canxl': 1}})" in err
     assert f"note: {empty}: no CAN data frame in 0 lines: the file is empty" in err
 
 

@@ -5,10 +5,9 @@ lines and truncated last lines, and it builds one ``can.Message`` per frame (doc
 below the replay target (BENCHMARKS.md). Here the file is read in bounded chunks; within a chunk
 the lines are found with numpy, the dominant fixed-width line shapes (one per line length,
 derived from a sample line) are parsed with column arithmetic (``candump_columns``), and
-*every* character is validated (error-frame lines are recognised there too). CAN FD lines
-(``ID##<flags><data>``, up to 64 bytes) are frames read by the per-line parser, so that
-the classic fast path keeps its (n, 8) shape. Only lines that fail validation go to the
-per-line parser ``classify_line`` (this module),
+*every* character is validated (CAN FD lines, ``ID##<flags><data>`` up to 64 bytes, are
+frames there too, and error-frame lines are recognised). Only lines that fail validation
+go to the per-line parser ``classify_line`` (this module),
 the reference grammar, which decides whether they are frames or why they are skipped; the
 fuzz tests check that both paths give the same verdict for every line.
 

@@ -5,11 +5,12 @@ A chunk's lines are grouped by length; each length gets a template from one samp
 runs of equal-length lines are parsed as zero-copy 2-D views of the buffer, other groups
 are gathered. The variable fields are copied into small contiguous matrices, then every
 character is validated and converted with flat numpy or 64-bit SWAR arithmetic (no
-per-row Python or per-row numpy overhead). Besides classic data frames, one skip-only
-shape is recognised here because real buses carry many of them: error frames (8-digit ID
-with ``CAN_ERR_FLAG``, counted ``error_frame``), with the same verdicts as the per-line
-parser (the fuzz tests check this). Rows that fail any check (CAN FD lines among them)
-go back to the caller for the per-line parser.
+per-row Python or per-row numpy overhead). Classic and CAN FD data frames (``ID##F...``,
+the flags nibble a fixed character of the shape) are parsed here, and one skip-only shape
+is recognised because real buses carry many of them: error frames (8-digit ID with
+``CAN_ERR_FLAG``, counted ``error_frame``), with the same verdicts as the per-line parser
+(the fuzz tests check this). Rows that fail any check go back to the caller for the
+per-line parser.
 """
 
 from __future__ import annotations
@@ -28,12 +29,13 @@ MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-lin
 _HEAD = rb"\((\d{1,15})\.(\d{1,8})\) +\S+ ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})"
 _TAIL = rb"(?: [RT])?\r?"
 _TEMPLATE = re.compile(_HEAD + rb"#((?:[0-9A-Fa-f]{2}){0,8})" + _TAIL)
+_FD_TEMPLATE = re.compile(_HEAD + rb"##[0-9A-Fa-f]((?:[0-9A-Fa-f]{2}){0,64})" + _TAIL)
 CAN_ERR_FLAG = 0x20000000
 _Rows = int | slice | np.ndarray  # one line index, a run of lines, or line indices
 _Column = float | np.ndarray  # one frame's value or one value per frame
 _Flag = bool | np.ndarray
 _Count = int | np.ndarray
-_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray]  # ts, id, extended, dlc, payload of every line
+_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray, bool]  # ts, id, extended, dlc, payload, FD of every line
 
 
 _M = np.uint64
@@ -88,15 +90,24 @@ class _Template:
     length: int
     digits: tuple[tuple[int, int, int], ...]  # (src start, src end, dst) into D (n, 24)
     ident: tuple[int, int, int]  # into I (n, 8)
-    payload: tuple[int, int, int]  # into P (n, 16)
+    payload: tuple[int, int, int]  # into P (n, 2 * payload_width)
     fixed: tuple[tuple[int, int, int], ...]  # into F (n, 8 * m)
     fixed_expect: np.ndarray  # (m,) uint64
     extended: bool
     n_bytes: int
+    fd: bool = False  # a CAN FD line shape
+
+    @property
+    def payload_width(self) -> int:
+        """Bytes of the parsed payload rows: 8 for classic frames, n_bytes rounded up to 8."""
+        return 8 * max(1, -(-self.n_bytes // 8))
 
     @staticmethod
     def from_line(line: bytes) -> _Template | None:
+        fd = False
         m = _TEMPLATE.fullmatch(line)
+        if m is None:
+            m, fd = _FD_TEMPLATE.fullmatch(line), True
         if m is None:
             return None
         (ia, ib), (fa, fb), (da, db), (pa, pb) = (m.span(k) for k in (1, 2, 3, 4))
@@ -118,6 +129,7 @@ class _Template:
             fixed_expect=np.frombuffer(exp, "<u8").copy(),
             extended=db - da == 8,
             n_bytes=(pb - pa) // 2,
+            fd=fd,
         )
 
 
@@ -145,7 +157,7 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     ``rows``, count error lines in ``out.skipped``; return the mask of rows left for the
     per-line parser (``classify_line``)."""
     d = _gather(block, t.digits, 24, 48)
-    h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 24, 48)
+    h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 8 + 2 * t.payload_width, 48)
     fx = _gather(block, t.fixed, 8 * t.fixed_expect.shape[0], 0).view("<u8")
     ok = fx[:, 0] == t.fixed_expect[0]
     for j in range(1, t.fixed_expect.shape[0]):
@@ -168,11 +180,11 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     payload = hv[:, 1:].copy().view("<u2").astype(np.uint8)
     k = t.n_bytes
     if ok.all():
-        out.put(rows, ts, aid, t.extended, k, payload)
+        out.put(rows, ts, aid, t.extended, k, payload, fd=t.fd)
         none_rejected: np.ndarray = ~ok
         return none_rejected
     good = np.flatnonzero(ok)
-    out.put(_rows_of(rows, ok), ts[good], aid[good], t.extended, k, payload[good])
+    out.put(_rows_of(rows, ok), ts[good], aid[good], t.extended, k, payload[good], fd=t.fd)
     rejected: np.ndarray = ~(ok | err)
     return rejected
 
@@ -193,7 +205,7 @@ class ChunkColumns:
         self.n = n
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
-        self._fd: list[int] = []  # line indices of CAN FD frames (per-line parser)
+        self._fd: list[_Rows] = []  # line indices of CAN FD frames
         self._whole: _Whole | None = None
         self._cols: tuple[np.ndarray, ...] | None = None
 
@@ -203,8 +215,10 @@ class ChunkColumns:
             self._cols = (np.empty(n, np.float64), np.empty(n, np.uint32), np.empty(n, bool),
                           np.empty(n, np.uint8), np.zeros((n, 8), np.uint8))
             if self._whole is not None:
-                w, self._whole = self._whole, None
-                self._store(slice(0, n), *w)
+                (ts, aid, ext, k, payload, fd), self._whole = self._whole, None
+                self._store(slice(0, n), ts, aid, ext, k, payload)
+                if fd:
+                    self._fd.append(slice(0, n))
         return self._cols
 
     def skip(self, reason: str, lines: np.ndarray) -> None:
@@ -219,41 +233,41 @@ class ChunkColumns:
                payload: np.ndarray) -> None:
         t, a, e, d, data = self._materialise()
         t[rows], a[rows], e[rows], d[rows] = ts, aid, ext, k
-        if np.ndim(payload) == 1:  # one frame's k bytes
-            if payload.shape[0] > data.shape[1]:  # a CAN FD frame wider than the rows so far
-                data = np.pad(data, ((0, 0), (0, payload.shape[0] - data.shape[1])))
-                self._cols = (t, a, e, d, data)
-            data[rows, : payload.shape[0]] = payload
-            data[rows, payload.shape[0] :] = 0
-        else:
-            data[rows, : payload.shape[1]] = payload
+        width = payload.shape[-1]
+        if width > data.shape[1]:  # CAN FD frames wider than the rows so far
+            data = np.pad(data, ((0, 0), (0, width - data.shape[1])))
+            self._cols = (t, a, e, d, data)
+        data[rows, :width] = payload
+        data[rows, width:] = 0
         self.is_frame[rows] = True
 
     def put(self, rows: _Rows, ts: _Column, aid: _Column, ext: _Flag, k: _Count,
             payload: np.ndarray, *, fd: bool = False) -> None:
-        """``payload``: (m, 8) rows zero-padded past ``k`` bytes (or one row of k bytes, up
-        to 64 for a CAN FD frame, ``fd``)."""
+        """``payload``: (m, w) rows zero-padded past ``k`` bytes, w >= 8 (or one row of k
+        bytes); ``fd``: the rows are CAN FD frames (k up to 64)."""
         whole = isinstance(rows, slice) and rows == slice(0, self.n) and self._whole is None and self._cols is None
         if whole and isinstance(ts, np.ndarray) and isinstance(aid, np.ndarray):
-            self._whole = (ts, aid, ext, k, payload)
+            self._whole = (ts, aid, ext, k, payload, fd)
             self.is_frame[:] = True
             return
         if fd:
-            self._fd.append(int(rows))  # type: ignore
+            self._fd.append(rows)
         self._store(rows, ts, aid, ext, k, payload)
 
     def batch(self, upto: int | None = None) -> FrameBatch:
         upto = self.n if upto is None else upto
         if self._whole is not None and upto == self.n:
-            ts, aid, ext, k, payload = self._whole
-            return FrameBatch(ts, aid, np.full(self.n, ext, bool), np.full(self.n, k, np.uint8), payload)
+            ts, aid, ext, k, payload, fd = self._whole
+            return FrameBatch(ts, aid, np.full(self.n, ext, bool), np.full(self.n, k, np.uint8), payload,
+                              np.ones(self.n, bool) if fd else None)
         t, a, e, d, data = self._materialise()
         m = self.is_frame[:upto]
         idx = np.flatnonzero(m)
         fd = None
         if self._fd:
             marks = np.zeros(self.n, bool)
-            marks[self._fd] = True
+            for rows in self._fd:
+                marks[rows] = True
             fd = marks[idx] if marks[idx].any() else None
         return FrameBatch(t[idx], a[idx], e[idx], d[idx], data[idx], fd)
 

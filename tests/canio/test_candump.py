@@ -277,7 +277,7 @@ def test_interleaved_shapes_of_one_length_and_a_stray_first_line_stay_vectorised
     assert got.arbitration_id[400:].tolist() == [0x110, 0x1F0] * 400
 
 
-def test_error_frame_runs_are_counted_by_the_vectorised_path_and_fd_frames_are_read(
+def test_fd_and_error_frame_runs_are_read_and_counted_by_the_vectorised_path(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import service.canio.candump as mod
 
@@ -289,7 +289,7 @@ def test_error_frame_runs_are_counted_by_the_vectorised_path_and_fd_frames_are_r
     calls: list[bytes] = []
     monkeypatch.setattr(mod, "classify_line", lambda line: calls.append(line) or classify_line(line))
     got, st = _read(p)
-    assert calls == fd and st.frames == 900 == len(got)  # FD lines: the per-line parser
+    assert calls == [] and st.frames == 900 == len(got)
     assert dict(st.skipped) == {"error_frame": 300} and st.fd_ids == {0x1A3: 300}
     assert got.data.shape == (900, 32) and got.dlc[300:600].tolist() == [32] * 300
     assert got.data[300].tobytes() == b"\xab" * 32 and got.data[0, 8:].tolist() == [0] * 24

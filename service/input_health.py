@@ -65,7 +65,7 @@ class InputHealth:
     out_of_order: int = 0  # frames stamped more than a second before one read earlier
     out_of_order_max_s: float = 0.0
     skipped: Mapping[str, int] = field(default_factory=dict)  # rejected lines or frames, by reason
-    fd_frames: Mapping[int, int] = field(default_factory=dict)  # CAN FD frames by ID (bit 31: 29-bit), decoded like classic ones
+    fd_frames: Mapping[int, int] = field(default_factory=dict)  # CAN FD frames by ID (bit 31: 29-bit)
     # the monitor
     unmapped_samples: int = 0  # decoded samples of a message no position names
     nodes: Mapping[str, NodeInputHealth] = field(default_factory=dict)

@@ -22,8 +22,6 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-import numpy as np
-
 from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, frame_skip_reason
 from service.config import BusConfig
 from service.errors import BusError, ConfigError

@@ -35,7 +35,8 @@ _Rows = int | slice | np.ndarray  # one line index, a run of lines, or line indi
 _Column = float | np.ndarray  # one frame's value or one value per frame
 _Flag = bool | np.ndarray
 _Count = int | np.ndarray
-_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray, bool]  # ts, id, extended, dlc, payload, FD of every line
+# ts, id, extended, dlc, payload, FD of every line
+_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray, bool]
 
 
 _M = np.uint64
@@ -257,9 +258,9 @@ class ChunkColumns:
     def batch(self, upto: int | None = None) -> FrameBatch:
         upto = self.n if upto is None else upto
         if self._whole is not None and upto == self.n:
-            ts, aid, ext, k, payload, fd = self._whole
+            ts, aid, ext, k, payload, whole_fd = self._whole
             return FrameBatch(ts, aid, np.full(self.n, ext, bool), np.full(self.n, k, np.uint8), payload,
-                              np.ones(self.n, bool) if fd else None)
+                              np.ones(self.n, bool) if whole_fd else None)
         t, a, e, d, data = self._materialise()
         m = self.is_frame[:upto]
         idx = np.flatnonzero(m)

@@ -80,8 +80,9 @@ class FrameBatch:
         data = np.concatenate([b.data if b.data.shape[1] == width
                                else np.pad(b.data, ((0, 0), (0, width - b.data.shape[1]))) for b in batches])
         fd = None if all(b.is_fd is None for b in batches) else np.concatenate([b.fd_mask for b in batches])
-        return FrameBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in
-                            ("timestamp", "arbitration_id", "is_extended", "dlc")), data, fd)
+        ts, aid, ext, dlc = (np.concatenate([getattr(b, f) for b in batches])
+                             for f in ("timestamp", "arbitration_id", "is_extended", "dlc"))
+        return FrameBatch(ts, aid, ext, dlc, data, fd)
 
 
 def frame_skip_reason(msg: Any) -> str | None:

@@ -4,12 +4,13 @@
 vectorised reader; every other format python-can reads (``.asc``, ``.blf``, ``.trc``,
 ``.csv``, ``.mf4``, ``.db``, and their ``.gz``) goes through python-can's own ``LogReader``,
 whose messages are filtered like the candump reader does (error and remote frames are
-skipped and counted; CAN FD frames are read and their IDs counted) and batched into ``FrameBatch``. ``stats.lines`` counts the records
-read, so ``lines == frames + skipped_total`` holds for every format. Limits that come from
-python-can: lines its readers ignore are invisible here; when a reader raises it cannot
-resume, so the rest of the file is lost and counted once as ``reader_error``, with the
-reason in ``stats.reader_errors`` (the replay then names the log and exits 2; strict mode
-raises ``LogFormatError`` whose ``line_number`` is the record number). A BLF cut short
+skipped and counted; CAN FD frames are read and their IDs counted) and batched into
+``FrameBatch``. ``stats.lines`` counts the records read, so ``lines == frames +
+skipped_total`` holds for every format. Limits that come from python-can: lines its
+readers ignore are invisible here; when a reader raises it cannot resume, so the rest
+of the file is lost and counted once as ``reader_error``, with the reason in
+``stats.reader_errors`` (the replay then names the log and exits 2; strict mode raises
+``LogFormatError`` whose ``line_number`` is the record number). A BLF cut short
 raises nothing: its header's byte and object counts tell, and it is counted the same way.
 
 ``write_candump`` is vectorised (one byte matrix per line shape) so that the simulator can

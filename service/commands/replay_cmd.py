@@ -36,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def layout_notes(config: Config, h: InputHealth) -> list[str]:
     """What the input says of the configured layout: CAN FD frames of configured messages
-    (named, so that a user sees which messages arrived as FD), nodes sampling at another rate than configured, nodes without a counter."""
+    (named, so that a user sees which messages arrived as FD), nodes sampling at another
+    rate than configured, nodes without a counter."""
     from service.canio.decode import DbcDecoder
 
     notes = []

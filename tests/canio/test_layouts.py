@@ -46,6 +46,9 @@ def test_a_layout_checks_simulates_and_replays_like_the_contract(
     assert bool(stamped) == ("counter: null" in layout.can_yaml)
     if stamped:
         assert "samples numbered from their stamps" in rep.err
+    fd = "VFrameFormat" in layout.dbc or ": 64 NODE" in layout.dbc
+    assert ("##0" in (tmp_path / "sim.log").read_text()) == fd  # simulate writes the FD messages as FD
+    assert ("arrived as CAN FD frames" in rep.err) == fd
 
 
 @pytest.mark.parametrize(("sim_rate", "replay_rate"), [(100.0, 200.0), (200.0, 100.0)])

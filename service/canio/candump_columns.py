@@ -5,11 +5,12 @@ A chunk's lines are grouped by length; each length gets a template from one samp
 runs of equal-length lines are parsed as zero-copy 2-D views of the buffer, other groups
 are gathered. The variable fields are copied into small contiguous matrices, then every
 character is validated and converted with flat numpy or 64-bit SWAR arithmetic (no
-per-row Python or per-row numpy overhead). Besides classic data frames, two skip-only
-shapes are recognised here because real buses carry many of them: CAN FD lines
-(``ID##F...``, counted ``canfd``) and error frames (8-digit ID with ``CAN_ERR_FLAG``,
-counted ``error_frame``), with the same verdicts as the per-line parser (the fuzz tests
-check this). Rows that fail any check go back to the caller for the per-line parser.
+per-row Python or per-row numpy overhead). Classic and CAN FD data frames (``ID##F...``,
+the flags nibble a fixed character of the shape) are parsed here, and one skip-only shape
+is recognised because real buses carry many of them: error frames (8-digit ID with
+``CAN_ERR_FLAG``, counted ``error_frame``), with the same verdicts as the per-line parser
+(the fuzz tests check this). Rows that fail any check go back to the caller for the
+per-line parser.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.canio.frames import EXTENDED_FLAG, FrameBatch
+from service.canio.frames import FrameBatch
 
 MIN_RUN = 64  # consecutive equal-length lines parsed as a zero-copy 2-D view
 MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-line parser
@@ -28,13 +29,14 @@ MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-lin
 _HEAD = rb"\((\d{1,15})\.(\d{1,8})\) +\S+ ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})"
 _TAIL = rb"(?: [RT])?\r?"
 _TEMPLATE = re.compile(_HEAD + rb"#((?:[0-9A-Fa-f]{2}){0,8})" + _TAIL)
-_FD_TEMPLATE = re.compile(_HEAD + rb"##([0-9A-Fa-f](?:[0-9A-Fa-f]{2}){0,64})" + _TAIL)
+_FD_TEMPLATE = re.compile(_HEAD + rb"##[0-9A-Fa-f]((?:[0-9A-Fa-f]{2}){0,64})" + _TAIL)
 CAN_ERR_FLAG = 0x20000000
 _Rows = int | slice | np.ndarray  # one line index, a run of lines, or line indices
 _Column = float | np.ndarray  # one frame's value or one value per frame
 _Flag = bool | np.ndarray
 _Count = int | np.ndarray
-_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray]  # ts, id, extended, dlc, payload of every line
+# ts, id, extended, dlc, payload, FD of every line
+_Whole = tuple[np.ndarray, np.ndarray, _Flag, _Count, np.ndarray, bool]
 
 
 _M = np.uint64
@@ -89,12 +91,17 @@ class _Template:
     length: int
     digits: tuple[tuple[int, int, int], ...]  # (src start, src end, dst) into D (n, 24)
     ident: tuple[int, int, int]  # into I (n, 8)
-    payload: tuple[int, int, int]  # into P (n, 16)
+    payload: tuple[int, int, int]  # into P (n, 2 * payload_width)
     fixed: tuple[tuple[int, int, int], ...]  # into F (n, 8 * m)
     fixed_expect: np.ndarray  # (m,) uint64
     extended: bool
     n_bytes: int
-    fd: bool = False  # a CAN FD line shape: validated and counted, never a frame
+    fd: bool = False  # a CAN FD line shape
+
+    @property
+    def payload_width(self) -> int:
+        """Bytes of the parsed payload rows: 8 for classic frames, n_bytes rounded up to 8."""
+        return 8 * max(1, -(-self.n_bytes // 8))
 
     @staticmethod
     def from_line(line: bytes) -> _Template | None:
@@ -148,21 +155,14 @@ def _hex_ok(h: np.ndarray) -> np.ndarray:
 
 def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice | np.ndarray) -> np.ndarray:
     """Parse rows of ``block`` (n, >= t.length) against ``t``; write the frames to ``out`` at
-    ``rows``, count error/FD lines in ``out.skipped``; return the mask of rows left for the
+    ``rows``, count error lines in ``out.skipped``; return the mask of rows left for the
     per-line parser (``classify_line``)."""
     d = _gather(block, t.digits, 24, 48)
-    if t.fd:  # only the ID is decoded; flags and payload are validated
-        h = _gather(block, (t.ident,), 8, 48)
-        pay = block[:, t.payload[0] : t.payload[1]]
-        ok = np.ones(block.shape[0], bool)
-        ok[_bad_rows(_hex_ok(np.ascontiguousarray(pay)))] = False
-    else:
-        h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 24, 48)
+    h = _gather(block, (t.ident, (t.payload[0], t.payload[1], 8)), 8 + 2 * t.payload_width, 48)
     fx = _gather(block, t.fixed, 8 * t.fixed_expect.shape[0], 0).view("<u8")
-    fixed_ok = fx[:, 0] == t.fixed_expect[0]
+    ok = fx[:, 0] == t.fixed_expect[0]
     for j in range(1, t.fixed_expect.shape[0]):
-        fixed_ok &= fx[:, j] == t.fixed_expect[j]
-    ok = fixed_ok & ok if t.fd else fixed_ok
+        ok &= fx[:, j] == t.fixed_expect[j]
     ok[_bad_rows((d - 48) < 10)] = False
     ok[_bad_rows(_hex_ok(h))] = False
     hv = _nibbles_to_bytes(h.view("<u8"))
@@ -175,22 +175,17 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     ok &= ~err & (aid <= (0x1FFFFFFF if t.extended else 0x7FF))
     if err.any():
         out.skip("error_frame", _rows_of(rows, err))
-    if t.fd:
-        if ok.any():
-            out.skip("canfd", _rows_of(rows, ok), ids=aid[ok] | np.uint32(EXTENDED_FLAG if t.extended else 0))
-        fd_rejected: np.ndarray = ~(ok | err)
-        return fd_rejected
     dv = _parse8(d.view("<u8"))
     whole = dv[:, 0].astype(np.int64) * 100_000_000 + dv[:, 1].astype(np.int64)
     ts = whole.astype(np.float64) + dv[:, 2].astype(np.float64) / 1e8
     payload = hv[:, 1:].copy().view("<u2").astype(np.uint8)
     k = t.n_bytes
     if ok.all():
-        out.put(rows, ts, aid, t.extended, k, payload)
+        out.put(rows, ts, aid, t.extended, k, payload, fd=t.fd)
         none_rejected: np.ndarray = ~ok
         return none_rejected
     good = np.flatnonzero(ok)
-    out.put(_rows_of(rows, ok), ts[good], aid[good], t.extended, k, payload[good])
+    out.put(_rows_of(rows, ok), ts[good], aid[good], t.extended, k, payload[good], fd=t.fd)
     rejected: np.ndarray = ~(ok | err)
     return rejected
 
@@ -211,7 +206,7 @@ class ChunkColumns:
         self.n = n
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
-        self._fd: list[tuple[np.ndarray, np.ndarray]] = []  # (line indices, IDs) of CAN FD lines
+        self._fd: list[_Rows] = []  # line indices of CAN FD frames
         self._whole: _Whole | None = None
         self._cols: tuple[np.ndarray, ...] | None = None
 
@@ -221,20 +216,14 @@ class ChunkColumns:
             self._cols = (np.empty(n, np.float64), np.empty(n, np.uint32), np.empty(n, bool),
                           np.empty(n, np.uint8), np.zeros((n, 8), np.uint8))
             if self._whole is not None:
-                w, self._whole = self._whole, None
-                self._store(slice(0, n), *w)
+                (ts, aid, ext, k, payload, fd), self._whole = self._whole, None
+                self._store(slice(0, n), ts, aid, ext, k, payload)
+                if fd:
+                    self._fd.append(slice(0, n))
         return self._cols
 
-    def skip(self, reason: str, lines: np.ndarray, ids: np.ndarray | None = None) -> None:
-        """``ids``: the frames' IDs (``EXTENDED_FLAG`` set for 29-bit), kept for CAN FD lines."""
+    def skip(self, reason: str, lines: np.ndarray) -> None:
         self._skipped.setdefault(reason, []).append(lines)
-        if ids is not None:
-            self._fd.append((lines, ids))
-
-    def fd_ids_before(self, upto: int) -> np.ndarray:
-        """The IDs of the CAN FD lines before ``upto`` that this pass skipped."""
-        parts = [ids[lines < upto] for lines, ids in self._fd]
-        return np.concatenate(parts) if parts else np.empty(0, np.uint32)
 
     def skipped_before(self, upto: int) -> dict[str, int]:
         """Counts by reason of the lines before ``upto`` that this pass classified as skips."""
@@ -245,30 +234,43 @@ class ChunkColumns:
                payload: np.ndarray) -> None:
         t, a, e, d, data = self._materialise()
         t[rows], a[rows], e[rows], d[rows] = ts, aid, ext, k
-        data[rows] = payload
+        width = payload.shape[-1]
+        if width > data.shape[1]:  # CAN FD frames wider than the rows so far
+            data = np.pad(data, ((0, 0), (0, width - data.shape[1])))
+            self._cols = (t, a, e, d, data)
+        data[rows, :width] = payload
+        data[rows, width:] = 0
         self.is_frame[rows] = True
 
     def put(self, rows: _Rows, ts: _Column, aid: _Column, ext: _Flag, k: _Count,
-            payload: np.ndarray) -> None:
-        """``payload``: (m, 8) rows zero-padded past ``k`` bytes (or one row of k bytes)."""
+            payload: np.ndarray, *, fd: bool = False) -> None:
+        """``payload``: (m, w) rows zero-padded past ``k`` bytes, w >= 8 (or one row of k
+        bytes); ``fd``: the rows are CAN FD frames (k up to 64)."""
         whole = isinstance(rows, slice) and rows == slice(0, self.n) and self._whole is None and self._cols is None
         if whole and isinstance(ts, np.ndarray) and isinstance(aid, np.ndarray):
-            self._whole = (ts, aid, ext, k, payload)
+            self._whole = (ts, aid, ext, k, payload, fd)
             self.is_frame[:] = True
             return
-        if np.ndim(payload) == 1:
-            payload = np.concatenate([payload, np.zeros(8 - payload.shape[0], np.uint8)])
+        if fd:
+            self._fd.append(rows)
         self._store(rows, ts, aid, ext, k, payload)
 
     def batch(self, upto: int | None = None) -> FrameBatch:
         upto = self.n if upto is None else upto
         if self._whole is not None and upto == self.n:
-            ts, aid, ext, k, payload = self._whole
-            return FrameBatch(ts, aid, np.full(self.n, ext, bool), np.full(self.n, k, np.uint8), payload)
+            ts, aid, ext, k, payload, whole_fd = self._whole
+            return FrameBatch(ts, aid, np.full(self.n, ext, bool), np.full(self.n, k, np.uint8), payload,
+                              np.ones(self.n, bool) if whole_fd else None)
         t, a, e, d, data = self._materialise()
         m = self.is_frame[:upto]
         idx = np.flatnonzero(m)
-        return FrameBatch(t[idx], a[idx], e[idx], d[idx], data[idx])
+        fd = None
+        if self._fd:
+            marks = np.zeros(self.n, bool)
+            for rows in self._fd:
+                marks[rows] = True
+            fd = marks[idx] if marks[idx].any() else None
+        return FrameBatch(t[idx], a[idx], e[idx], d[idx], data[idx], fd)
 
 
 def _template_for(buf: np.ndarray, starts: np.ndarray, lengths: np.ndarray, rows: np.ndarray) -> _Template | None:

@@ -86,8 +86,9 @@ ODD_LINES = {
     "(1700000000.000300) can0 20000004#0004000000000000": "error_frame",
     "(1700000000.000400) can0 123#R": "remote",
     "(1700000000.000500) can0 123#R5": "remote",
-    "(1700000000.000600) can0 123##1112233": "canfd",
-    "(1700000000.000700) can0 12345678##0": "canfd",
+    "(1700000000.000600) can0 123##1112233": None,  # CAN FD, flags BRS, 3 bytes
+    "(1700000000.000700) can0 12345678##0": None,  # CAN FD, no payload
+    "(1700000000.000750) can0 123##0" + "11" * 65: "malformed",  # 65 bytes: over CAN FD's 64
     "(1700000000.000800) can0 45123#81:00:12345678#11223344.556677": "canxl",
     "(1700000000.000900) can0 123#1122": None,  # DLC 2
     "(1700000000.001000) can0 1ABCDEF0#11.22.33": None,  # extended, '.' separators
@@ -138,7 +139,9 @@ def test_odd_lines_inside_a_log_are_skipped_and_counted(tmp_path: Path) -> None:
                  FrameBatch(good.timestamp[:200], good.arbitration_id[:200], good.is_extended[:200],
                             good.dlc[:200], good.data[:200]))
     assert got.data[200].tobytes() == bytes.fromhex("0102030400000000")
-    assert got.dlc[200 + 1] == 2 and got.is_extended[200 + 2] and got.dlc[200 + 2] == 3
+    assert got.fd_mask[201] and got.dlc[201] == 3 and got.data[201, :3].tobytes() == bytes.fromhex("112233")
+    assert got.fd_mask[202] and got.is_extended[202] and got.dlc[202] == 0
+    assert got.dlc[203] == 2 and got.is_extended[204] and got.dlc[204] == 3 and not got.fd_mask[203:].any()
     # python-can's own reader gives up at the first of these lines
     with pytest.raises(Exception):  # noqa: B017 - the type python-can raises differs between its versions
         list(can.LogReader(str(p)))
@@ -170,11 +173,11 @@ def test_strict_mode_stops_at_first_bad_line_with_its_number(tmp_path: Path) -> 
         for b in iter_candump(p, st, strict=True):
             got.append(b)
     assert err.value.line_number == 7 and "line 7" in str(err.value)
-    assert sum(len(b) for b in got) == 1  # the one good frame before the bad line was delivered
-    assert st.lines == 7 and st.frames == 1
+    assert sum(len(b) for b in got) == 2  # the good frames before the bad line (one CAN FD) were delivered
+    assert st.lines == 7 and st.frames == 2
     # the same file in tolerant mode: all lines accounted for
     _tol, st2 = _read(p)
-    assert st2.lines == len(body) and st2.skipped["malformed"] == 1 and st2.frames == 6
+    assert st2.lines == len(body) and st2.skipped["malformed"] == 1 and st2.frames == 7
 
 
 def test_strict_line_number_across_chunks(tmp_path: Path) -> None:
@@ -274,7 +277,7 @@ def test_interleaved_shapes_of_one_length_and_a_stray_first_line_stay_vectorised
     assert got.arbitration_id[400:].tolist() == [0x110, 0x1F0] * 400
 
 
-def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
+def test_fd_and_error_frame_runs_are_read_and_counted_by_the_vectorised_path(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import service.canio.candump as mod
 
@@ -286,8 +289,11 @@ def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
     calls: list[bytes] = []
     monkeypatch.setattr(mod, "classify_line", lambda line: calls.append(line) or classify_line(line))
     got, st = _read(p)
-    assert calls == [] and st.frames == 600 == len(got)
-    assert dict(st.skipped) == {"canfd": 300, "error_frame": 300}
+    assert calls == [] and st.frames == 900 == len(got)
+    assert dict(st.skipped) == {"error_frame": 300} and st.fd_ids == {0x1A3: 300}
+    assert got.data.shape == (900, 32) and got.dlc[300:600].tolist() == [32] * 300
+    assert got.data[300].tobytes() == b"\xab" * 32 and got.data[0, 8:].tolist() == [0] * 24
+    assert got.fd_mask.tolist() == [False] * 300 + [True] * 300 + [False] * 300
     # strict mode: a bad line after the FD run; counts stop at the bad line
     lines = good + fd + [b"(1.0) can0 110#0"] + err
     p.write_bytes(b"\n".join(lines) + b"\n")
@@ -295,4 +301,4 @@ def test_fd_and_error_frame_runs_are_counted_by_the_vectorised_path(
     with pytest.raises(LogFormatError) as e:
         list(iter_candump(p, st2, strict=True))
     assert e.value.line_number == 601
-    assert st2.lines == 601 == st2.frames + st2.skipped_total and st2.skipped["canfd"] == 300
+    assert st2.lines == 601 == st2.frames + st2.skipped_total and st2.frames == 600

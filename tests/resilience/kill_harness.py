@@ -16,19 +16,19 @@ import json
 import math
 import os
 import random
-import signal
-import subprocess
-import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from signal import SIGKILL
 
 from service.canio.frames import FrameBatch
 from service.canio.logs import write_candump
 from service.sim.recording import RecordingRun, Scenario
 from service.sim.schedule import Schedule
 from service.sinks.store_reader import StoreReader
+from tests.resilience.launcher import Child
 
 REPO = Path(__file__).resolve().parents[2]
 SEG_S = 60.0
@@ -105,10 +105,12 @@ class KillLog:
     rounds: int = 0
 
 
-def kill_rounds(rec: Recording, store: Path, command: Callable[[list[Path]], list[str]], *, kills: int,
+def kill_rounds(rec: Recording, store: Path, entry: str, argv: Callable[[list[Path]], list[str]], *, kills: int,
                 seed: int, max_new_windows: int = 15) -> KillLog:
-    """Run ``command(segments)`` ``kills`` times, killing it, then once to completion."""
+    """Run ``entry(argv(segments))`` (``"module:function"``, a command line's ``main``, in a
+    process of its own: ``launcher.Child``) ``kills`` times, killing it, then once to completion."""
     rng = random.Random(seed)
+    stderr_dir = Path(tempfile.mkdtemp(prefix="kill-stderr-"))
     log = KillLog()
     printed: set[tuple[str, float]] = set()
     printed_events: set[tuple[str, str, str, float]] = set()
@@ -117,9 +119,7 @@ def kill_rounds(rec: Recording, store: Path, command: Callable[[list[Path]], lis
         before = _state(store)
         last_end = _last_end(store)
         final = log.kills >= kills
-        proc = subprocess.Popen(command(rec.segments[k:]), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True, cwd=REPO, env=env())
-        assert proc.stdout is not None
+        proc = Child(entry, argv(rec.segments[k:]), cwd=REPO, env=env(), stderr_path=stderr_dir / "stderr.txt")
         lines: list[str] = []
         if final:
             out, err = proc.communicate(timeout=600)
@@ -133,7 +133,8 @@ def kill_rounds(rec: Recording, store: Path, command: Callable[[list[Path]], lis
             remaining = int((end - max(last_end, rec.t0 + WINDOW_S)) // HOP_S) - 1
             target = min(target, max(remaining, 0))
             if target == 0:
-                time.sleep(rng.uniform(0.0, 3.0))  # lands in start-up or the first windows
+                # lands in start-up or the first windows; a run that ends sooner is not waited for
+                proc.wait(rng.uniform(0.0, 3.0))
             else:
                 new = 0
                 for line in proc.stdout:
@@ -144,10 +145,10 @@ def kill_rounds(rec: Recording, store: Path, command: Callable[[list[Path]], lis
                         if new >= target:
                             break
                 time.sleep(rng.uniform(0.0, 0.05))
-            proc.send_signal(signal.SIGKILL)
+            proc.kill()
             out, err = proc.communicate(timeout=60)
             lines += out.splitlines()
-            if proc.returncode != -signal.SIGKILL:
+            if proc.returncode != -SIGKILL:
                 assert proc.returncode == 0, err[-3000:]
             else:
                 log.kills += 1
@@ -213,5 +214,3 @@ def stored_events(store: Path) -> list[tuple[str, str, str, float]]:
         r.close()
 
 
-def python() -> str:
-    return sys.executable

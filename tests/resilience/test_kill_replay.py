@@ -11,7 +11,7 @@ import pytest
 from service.config import load_config
 from service.monitor.replay import replay
 from service.sinks.base import MemorySink
-from tests.resilience.kill_harness import kill_rounds, python, stored_events, worn_then_repaired
+from tests.resilience.kill_harness import kill_rounds, stored_events, worn_then_repaired
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(1800)]  # minutes on a loaded 2-core box
 KILLS = 50
@@ -25,8 +25,8 @@ def test_replay_killed_50_times_loses_nothing_and_repeats_no_alarm(tmp_path: Pat
     assert [(k, s) for _, k, s, _ in ref_events] == [("low_damping", "raised"), ("low_damping", "cleared")], ref_events
 
     store = tmp_path / "store.db"
-    log = kill_rounds(rec, store, lambda segs: [python(), "-m", "service", "replay", *map(str, segs),
-                                                "--store", str(store)], kills=KILLS, seed=3)
+    log = kill_rounds(rec, store, "service.cli:main", lambda segs: ["replay", *map(str, segs), "--store", str(store)],
+                      kills=KILLS, seed=3)
     print(f"{log.kills} kills ({log.killed_in_startup} before any window), {log.rounds} rounds, "
           f"{log.printed_windows} window lines printed")
     assert log.kills == KILLS

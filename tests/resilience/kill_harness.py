@@ -16,7 +16,6 @@ import json
 import math
 import os
 import random
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -110,7 +109,7 @@ def kill_rounds(rec: Recording, store: Path, entry: str, argv: Callable[[list[Pa
     """Run ``entry(argv(segments))`` (``"module:function"``, a command line's ``main``, in a
     process of its own: ``launcher.Child``) ``kills`` times, killing it, then once to completion."""
     rng = random.Random(seed)
-    stderr_dir = Path(tempfile.mkdtemp(prefix="kill-stderr-"))
+    stderr = store.with_name(store.name + ".stderr")  # each round's service stderr, beside the store
     log = KillLog()
     printed: set[tuple[str, float]] = set()
     printed_events: set[tuple[str, str, str, float]] = set()
@@ -119,7 +118,7 @@ def kill_rounds(rec: Recording, store: Path, entry: str, argv: Callable[[list[Pa
         before = _state(store)
         last_end = _last_end(store)
         final = log.kills >= kills
-        proc = Child(entry, argv(rec.segments[k:]), cwd=REPO, env=env(), stderr_path=stderr_dir / "stderr.txt")
+        proc = Child(entry, argv(rec.segments[k:]), cwd=REPO, env=env(), stderr_path=stderr)
         lines: list[str] = []
         if final:
             out, err = proc.communicate(timeout=600)
@@ -212,5 +211,3 @@ def stored_events(store: Path) -> list[tuple[str, str, str, float]]:
         return [(e.position, e.kind, e.state, float(e.at)) for e in r.alarm_events()]
     finally:
         r.close()
-
-

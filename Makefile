@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/dampwatch demo
 
-# pytest-xdist: 3 workers on the 2-core machines, as the kill, live and multicast tests spend
-# much of their time waiting on paced senders and restarts; loadfile keeps each file's tests
+# pytest-xdist: 3 workers on the 2-core machines, so that the tests that wait on sockets and
+# timers (multicast, netns, the live bus) leave no core idle; loadfile keeps each file's tests
 # (and module-scoped fixtures) on one worker; --no-loadscope-reorder keeps the order of
 # tests/conftest.py (the longest files first).
 XDIST := -n 3 --dist loadfile --no-loadscope-reorder

@@ -7,6 +7,8 @@ their recorded timestamps as fast as the service takes them in (flow control on 
 source's own counters: at most ``IN_FLIGHT`` frames sent but not yet drained, far below
 its queue, so no frame is ever dropped for a full queue however loaded the machine), then
 sends SIGTERM to this process once the service has drained them all (a clean stop, exit 0).
+Frames go straight into the receive queue of the service's virtual bus, as python-can's
+virtual ``send`` puts them, without its deep copy of every message (the sender keeps none).
 """
 
 from __future__ import annotations
@@ -40,17 +42,18 @@ def _in_flight(source: live.FrameSource, sent: int) -> int:
 
 def _send(channel: str, segments: list[Path], opened: queue.Queue[live.FrameSource]) -> None:
     import can
+    from can.interfaces import virtual
 
     from service.canio.logs import iter_log
 
     source = opened.get(timeout=OPEN_TIMEOUT_S)  # the service's bus has joined the channel
-    bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    (service_queue,) = virtual.channels[channel]  # the only bus on it
     sent = 0
     for seg in segments:
         for b in iter_log(seg, InputStats()):
             for ts, aid, dlc, data in zip(b.timestamp.tolist(), b.arbitration_id.tolist(), b.dlc.tolist(), b.data):
-                bus.send(can.Message(timestamp=ts, arbitration_id=aid, is_extended_id=False, dlc=dlc,
-                                     data=data[:dlc].tobytes()))
+                service_queue.put(can.Message(timestamp=ts, arbitration_id=aid, is_extended_id=False, dlc=dlc,
+                                              data=data[:dlc].tobytes(), channel=channel, is_rx=True))
                 sent += 1
                 if sent % CHECK_EVERY == 0:
                     while _in_flight(source, sent) > IN_FLIGHT:
@@ -58,7 +61,6 @@ def _send(channel: str, segments: list[Path], opened: queue.Queue[live.FrameSour
     deadline = time.monotonic() + DRAIN_TIMEOUT_S
     while _in_flight(source, sent) > 0 and time.monotonic() < deadline:
         time.sleep(POLL_S)
-    bus.shutdown()
     os.kill(os.getpid(), signal.SIGTERM)
 
 

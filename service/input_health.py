@@ -12,7 +12,7 @@ own counters, and a second list of those names here would have to follow every c
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 
 @dataclass(frozen=True)
@@ -93,31 +93,27 @@ class InputHealth:
         return dict(sorted(out.items()))
 
     def as_dict(self) -> dict[str, object]:
-        d: dict[str, object] = {
-            "lines": self.lines,
-            "frames": self.frames,
-            "unknown_ids": self.unknown_ids,
-            "short_frames": self.short_frames,
-            "decode_errors": self.decode_errors,
-            "capture_drops": self.capture_drops,
-            "out_of_order": self.out_of_order,
-            "out_of_order_max_s": self.out_of_order_max_s,
-            "skipped": dict(self.skipped),
-            "unmapped_samples": self.unmapped_samples,
-            "nodes": {name: n.as_dict() for name, n in self.nodes.items()},
-            "windows": self.windows,
-            "invalid_reasons": dict(self.invalid_reasons),
-            "windows_skipped": self.windows_skipped,
-            "alarms": self.alarms,
-            "bus_gaps": self.bus_gaps,
-            "bus_time": self.bus_time,
-            "compute": {name: c.as_dict() for name, c in self.compute.items()},
-            "alarm_state": {name: dict(kinds) for name, kinds in self.alarm_state.items()},
-        }
-        if self.fd_frames:  # only when there were any: the contract of a classic bus is unchanged
+        """The JSON form: every field in declaration order, the optional ones (present only
+        when they apply, so a classic bus's output is unchanged) at the end."""
+        d: dict[str, object] = {}
+        for f in fields(self):
+            if f.name in _OPTIONAL:
+                continue
+            value = getattr(self, f.name)
+            if f.name in ("nodes", "compute"):
+                value = {name: part.as_dict() for name, part in value.items()}
+            elif f.name == "alarm_state":
+                value = {name: dict(kinds) for name, kinds in value.items()}
+            elif isinstance(value, Mapping):
+                value = dict(value)
+            d[f.name] = value
+        if self.fd_frames:
             d["fd_frames"] = {f"0x{k:X}": n for k, n in sorted(self.fd_frames.items())}
         if self.receiver is not None:
             d["receiver"] = dict(self.receiver)
         if self.bus is not None:
             d["bus"] = dict(self.bus)
         return d
+
+
+_OPTIONAL = frozenset({"fd_frames", "receiver", "bus"})

@@ -32,7 +32,7 @@ from service.config_base import (
 )
 from service.config_can import BusConfig, CanConfig, PositionConfig, RoleLayout
 from service.config_file import read_config_file
-from service.config_vehicle import BendingConfig, VehicleConfig
+from service.config_vehicle import TWODOF_KEYS, BendingConfig, VehicleConfig
 from service.errors import ConfigError
 
 __all__ = [
@@ -42,6 +42,7 @@ __all__ = [
     "ENV_PREFIX",
     "REPO_ROOT",
     "ROLES",
+    "TWODOF_KEYS",
     "AlarmConfig",
     "BandConfig",
     "BendingConfig",

@@ -63,20 +63,27 @@ def expected_rho(spec: ModelSpectra, band_hz: tuple[float, float], fs: float, or
 
 
 def model_windows(v: FullVehicle, side: Side, speed_kmh: float, fs: float, n: int,
-                  rng: np.random.Generator, count: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+                  rng: np.random.Generator, count: int = 1,
+                  f_max_hz: float | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
     """``count`` pairs of noise-free bogie and body accelerations (n samples at ``fs``) of the
     model, each on its own random track of the ``TRACK_PSD`` shape (random phases, periodic):
-    what a perfect car with perfect sensors would give, for calibrating estimators' own biases."""
+    what a perfect car with perfect sensors would give, for calibrating estimators' own biases.
+
+    ``f_max_hz``: no content above it (the model is solved only below it, the cost of the
+    windows being that solve); None: up to Nyquist."""
     f = np.fft.rfftfreq(n, 1.0 / fs)
     speed = kmh_to_m_s(speed_kmh)
     w = 2.0 * math.pi * np.maximum(f, f[1])
-    p = vehicle_frf(v, w, speed).at(side)
+    keep = np.ones(f.size, bool) if f_max_hz is None else f <= f_max_hz
+    p = vehicle_frf(v, w[keep], speed).at(side)
+    bogie, body = np.zeros(f.size, complex), np.zeros(f.size, complex)
+    bogie[keep], body[keep] = p.bogie, p.body
     level = np.sqrt(track_psd(TRACK_PSD, w / speed) / speed)
     level[0] = 0.0
     out = []
     for _ in range(count):
         amp = level * np.exp(2j * math.pi * rng.random(f.size))
-        out.append((np.fft.irfft(amp * p.bogie, n), np.fft.irfft(amp * p.body, n)))
+        out.append((np.fft.irfft(amp * bogie, n), np.fft.irfft(amp * body, n)))
     return out
 
 

@@ -184,9 +184,8 @@ def estimate_damping(
     rho_measured = float(bc.rho)
     rho, sd = rho_measured, math.hypot(bc.stderr, rho_timing_sd)
     if coherent is not None and coherent.fraction > 0:
-        scale = 1.0 / math.sqrt(coherent.fraction)
-        rho = max(-1.0, min(1.0, rho_measured * scale))
-        sd = math.hypot(sd * scale, 0.5 * abs(rho) * coherent.stderr / coherent.fraction)
+        rho = coherent_rho(rho_measured, coherent.fraction)
+        sd = math.hypot(sd * (1.0 / math.sqrt(coherent.fraction)), 0.5 * abs(rho) * coherent.stderr / coherent.fraction)
     iv = rho_interval(rho, sd, confidence)
     z = float(mapping.zeta2(rho))
     za, zb = float(mapping.zeta2(iv.low)), float(mapping.zeta2(iv.high))
@@ -207,6 +206,11 @@ def estimate_damping(
         rho_timing_sd=float(rho_timing_sd),
         rho_coherent=rho if coherent is not None else None,
     )
+
+
+def coherent_rho(rho: float, fraction: float) -> float:
+    """ρ with the incoherent share removed: ρ / sqrt(c), within [−1, 1]; ``fraction`` > 0."""
+    return max(-1.0, min(1.0, rho * (1.0 / math.sqrt(fraction))))
 
 
 def band_transfer(
@@ -358,11 +362,14 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     band = s.band_for(position)
     tr = band_transfer(bogie, body, s.fs, band=band, nperseg=s.nperseg)
     slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
+    mapping = s.mapping_for(position, speed_kmh)
     share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
     if share is not None and s.calibrated is not None and position is not None:
-        share = s.calibrated.noise_share(share, position, speed_kmh)
+        rho = float(band_correlation(bogie, body, s.fs, band=band, order=s.order, valid=aligned.valid).rho)
+        share = s.calibrated.noise_share_read(
+            share, position, speed_kmh, lambda c: float(mapping.zeta2(coherent_rho(rho, c.fraction))))
     est = estimate_damping(
-        bogie, body, s.fs, aligned.valid, mapping=s.mapping_for(position, speed_kmh), band=band, order=s.order,
+        bogie, body, s.fs, aligned.valid, mapping=mapping, band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
     )
     z, lo, hi, zw = _readings(est, tr, s, band)

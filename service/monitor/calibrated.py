@@ -2,7 +2,8 @@
 
 Per position: the band and the ρ → ζ2 mapping at the window's speed (from the file), the
 model's body/bogie transfer for the model-mismatch gate (rebuilt from the calibration's
-vehicle) and the coherent share the model itself gives on noise-free windows.
+vehicle) and the coherent share the model itself gives on noise-free windows, per ζ2 of the
+position's damper, taken at the damping the window reads.
 """
 
 from __future__ import annotations

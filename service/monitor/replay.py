@@ -29,7 +29,7 @@ from service.sinks.base import Sink
 PACE_SLICE_S = 0.05  # realtime pacing granularity
 
 
-NO_USE = frozenset({"canfd", "canxl"})  # log content, but frames dampwatch cannot decode
+NO_USE = frozenset({"canxl"})  # log content, but frames dampwatch cannot decode (CAN FD is decoded)
 
 
 @dataclass(frozen=True)
@@ -138,16 +138,14 @@ def replay(
                 verdicts.append(v)
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
-    if realtime:  # paced on screened stamps: one years ahead would have the pacing sleep for years
-        for batch in _paced(_screened(batches, pipe), clock, sleep):
-            pipe.feed_screened(batch)
-            if progress is not None:
-                progress(stats)
-    else:
-        for batch in batches:
-            pipe.feed(batch)
-            if progress is not None:
-                progress(stats)
+    # Realtime is paced on screened stamps (one years ahead would have the pacing sleep for
+    # years), so those batches are fed past the screen: each frame is screened once.
+    source, feed = (_paced(_screened(batches, pipe), clock, sleep), pipe.feed_screened) if realtime \
+        else (batches, pipe.feed)
+    for batch in source:
+        feed(batch)
+        if progress is not None:
+            progress(stats)
     pipe.flush()
     h = pipe.health()
     return ReplaySummary(

@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,canopen]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,canopen,fleet]'
 	touch $(STAMP)
 
 demo: $(STAMP)

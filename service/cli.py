@@ -30,6 +30,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("status", "print the latest state held in a store"),
     ("report", "draw trends and spectra from a store as PNG + HTML"),
     ("config", "validate a configuration file"),
+    ("fleet", "a fleet's results in one dataset: analyse archives on Dask, ingest the uplink, report"),
 )
 
 

@@ -127,10 +127,10 @@ def make_rows(kind: TableKind, records: Iterable[Mapping[str, object]], *, vehic
     time_key = _TIME[kind]
     for rec in records:
         rec = {k: v for k, v in rec.items() if k != "type"}
-        when = rec.get("bus_time") if kind == "health" else rec.get(time_key)
-        t = _number(when)
+        stamp = "bus_time" if kind == "health" else time_key
+        t = _number(rec.get(stamp))
         if t is None:
-            raise InputError(f"a {kind} record without a finite {time_key}: {str(dict(rec))[:200]}")
+            raise InputError(f"a {kind} record without a finite {stamp}: {str(dict(rec))[:200]}")
         row: dict[str, object] = {"vehicle_id": vehicle_id, "source": source, "date": None}
         if kind == "windows":
             row["window_end_ms"] = _ms(t, "window_end")

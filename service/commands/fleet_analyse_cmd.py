@@ -1,9 +1,19 @@
-"""`dampwatch fleet analyse ARCHIVE --out DATASET [--scheduler ADDRESS] [--config F]`."""
+"""`dampwatch fleet analyse ARCHIVE --out DATASET [--scheduler ADDRESS] [--config F] [--workers N]`.
+
+Every log of the archive (``service.fleet.archive``) is replayed as one task on a Dask
+cluster and its windows, alarms and health committed to the dataset as it finishes
+(``service.fleet.analyse``). stderr gets one line per finished log and a summary; the exit
+status is 0, or 2 when some log failed (after all the others were committed).
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
+
+SKIPPED_SHOWN = 5  # skipped files named in the summary (the rest are counted)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,5 +29,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="LocalCluster worker processes (default: the machine's cores); not with --scheduler")
 
 
+def _say(line: str) -> None:
+    print(f"dampwatch fleet analyse: {line}", file=sys.stderr, flush=True)
+
+
 def main(args: argparse.Namespace) -> int:
-    raise NotImplementedError("fleet analyse")
+    from service.config import load_config
+    from service.fleet.analyse import analyse_archive, check_workers, dask_client
+    from service.fleet.archive import discover
+    from service.fleet.dataset import FleetDataset
+
+    archive = discover(args.archive)
+    default_config = Path(os.path.abspath(args.config)) if args.config is not None else None
+    load_config(default_config)  # a bad default config is refused before a cluster starts
+    if archive.skipped:
+        shown = ", ".join(archive.skipped[:SKIPPED_SHOWN]) + (", ..." if len(archive.skipped) > SKIPPED_SHOWN else "")
+        _say(f"skipped {len(archive.skipped)} files that are not logs in a vehicle folder: {shown}")
+    dataset = FleetDataset(args.out)
+    with dask_client(args.scheduler, args.workers) as client:
+        workers = check_workers(client, args.scheduler)
+        _say(f"{len(archive.tasks)} logs of {len({t.vehicle_id for t in archive.tasks})} vehicles "
+             f"on {workers} workers")
+        summary = analyse_archive(client, archive, dataset, default_config=default_config,
+                                  progress=lambda line: print(line, file=sys.stderr, flush=True))
+    _say(f"{summary.logs} logs ({len(summary.failed)} failed), {summary.windows} windows, {summary.alarms} alarms "
+         f"in {summary.elapsed_s:.1f} s -> {args.out}")
+    for f in summary.failed:
+        _say(f"error: {f.vehicle_id} {f.source}: {f.reason}")
+    return 2 if summary.failed else 0

@@ -3,15 +3,16 @@ worker is killed mid-run; re-runs replace; a bad log fails alone (exit 2)."""
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import shutil
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import pyarrow.dataset as pads
 import pytest
@@ -68,15 +69,18 @@ def _sorted_rows(kind: TableKind, rows: list[dict[str, object]]) -> list[dict[st
     return sorted(rows, key=lambda r: _key(kind, r))
 
 
+@functools.cache
+def _plain_replay(task: LogTask, mtime_ns: int) -> dict[TableKind, list[dict[str, object]]]:
+    sink = MemorySink()
+    replay([task.log], load_config(None), sink)
+    return {"windows": [w.to_json_dict() for w in sink.windows], "alarms": [a.to_json_dict() for a in sink.alarms]}
+
+
 def plain_rows(archive: Archive, kind: TableKind) -> list[dict[str, object]]:
     """What ``dampwatch replay`` of each log gives, as rows of ``kind`` (windows or alarms)."""
     rows: list[dict[str, object]] = []
-    config = load_config(None)
     for task in archive.tasks:
-        sink = MemorySink()
-        replay([task.log], config, sink)
-        records = [w.to_json_dict() for w in sink.windows] if kind == "windows" else \
-            [a.to_json_dict() for a in sink.alarms]
+        records = _plain_replay(task, task.log.stat().st_mtime_ns)[kind]
         rows += make_rows(kind, records, vehicle_id=task.vehicle_id, source=task.source).table.to_pylist()
     return _sorted_rows(kind, rows)
 
@@ -201,7 +205,8 @@ def test_a_worker_killed_mid_run_loses_nothing(archive_root: Path, tmp_path: Pat
     victim = None
     deadline = time.monotonic() + 30
     while victim is None and time.monotonic() < deadline:
-        busy = [w for w, keys in client.processing().items() if keys and w in pids]
+        processing: dict[str, list[str]] = cast("Callable[[], dict[str, list[str]]]", client.processing)()
+        busy = [w for w, keys in processing.items() if keys and w in pids]
         victim = busy[0] if busy else None
     assert victim is not None, "no worker was running a task after the first log finished"
     os.kill(pids[victim], signal.SIGKILL)
@@ -225,7 +230,8 @@ def test_a_failing_log_exits_2_after_the_others(archive_root: Path, tmp_path: Pa
     bad.write_bytes(os.urandom(2000))
     os.utime(bad, (DEFAULT_START_EPOCH + 5 * DAY_S, DEFAULT_START_EPOCH + 5 * DAY_S))
     out = tmp_path / "dataset"
-    rc = cli_main(["fleet", "analyse", str(root), "--out", str(out), "--scheduler", client.scheduler.address])
+    scheduler = str(client.scheduler_info()["address"])
+    rc = cli_main(["fleet", "analyse", str(root), "--out", str(out), "--scheduler", scheduler])
     err = capsys.readouterr().err
     assert rc == 2
     assert "V2 V2/garbage.log: failed: " in err

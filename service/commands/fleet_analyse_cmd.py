@@ -34,13 +34,14 @@ def _say(line: str) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from service.config import load_config
+    from service.config import DEFAULT_CONFIG_PATH, load_config
     from service.fleet.analyse import analyse_archive, check_workers, dask_client
     from service.fleet.archive import discover
     from service.fleet.dataset import FleetDataset
 
     archive = discover(args.archive)
-    default_config = Path(os.path.abspath(args.config)) if args.config is not None else None
+    # the workers load the file this machine would: their own default may be another one
+    default_config = Path(os.path.abspath(args.config if args.config is not None else DEFAULT_CONFIG_PATH))
     load_config(default_config)  # a bad default config is refused before a cluster starts
     if archive.skipped:
         shown = ", ".join(archive.skipped[:SKIPPED_SHOWN]) + (", ..." if len(archive.skipped) > SKIPPED_SHOWN else "")
@@ -49,7 +50,7 @@ def main(args: argparse.Namespace) -> int:
     with dask_client(args.scheduler, args.workers) as client:
         workers = check_workers(client, args.scheduler)
         _say(f"{len(archive.tasks)} logs of {len({t.vehicle_id for t in archive.tasks})} vehicles "
-             f"on {workers} workers")
+             f"on {workers} workers (default config {default_config})")
         summary = analyse_archive(client, archive, dataset, default_config=default_config,
                                   progress=lambda line: print(line, file=sys.stderr, flush=True))
     _say(f"{summary.logs} logs ({len(summary.failed)} failed), {summary.windows} windows, {summary.alarms} alarms "

@@ -37,6 +37,7 @@ from service.fleet.archive import Archive, LogTask
 from service.fleet.dataset import FleetDataset
 from service.fleet.schema import Rows, TableKind, make_rows
 from service.input_health import InputHealth
+from service.sinks.base import MemorySink
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -55,8 +56,8 @@ class LogResult:
     """One log's output: JSON-lines dicts as ``dampwatch replay`` prints them, and one
     health record (``{"type": "health", **InputHealth.as_dict()}`` with a finite
     ``bus_time``: the newest frame's stamp, or the log's mtime when no frame was read).
-    ``error``: why the log failed (then also in the health record's ``error``); windows of
-    a log whose reader stopped part-way are kept."""
+    ``error``: why the log failed (then also in the health record's ``error``); the windows
+    and alarms a log gave before its reader stopped are kept."""
 
     task: LogTask
     windows: tuple[JsonDict, ...]
@@ -89,10 +90,19 @@ def _log_time(log: Path) -> float:
         return time.time()
 
 
+def _result(task: LogTask, sink: MemorySink, health: InputHealth, error: str | None) -> LogResult:
+    record: dict[str, object] = {"type": "health", **health.as_dict()}
+    if record.get("bus_time") is None:
+        record["bus_time"] = _log_time(task.log)
+    if error is not None:
+        record["error"] = error
+    return LogResult(task, tuple(w.to_json_dict() for w in sink.windows),
+                     tuple(a.to_json_dict() for a in sink.alarms), record, error)
+
+
 def failed_result(task: LogTask, reason: str) -> LogResult:
     """A log that gave nothing: no windows, a health record that says why."""
-    health = {"type": "health", **InputHealth().as_dict(), "bus_time": _log_time(task.log), "error": reason}
-    return LogResult(task, (), (), health, reason)
+    return _result(task, MemorySink(), InputHealth(), reason)
 
 
 def task_config(task: LogTask, default_config: Path | None) -> Config:
@@ -107,23 +117,16 @@ def task_config(task: LogTask, default_config: Path | None) -> Config:
 
 
 def analyse_log(task: LogTask, default_config: Path | None = None) -> LogResult:
-    """Replay one log into memory (the Dask task; see the module docstring)."""
+    """Replay one log into memory (the Dask task; see the module docstring). What the
+    pipeline emitted before a log's reader raised is kept, as ``dampwatch replay`` prints it."""
     from service.monitor.replay import replay
-    from service.sinks.base import MemorySink
 
     sink = MemorySink()
     try:
         summary = replay([task.log], task_config(task, default_config), sink)
     except DampwatchError as exc:
-        return failed_result(task, str(exc))
-    error = "; ".join(v.message for v in summary.refused) or None
-    health: dict[str, object] = {"type": "health", **summary.health.as_dict()}
-    if health.get("bus_time") is None:
-        health["bus_time"] = _log_time(task.log)
-    if error is not None:
-        health["error"] = error
-    return LogResult(task, tuple(w.to_json_dict() for w in sink.windows),
-                     tuple(a.to_json_dict() for a in sink.alarms), health, error)
+        return _result(task, sink, InputHealth(), str(exc))
+    return _result(task, sink, summary.health, "; ".join(v.message for v in summary.refused) or None)
 
 
 def result_rows(result: LogResult) -> tuple[Rows, Rows, Rows]:

@@ -235,6 +235,6 @@ def dask_client(scheduler: str | None, workers: int | None) -> Iterator[Client]:
     if n < 1:
         raise ConfigError(f"--workers must be at least 1, got {n}")
     local = cast("Callable[..., LocalCluster]", LocalCluster)
-    with local(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+    with local(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",  # any free port
                env=ONE_THREAD_ENV) as cluster, connect(cluster) as client:
         yield client

@@ -148,6 +148,7 @@ def test_task_config_applies_the_calibration(tmp_path: Path) -> None:
     assert task_config(LogTask("V1", tmp_path / "a.log", None, None, "a.log"), None) == load_config(None)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_dataset_equals_plain_replays_and_reruns_replace(archive_root: Path, tmp_path: Path,
                                                          client: Client) -> None:
@@ -183,6 +184,7 @@ def test_dataset_equals_plain_replays_and_reruns_replace(archive_root: Path, tmp
     assert len(stored) < summary.windows
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_a_worker_killed_mid_run_loses_nothing(archive_root: Path, tmp_path: Path, client: Client) -> None:
     """The issue's "done when": SIGKILL one of two workers while tasks run; the run
@@ -247,9 +249,12 @@ def test_a_failing_log_exits_2_after_the_others(archive_root: Path, tmp_path: Pa
     assert _sorted_rows("windows", FleetDataset(out).read("windows").to_pylist()) == plain_rows(good, "windows")
 
 
-def test_workers_with_scheduler_is_refused(tmp_path: Path, archive_root: Path,
-                                          capsys: pytest.CaptureFixture[str]) -> None:
-    rc = cli_main(["fleet", "analyse", str(archive_root), "--out", str(tmp_path / "d"),
-                   "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"])
+@pytest.mark.parametrize(("options", "message"), [
+    (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--workers sizes the local cluster"),
+    (["--workers", "0"], "--workers must be at least 1"),
+])
+def test_cluster_options_are_refused(tmp_path: Path, archive_root: Path, capsys: pytest.CaptureFixture[str],
+                                     options: list[str], message: str) -> None:
+    rc = cli_main(["fleet", "analyse", str(archive_root), "--out", str(tmp_path / "d"), *options])
     assert rc == 2
-    assert "--workers sizes the local cluster" in capsys.readouterr().err
+    assert message in capsys.readouterr().err

@@ -7,9 +7,9 @@ whose config, calibration or content raises a ``DampwatchError``, comes back as 
 ``LogResult`` with ``error`` set: one bad log never ends the run.
 
 ``analyse_archive`` is the driver, in the client process, which is the dataset's single
-writer (``FleetDataset``): a task per log (retried on another worker when one dies: the
-scheduler reschedules what a lost worker held), and each result committed the moment it
-arrives, windows, alarms and health each with ``replace_source=True``. A run that is
+writer (``FleetDataset``): a task per log (one that raised runs again, ``TASK_RETRIES``;
+the scheduler itself reruns elsewhere what a dead worker held), and each result committed
+the moment it arrives, windows, alarms and health each with ``replace_source=True``. A run that is
 killed therefore keeps every log committed so far, and a re-run replaces each log's rows
 (a log that now gives fewer windows leaves none of its old ones). The three commits of a
 log are separate: a kill between them leaves that log's tables from two runs until it is

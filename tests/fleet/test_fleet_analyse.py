@@ -248,6 +248,12 @@ def test_a_failing_log_exits_2_after_the_others(archive_root: Path, tmp_path: Pa
     good = Archive(good.root, tuple(t for t in good.tasks if t.source != "V2/garbage.log"))
     assert _sorted_rows("windows", FleetDataset(out).read("windows").to_pylist()) == plain_rows(good, "windows")
 
+    bad.unlink()  # the archive without it: exit 0, and the dataset keeps the rows of logs no longer in it
+    assert cli_main(["fleet", "analyse", str(root), "--out", str(out), "--scheduler", scheduler]) == 0
+    assert "2 logs (0 failed)" in capsys.readouterr().err
+    assert {r["source"] for r in FleetDataset(out).read("health").to_pylist()} == set(health)
+    assert _sorted_rows("windows", FleetDataset(out).read("windows").to_pylist()) == plain_rows(good, "windows")
+
 
 @pytest.mark.parametrize(("options", "message"), [
     (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--workers sizes the local cluster"),

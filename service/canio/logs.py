@@ -32,6 +32,8 @@ from service.canio.frames import FrameBatch, InputStats, frame_skip_reason
 from service.errors import InputError, LogFormatError
 
 CANDUMP_SUFFIXES = (".log", ".log.gz")
+FOREIGN_LOG_SUFFIXES = (".asc", ".asc.gz", ".blf", ".trc", ".csv", ".mf4")  # python-can's readers
+LOG_SUFFIXES = CANDUMP_SUFFIXES + FOREIGN_LOG_SUFFIXES
 BATCH_FRAMES = 65536
 REFUSED = STRICT_REFUSED | {"reader_error"}  # skip reasons that say a line is not log content
 

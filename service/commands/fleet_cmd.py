@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     try:
+        import distributed  # noqa: F401
         import duckdb  # noqa: F401
         import pyarrow  # noqa: F401
     except ImportError as exc:

@@ -31,13 +31,10 @@ from pathlib import Path
 
 import yaml
 
-from service.canio.logs import CANDUMP_SUFFIXES
+from service.canio.logs import LOG_SUFFIXES
 from service.errors import InputError
 from service.fleet.schema import check_vehicle_id
 
-# the formats python-can's readers take that the monitor is documented to read (service.canio.logs)
-FOREIGN_LOG_SUFFIXES = (".asc", ".asc.gz", ".blf", ".trc", ".csv", ".mf4")
-LOG_SUFFIXES = CANDUMP_SUFFIXES + FOREIGN_LOG_SUFFIXES
 MANIFEST_SUFFIXES = (".csv", ".yaml", ".yml")
 REQUIRED_COLUMNS = ("log", "vehicle_id")
 OPTIONAL_COLUMNS = ("config", "calibration")

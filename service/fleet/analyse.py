@@ -140,7 +140,7 @@ def result_rows(result: LogResult) -> tuple[Rows, Rows, Rows]:
 
 
 def commit_result(dataset: FleetDataset, result: LogResult) -> LogResult:
-    """Commit a result's three tables, each replacing the log's earlier rows. A result
+    """Commit a result's three tables in one commit (all or none), replacing the log's earlier rows. A result
     whose records cannot become rows is committed as a failed log instead; returned is
     what was committed."""
     try:
@@ -148,8 +148,7 @@ def commit_result(dataset: FleetDataset, result: LogResult) -> LogResult:
     except InputError as exc:
         result = failed_result(result.task, f"its output cannot be stored: {exc}")
         rows = result_rows(result)
-    for part in rows:
-        dataset.commit(part, source=result.task.source, replace_source=True, vehicle_id=result.task.vehicle_id)
+    dataset.commit(rows, source=result.task.source, replace_source=True, vehicle_id=result.task.vehicle_id)
     return result
 
 

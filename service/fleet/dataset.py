@@ -34,7 +34,7 @@ import json
 import os
 import uuid
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -76,6 +76,17 @@ def _key_strings(table: pa.Table, kind: TableKind) -> pa.Array:
     """One string per row joining its key columns (partition columns included when present)."""
     parts = [pc.cast(table[c], pa.string()) for c in KEYS[kind]]
     return pc.binary_join_element_wise(*parts, "\x1f")
+
+
+@dataclass
+class _Plan:
+    """What one commit will do, gathered under the lock before anything is applied."""
+
+    renames: list[tuple[Path, Path]] = field(default_factory=list)
+    deletes: list[Path] = field(default_factory=list)
+    finals: set[Path] = field(default_factory=set)
+    replaced: int = 0
+    dropped: int = 0
 
 
 class FleetDataset:
@@ -120,66 +131,72 @@ class FleetDataset:
 
     # -- writing -----------------------------------------------------------------------------
 
-    def commit(self, rows: Rows, *, source: str, replace_source: bool, vehicle_id: str | None = None,
-               on_conflict: Conflict | None = None) -> CommitResult:
-        """Store ``rows`` (all of one vehicle when ``replace_source``; ``vehicle_id`` names it
-        when ``rows`` may be empty, so that a re-run that finds nothing clears the old rows)."""
-        kind, table = rows.kind, rows.table
+    def commit(self, rows: Rows | Sequence[Rows], *, source: str, replace_source: bool,
+               vehicle_id: str | None = None, on_conflict: Conflict | None = None) -> CommitResult:
+        """Store ``rows`` (one table, or several committed together: all or none of them).
+
+        With ``replace_source`` all rows are one vehicle's; ``vehicle_id`` names it when they
+        may be empty, so that a re-run that finds nothing clears the old rows."""
+        parts = [rows] if isinstance(rows, Rows) else list(rows)
         policy: Conflict = on_conflict or ("new" if replace_source else "old")
-        vehicles = set(table["vehicle_id"].to_pylist())
         if replace_source:
+            vehicles = {v for r in parts for v in r.table["vehicle_id"].to_pylist()}
             if vehicle_id is not None:
                 vehicles.add(vehicle_id)
             if len(vehicles) != 1:
                 raise InputError(f"a replace_source commit holds one vehicle's rows, got {sorted(vehicles)}")
-        table = self._unique(table, kind, keep="last" if policy == "new" else "first")
-        tag = source_tag(source)
+            vehicle_id = next(iter(vehicles))
         with self._locked():
-            renames: list[tuple[Path, Path]] = []
-            deletes: list[Path] = []
-            replaced = dropped = 0
-            finals: set[Path] = set()
-            if replace_source:
-                for old in self.files(kind, next(iter(vehicles))):
-                    if old.name == f"part-{tag}.parquet":
-                        deletes.append(old)
-                        replaced += pq.read_metadata(old).num_rows
-            for vid, date in sorted({(v, d) for v, d in zip(table["vehicle_id"].to_pylist(),
-                                                             table["date"].to_pylist())}):
-                part = table.filter(pc.and_(pc.equal(table["vehicle_id"], vid), pc.equal(table["date"], date)))
-                pdir = self.root / kind / f"vehicle_id={vid}" / f"date={date}"
-                pdir.mkdir(parents=True, exist_ok=True)
-                new_keys = _key_strings(part, kind)
-                for other in sorted(pdir.glob("*.parquet")):
-                    if other in deletes:
-                        continue
-                    stored = self._read_file(other, kind)
-                    clash = pc.is_in(_key_strings(stored, kind), value_set=new_keys)
-                    n_clash = int(pc.sum(clash).as_py() or 0)
-                    if not n_clash:
-                        continue
-                    if policy == "new":
-                        kept = stored.filter(pc.invert(clash))
-                        replaced += n_clash
-                        if kept.num_rows:
-                            renames.append((self._write_partial(kept, other), other))
-                        else:
-                            deletes.append(other)
-                    else:
-                        taken = pc.is_in(new_keys, value_set=_key_strings(stored, kind))
-                        part = part.filter(pc.invert(taken))
-                        new_keys = _key_strings(part, kind)
-                        dropped += n_clash
-                if not part.num_rows:
+            plan = _Plan()
+            for r in parts:
+                self._plan(plan, r, source_tag(source), policy, vehicle_id if replace_source else None)
+            plan.deletes = [d for d in plan.deletes if d not in plan.finals]
+            self._apply(plan.renames, plan.deletes)
+        written = sum(pq.read_metadata(f).num_rows for f in plan.finals)
+        return CommitResult(written=written, replaced=plan.replaced, dropped=plan.dropped)
+
+    def _plan(self, plan: _Plan, rows: Rows, tag: str, policy: Conflict, replaces: str | None) -> None:
+        """Add one table's files to write, rewrite and delete to ``plan`` (``replaces``: the
+        vehicle whose files of this source go)."""
+        kind = rows.kind
+        table = self._unique(rows.table, kind, keep="last" if policy == "new" else "first")
+        if replaces is not None:
+            for old in self.files(kind, replaces):
+                if old.name == f"part-{tag}.parquet":
+                    plan.deletes.append(old)
+                    plan.replaced += pq.read_metadata(old).num_rows
+        for vid, date in sorted({(v, d) for v, d in zip(table["vehicle_id"].to_pylist(),
+                                                         table["date"].to_pylist())}):
+            part = table.filter(pc.and_(pc.equal(table["vehicle_id"], vid), pc.equal(table["date"], date)))
+            pdir = self.root / kind / f"vehicle_id={vid}" / f"date={date}"
+            pdir.mkdir(parents=True, exist_ok=True)
+            new_keys = _key_strings(part, kind)
+            for other in sorted(pdir.glob("*.parquet")):
+                if other in plan.deletes:
                     continue
-                final = pdir / (f"part-{tag}.parquet" if replace_source else
-                                f"part-{tag}-{uuid.uuid4().hex[:12]}.parquet")
-                renames.append((self._write_partial(part, final), final))
-                finals.add(final)
-            deletes = [d for d in deletes if d not in finals]
-            self._apply(renames, deletes)
-        written = sum(pq.read_metadata(f).num_rows for f in finals)
-        return CommitResult(written=written, replaced=replaced, dropped=dropped)
+                stored = self._read_file(other, kind)
+                clash = pc.is_in(_key_strings(stored, kind), value_set=new_keys)
+                n_clash = int(pc.sum(clash).as_py() or 0)
+                if not n_clash:
+                    continue
+                if policy == "new":
+                    kept = stored.filter(pc.invert(clash))
+                    plan.replaced += n_clash
+                    if kept.num_rows:
+                        plan.renames.append((self._write_partial(kept, other), other))
+                    else:
+                        plan.deletes.append(other)
+                else:
+                    taken = pc.is_in(new_keys, value_set=_key_strings(stored, kind))
+                    part = part.filter(pc.invert(taken))
+                    new_keys = _key_strings(part, kind)
+                    plan.dropped += n_clash
+            if not part.num_rows:
+                continue
+            final = pdir / (f"part-{tag}.parquet" if replaces is not None else
+                            f"part-{tag}-{uuid.uuid4().hex[:12]}.parquet")
+            plan.renames.append((self._write_partial(part, final), final))
+            plan.finals.add(final)
 
     @staticmethod
     def _unique(table: pa.Table, kind: TableKind, *, keep: Literal["first", "last"]) -> pa.Table:

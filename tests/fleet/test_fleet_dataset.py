@@ -183,3 +183,22 @@ def test_two_writer_processes_keep_one_row_per_key(tmp_path: Path) -> None:
 
 def test_source_tag_is_stable() -> None:
     assert dataset_mod.source_tag("a/b.log") == dataset_mod.source_tag("a/b.log") != dataset_mod.source_tag("b.log")
+
+
+def test_tables_committed_together_are_all_or_none(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    fd = FleetDataset(tmp_path)
+    ev = AlarmEvent("1", "raised", "low_damping", T0 + 100.0, 0.15).to_json_dict()
+    both = [make_rows("windows", windows(3), vehicle_id="v1", source="s.log"),
+            make_rows("alarms", [ev], vehicle_id="v1", source="s.log")]
+
+    def killed(self: FleetDataset, renames: object, deletes: object) -> None:
+        raise KeyboardInterrupt
+
+    with monkeypatch.context() as m:
+        m.setattr(FleetDataset, "_apply", killed)
+        with pytest.raises(KeyboardInterrupt):
+            fd.commit(both, source="s.log", replace_source=True)
+    FleetDataset(tmp_path)
+    assert fd.read("windows").num_rows == 0 and fd.read("alarms").num_rows == 0
+    res = fd.commit(both, source="s.log", replace_source=True)
+    assert res.written == 4 and len(table(tmp_path)) == 3 and len(table(tmp_path, "alarms")) == 1

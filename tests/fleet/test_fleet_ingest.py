@@ -1,0 +1,302 @@
+"""``fleet ingest`` against a real Mosquitto on 127.0.0.1, the vehicles being ``MqttSink``s.
+
+What is asserted: every key of what the vehicles publish is stored exactly once with the
+published values, whatever is delivered twice; bad messages are counted by reason and give
+no row; a stop, a kill before a commit and a restart with the same client id lose nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import paho.mqtt.client as mqtt
+import pytest
+from paho.mqtt.enums import CallbackAPIVersion
+
+from service.commands.fleet_ingest_cmd import broker_address
+from service.config import MqttConfig
+from service.fleet.dataset import FleetDataset
+from service.fleet.mqtt_ingest import IngestSettings, IngestStats, Rejected, UplinkIngest, parse_message
+from service.fleet.schema import TableKind
+from service.input_health import InputHealth
+from service.records import AlarmEvent, WindowResult, to_json_line
+from service.sinks.mqtt import MqttSink
+from service.sinks.outbox import Outbox
+from service.sinks.uplink_topics import UplinkTopic, UplinkTopics, parse_topic, subscriptions
+from tests.sinks.mosquitto_broker import MOSQUITTO, Broker
+
+ROOT = Path(__file__).resolve().parents[2]
+T0 = 1.75e9
+
+
+@pytest.fixture
+def broker(tmp_path: Path) -> Iterator[Broker]:
+    if MOSQUITTO is None:
+        pytest.skip("mosquitto binary not found (apt-get install mosquitto; .ci/run installs it)")
+    d = tmp_path / "broker"
+    d.mkdir()
+    b = Broker(d)
+    b.start()
+    yield b
+    b.stop()
+
+
+def _wait(cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+@dataclass
+class Vehicle:
+    """A vehicle's uplink: the project's own sink over its own outbox."""
+
+    sink: MqttSink
+    outbox: Outbox
+
+    def close(self) -> None:
+        self.sink.close()
+        self.outbox.close()
+
+
+def _vehicle(port: int, vehicle_id: str, tmp_path: Path) -> Vehicle:
+    config = MqttConfig(enabled=True, host="127.0.0.1", port=port, vehicle_id=vehicle_id, reconnect_min_s=0.1,
+                        reconnect_max_s=0.5, health_interval_s=0.01)
+    outbox = Outbox(tmp_path / f"outbox-{vehicle_id}.db")
+    v = Vehicle(MqttSink(config, outbox), outbox)
+    assert v.sink.wait_connected(10)
+    return v
+
+
+def _window(position: str, i: int) -> WindowResult:
+    end = T0 + 60.0 * i
+    zeta2 = 0.3 - 0.001 * i
+    causes = (("body", "holdover"),) if i == 2 else ()
+    return WindowResult(position, end - 60.0, end, -0.31, 0.31, zeta2, zeta2 - 0.02, zeta2 + 0.02,
+                        "ok" if i != 3 else "invalid", ("timing_unsettled:body",) if causes else (),
+                        coherence=0.9, bogie_band_rms=0.4, missing_fraction=0.0, speed_kmh=80.0 + i,
+                        zeta2_weighted=zeta2, n_eff=120.0, timing_stderr_s=1e-4, timing_causes=causes)
+
+
+class Ingest:
+    """An ``UplinkIngest`` running in a thread, as the command runs it."""
+
+    def __init__(self, port: int, dataset: Path, client_id: str = "test-ingest", *, flush_s: float = 10.0,
+                 batch: int = 500) -> None:
+        settings = IngestSettings("127.0.0.1", port, "dampwatch", client_id, flush_s=flush_s, batch=batch)
+        self.ingest = UplinkIngest(FleetDataset(dataset), settings)
+        self.stop = threading.Event()
+        self.result: list[IngestStats] = []
+        self.thread = threading.Thread(target=lambda: self.result.append(self.ingest.run(self.stop)))
+        self.thread.start()
+        assert self.ingest.wait_subscribed(10), "the ingest did not subscribe"
+
+    def wait_messages(self, n: int) -> IngestStats:
+        assert _wait(lambda: self.ingest.stats().messages >= n), f"{self.ingest.stats()} (waited for {n})"
+        return self.ingest.stats()
+
+    def close(self) -> IngestStats:
+        self.stop.set()
+        self.thread.join(20)
+        assert not self.thread.is_alive() and self.result, "the ingest did not stop"
+        return self.result[0]
+
+
+def _publisher(port: int) -> mqtt.Client:
+    c = mqtt.Client(CallbackAPIVersion.VERSION2, client_id="raw-publisher")
+    c.connect("127.0.0.1", port)
+    c.loop_start()
+    return c
+
+
+def _rows(dataset: Path, kind: TableKind) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = FleetDataset(dataset).read(kind).to_pylist()
+    return rows
+
+
+def _same(stored: object, published: object) -> bool:
+    if isinstance(published, float) and isinstance(stored, float):
+        return stored == published or (math.isnan(stored) and math.isnan(published))
+    return stored == published
+
+
+def test_two_vehicles_each_key_once_with_the_published_values(broker: Broker, tmp_path: Path) -> None:
+    ds = tmp_path / "fleet"
+    ingest = Ingest(broker.port, ds, flush_s=0.3, batch=7)  # several commits: copies cross batches too
+    cars = {vid: _vehicle(broker.port, vid, tmp_path) for vid in ("car-1", "car-2")}
+    raw = _publisher(broker.port)
+    windows = {vid: [_window(pos, i) for pos in ("1", "2") for i in range(5)] for vid in cars}
+    alarms = {vid: AlarmEvent("2", "raised", "low_damping", T0 + 240.0, 0.12, ("low",)) for vid in cars}
+    healths = {vid: [InputHealth(frames=100 * k, windows=k, bus_time=T0 + 300.0 + k, skipped={"short": k})
+                     for k in (1, 2)] for vid in cars}
+    try:
+        for vid, car in cars.items():
+            for w in windows[vid]:
+                car.sink.window(w)
+            car.sink.alarm(alarms[vid])
+            assert car.sink.wait_drained(10)
+            for h in healths[vid]:
+                time.sleep(0.02)  # past health_interval_s: each one is published
+                car.sink.health(h)
+        copies = [cars["car-1"].sink.topics.window(windows["car-1"][0]),
+                  cars["car-1"].sink.topics.window(windows["car-1"][0]),
+                  cars["car-2"].sink.topics.alarm(alarms["car-2"])]
+        for m in copies:  # redeliveries: the very same message again
+            raw.publish(m.topic, m.payload, qos=1).wait_for_publish(5)
+        good = json.loads(copies[0].payload)
+        raw.publish("dampwatch/car-1/1/window", b"{not json", qos=1).wait_for_publish(5)
+        raw.publish("dampwatch/bad car!/1/window", json.dumps(good), qos=1).wait_for_publish(5)
+        raw.publish("dampwatch/car-2/health", json.dumps({"type": "health", "frames": 3}), qos=1).wait_for_publish(5)
+        stats = ingest.wait_messages(20 + 2 + 4 + 3 + 3)
+    finally:
+        final = ingest.close()
+        raw.disconnect()
+        raw.loop_stop()
+        for car in cars.values():
+            car.close()
+    assert stats.messages == final.messages == 32, "no message arrived twice besides the three copies"
+    assert final.rejected == {"json": 1, "vehicle_id": 1, "no_bus_time": 1}
+    assert final.written == {"windows": 20, "alarms": 2, "health": 4}
+    assert final.duplicates == 3
+
+    stored = {(r["vehicle_id"], r["position"], r["window_end_ms"]): r for r in _rows(ds, "windows")}
+    assert len(stored) == len(_rows(ds, "windows")) == 20
+    for vid, published in windows.items():
+        for w in published:
+            row = stored[(vid, w.position, round(w.window_end * 1000))]
+            record = w.to_json_dict()
+            assert row["source"] == f"mqtt:dampwatch/{vid}/{w.position}/window"
+            for k, v in record.items():
+                if k == "type":
+                    continue
+                value = json.loads(row[k]) if k == "timing_causes" else row[k]
+                assert _same(value, v), (k, value, v)
+            if "timing_causes" not in record:
+                assert row["timing_causes"] is None
+            assert row["extras"] is None
+    alarm_rows = _rows(ds, "alarms")
+    assert sorted(r["vehicle_id"] for r in alarm_rows) == ["car-1", "car-2"]
+    for r in alarm_rows:
+        a = alarms[r["vehicle_id"]]
+        assert (r["position"], r["kind"], r["state"], r["at"], r["zeta2"], r["reasons"]) == \
+               (a.position, a.kind, a.state, a.at, a.zeta2, list(a.reasons))
+    health_rows = _rows(ds, "health")
+    assert sorted((r["vehicle_id"], r["at"]) for r in health_rows) == \
+           sorted((vid, h.bus_time) for vid, hs in healths.items() for h in hs)
+    for r in health_rows:
+        h = next(h for h in healths[r["vehicle_id"]] if h.bus_time == r["at"])
+        payload = json.loads(r["payload"])
+        assert {k: payload[k] for k in h.as_dict()} == json.loads(json.dumps(h.as_dict()))
+        assert payload["mqtt_connected"] is True and "type" not in payload
+        assert (r["frames"], r["windows"], json.loads(r["skipped"])) == (h.frames, h.windows, dict(h.skipped))
+
+
+def test_a_restart_with_the_same_client_id_loses_nothing(broker: Broker, tmp_path: Path) -> None:
+    ds = tmp_path / "fleet"
+    car = _vehicle(broker.port, "car-3", tmp_path)
+    try:
+        first = Ingest(broker.port, ds, client_id="restart-test", flush_s=0.2)
+        for i in range(10):
+            car.sink.window(_window("1", i))
+        first.wait_messages(10)
+        assert first.close().written == {"windows": 10}
+        for i in range(10, 30):  # while no ingest runs: the broker queues them for the session
+            car.sink.window(_window("1", i))
+        assert car.sink.wait_drained(10)
+        second = Ingest(broker.port, ds, client_id="restart-test", flush_s=0.2)
+        second.wait_messages(20)
+        time.sleep(0.3)  # a copy of an acknowledged message would arrive now
+        stats = second.close()
+    finally:
+        car.close()
+    assert stats.messages == 20, "the first run acknowledged what it committed: nothing comes twice"
+    assert stats.written == {"windows": 20} and stats.duplicates == 0
+    rows = _rows(ds, "windows")
+    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(30)]
+
+
+def _command(port: int, ds: Path, *extra: str) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.Popen(
+        [sys.executable, "-m", "service.cli", "fleet", "ingest", "--mqtt", f"127.0.0.1:{port}", "--out", str(ds),
+         "--client-id", "kill-test", *extra], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+
+
+def test_a_kill_before_the_commit_loses_nothing_and_sigterm_commits(broker: Broker, tmp_path: Path) -> None:
+    ds = tmp_path / "fleet"
+    Ingest(broker.port, ds, client_id="kill-test").close()  # the session exists: publishing may start at once
+    car = _vehicle(broker.port, "car-4", tmp_path)
+    try:
+        proc = _command(broker.port, ds, "--flush-s", "3600")
+        for i in range(10):
+            car.sink.window(_window("2", i))
+        assert car.sink.wait_drained(10)
+        time.sleep(2.0)  # delivered to the process (which holds them, uncommitted and unacknowledged)
+        proc.kill()
+        proc.communicate(timeout=10)
+        assert _rows(ds, "windows") == []
+        proc = _command(broker.port, ds, "--flush-s", "0.2")
+        for i in range(10, 15):
+            car.sink.window(_window("2", i))
+        assert _wait(lambda: len(_rows(ds, "windows")) >= 15, 30), "the killed run's messages were not redelivered"
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        car.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "15 messages, 15 rows written (windows 15, alarms 0, health 0), 0 duplicates dropped, 0 rejected" in out
+    rows = _rows(ds, "windows")
+    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(15)]
+
+
+def test_messages_outside_the_contract_are_rejected_by_reason() -> None:
+    w = to_json_line(_window("1", 0))
+    cases = {
+        ("elsewhere/car-1/1/window", w): "topic",
+        ("dampwatch/car-1/1/spectra", w): "topic",
+        ("dampwatch/car-1/health/extra", w): "topic",
+        ("dampwatch/-car/1/window", w): "vehicle_id",
+        ("dampwatch/car-1/1/window", "[1, 2]"): "json",
+        ("dampwatch/car-1/1/window", "\xff"): "json",
+        ("dampwatch/car-1/1/alarm", w): "type",
+        ("dampwatch/car-1/2/window", w): "position",
+        ("dampwatch/car-1/1/window", w.replace(f'"window_end":{T0}', '"window_end":null')): "record",
+        ("dampwatch/car-1/health", '{"type":"health","bus_time":NaN}'): "no_bus_time",
+    }
+    for (topic, payload), reason in cases.items():
+        result = parse_message("dampwatch", topic, payload.encode("latin-1"))
+        assert isinstance(result, Rejected) and result.reason == reason, (topic, payload, result)
+    rows = parse_message("dampwatch/", "dampwatch/car-1/1/window", w.encode())
+    assert not isinstance(rows, Rejected) and rows.kind == "windows" and len(rows) == 1
+
+
+def test_the_topic_grammar_parses_what_the_vehicles_publish() -> None:
+    topics = UplinkTopics("fleet/a", "car-9")
+    assert parse_topic("fleet/a", topics.window(_window("front/left", 1)).topic) == \
+           UplinkTopic("car-9", "front_left", "window")
+    assert parse_topic("fleet/a/", topics.topic(None, "health")) == UplinkTopic("car-9", None, "health")
+    assert parse_topic("fleet/a", topics.topic("1", "alarm")) == UplinkTopic("car-9", "1", "alarm")
+    assert parse_topic("fleet", topics.topic("1", "alarm")) is None
+    assert parse_topic("fleet/a", "fleet/a//1/window") is None
+    assert subscriptions("fleet/a/") == ("fleet/a/+/+/window", "fleet/a/+/+/alarm", "fleet/a/+/health")
+    assert broker_address("broker.local") == ("broker.local", None)
+    assert broker_address("10.0.0.2:8883") == ("10.0.0.2", 8883)
+    assert broker_address("[::1]:1884") == ("::1", 1884)
+    assert broker_address("::1") == ("::1", None)

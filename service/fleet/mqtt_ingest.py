@@ -16,9 +16,11 @@ Delivery is AT LEAST ONCE from the broker to the dataset:
   holds their rows has returned, so a kill at any point (before, during or after a commit)
   leaves every unacknowledged message with the broker, which delivers it again to the next
   process with the same client id; the dataset drops the copies;
-- a message is acknowledged only on the connection it arrived on: after a reconnect the
-  broker sends the earlier ones again (a copy, dropped) rather than risk acknowledging a
-  packet id the new connection gave to another message;
+- a message is acknowledged only on the connection it arrived on (paho drops what it had
+  queued to send when it reconnects, and the ingest queues no acknowledgement once paho has
+  reported the disconnect): after a reconnect the broker sends the unacknowledged ones again
+  (copies, dropped) rather than the ingest risk acknowledging a packet id that a broker
+  which lost the session gave to another message;
 - the broker sends at most ``batch`` unacknowledged messages at a time (MQTT 5 receive
   maximum), so a backlog arrives in commit-sized rounds and never piles up in memory.
 
@@ -188,7 +190,8 @@ class UplinkIngest:
         self._buffer: list[_Received] = []
         self._first_at: float | None = None  # monotonic time of the oldest buffered message
         self._full = threading.Event()  # the buffer holds a batch
-        self._generation = 0
+        self._generation = 0  # counts disconnects: a packet id means one message within one generation
+        self._connections = 0
         self._subscribed = threading.Event()
         self._counts = _Counts()
         self._started = False
@@ -237,6 +240,11 @@ class UplinkIngest:
             self.close()
         return self.stats()
 
+    @property
+    def subscribed(self) -> bool:
+        """Connected, with every subscription granted."""
+        return self._subscribed.is_set()
+
     def wait_subscribed(self, timeout_s: float) -> bool:
         """True once the broker has granted every subscription (on the current connection)."""
         return self._subscribed.wait(timeout_s)
@@ -259,12 +267,11 @@ class UplinkIngest:
             with self._lock:
                 self._counts.written[kind] += result.written
                 self._counts.duplicates += len(rows) - result.written
-        with self._lock:
+        with self._lock:  # held: a disconnect cannot slip in between the check and the acks
             self._counts.commits += 1
-            generation = self._generation
-        for received in batch:
-            if received.generation == generation:
-                self._client.ack(received.mid, received.qos)
+            for received in batch:
+                if received.generation == self._generation:
+                    self._client.ack(received.mid, received.qos)
 
     def close(self) -> None:
         """Commit and acknowledge what is held, then disconnect (the session stays on the broker)."""
@@ -316,8 +323,8 @@ class UplinkIngest:
                         reason_code)
             return
         with self._lock:
-            self._generation += 1
-            first = self._generation == 1
+            self._connections += 1
+            first = self._connections == 1
         if not first and not flags.session_present:
             log.warning("fleet ingest: the broker kept no session for %r: what was published while "
                         "disconnected is lost unless the vehicles send it again", self.settings.client_id)
@@ -339,6 +346,8 @@ class UplinkIngest:
 
     def _on_disconnect(self, client: mqtt.Client, userdata: object, flags: Any, reason_code: Any,
                        properties: Any) -> None:
+        with self._lock:
+            self._generation += 1
         self._subscribed.clear()
         if self._started:
             log.warning("fleet ingest: disconnected (%s); paho reconnects", reason_code)

@@ -229,6 +229,33 @@ def test_a_restart_with_the_same_client_id_loses_nothing(broker: Broker, tmp_pat
     assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(30)]
 
 
+def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_path: Path) -> None:
+    ds = tmp_path / "fleet"
+    car = _vehicle(broker.port, "car-5", tmp_path)
+    try:
+        ingest = Ingest(broker.port, ds, client_id="outage-test", flush_s=3600)
+        for i in range(10):
+            car.sink.window(_window("1", i))
+        ingest.wait_messages(10)  # held, not committed, not acknowledged
+        broker.stop()
+        assert _wait(lambda: not ingest.ingest.subscribed, 10)
+        broker.start()
+        assert ingest.ingest.wait_subscribed(20), "the ingest did not reconnect"
+        # the broker sends the ten again on the resumed session; the copies held from the
+        # first connection are committed but never acknowledged on the second
+        ingest.wait_messages(20)
+        stats = ingest.close()
+        again = Ingest(broker.port, ds, client_id="outage-test", flush_s=0.2)
+        time.sleep(0.5)  # a copy of an unacknowledged message would arrive now
+        after = again.close()
+    finally:
+        car.close()
+    assert (stats.messages, stats.written, stats.duplicates) == (20, {"windows": 10}, 10)
+    assert after.messages == 0, "every message was acknowledged once committed"
+    rows = _rows(ds, "windows")
+    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(10)]
+
+
 def _command(port: int, ds: Path, *extra: str) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -24,8 +25,9 @@ import paho.mqtt.client as mqtt
 import pytest
 from paho.mqtt.enums import CallbackAPIVersion
 
-from service.commands.fleet_ingest_cmd import broker_address
-from service.config import MqttConfig
+from service.commands.fleet_ingest_cmd import broker_address, configure_client
+from service.config import MqttConfig, load_config
+from service.errors import ConfigError
 from service.fleet.dataset import FleetDataset
 from service.fleet.mqtt_ingest import IngestSettings, IngestStats, Rejected, UplinkIngest, parse_message
 from service.fleet.schema import TableKind
@@ -34,7 +36,8 @@ from service.records import AlarmEvent, WindowResult, to_json_line
 from service.sinks.mqtt import MqttSink
 from service.sinks.outbox import Outbox
 from service.sinks.uplink_topics import UplinkTopic, UplinkTopics, parse_topic, subscriptions
-from tests.sinks.mosquitto_broker import MOSQUITTO, Broker
+from tests.sinks.mosquitto_broker import MOSQUITTO, MOSQUITTO_PASSWD, Broker
+from tests.sinks.test_sink_mqtt import _make_ca_and_cert
 
 ROOT = Path(__file__).resolve().parents[2]
 T0 = 1.75e9
@@ -96,9 +99,10 @@ class Ingest:
     """An ``UplinkIngest`` running in a thread, as the command runs it."""
 
     def __init__(self, port: int, dataset: Path, client_id: str = "test-ingest", *, flush_s: float = 10.0,
-                 batch: int = 500) -> None:
+                 batch: int = 500, config: MqttConfig | None = None) -> None:
         settings = IngestSettings("127.0.0.1", port, "dampwatch", client_id, flush_s=flush_s, batch=batch)
-        self.ingest = UplinkIngest(FleetDataset(dataset), settings)
+        secure = None if config is None else (lambda client: configure_client(client, config))
+        self.ingest = UplinkIngest(FleetDataset(dataset), settings, configure=secure)
         self.stop = threading.Event()
         self.result: list[IngestStats] = []
         self.thread = threading.Thread(target=lambda: self.result.append(self.ingest.run(self.stop)))
@@ -254,6 +258,54 @@ def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_pa
     assert after.messages == 0, "every message was acknowledged once committed"
     rows = _rows(ds, "windows")
     assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(10)]
+
+
+@pytest.mark.skipif(MOSQUITTO_PASSWD is None or shutil.which("openssl") is None,
+                    reason="mosquitto_passwd or openssl not found")
+def test_credentials_and_tls_come_from_the_config_as_for_the_vehicles(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    if MOSQUITTO is None or MOSQUITTO_PASSWD is None:
+        pytest.skip("mosquitto binary not found (apt-get install mosquitto; .ci/run installs it)")
+    pwfile = tmp_path / "passwd"
+    subprocess.run([MOSQUITTO_PASSWD, "-b", "-c", str(pwfile), "depot", "s3cret"], check=True)
+    pwfile.chmod(0o644)
+    ca, crt, key = _make_ca_and_cert(tmp_path, "broker")
+    (tmp_path / "broker").mkdir()
+    b = Broker(tmp_path / "broker", anonymous=False,
+               extra_conf=f"password_file {pwfile}\ncafile {ca}\ncertfile {crt}\nkeyfile {key}\n")
+    b.start()
+    cfg_file = tmp_path / "c.yaml"
+    cfg_file.write_text(f"mqtt:\n  enabled: true\n  port: {b.port}\n  tls: true\n  ca_file: {ca}\n"
+                        "  reconnect_min_s: 0.1\n  reconnect_max_s: 0.5\n  health_interval_s: 0.01\n")
+    monkeypatch.setenv("DAMPWATCH_MQTT__USERNAME", "depot")
+    ds = tmp_path / "fleet"
+    try:
+        monkeypatch.setenv("DAMPWATCH_MQTT__PASSWORD", "wrong")
+        settings = IngestSettings("127.0.0.1", b.port, "dampwatch", "secure-test")
+        refused = UplinkIngest(FleetDataset(ds), settings,
+                               configure=lambda client: configure_client(client, load_config(cfg_file).mqtt))
+        refused.start()
+        assert not refused.wait_subscribed(1.5), "a wrong password was let in"
+        refused.close()
+        with pytest.raises(ConfigError, match="ca_file"):
+            configure_client(mqtt.Client(CallbackAPIVersion.VERSION2),
+                             load_config(cfg_file).mqtt.model_copy(update={"ca_file": tmp_path / "none.pem"}))
+        monkeypatch.setenv("DAMPWATCH_MQTT__PASSWORD", "s3cret")
+        config = load_config(cfg_file).mqtt
+        ingest = Ingest(b.port, ds, client_id="secure-test", config=config)
+        outbox = Outbox(tmp_path / "outbox.db")
+        car = Vehicle(MqttSink(config.model_copy(update={"vehicle_id": "car-6"}), outbox), outbox)
+        try:
+            car.sink.window(_window("1", 0))
+            assert car.sink.wait_drained(10)
+            ingest.wait_messages(1)
+        finally:
+            car.close()
+            stats = ingest.close()
+    finally:
+        b.stop()
+    assert stats.written == {"windows": 1}
+    assert [r["vehicle_id"] for r in _rows(ds, "windows")] == ["car-6"]
 
 
 def _command(port: int, ds: Path, *extra: str) -> subprocess.Popen[str]:

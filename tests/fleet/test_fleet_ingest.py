@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ from service.sinks.mqtt import MqttSink
 from service.sinks.outbox import Outbox
 from service.sinks.uplink_topics import UplinkTopic, UplinkTopics, parse_topic, subscriptions
 from tests.sinks.mosquitto_broker import MOSQUITTO, MOSQUITTO_PASSWD, Broker
-from tests.sinks.test_sink_mqtt import _make_ca_and_cert
+from tests.sinks.test_sink_mqtt import _make_ca_and_cert, _wait
 
 ROOT = Path(__file__).resolve().parents[2]
 T0 = 1.75e9
@@ -53,15 +53,6 @@ def broker(tmp_path: Path) -> Iterator[Broker]:
     b.start()
     yield b
     b.stop()
-
-
-def _wait(cond: Callable[[], bool], timeout_s: float = 20.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return cond()
 
 
 @dataclass
@@ -93,6 +84,19 @@ def _window(position: str, i: int) -> WindowResult:
                         "ok" if i != 3 else "invalid", ("timing_unsettled:body",) if causes else (),
                         coherence=0.9, bogie_band_rms=0.4, missing_fraction=0.0, speed_kmh=80.0 + i,
                         zeta2_weighted=zeta2, n_eff=120.0, timing_stderr_s=1e-4, timing_causes=causes)
+
+
+def _send_windows(car: Vehicle, position: str, indices: range) -> None:
+    for i in indices:
+        car.sink.window(_window(position, i))
+
+
+def _stored_ends(dataset: Path) -> list[int]:
+    return sorted(r["window_end_ms"] for r in _rows(dataset, "windows"))
+
+
+def _ends(indices: range) -> list[int]:
+    return [round((T0 + 60.0 * i) * 1000) for i in indices]
 
 
 class Ingest:
@@ -214,12 +218,10 @@ def test_a_restart_with_the_same_client_id_loses_nothing(broker: Broker, tmp_pat
     car = _vehicle(broker.port, "car-3", tmp_path)
     try:
         first = Ingest(broker.port, ds, client_id="restart-test", flush_s=0.2)
-        for i in range(10):
-            car.sink.window(_window("1", i))
+        _send_windows(car, "1", range(10))
         first.wait_messages(10)
         assert first.close().written == {"windows": 10}
-        for i in range(10, 30):  # while no ingest runs: the broker queues them for the session
-            car.sink.window(_window("1", i))
+        _send_windows(car, "1", range(10, 30))  # while no ingest runs: the broker queues them for the session
         assert car.sink.wait_drained(10)
         second = Ingest(broker.port, ds, client_id="restart-test", flush_s=0.2)
         second.wait_messages(20)
@@ -229,8 +231,7 @@ def test_a_restart_with_the_same_client_id_loses_nothing(broker: Broker, tmp_pat
         car.close()
     assert stats.messages == 20, "the first run acknowledged what it committed: nothing comes twice"
     assert stats.written == {"windows": 20} and stats.duplicates == 0
-    rows = _rows(ds, "windows")
-    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(30)]
+    assert _stored_ends(ds) == _ends(range(30))
 
 
 def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_path: Path) -> None:
@@ -238,8 +239,7 @@ def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_pa
     car = _vehicle(broker.port, "car-5", tmp_path)
     try:
         ingest = Ingest(broker.port, ds, client_id="outage-test", flush_s=3600)
-        for i in range(10):
-            car.sink.window(_window("1", i))
+        _send_windows(car, "1", range(10))
         ingest.wait_messages(10)  # held, not committed, not acknowledged
         broker.stop()
         assert _wait(lambda: not ingest.ingest.subscribed, 10)
@@ -256,8 +256,7 @@ def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_pa
         car.close()
     assert (stats.messages, stats.written, stats.duplicates) == (20, {"windows": 10}, 10)
     assert after.messages == 0, "every message was acknowledged once committed"
-    rows = _rows(ds, "windows")
-    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(10)]
+    assert _stored_ends(ds) == _ends(range(10))
 
 
 @pytest.mark.skipif(MOSQUITTO_PASSWD is None or shutil.which("openssl") is None,
@@ -322,16 +321,14 @@ def test_a_kill_before_the_commit_loses_nothing_and_sigterm_commits(broker: Brok
     car = _vehicle(broker.port, "car-4", tmp_path)
     try:
         proc = _command(broker.port, ds, "--flush-s", "3600")
-        for i in range(10):
-            car.sink.window(_window("2", i))
+        _send_windows(car, "2", range(10))
         assert car.sink.wait_drained(10)
         time.sleep(2.0)  # delivered to the process (which holds them, uncommitted and unacknowledged)
         proc.kill()
         proc.communicate(timeout=10)
         assert _rows(ds, "windows") == []
         proc = _command(broker.port, ds, "--flush-s", "0.2")
-        for i in range(10, 15):
-            car.sink.window(_window("2", i))
+        _send_windows(car, "2", range(10, 15))
         assert _wait(lambda: len(_rows(ds, "windows")) >= 15, 30), "the killed run's messages were not redelivered"
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=20)
@@ -341,8 +338,7 @@ def test_a_kill_before_the_commit_loses_nothing_and_sigterm_commits(broker: Brok
             proc.kill()
     assert proc.returncode == 0, err
     assert "15 messages, 15 rows written (windows 15, alarms 0, health 0), 0 duplicates dropped, 0 rejected" in out
-    rows = _rows(ds, "windows")
-    assert sorted(r["window_end_ms"] for r in rows) == [round((T0 + 60.0 * i) * 1000) for i in range(15)]
+    assert _stored_ends(ds) == _ends(range(15))
 
 
 def test_messages_outside_the_contract_are_rejected_by_reason() -> None:

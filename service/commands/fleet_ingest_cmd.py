@@ -66,10 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--client-id", default=DEFAULT_CLIENT_ID, metavar="ID",
                         help=f"the ingest's MQTT client id; the broker keeps its session under it "
                              f"(default {DEFAULT_CLIENT_ID})")
-    parser.add_argument("--flush-s", type=_positive_seconds, default=10.0, metavar="S",
-                        help="commit what arrived at most this many seconds ago (default 10)")
-    parser.add_argument("--batch", type=_batch, default=500, metavar="N",
-                        help="commit every N messages; also the most the broker sends unacknowledged (default 500)")
+    parser.add_argument("--flush-s", type=_positive_seconds, default=300.0, metavar="S",
+                        help="commit what arrived at most S seconds ago (default 300; each commit adds a file "
+                             "per vehicle and day, which later commits of that day read)")
+    parser.add_argument("--batch", type=_batch, default=1000, metavar="N",
+                        help="commit at the latest every N messages, the most the broker sends unacknowledged "
+                             "(default 1000)")
     parser.add_argument("--duration", type=_positive_seconds, default=None, metavar="S",
                         help="stop after S seconds (default: until SIGINT/SIGTERM)")
 

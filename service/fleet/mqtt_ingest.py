@@ -123,15 +123,19 @@ def parse_message(prefix: str, topic: str, payload: bytes | bytearray) -> Rows |
 @dataclass(frozen=True)
 class IngestSettings:
     """Where to subscribe and how often to commit. ``client_id`` names the broker's session
-    (keep it fixed). ``batch`` (1-65535) is both the commit size and the broker's limit of
-    unacknowledged messages in flight to the ingest."""
+    (keep it fixed). ``batch`` (1-65535) is both the largest commit and the broker's limit of
+    unacknowledged messages in flight to the ingest; it bounds the ingest's memory.
+
+    Each commit adds a file to every (vehicle, day) partition it touches, and a commit reads
+    the files of the partitions it touches to drop stored keys: a short ``flush_s`` makes
+    the commits of a day slower and slower, a long one only delays the rows."""
 
     host: str
     port: int
     prefix: str
     client_id: str
-    flush_s: float = 10.0
-    batch: int = 500
+    flush_s: float
+    batch: int
     keepalive_s: int = 30
 
 
@@ -192,6 +196,7 @@ class UplinkIngest:
         self._full = threading.Event()  # the buffer holds a batch
         self._generation = 0  # counts disconnects: a packet id means one message within one generation
         self._connections = 0
+        self._failing = False  # a failed attempt was logged since the last connection (paho's thread only)
         self._subscribed = threading.Event()
         self._counts = _Counts()
         self._started = False
@@ -319,9 +324,12 @@ class UplinkIngest:
     def _on_connect(self, client: mqtt.Client, userdata: object, flags: Any, reason_code: Any,
                     properties: Any) -> None:
         if reason_code.is_failure:
-            log.warning("fleet ingest: %s:%d refused the connection: %s", self.settings.host, self.settings.port,
-                        reason_code)
+            if not self._failing:
+                log.warning("fleet ingest: %s:%d refused the connection: %s", self.settings.host,
+                            self.settings.port, reason_code)
+            self._failing = True
             return
+        self._failing = False
         with self._lock:
             self._connections += 1
             first = self._connections == 1
@@ -341,8 +349,10 @@ class UplinkIngest:
         self._subscribed.set()
 
     def _on_connect_fail(self, client: mqtt.Client, userdata: object) -> None:
-        log.warning("fleet ingest: cannot connect to %s:%d (network or TLS); retrying", self.settings.host,
-                    self.settings.port)
+        if not self._failing:  # once per outage, not at every retry
+            log.warning("fleet ingest: cannot connect to %s:%d (network or TLS); retrying with backoff",
+                        self.settings.host, self.settings.port)
+        self._failing = True
 
     def _on_disconnect(self, client: mqtt.Client, userdata: object, flags: Any, reason_code: Any,
                        properties: Any) -> None:

@@ -280,7 +280,7 @@ def test_credentials_and_tls_come_from_the_config_as_for_the_vehicles(
     ds = tmp_path / "fleet"
     try:
         monkeypatch.setenv("DAMPWATCH_MQTT__PASSWORD", "wrong")
-        settings = IngestSettings("127.0.0.1", b.port, "dampwatch", "secure-test")
+        settings = IngestSettings("127.0.0.1", b.port, "dampwatch", "secure-test", flush_s=10.0, batch=500)
         refused = UplinkIngest(FleetDataset(ds), settings,
                                configure=lambda client: configure_client(client, load_config(cfg_file).mqtt))
         refused.start()

@@ -303,7 +303,13 @@ class UplinkIngest:
     # -- paho callbacks (paho's thread) -----------------------------------------------------
 
     def _on_message(self, client: mqtt.Client, userdata: object, message: mqtt.MQTTMessage) -> None:
-        result = parse_message(self.settings.prefix, message.topic, message.payload)
+        try:
+            topic = message.topic
+        except UnicodeDecodeError:  # brokers refuse such topics; paho raises on reading one
+            topic = "<not UTF-8>"
+            result: Rows | Rejected = Rejected("topic", "the topic is not UTF-8")
+        else:
+            result = parse_message(self.settings.prefix, topic, message.payload)
         n = 0  # how many of this reason so far (rejections only)
         with self._lock:
             self._counts.messages += 1
@@ -318,7 +324,7 @@ class UplinkIngest:
                 self._full.set()
         if isinstance(result, Rejected):
             level = logging.WARNING if n <= _LOGGED_PER_REASON else logging.DEBUG
-            log.log(level, "fleet ingest: rejected a message on %s (%s): %s", message.topic, result.reason,
+            log.log(level, "fleet ingest: rejected a message on %s (%s): %s", topic, result.reason,
                     result.detail[:300])
 
     def _on_connect(self, client: mqtt.Client, userdata: object, flags: Any, reason_code: Any,

@@ -8,7 +8,6 @@ no row; a stop, a kill before a commit and a restart with the same client id los
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import signal
@@ -136,12 +135,6 @@ def _rows(dataset: Path, kind: TableKind) -> list[dict[str, Any]]:
     return rows
 
 
-def _same(stored: object, published: object) -> bool:
-    if isinstance(published, float) and isinstance(stored, float):
-        return stored == published or (math.isnan(stored) and math.isnan(published))
-    return stored == published
-
-
 def test_two_vehicles_each_key_once_with_the_published_values(broker: Broker, tmp_path: Path) -> None:
     ds = tmp_path / "fleet"
     ingest = Ingest(broker.port, ds, flush_s=0.3, batch=7)  # several commits: copies cross batches too
@@ -192,7 +185,7 @@ def test_two_vehicles_each_key_once_with_the_published_values(broker: Broker, tm
                 if k == "type":
                     continue
                 value = json.loads(row[k]) if k == "timing_causes" else row[k]
-                assert _same(value, v), (k, value, v)
+                assert value == v, (k, value, v)  # floats too: exact through JSON and Parquet
             if "timing_causes" not in record:
                 assert row["timing_causes"] is None
             assert row["extras"] is None

@@ -11,7 +11,8 @@ every key is stored once however often it arrives.
 Delivery is AT LEAST ONCE from the broker to the dataset:
 
 - the session is persistent (MQTT 5, a fixed client id, ``clean_start=False``, a session
-  that never expires): while the ingest is down the broker queues what the vehicles publish;
+  that never expires): while the ingest is down the broker queues what the vehicles publish
+  (from the first time that client id subscribed: before it, there is nobody to queue for);
 - messages are acknowledged by hand (paho's ``manual_ack``), and only after the commit that
   holds their rows has returned, so a kill at any point (before, during or after a commit)
   leaves every unacknowledged message with the broker, which delivers it again to the next

@@ -14,12 +14,11 @@ import argparse
 import sys
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    import paho.mqtt.client as mqtt
 
-    from service.config import MqttConfig
+    pass
 
 DEFAULT_CLIENT_ID = "dampwatch-fleet-ingest"  # not the config's mqtt.client_id: that one is a vehicle's
 
@@ -66,9 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--client-id", default=DEFAULT_CLIENT_ID, metavar="ID",
                         help=f"the ingest's MQTT client id; the broker keeps its session under it "
                              f"(default {DEFAULT_CLIENT_ID})")
-    parser.add_argument("--flush-s", type=_positive_seconds, default=300.0, metavar="S",
-                        help="commit what arrived at most S seconds ago (default 300; each commit adds a file "
-                             "per vehicle and day, which later commits of that day read)")
+    parser.add_argument("--flush-s", type=_positive_seconds, default=30.0, metavar="S",
+                        help="commit what arrived at most S seconds ago (default 30)")
     parser.add_argument("--batch", type=_batch, default=1000, metavar="N",
                         help="commit at the latest every N messages, the most the broker sends unacknowledged "
                              "(default 1000)")
@@ -93,6 +91,7 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     from service.config import load_config
     from service.fleet.dataset import FleetDataset
     from service.fleet.mqtt_ingest import IngestSettings, UplinkIngest
+    from service.sinks.mqtt import configure_client
 
     mqtt_config = load_config(args.config).mqtt
     host, port = args.mqtt
@@ -111,25 +110,3 @@ def _run(args: argparse.Namespace, stop: threading.Event) -> int:
     return 0
 
 
-def configure_client(client: mqtt.Client, config: MqttConfig) -> None:
-    """Credentials, TLS and reconnect backoff from ``config``, as the vehicles' ``MqttSink``
-    sets them (same refusals: ConfigError for a missing file, UplinkError for a TLS failure)."""
-    import ssl
-
-    from service.errors import ConfigError, UplinkError
-
-    if config.username is not None:
-        password = config.password.get_secret_value() if config.password is not None else None
-        client.username_pw_set(config.username, password)
-    if config.tls:
-        files = {name: getattr(config, name) for name in ("ca_file", "cert_file", "key_file")}
-        for name, f in files.items():
-            if f is not None and not f.is_file():
-                raise ConfigError(f"mqtt.{name}: no such file {f}")
-        ca, cert, key = (None if f is None else str(f) for f in files.values())
-        try:
-            client.tls_set(ca_certs=ca, certfile=cert, keyfile=key, cert_reqs=ssl.CERT_REQUIRED)
-        except (ssl.SSLError, OSError, ValueError) as exc:
-            raise UplinkError(f"mqtt: TLS setup failed: {exc}") from exc
-    # paho waits float seconds; its annotations say int
-    client.reconnect_delay_set(min_delay=cast(int, config.reconnect_min_s), max_delay=cast(int, config.reconnect_max_s))

@@ -3,7 +3,7 @@
 Layout (readable with ``pyarrow.dataset.dataset(DATASET/windows, partitioning="hive")`` or
 DuckDB's ``read_parquet('DATASET/windows/**/*.parquet', hive_partitioning=true)``)::
 
-    DATASET/windows/vehicle_id=<id>/date=<YYYY-MM-DD>/part-<source hash>[-<n>].parquet
+    DATASET/windows/vehicle_id=<id>/date=<YYYY-MM-DD>/part-<source hash>.parquet
     DATASET/alarms/...   DATASET/health/...
     DATASET/.lock        writers take it (flock) for each commit
     DATASET/_journal.json  only while a commit is applied (readers skip "_" and "." names)
@@ -15,7 +15,11 @@ Invariants a commit keeps, under the lock:
   are all removed and the new ones written, so a re-run leaves no duplicate and no stale row;
   rows of other sources with a key it writes are removed too (``on_conflict="new"``);
 - ``replace_source=False`` (the uplink, at least once): rows whose key is already stored are
-  dropped (``on_conflict="old"``), so a redelivered message changes nothing.
+  dropped (``on_conflict="old"``), so a redelivered message changes nothing; the rest are
+  added to that source's file of the partition, so a day of small commits stays one file.
+
+A source has one file per partition: a commit reads the partition's files (for the keys) and
+rewrites the files it changes, so its cost grows with the rows of one vehicle-day.
 
 Crash atomicity: new file contents go to ``*.partial`` files, then the list of renames and
 deletions is written to ``_journal.json`` (itself renamed into place), then applied. A
@@ -85,6 +89,7 @@ class _Plan:
     renames: list[tuple[Path, Path]] = field(default_factory=list)
     deletes: list[Path] = field(default_factory=list)
     finals: set[Path] = field(default_factory=set)
+    written: int = 0
     replaced: int = 0
     dropped: int = 0
 
@@ -152,8 +157,7 @@ class FleetDataset:
                 self._plan(plan, r, source_tag(source), policy, vehicle_id if replace_source else None)
             plan.deletes = [d for d in plan.deletes if d not in plan.finals]
             self._apply(plan.renames, plan.deletes)
-        written = sum(pq.read_metadata(f).num_rows for f in plan.finals)
-        return CommitResult(written=written, replaced=plan.replaced, dropped=plan.dropped)
+        return CommitResult(written=plan.written, replaced=plan.replaced, dropped=plan.dropped)
 
     def _plan(self, plan: _Plan, rows: Rows, tag: str, policy: Conflict, replaces: str | None) -> None:
         """Add one table's files to write, rewrite and delete to ``plan`` (``replaces``: the
@@ -193,8 +197,10 @@ class FleetDataset:
                     plan.dropped += n_clash
             if not part.num_rows:
                 continue
-            final = pdir / (f"part-{tag}.parquet" if replaces is not None else
-                            f"part-{tag}-{uuid.uuid4().hex[:12]}.parquet")
+            final = pdir / f"part-{tag}.parquet"
+            plan.written += part.num_rows
+            if replaces is None and final.exists():  # appended to this source's one file of the partition
+                part = pa.concat_tables([self._read_file(final, kind), part])
             plan.renames.append((self._write_partial(part, final), final))
             plan.finals.add(final)
 

@@ -127,9 +127,9 @@ class IngestSettings:
     (keep it fixed). ``batch`` (1-65535) is both the largest commit and the broker's limit of
     unacknowledged messages in flight to the ingest; it bounds the ingest's memory.
 
-    Each commit adds a file to every (vehicle, day) partition it touches, and a commit reads
-    the files of the partitions it touches to drop stored keys: a short ``flush_s`` makes
-    the commits of a day slower and slower, a long one only delays the rows."""
+    A commit reads the files of every (vehicle, day) partition it touches, to drop stored
+    keys, and rewrites the uplink's one file there: its cost grows with a vehicle-day's rows,
+    not with the number of commits, so ``flush_s`` only trades delay against commits."""
 
     host: str
     port: int

@@ -27,7 +27,7 @@ import logging
 import ssl
 import threading
 import time
-from typing import Any
+from typing import Any, cast
 
 import paho.mqtt.client as mqtt
 from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode
@@ -39,9 +39,30 @@ from service.records import AlarmEvent, WindowResult
 from service.sinks.outbox import Outbox, OutboxMessage
 from service.sinks.uplink_topics import UplinkMessage, UplinkTopics, topic_segment
 
-__all__ = ["MqttSink", "topic_segment"]
+__all__ = ["MqttSink", "configure_client", "topic_segment"]
 
 log = logging.getLogger(__name__)
+
+
+def configure_client(client: mqtt.Client, config: MqttConfig) -> None:
+    """Credentials, TLS and reconnect backoff from ``config``: the uplink's, and the fleet
+    ingest's on the other side of the broker. ConfigError names a missing file, UplinkError
+    a TLS setup the ssl module refused. (MqttConfig refuses contradicting settings.)"""
+    if config.username is not None:
+        password = config.password.get_secret_value() if config.password is not None else None
+        client.username_pw_set(config.username, password)
+    if config.tls:
+        files = {name: getattr(config, name) for name in ("ca_file", "cert_file", "key_file")}
+        for name, f in files.items():
+            if f is not None and not f.is_file():
+                raise ConfigError(f"mqtt.{name}: no such file {f}")
+        ca, cert, key = (None if f is None else str(f) for f in files.values())
+        try:
+            client.tls_set(ca_certs=ca, certfile=cert, keyfile=key, cert_reqs=ssl.CERT_REQUIRED)
+        except (ssl.SSLError, OSError, ValueError) as exc:
+            raise UplinkError(f"mqtt: TLS setup failed: {exc}") from exc
+    # paho waits float seconds; its annotations say int
+    client.reconnect_delay_set(min_delay=cast(int, config.reconnect_min_s), max_delay=cast(int, config.reconnect_max_s))
 
 
 class MqttSink:
@@ -81,25 +102,7 @@ class MqttSink:
             protocol=mqtt.MQTTv311,
             clean_session=True,
         )
-        if config.username is not None:  # (MqttConfig refuses contradicting settings)
-            password = config.password.get_secret_value() if config.password is not None else None
-            client.username_pw_set(config.username, password)
-        if config.tls:
-            for name in ("ca_file", "cert_file", "key_file"):
-                f = getattr(config, name)
-                if f is not None and not f.is_file():
-                    raise ConfigError(f"mqtt.{name}: no such file {f}")
-            try:
-                client.tls_set(
-                    ca_certs=str(config.ca_file) if config.ca_file else None,
-                    certfile=str(config.cert_file) if config.cert_file else None,
-                    keyfile=str(config.key_file) if config.key_file else None,
-                    cert_reqs=ssl.CERT_REQUIRED,
-                )
-            except (ssl.SSLError, OSError, ValueError) as exc:
-                raise UplinkError(f"mqtt: TLS setup failed: {exc}") from exc
-        client.reconnect_delay_set(min_delay=config.reconnect_min_s,  # type: ignore[arg-type]
-                                   max_delay=config.reconnect_max_s)  # type: ignore[arg-type]
+        configure_client(client, config)
         client.on_connect = self._on_connect
         client.on_connect_fail = self._on_connect_fail
         client.on_disconnect = self._on_disconnect

@@ -202,3 +202,12 @@ def test_tables_committed_together_are_all_or_none(tmp_path: Path, monkeypatch: 
     assert fd.read("windows").num_rows == 0 and fd.read("alarms").num_rows == 0
     res = fd.commit(both, source="s.log", replace_source=True)
     assert res.written == 4 and len(table(tmp_path)) == 3 and len(table(tmp_path, "alarms")) == 1
+
+
+def test_uplink_commits_of_a_day_stay_one_file_and_count_only_new_rows(tmp_path: Path) -> None:
+    fd = FleetDataset(tmp_path)
+    for k in range(5):
+        res = fd.commit(make_rows("windows", windows(3, start=T0 + 60.0 + 30.0 * k), vehicle_id="v1", source="mqtt"),
+                        source="mqtt", replace_source=False)
+        assert (res.written, res.dropped) == (3, 0)
+    assert len(fd.files("windows")) == 1 and fd.read("windows").num_rows == 15

@@ -24,7 +24,7 @@ import paho.mqtt.client as mqtt
 import pytest
 from paho.mqtt.enums import CallbackAPIVersion
 
-from service.commands.fleet_ingest_cmd import broker_address, configure_client
+from service.commands.fleet_ingest_cmd import broker_address
 from service.config import MqttConfig, load_config
 from service.errors import ConfigError
 from service.fleet.dataset import FleetDataset
@@ -32,7 +32,7 @@ from service.fleet.mqtt_ingest import IngestSettings, IngestStats, Rejected, Upl
 from service.fleet.schema import TableKind
 from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult, to_json_line
-from service.sinks.mqtt import MqttSink
+from service.sinks.mqtt import MqttSink, configure_client
 from service.sinks.outbox import Outbox
 from service.sinks.uplink_topics import UplinkTopic, UplinkTopics, parse_topic, subscriptions
 from tests.sinks.mosquitto_broker import MOSQUITTO, MOSQUITTO_PASSWD, Broker

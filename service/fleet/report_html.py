@@ -33,6 +33,11 @@ img{max-width:100%;height:auto;display:block;margin:0.5em 0}
 .note{color:#555;font-size:0.9em;max-width:60em}
 """
 
+_SLOPE_DAYS = 100  # the table's slope unit: ζ2 per 100 days reads without leading zeros
+
+_COLUMNS = ("rank", "vehicle", "position", "state", "latest ζ2 [90 %]", "latest day",
+            f"slope ζ2/{_SLOPE_DAYS} days [90 %]", "projected crossing [90 %]", "km", "days", "windows")
+
 _STATE_TEXT = {
     "below_limit": "below the low limit now",
     "above_limit": "above the high limit now (seized?)",
@@ -61,11 +66,14 @@ def _interval(mid: str, low: str, high: str) -> str:
 def _row(rank: int, tr: DamperTrend, anchor: str) -> str:
     a, fit = tr.assessment, tr.assessment.fit
     latest = _interval(_fmt(a.latest_zeta2, ".3f"), _fmt(a.latest_low, ".3f"), _fmt(a.latest_high, ".3f"))
-    slope = "-" if fit is None else _interval(f"{fit.slope_per_day:+.4f}", f"{fit.slope_low:+.4f}",
-                                              f"{fit.slope_high:+.4f}")
+    per = _SLOPE_DAYS
+    slope = "-" if fit is None else _interval(f"{fit.slope_per_day * per:+.3f}", f"{fit.slope_low * per:+.3f}",
+                                              f"{fit.slope_high * per:+.3f}")
     c = a.crossing
-    cross = "-" if c.at is None and c.low is None else _interval(
-        _day(c.at), _day(c.low), "open" if c.high is None else _day(c.high))
+    if c.high is not None:
+        cross = _interval(_day(c.at), _day(c.low), _day(c.high))
+    else:
+        cross = "-" if c.low is None else f"open: not before {_day(c.low)}"
     cells = [str(rank), f'<a href="#{anchor}">{html.escape(tr.vehicle_id)}</a>', html.escape(tr.position),
              a.state.replace("_", " "), latest, _day(a.latest_at), slope, cross,
              f"{tr.travel.total_km:.0f}", str(a.days), str(tr.windows)]
@@ -106,9 +114,7 @@ def write_page(out_dir: Path, dataset: Path, trends: Sequence[DamperTrend], sett
                 "nothing to report.</strong></p>")
     else:
         anchors = [f"d-{_slug(t.vehicle_id)}-{_slug(t.position)}" for t in trends]
-        table = ("<table><tr><th>rank</th><th>vehicle</th><th>position</th><th>state</th><th>latest ζ2 [90 %]</th>"
-                 "<th>latest day</th><th>slope ζ2/day [90 %]</th><th>projected crossing [90 %]</th><th>km</th>"
-                 "<th>days</th><th>windows</th></tr>"
+        table = ("<table><tr>" + "".join(f"<th>{h}</th>" for h in _COLUMNS) + "</tr>"
                  + "".join(_row(i, t, a) for i, (t, a) in enumerate(zip(trends, anchors), start=1)) + "</table>")
         worst = [t for t in trends if len(t.points)][: max(settings.worst, 0)]
         multiples = (embed("worst.png", small_multiples_png(worst, settings.limits), "the worst dampers")
@@ -137,5 +143,5 @@ _NOTE = ("Latest ζ2: the newest recording day's mean of its valid windows, with
          "log overlap, so the interval counts the window lengths they cover, not the windows). Slope: weighted "
          "line through the day means, its interval including the day-to-day scatter. Projected crossing: when "
          "that line reaches the low limit (Fieller interval); \"open\" means the slope is not significant, so "
-         "no latest date can be given, and the first date is the earliest plausible one. A single day can read "
+         "neither a date nor a latest date can be given, only the earliest plausible one. A single day can read "
          "below the limit before the trend does.")

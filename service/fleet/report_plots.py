@@ -55,7 +55,8 @@ def _points(ax: Axes, x: np.ndarray, tr: DamperTrend, *, ms: float) -> None:
                 capsize=2, label="day mean, 90 % interval")
 
 
-def _time_panel(ax: Axes, tr: DamperTrend, limits: tuple[float, float], *, ms: float = 4.0) -> None:
+def _time_panel(ax: Axes, tr: DamperTrend, limits: tuple[float, float], *, ms: float = 4.0,
+                date_format: str = "%Y-%m-%d", max_ticks: int = 6) -> None:
     """ζ2 against calendar time with the trend, its band and the projected crossing."""
     _limits(ax, limits)
     a = tr.assessment
@@ -82,7 +83,8 @@ def _time_panel(ax: Axes, tr: DamperTrend, limits: tuple[float, float], *, ms: f
                             arrowprops={"arrowstyle": "->", "color": ALARM})
         if c.at is not None and c.at <= horizon:
             ax.plot(_dates(np.array([c.at])), [limits[0]], "|", ms=14, mew=2, color=ALARM, label="projected crossing")
-    ax.xaxis.set_major_formatter(mdates.DateFormatter("%Y-%m-%d", tz=UTC))
+    ax.xaxis.set_major_locator(mdates.AutoDateLocator(maxticks=max_ticks))
+    ax.xaxis.set_major_formatter(mdates.DateFormatter(date_format, tz=UTC))
     ax.grid(True, alpha=0.3)
 
 
@@ -120,10 +122,9 @@ def small_multiples_png(trends: Sequence[DamperTrend], limits: tuple[float, floa
     fig = Figure(figsize=(3.4 * cols, 2.6 * rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols, sharey=True, squeeze=False)).ravel()
     for ax, tr in zip(axes, trends):
-        _time_panel(ax, tr, limits, ms=2.5)
+        _time_panel(ax, tr, limits, ms=2.5, date_format="%d %b\n%Y", max_ticks=4)
         ax.set_title(f"{tr.vehicle_id} / {tr.position}: {tr.assessment.state.replace('_', ' ')}", fontsize=9)
         ax.tick_params(labelsize=7)
-        ax.xaxis.set_major_locator(mdates.AutoDateLocator(maxticks=4))
     for ax in axes[len(trends):]:
         ax.set_axis_off()
     _y_range(axes[0], trends, limits)

@@ -29,8 +29,9 @@ the limit lies within the line's confidence band, ``(a + b t - limit)² <= q² v
 This is the crossing of the damper's mean trend; a single day's reading dips below the
 limit earlier by the day-to-day scatter. The set is a bounded interval exactly when the
 slope differs from zero at the level (``b² > q² var(b)``); otherwise it is unbounded:
-``high`` is None and, when the limit lies outside the band over the data, ``low`` is the
-earliest time a falling trend could still plausibly reach it.
+``at`` and ``high`` are None (the state is then not "wearing") and, when the limit lies
+outside the band over the data, ``low`` is the earliest time a falling trend could still
+plausibly reach it.
 """
 
 from __future__ import annotations
@@ -170,7 +171,7 @@ def fit_trend(points: DayPoints, *, level: float = LEVEL) -> TrendFit | None:
 class Crossing:
     """When the trend reaches the limit (epoch s); None where there is no such time or bound."""
 
-    at: float | None  # point estimate, only for a falling trend
+    at: float | None  # point estimate, only for a significant fall (an insignificant slope's says nothing)
     low: float | None
     high: float | None  # None: the interval is unbounded (the slope is not significant)
 
@@ -189,15 +190,14 @@ def crossing(fit: TrendFit, limit: float) -> Crossing:
     def epoch(x: float) -> float:
         return fit.t_ref + x * DAY_S
 
-    at = epoch(-a / b) if b < 0 else None
     if qa > 0:  # significant slope: bounded, and it holds the point estimate (disc > 0 there)
         if b >= 0:
             return NO_CROSSING  # a rising trend: the limit was crossed upwards, not worn through
         r1, r2 = sorted(((-qb - math.sqrt(disc)) / qa, (-qb + math.sqrt(disc)) / qa))
-        return Crossing(at, epoch(r1), epoch(r2))
+        return Crossing(epoch(-a / b), epoch(r1), epoch(r2))
     if qa < 0 and disc > 0 and qc > 0:  # the band clears the limit over the data: the future ray starts at the far root
-        return Crossing(at, epoch(max((-qb - math.sqrt(disc)) / qa, (-qb + math.sqrt(disc)) / qa)), None)
-    return Crossing(at, None, None)
+        return Crossing(None, epoch(max((-qb - math.sqrt(disc)) / qa, (-qb + math.sqrt(disc)) / qa)), None)
+    return NO_CROSSING
 
 
 @dataclass(frozen=True)

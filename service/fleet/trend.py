@@ -7,21 +7,28 @@ dataset. Times are epoch seconds, slopes ζ2 per day, distances km.
 ζ2 at their mean time. The windows of one log overlap (a 60 s window every 10 s) and see
 the same track and speed, so they are not independent samples: the effective count is the
 number of window lengths their union covers (``covered_s / length_s``, between 1 and the
-window count), not the number of windows. The per-window variance is the larger of
+window count), not the number of windows. Two errors make up the day's standard error:
 
-- the day's scatter, ``SS / (n (1 - 1/n_eff))``: the sample variance of correlated windows
-  underestimates their variance by the factor ``1 - 1/n_eff`` (``1 - 1/n`` when independent);
-- the mean variance the monitor stated (its interval half-width over the normal quantile
-  of its confidence): a day whose few windows happen to agree must not claim more precision;
-
-and the day's standard error is that variance over ``n_eff``, square-rooted.
+- the random part, from the day's scatter ``SS / (n (1 - 1/n_eff))`` (the sample variance
+  of correlated windows underestimates their variance by ``1 - 1/n_eff``), over ``n_eff``;
+- the common part: the monitor states each window's interval (random error, clock timing,
+  and with ``random+mapping`` the spread of the ρ → ζ2 mappings); what of that variance
+  the windows' scatter does not show is shared by the windows of the log and does not
+  average down. Its share ``1 - r`` comes from the ratio ``r`` of scatter to stated
+  variance pooled over the damper's days (one day's ratio is too noisy), taken at the upper
+  end of its interval (n_eff - 1 degrees of freedom a day) so that a ratio below 1 by chance
+  is not read as a common error; ``r`` times
+  the stated variance is also the floor of a day's random part: a day whose few windows
+  happen to agree must not claim more precision than the others.
 
 **Line.** ζ2(t) = a + b t is fitted by weighted least squares with weights
 ``1 / (se_i² + τ²)``. τ² is the day-to-day scatter beyond the stated errors (speed, track,
 temperature, within-log correlation the effective count misses), estimated from the
 residuals by the Paule-Mandel condition χ² = n - 2 (τ² = 0 when the stated errors already
 explain the residuals). The parameter covariance at that τ² therefore carries the observed
-scatter, and intervals use Student's t with n - 2 degrees of freedom. At least ``MIN_DAYS``
+scatter, and intervals use Student's t with n - 2 degrees of freedom. The days' common
+errors may also be common between days (the same mapping every day): their mean is added
+once more to the level's variance, which moves the crossing but not the slope. At least ``MIN_DAYS``
 days are needed: two points fit any line exactly and say nothing about the scatter.
 
 **Crossing.** t* = (limit - a) / b, its interval by Fieller's theorem: the times t at which
@@ -77,7 +84,8 @@ class DayPoints:
 
     t: np.ndarray  # epoch s
     zeta2: np.ndarray
-    stderr: np.ndarray  # of the day's mean
+    stderr: np.ndarray  # of the day's mean, both parts
+    common_var: np.ndarray  # the common part of stderr², ζ2²
     n_windows: np.ndarray
     n_eff: np.ndarray  # effective independent windows behind the mean
 
@@ -85,16 +93,26 @@ class DayPoints:
         return int(self.t.size)
 
 
-def day_points(m: DayMoments) -> DayPoints:
+def day_points(m: DayMoments, *, level: float = LEVEL) -> DayPoints:
     """Points from day moments (see the module docstring for the standard error)."""
     n = np.asarray(m.n, dtype=np.float64)
     n_eff = np.clip(np.asarray(m.covered_s, np.float64) / np.asarray(m.length_s, np.float64), 1.0, np.maximum(n, 1.0))
+    stated = np.asarray(m.stated_var, np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         scatter = np.where(n_eff > 1.0, np.asarray(m.zeta2_ss, np.float64) / (n * (1.0 - 1.0 / n_eff)), np.nan)
-    var = np.fmax(scatter, np.asarray(m.stated_var, np.float64))
+    both = np.isfinite(scatter) & np.isfinite(stated) & (stated > 0)
+    dof = n_eff[both] - 1.0
+    r = 1.0
+    if both.any():  # the ratio's upper bound: only what is clearly missing from the scatter counts as common
+        nu = float(dof.sum())
+        r = min(1.0, float((dof * scatter[both]).sum() / (dof * stated[both]).sum()) * nu
+                / float(stats.chi2.ppf(0.5 - 0.5 * level, nu)))
+    common = np.nan_to_num((1.0 - r) * stated, nan=0.0)
+    var = np.fmax(scatter, r * stated) / n_eff + common
     order = np.argsort(np.asarray(m.t_mean, np.float64), kind="stable")
     return DayPoints(t=np.asarray(m.t_mean, np.float64)[order], zeta2=np.asarray(m.zeta2_mean, np.float64)[order],
-                     stderr=np.sqrt(var / n_eff)[order], n_windows=np.asarray(m.n, np.int64)[order], n_eff=n_eff[order])
+                     stderr=np.sqrt(var)[order], common_var=common[order], n_windows=np.asarray(m.n, np.int64)[order],
+                     n_eff=n_eff[order])
 
 
 @dataclass(frozen=True)
@@ -108,6 +126,7 @@ class TrendFit:
     var_slope: float
     cov: float
     tau: float  # day-to-day scatter added to the stated errors (ζ2, standard deviation)
+    common_var: float  # the days' mean common error variance, in var_intercept once more (ζ2²)
     dof: int
     q: float  # Student t quantile of LEVEL at dof
 
@@ -163,8 +182,10 @@ def fit_trend(points: DayPoints, *, level: float = LEVEL) -> TrendFit | None:
             lo, hi = (mid, hi) if chi2(mid) > dof else (lo, mid)
         tau2 = hi
     a, b, var_a, var_b, cov, _ = _wls(x, y, 1.0 / np.maximum(se2 + tau2, _VAR_FLOOR))
-    return TrendFit(t_ref=t_ref, intercept=a, slope_per_day=b, var_intercept=var_a, var_slope=var_b, cov=cov,
-                    tau=math.sqrt(tau2), dof=dof, q=float(stats.t.ppf(0.5 + 0.5 * level, dof)))
+    common = float(points.common_var.mean())
+    return TrendFit(t_ref=t_ref, intercept=a, slope_per_day=b, var_intercept=var_a + common, var_slope=var_b,
+                    cov=cov, tau=math.sqrt(tau2), common_var=common, dof=dof,
+                    q=float(stats.t.ppf(0.5 + 0.5 * level, dof)))
 
 
 @dataclass(frozen=True)

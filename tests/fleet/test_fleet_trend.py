@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from service.fleet.trend import (
     DAY_S,
@@ -65,6 +66,27 @@ def test_effective_count_is_the_covered_window_lengths_and_stated_errors_are_a_f
     assert p.stderr[2] == pytest.approx(0.01)  # one window: its stated error
 
 
+def test_stated_error_the_scatter_does_not_show_is_common_and_does_not_average_down() -> None:
+    """Scatter a quarter of the stated variance on every day: the rest is common, less what
+    the ratio's upper 95 % bound (n_eff - 1 = 9 degrees of freedom a day) leaves random."""
+    days = 4
+    stated, n_eff = 0.004**2, 10.0
+    ss = 0.25 * stated * WINDOWS * (1.0 - 1.0 / n_eff)
+    m = DayMoments(n=np.full(days, float(WINDOWS)), t_mean=T0 + DAY_S * np.arange(days), zeta2_mean=np.full(days, 0.3),
+                   zeta2_ss=np.full(days, ss), stated_var=np.full(days, stated),
+                   covered_s=np.full(days, n_eff * LENGTH_S), length_s=np.full(days, LENGTH_S))
+    p = day_points(m)
+    nu = days * (n_eff - 1.0)
+    r = 0.25 * nu / stats.chi2.ppf(0.05, nu)
+    assert 0.3 < r < 0.5
+    assert p.common_var == pytest.approx(np.full(days, (1.0 - r) * stated))
+    assert p.stderr == pytest.approx(np.sqrt(r * stated / n_eff + (1.0 - r) * stated))
+    fit = fit_trend(p)
+    assert fit is not None and fit.tau == 0.0
+    # the level's variance: the days' errors through the fit, and the common part once more
+    assert fit.var_intercept == pytest.approx(p.stderr[0] ** 2 / days + (1.0 - r) * stated)
+
+
 def test_slope_recovered_within_its_interval() -> None:
     rng = np.random.default_rng(7)
     rate = -0.003
@@ -116,7 +138,7 @@ def test_states_from_the_latest_day_and_the_amount_of_data() -> None:
     seized = assess(day_points(simulate(rng, days, z0=0.60, rate=0.0, tau=0.003, window_sd=0.02)), limits=LIMITS)
     short = assess(day_points(simulate(rng, days[: MIN_DAYS - 1], z0=0.30, rate=-0.002, tau=0.003, window_sd=0.02)),
                    limits=LIMITS)
-    empty = assess(DayPoints(*(np.array([]) for _ in range(5))), limits=LIMITS)
+    empty = assess(DayPoints(*(np.array([]) for _ in range(6))), limits=LIMITS)
     assert [wearing.state, below.state, seized.state, short.state, empty.state] == [
         "wearing", "below_limit", "above_limit", "insufficient", "insufficient"]
     assert wearing.crossing.low is not None and wearing.crossing.high is not None

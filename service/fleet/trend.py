@@ -17,9 +17,9 @@ window count), not the number of windows. Two errors make up the day's standard 
   average down. Its share ``1 - r`` comes from the ratio ``r`` of scatter to stated
   variance pooled over the damper's days (one day's ratio is too noisy), taken at the upper
   end of its interval (n_eff - 1 degrees of freedom a day) so that a ratio below 1 by chance
-  is not read as a common error; ``r`` times
-  the stated variance is also the floor of a day's random part: a day whose few windows
-  happen to agree must not claim more precision than the others.
+  is not read as a common error. ``r`` times the stated variance is also the floor of a
+  day's random part: a day whose few windows happen to agree must not claim more precision
+  than the others.
 
 **Line.** ζ2(t) = a + b t is fitted by weighted least squares with weights
 ``1 / (se_i² + τ²)``. τ² is the day-to-day scatter beyond the stated errors (speed, track,
@@ -28,8 +28,9 @@ residuals by the Paule-Mandel condition χ² = n - 2 (τ² = 0 when the stated e
 explain the residuals). The parameter covariance at that τ² therefore carries the observed
 scatter, and intervals use Student's t with n - 2 degrees of freedom. The days' common
 errors may also be common between days (the same mapping every day): their mean is added
-once more to the level's variance, which moves the crossing but not the slope. At least ``MIN_DAYS``
-days are needed: two points fit any line exactly and say nothing about the scatter.
+once more to the level's variance, which moves the crossing but not the slope. At least
+``MIN_DAYS`` days are needed: two points fit any line exactly and say nothing about the
+scatter.
 
 **Crossing.** t* = (limit - a) / b, its interval by Fieller's theorem: the times t at which
 the limit lies within the line's confidence band, ``(a + b t - limit)² <= q² var(a + b t)``.
@@ -167,7 +168,9 @@ def fit_trend(points: DayPoints, *, level: float = LEVEL) -> TrendFit | None:
     t_ref = float(points.t.mean())
     x = (points.t - t_ref) / DAY_S
     y = points.zeta2
-    se2 = np.nan_to_num(points.stderr**2, nan=0.0)
+    se2 = points.stderr**2
+    known = np.isfinite(se2)  # a day of one window that stated no interval: as uncertain as the worst day
+    se2 = np.where(known, se2, float(se2[known].max()) if known.any() else 0.0)
     dof = n - 2
 
     def chi2(tau2: float) -> float:

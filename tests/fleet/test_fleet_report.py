@@ -128,6 +128,8 @@ def test_as_of_cuts_the_data(dataset: Path, tmp_path: Path) -> None:
     assert isinstance(latest, float) and latest < day2_end
     assert cli_main(["fleet", "report", str(dataset), "--out", str(tmp_path), "--as-of", "1970-01-01"]) == 0
     assert _maintenance(tmp_path) == []
+    assert "holds no windows up to that time" in (tmp_path / "index.html").read_text()
+    assert cli_main(["fleet", "report", str(dataset), "--out", str(tmp_path), "--as-of", "yesterday"]) == 2
 
 
 def test_an_empty_dataset_gives_a_page_that_says_so(tmp_path: Path) -> None:

@@ -195,7 +195,7 @@ def fit_trend(points: DayPoints, *, level: float = LEVEL) -> TrendFit | None:
 class Crossing:
     """When the trend reaches the limit (epoch s); None where there is no such time or bound."""
 
-    at: float | None  # point estimate, only for a significant fall (an insignificant slope's says nothing)
+    at: float | None  # point estimate; only for a significant fall (an insignificant slope gives no date)
     low: float | None
     high: float | None  # None: the interval is unbounded (the slope is not significant)
 

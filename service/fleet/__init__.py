@@ -7,5 +7,7 @@
 - ``archive``: which logs belong to which vehicle (folder tree or manifest).
 - ``analyse``: one task per log on a Dask cluster, results committed as they arrive.
 - ``mqtt_ingest``: the vehicles' MQTT uplink appended to the same dataset.
-- ``trend`` (pure numbers) and ``report`` (DuckDB queries, HTML + PNGs): the maintenance view.
+- ``trend`` (pure numbers), ``report`` (DuckDB queries, ``maintenance.json``),
+  ``report_plots`` and ``report_html`` (the PNGs and the one self-contained page): the
+  maintenance view.
 """

@@ -75,16 +75,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    import signal
+    from service.commands.stopping import stop_on_signals
 
-    # first thing: a signal that arrives while still starting up also ends in a clean exit 0
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda _n, _f: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with stop_on_signals() as stop:
         return _run(args, stop)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _run(args: argparse.Namespace, stop: threading.Event) -> int:

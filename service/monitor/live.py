@@ -1,8 +1,8 @@
 """The live run loop: frames from a bus source into the pipeline until told to stop.
 
 Stopping is cooperative: ``stop`` (a ``threading.Event``) is set by the SIGINT/SIGTERM
-handlers that ``install_stop_signals`` puts in place (the run command does that; tests
-set the event themselves). The source yields a batch, possibly empty, at least every
+handlers that ``service.commands.stopping`` puts in place (the run command does that;
+tests set the event themselves). The source yields a batch, possibly empty, at least every
 ``poll_s``, so a silent bus still notices a stop. On the way out the pipeline is flushed
 (windows already due are computed; a window still filling is not guessed) and health is
 handed to the sink once more.
@@ -11,7 +11,6 @@ handed to the sink once more.
 from __future__ import annotations
 
 import math
-import signal as _signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -132,19 +131,6 @@ class LiveSummary:
     alarms: int
     elapsed_s: float
     health: InputHealth
-
-
-def install_stop_signals(stop: threading.Event) -> dict[int, object]:
-    """SIGINT and SIGTERM set ``stop``; returns the previous handlers (to restore them)."""
-    previous: dict[int, object] = {}
-    for sig in (_signal.SIGINT, _signal.SIGTERM):
-        previous[sig] = _signal.signal(sig, lambda _n, _f: stop.set())
-    return previous
-
-
-def restore_signals(previous: Mapping[int, object]) -> None:
-    for sig, handler in previous.items():
-        _signal.signal(sig, handler)  # type: ignore[arg-type]
 
 
 def open_bus_source(config: Config, stats: InputStats) -> FrameSource:

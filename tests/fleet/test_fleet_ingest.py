@@ -35,8 +35,7 @@ from service.records import AlarmEvent, WindowResult, to_json_line
 from service.sinks.mqtt import MqttSink, configure_client
 from service.sinks.outbox import Outbox
 from service.sinks.uplink_topics import UplinkTopic, UplinkTopics, parse_topic, subscriptions
-from tests.sinks.mosquitto_broker import MOSQUITTO, MOSQUITTO_PASSWD, Broker
-from tests.sinks.test_sink_mqtt import _make_ca_and_cert, _wait
+from tests.sinks.mosquitto_broker import MOSQUITTO, MOSQUITTO_PASSWD, Broker, make_ca_and_cert, wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 T0 = 1.75e9
@@ -113,7 +112,7 @@ class Ingest:
         assert self.ingest.wait_subscribed(10), "the ingest did not subscribe"
 
     def wait_messages(self, n: int) -> IngestStats:
-        assert _wait(lambda: self.ingest.stats().messages >= n), f"{self.ingest.stats()} (waited for {n})"
+        assert wait_until(lambda: self.ingest.stats().messages >= n), f"{self.ingest.stats()} (waited for {n})"
         return self.ingest.stats()
 
     def close(self) -> IngestStats:
@@ -235,7 +234,7 @@ def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_pa
         _send_windows(car, "1", range(10))
         ingest.wait_messages(10)  # held, not committed, not acknowledged
         broker.stop()
-        assert _wait(lambda: not ingest.ingest.subscribed, 10)
+        assert wait_until(lambda: not ingest.ingest.subscribed, 10)
         broker.start()
         assert ingest.ingest.wait_subscribed(20), "the ingest did not reconnect"
         # the broker sends the ten again on the resumed session; the copies held from the
@@ -261,7 +260,7 @@ def test_credentials_and_tls_come_from_the_config_as_for_the_vehicles(
     pwfile = tmp_path / "passwd"
     subprocess.run([MOSQUITTO_PASSWD, "-b", "-c", str(pwfile), "depot", "s3cret"], check=True)
     pwfile.chmod(0o644)
-    ca, crt, key = _make_ca_and_cert(tmp_path, "broker")
+    ca, crt, key = make_ca_and_cert(tmp_path, "broker")
     (tmp_path / "broker").mkdir()
     b = Broker(tmp_path / "broker", anonymous=False,
                extra_conf=f"password_file {pwfile}\ncafile {ca}\ncertfile {crt}\nkeyfile {key}\n")
@@ -322,7 +321,7 @@ def test_a_kill_before_the_commit_loses_nothing_and_sigterm_commits(broker: Brok
         assert _rows(ds, "windows") == []
         proc = _command(broker.port, ds, "--flush-s", "0.2")
         _send_windows(car, "2", range(10, 15))
-        assert _wait(lambda: len(_rows(ds, "windows")) >= 15, 30), "the killed run's messages were not redelivered"
+        assert wait_until(lambda: len(_rows(ds, "windows")) >= 15, 30), "the killed run's messages were not redelivered"
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=20)
     finally:

@@ -12,6 +12,7 @@ import signal
 import socket
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 MOSQUITTO = shutil.which("mosquitto") or next(
@@ -67,3 +68,31 @@ class Broker:
                 self.proc.kill()
                 self.proc.wait(timeout=10)
         self.proc = None
+
+
+def wait_until(cond: Callable[[], bool], timeout_s: float = 15.0) -> bool:
+    """Poll ``cond`` until it holds or ``timeout_s`` passed; its last value."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+def make_ca_and_cert(d: Path, name: str) -> tuple[Path, Path, Path]:
+    """A private CA and a certificate for 127.0.0.1 signed by it (openssl): (ca, cert, key)."""
+    ca_key, ca_crt = d / f"{name}-ca.key", d / f"{name}-ca.crt"
+    key, csr, crt = d / f"{name}.key", d / f"{name}.csr", d / f"{name}.crt"
+    ext = d / f"{name}.ext"
+    ext.write_text("subjectAltName=IP:127.0.0.1\n")
+    run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True)  # noqa: E731
+    ec = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes")
+    run("req", "-x509", *ec, "-days", "2", "-subj", f"/CN={name} test CA",
+        "-keyout", str(ca_key), "-out", str(ca_crt))
+    run("req", *ec, "-subj", "/CN=127.0.0.1", "-keyout", str(key), "-out", str(csr))
+    run("x509", "-req", "-in", str(csr), "-CA", str(ca_crt), "-CAkey", str(ca_key), "-CAcreateserial",
+        "-days", "2", "-extfile", str(ext), "-out", str(crt))
+    for p in (key, crt, ca_crt):
+        p.chmod(0o644)
+    return ca_crt, crt, key

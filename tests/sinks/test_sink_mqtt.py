@@ -11,7 +11,6 @@ import json
 import subprocess
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import paho.mqtt.client as mqtt
@@ -25,7 +24,7 @@ from service.input_health import InputHealth
 from service.records import AlarmEvent, WindowResult
 from service.sinks.mqtt import MqttSink, topic_segment
 from service.sinks.outbox import Outbox
-from tests.sinks.mosquitto_broker import MOSQUITTO_PASSWD, Broker
+from tests.sinks.mosquitto_broker import MOSQUITTO_PASSWD, Broker, make_ca_and_cert, wait_until
 
 pytestmark = pytest.mark.broker
 
@@ -70,15 +69,6 @@ class Subscriber:
     def close(self) -> None:
         self.client.disconnect()
         self.client.loop_stop()
-
-
-def _wait(cond: Callable[[], bool], timeout_s: float = 15.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return cond()
 
 
 def _cfg(port: int, **kw: object) -> MqttConfig:
@@ -210,7 +200,7 @@ def test_credentials_come_from_the_environment(broker_factory, tmp_path: Path,
     outbox = Outbox(tmp_path / "s.db")
     bad = MqttSink(bad_cfg.model_copy(update={"flush_timeout_s": 0.1}), outbox)
     bad.window(_w("1", 0))
-    assert _wait(lambda: bad.failed_attempts >= 2)
+    assert wait_until(lambda: bad.failed_attempts >= 2)
     assert not bad.connected and "refused" in (bad.last_error or "")
     bad.close()
     assert len(outbox) == 1
@@ -226,34 +216,17 @@ def test_credentials_come_from_the_environment(broker_factory, tmp_path: Path,
     assert _window_keys(msgs) == [("1", 1.7e9)]
 
 
-def _make_ca_and_cert(d: Path, name: str) -> tuple[Path, Path, Path]:
-    ca_key, ca_crt = d / f"{name}-ca.key", d / f"{name}-ca.crt"
-    key, csr, crt = d / f"{name}.key", d / f"{name}.csr", d / f"{name}.crt"
-    ext = d / f"{name}.ext"
-    ext.write_text("subjectAltName=IP:127.0.0.1\n")
-    run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True)  # noqa: E731
-    ec = ("-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes")
-    run("req", "-x509", *ec, "-days", "2", "-subj", f"/CN={name} test CA",
-        "-keyout", str(ca_key), "-out", str(ca_crt))
-    run("req", *ec, "-subj", "/CN=127.0.0.1", "-keyout", str(key), "-out", str(csr))
-    run("x509", "-req", "-in", str(csr), "-CA", str(ca_crt), "-CAkey", str(ca_key), "-CAcreateserial",
-        "-days", "2", "-extfile", str(ext), "-out", str(crt))
-    for p in (key, crt, ca_crt):
-        p.chmod(0o644)
-    return ca_crt, crt, key
-
-
 @pytest.mark.skipif(subprocess.run(["which", "openssl"], capture_output=True).returncode != 0,
                     reason="openssl not found to make test certificates")
 def test_tls_with_a_private_ca(broker_factory, tmp_path: Path) -> None:
-    ca, crt, key = _make_ca_and_cert(tmp_path, "broker")
-    other_ca, _, _ = _make_ca_and_cert(tmp_path, "other")
+    ca, crt, key = make_ca_and_cert(tmp_path, "broker")
+    other_ca, _, _ = make_ca_and_cert(tmp_path, "other")
     b: Broker = broker_factory(extra_conf=f"cafile {ca}\ncertfile {crt}\nkeyfile {key}\n")
     sub = Subscriber(b.port, tls_ca=ca)
     outbox = Outbox(tmp_path / "s.db")
     wrong = MqttSink(_cfg(b.port, tls=True, ca_file=other_ca, flush_timeout_s=0.1), outbox)
     wrong.window(_w("1", 1))
-    assert _wait(lambda: wrong.failed_attempts >= 2)
+    assert wait_until(lambda: wrong.failed_attempts >= 2)
     assert not wrong.connected and len(outbox) == 1  # the broker's certificate is not from that CA
     wrong.close()
     sink = MqttSink(_cfg(b.port, tls=True, ca_file=ca), outbox)

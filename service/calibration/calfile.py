@@ -4,7 +4,11 @@ reference transfer), as YAML.
 
 ``format: dampwatch-calibration/1``. Written by ``dampwatch commission`` (and meant for
 ``diagnose --calibration``); read by the monitor when ``estimate.calibration`` names it.
-Per window, ``Calibration.mapping_at`` interpolates the table linearly in speed between the
+When it covers both bogies, a ``joint`` section (``joint_table.JointTable``) holds each
+bogie's ρ on a grid of both dampers per speed bin, for reading a pair of windows together; a
+file without it (written before it existed) reads as before, each position on its own.
+
+Per window, ``PositionTable.mapping_at`` interpolates the table linearly in speed between the
 two neighbouring bins, at fixed ζ2: both rows rise with ζ2, so the blend does too and the
 mapping stays monotone. A speed outside the bins takes the nearest bin; a window without
 speed takes the middle of the range.
@@ -20,10 +24,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from service.calibration.joint_table import JointTable, SideGrid
 from service.config import Config
 from service.errors import ConfigError, EstimationError
 from service.physics.calibration import SignedMapping
-from service.physics.fullcar_model import Bending, FullVehicle
+from service.physics.fullcar_model import SIDES, Bending, FullVehicle
 
 FORMAT = "dampwatch-calibration/1"
 _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # the tables are large: libyaml when present
@@ -73,6 +78,7 @@ class PositionTable:
 class Calibration:
     positions: dict[str, PositionTable]
     vehicle: dict[str, Any]  # the full vehicle it was derived for (``FullVehicle``'s fields)
+    joint: JointTable | None = None  # both bogies' ρ over both dampers; None: positions read alone
 
     def full_vehicle(self) -> FullVehicle:
         """The vehicle of the calibration (ConfigError when the record is not one)."""
@@ -103,6 +109,33 @@ def _table(x: Any, what: str) -> tuple[tuple[float, ...], ...]:
     return tuple(_floats(r, what) for r in x)
 
 
+def _grid3(x: Any, what: str) -> tuple[tuple[tuple[float, ...], ...], ...]:
+    if not isinstance(x, list):
+        raise ConfigError(f"calibration: {what} must be a list of tables")
+    return tuple(_table(t, what) for t in x)
+
+
+def _joint_to_dict(j: JointTable) -> dict[str, Any]:
+    return {"speeds_kmh": list(j.speeds_kmh), "zeta2": list(j.zeta2),
+            **{side: {"band_hz": list(g.band_hz), "rho": [[list(r) for r in plane] for plane in g.rho]}
+               for side, g in j.sides.items()}}
+
+
+def _joint_from_dict(x: Any) -> JointTable | None:
+    if x is None:
+        return None
+    if not isinstance(x, dict) or not all(isinstance(x.get(s), dict) for s in SIDES):
+        raise ConfigError("calibration: joint must be a mapping with front and rear")
+    sides = {}
+    for s in SIDES:
+        band = _floats(x[s].get("band_hz"), "joint band_hz")
+        if len(band) != 2:
+            raise ConfigError("calibration: joint band_hz must be [low, high]")
+        sides[s] = SideGrid((band[0], band[1]), _grid3(x[s].get("rho"), f"joint {s} rho"))
+    return JointTable(speeds_kmh=_floats(x.get("speeds_kmh"), "joint speeds_kmh"),
+                      zeta2=_floats(x.get("zeta2"), "joint zeta2"), sides=sides)
+
+
 def to_dict(cal: Calibration) -> dict[str, Any]:
     return {
         "format": FORMAT,
@@ -112,6 +145,7 @@ def to_dict(cal: Calibration) -> dict[str, Any]:
                      "speeds_kmh": list(p.speeds_kmh), "zeta2": list(p.zeta2),
                      "rho": [list(r) for r in p.rho]}
             for p in cal.positions.values()},
+        **({"joint": _joint_to_dict(cal.joint)} if cal.joint is not None else {}),
     }
 
 
@@ -144,7 +178,8 @@ def read_calibration(path: Path) -> Calibration:
             speeds_kmh=_floats(p.get("speeds_kmh"), "speeds_kmh"), zeta2=_floats(p.get("zeta2"), "zeta2"),
             rho=_table(p.get("rho"), "rho"), source=str(p.get("source", "commission")))
     vehicle = data.get("vehicle")
-    return Calibration(positions=out, vehicle=vehicle if isinstance(vehicle, dict) else {})
+    return Calibration(positions=out, vehicle=vehicle if isinstance(vehicle, dict) else {},
+                       joint=_joint_from_dict(data.get("joint")))
 
 
 def calibration_from_config(config: Config) -> Calibration | None:

@@ -16,6 +16,10 @@ Mapping. Wheelbase filtering (the bogie's input nulls move with speed) and pitch
 one ρ row per speed bin; the monitor interpolates between bins at the window's speed. Only
 this position's damper varies; the other keeps the nominal damping.
 
+Joint table. With positions over both bogies, commissioning also tabulates each bogie's ρ
+over both dampers (``joint_table``): the monitor reads a pair of windows for both dampers
+together, which removes the pitch coupling the single-position table ignores.
+
 Error budget, at the nominal ζ2, the worst over the speed bins: the ζ2 error per 0.01 of ρ
 (1/slope), per ms of bogie/body skew, and per +10 % of each vehicle parameter (the car has
 the parameter 10 % higher than configured, the damper as configured; the error is the
@@ -30,9 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.calibration.calfile import Calibration, PositionTable
+from service.calibration.joint_table import build_joint_table
 from service.calibration.model_rho import ZETA2_GRID, ModelSpectra, expected_rho, model_spectra
 from service.errors import ConfigError
-from service.physics.fullcar_model import FullVehicle, Side
+from service.physics.fullcar_model import SIDES, FullVehicle, Side
 
 MIN_SLOPE = 0.15  # dρ/dζ2 below it somewhere in the alarm range: the band cannot discriminate
 SPEED_STEP_KMH = 10.0
@@ -200,14 +205,17 @@ def commission_side(v: FullVehicle, side: Side, s: Setup) -> SideCalibration:
 
 def commission_vehicle(v: FullVehicle, sides: dict[str, Side],
                        s: Setup) -> tuple[Calibration, dict[Side, SideCalibration]]:
-    """Every position's calibration (positions over one bogie share it); refuses as
-    :func:`commission_side` does."""
+    """Every position's calibration (positions over one bogie share it), with the joint
+    table of both bogies when positions sit over both; refuses as :func:`commission_side` does."""
     per_side = {side: commission_side(v, side, s) for side in dict.fromkeys(sides.values())}
     tables = {
         name: PositionTable(name=name, over=side, band_hz=c.band_hz, speeds_kmh=c.speeds_kmh, zeta2=c.zeta2,
                             rho=c.rho)
         for name, side in sides.items() for c in (per_side[side],)}
-    return Calibration(positions=tables, vehicle=dataclasses.asdict(v)), per_side
+    joint = None
+    if set(per_side) == set(SIDES):
+        joint = build_joint_table(v, {side: c.band_hz for side, c in per_side.items()}, s.speeds_kmh, s.fs, s.order)
+    return Calibration(positions=tables, vehicle=dataclasses.asdict(v), joint=joint), per_side
 
 
 __all__ = [

@@ -83,6 +83,7 @@ class DampingEstimate:
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
     rho_timing_sd: float = 0.0  # part of ρ's error due to the bogie/body timing error
     rho_coherent: float | None = None  # ρ / sqrt(coherent share), when corrected
+    rho_sd: float = float("nan")  # standard error of the ρ ζ2 is read from (all its parts)
 
     @property
     def rho_read(self) -> float:
@@ -205,6 +206,7 @@ def estimate_damping(
         rho_in_range=bool(mapping.in_range(rho)),
         rho_timing_sd=float(rho_timing_sd),
         rho_coherent=rho if coherent is not None else None,
+        rho_sd=float(sd),
     )
 
 
@@ -323,6 +325,10 @@ class Estimate:
     rho_in_range: bool  # inside the mapping's valid range (else ζ2 is clipped)
     transfer: BandTransfer  # in-band H1 body/bogie: the wiring and coherence gates, the spectra
     model_misfit: float = float("nan")  # quality.model_misfit against the model: the mismatch gate
+    rho_read: float = float("nan")  # the ρ ζ2 was read from (corrected for the coherent share)
+    rho_sd: float = float("nan")  # its standard error
+    rho_low: float = float("nan")  # its interval, the one ζ2's interval was mapped from
+    rho_high: float = float("nan")
 
 
 def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings,
@@ -379,5 +385,5 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     return Estimate(
         rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
         n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
-        model_misfit=misfit,
+        model_misfit=misfit, rho_read=est.rho_read, rho_sd=est.rho_sd, rho_low=est.rho_low, rho_high=est.rho_high,
     )

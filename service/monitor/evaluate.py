@@ -17,6 +17,7 @@ at the interval as well.
 from __future__ import annotations
 
 from collections.abc import Collection, Mapping
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -107,6 +108,15 @@ def estimation_failed(inputs: WindowInputs) -> WindowResult:
     return _result(inputs, (*inputs.reasons, "estimation_failed"), "invalid", None, None)
 
 
+@dataclass(frozen=True)
+class EvaluatedWindow:
+    """A window's result and the estimate behind it (None when it had none): what a
+    car-level step (``monitor.joint``) needs besides the result."""
+
+    result: WindowResult
+    estimate: Estimate | None
+
+
 class WindowEvaluator:
     """The three stages' settings, fixed for a run; ``evaluate`` is a function of one
     window's data. Reads the DBC named in the config once (the value ranges behind
@@ -129,12 +139,25 @@ class WindowEvaluator:
         rate_mismatch: Collection[str] = (),
     ) -> WindowResult:
         """``rate_mismatch``: the roles whose node samples at another rate than configured."""
+        return self.evaluate_window(pos, slices, start, end, speed_kmh, bus_time, rate_mismatch).result
+
+    def evaluate_window(
+        self,
+        pos: PositionConfig,
+        slices: Mapping[str, RingSlice],
+        start: float,
+        end: float,
+        speed_kmh: np.ndarray,
+        bus_time: float,
+        rate_mismatch: Collection[str] = (),
+    ) -> EvaluatedWindow:
+        """:meth:`evaluate` with the estimate the result was decided on."""
         inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch)
         if not inputs.estimable:
-            return decide(inputs, None, self.quality, self.alarms)
+            return EvaluatedWindow(decide(inputs, None, self.quality, self.alarms), None)
         try:
             est = estimate_window(inputs.aligned, inputs.timing_stderr_s, self.estimate,
                                   position=inputs.position, speed_kmh=inputs.speed_kmh)
         except EstimationError:  # e.g. a channel all zero in band: no estimate
-            return estimation_failed(inputs)
-        return decide(inputs, est, self.quality, self.alarms)
+            return EvaluatedWindow(estimation_failed(inputs), None)
+        return EvaluatedWindow(decide(inputs, est, self.quality, self.alarms), est)

@@ -3,7 +3,9 @@
 ``feed(batch)`` -> input stage (``service.ingest.Ingest``: screening, DBC decoding,
 per-node clock recovery) -> per-channel rings -> due windows (ends at multiples of
 ``window.hop_s`` on the receiver's time base) -> align -> quality gates -> estimate ->
-alarm state machine -> ``sink.window`` / ``sink.alarm``.
+alarm state machine -> ``sink.window`` / ``sink.alarm``. With a calibration that reads both
+bogies together (``monitor.joint``), the windows of all positions of one end are evaluated
+together and pass the car-level step before they are published.
 
 When is a window due? When every channel of the position has a sample past its end, or,
 if a node has gone quiet, once the bus (any frame) is a hop past the end: the window is
@@ -25,6 +27,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -33,10 +36,13 @@ from service.config import ROLES, Config, PositionConfig
 from service.ingest import ClockSource, DecoderLike, Ingest, TimedBatch
 from service.input_health import ComputeTime, InputHealth, NodeInputHealth
 from service.monitor.alarms import AlarmMachine
-from service.monitor.evaluate import WindowEvaluator
+from service.monitor.evaluate import EvaluatedWindow, WindowEvaluator
 from service.monitor.ring import ChannelRing, ring_capacity
 from service.records import RestoredAlarm, WindowResult
 from service.sinks.base import Sink
+
+if TYPE_CHECKING:
+    from service.monitor.joint import JointStep
 
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
@@ -78,6 +84,7 @@ class Pipeline:
         cap = ring_capacity(self.fs, w.buffer_s, hold_s=self._hold_s, max_ppm=config.clock.max_ppm)
         self._slice_s = max(0.5, min(w.hop_s, self._hold_s / 2.0))
         self._evaluator = WindowEvaluator(config)
+        self._joint = _joint_step(config, self._evaluator)
         self._channel: dict[str, tuple[str, str]] = {}
         self._positions: dict[str, _PositionState] = {}
         restored = alarm_state or {}
@@ -216,14 +223,51 @@ class Pipeline:
                     return  # keep global time order: wait for the earliest window
                 blocked.add(name)
                 continue
-            self._emit(st, end)
-            if st.next_end is not None:
-                st.next_end = end + hop
+            group = self._car_group(st, end, cands, final)
+            if group is None:
+                return  # keep global time order: wait for the other positions of this end
+            self._emit(group, end)
+            for g in group:
+                if g.next_end is not None:
+                    g.next_end = end + hop
+
+    def _car_group(self, st: _PositionState, end: float, cands: list[tuple[float, str]],
+                   final: bool) -> list[_PositionState] | None:
+        """The positions evaluated together with ``st`` at ``end``: ``st`` alone without a
+        car-level step; with one, every position due at ``end`` (by name), None while one of
+        them is not ready (at the end of input, those not ready are left out)."""
+        if self._joint is None:
+            return [st]
+        group = [st]
+        for e, name in sorted(cands, key=lambda c: c[1]):
+            other = self._positions[name]
+            if other is st or abs(e - end) > 1e-6:
+                continue
+            if self._ready(other, end, final):
+                group.append(other)
+            elif not final:
+                return None
+        return sorted(group, key=lambda g: g.cfg.name)
 
     def _bus_silent(self, start: float, end: float) -> bool:
         return any(a <= start and b >= end for a, b in self._bus_gaps)
 
-    def _emit(self, st: _PositionState, end: float) -> None:
+    def _emit(self, group: list[_PositionState], end: float) -> None:
+        """Evaluate the group's windows ending at ``end``, pass them through the car-level
+        step when there is one, and publish them in the group's order."""
+        evaluated = [(st, w) for st in group for w in (self._evaluate(st, end),) if w is not None]
+        if self._joint is None:
+            results = [w.result for _, w in evaluated]
+        else:
+            from service.monitor.joint import car_step
+
+            results = list(car_step(self._joint, [w for _, w in evaluated]))
+        for (st, _), result in zip(evaluated, results, strict=True):
+            self._publish(st, result)
+
+    def _evaluate(self, st: _PositionState, end: float) -> EvaluatedWindow | None:
+        """One position's window ending at ``end``; None when the whole bus was silent over
+        it (skipped: the position restarts after the gap)."""
         length = self.config.window.length_s
         start = end - length
         slices = {role: ring.extract(start, end, pad=2) for role, ring in st.rings.items()}
@@ -232,16 +276,16 @@ class Pipeline:
             self._windows_skipped += 1
             st.next_end = None
             st.resume_after = end
-            return
+            return None
         speed = self._speed.extract(start, end)
         t0 = time.perf_counter()
         mismatch = [role for role in ROLES if self.ingest.nodes[st.cfg.node(role)].rate_mismatch(self.fs)]
-        result = self._with_timing_causes(
-            st.cfg, self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch))
+        w = self._evaluator.evaluate_window(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch)
+        w = dataclasses.replace(w, result=self._with_timing_causes(st.cfg, w.result))
         st.compute_ms.append((time.perf_counter() - t0) * 1e3)
         if len(st.compute_ms) > 1000:
             del st.compute_ms[:500]
-        self._publish(st, result)
+        return w
 
     def _with_timing_causes(self, cfg: PositionConfig, result: WindowResult) -> WindowResult:
         """Name, per ``timing_unsettled:<role>`` reason, why that node's clock is not trusted
@@ -315,3 +359,13 @@ class Pipeline:
             alarm_state=self.alarm_state(),
             receiver=self.ingest.receiver.as_dict(),
         )
+
+
+def _joint_step(config: Config, evaluator: WindowEvaluator) -> JointStep | None:
+    """The car-level step, or None; imported only with a calibration (as the calibrated
+    model is: ``estimate._calibrated``)."""
+    if evaluator.estimate.calibrated is None:
+        return None
+    from service.monitor.joint import JointStep
+
+    return JointStep.from_config(config, evaluator.estimate.calibrated)

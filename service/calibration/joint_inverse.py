@@ -24,6 +24,7 @@ the partner's damper anywhere in a range, which widens its interval.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from statistics import NormalDist
 
@@ -61,7 +62,7 @@ class JointSurfaces:
 
 
 def surfaces_at(table: JointTable, speed_kmh: float | None,
-                bounds: dict[Side, tuple[float, float]]) -> JointSurfaces:
+                bounds: Mapping[Side, tuple[float, float]]) -> JointSurfaces:
     """The table at ``speed_kmh`` (None or not finite: the middle of its speeds); ``bounds``
     in ζ2 per damper, within the table's grid."""
     s = np.asarray(table.speeds_kmh)

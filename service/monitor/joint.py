@@ -57,9 +57,9 @@ class JointStep:
     @classmethod
     def from_config(cls, config: Config, calibrated: CalibratedModel | None) -> JointStep | None:
         """None without a calibration, without a joint table or without a position over each bogie."""
-        if calibrated is None or calibrated.calibration.joint is None:
+        cal = calibrated.calibration if calibrated is not None else None
+        if cal is None or cal.joint is None:
             return None
-        cal = calibrated.calibration
         sides: dict[str, Side] = {p.name: ("rear" if cal.position(p.name).over == "rear" else "front")
                                   for p in config.can.positions}
         by_side = {s: [n for n, x in sides.items() if x == s] for s in SIDES}

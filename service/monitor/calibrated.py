@@ -2,8 +2,8 @@
 
 Per position: the band and the ρ → ζ2 mapping at the window's speed (from the file), the
 model's body/bogie transfer for the model-mismatch gate (rebuilt from the calibration's
-vehicle) and the coherent share the model itself gives on noise-free windows, per ζ2 of the
-position's damper, taken at the damping the window reads.
+vehicle) and the coherent share and mean in-band coherence the model itself gives on
+noise-free windows, per ζ2 of the position's damper, taken at the damping the window reads.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from service.calibration.calfile import Calibration, calibration_from_config
 from service.calibration.model_rho import model_windows
 from service.calibration.reference import TransferTable, references
 from service.config import Config
-from service.dsp.spectra import frf_h1
 from service.monitor.coherence import CoherentShare, coherent_share
+from service.monitor.estimate import band_transfer
 from service.physics.calibration import SignedMapping
 from service.physics.fullcar_model import Side
 
@@ -32,15 +32,25 @@ MAX_READS = 30  # each a mapping and table look-up
 
 @dataclass(frozen=True, eq=False)  # holds arrays
 class ShareTable:
-    """One position's noise-free model coherent share, per speed bin and ζ2 of its damper."""
+    """One position's noise-free model coherent share (and mean in-band coherence), per
+    speed bin and ζ2 of its damper."""
 
     zeta2: np.ndarray  # (nz,) ascending, a subset of the calibration's ζ2 grid
     share: np.ndarray  # (n speed bins, nz), in (0, 1]
     nominal_zeta2: float  # the calibration vehicle's own ζ2 at this position
+    coherence: np.ndarray | None = None  # (n speed bins, nz), in (0, 1]; None: not tabulated
 
     def at(self, speeds_kmh: np.ndarray, speed_kmh: float, zeta2: float) -> float:
-        """Linear in speed (nearest bin outside them) and in log ζ2 (the end values outside the grid)."""
-        row = [float(np.interp(speed_kmh, speeds_kmh, col)) for col in self.share.T]
+        """The share: linear in speed (nearest bin outside them) and in log ζ2 (the end
+        values outside the grid)."""
+        return self._interp(self.share, speeds_kmh, speed_kmh, zeta2)
+
+    def coherence_at(self, speeds_kmh: np.ndarray, speed_kmh: float, zeta2: float) -> float | None:
+        """The mean in-band coherence, interpolated as :meth:`at`; None when not tabulated."""
+        return None if self.coherence is None else self._interp(self.coherence, speeds_kmh, speed_kmh, zeta2)
+
+    def _interp(self, table: np.ndarray, speeds_kmh: np.ndarray, speed_kmh: float, zeta2: float) -> float:
+        row = [float(np.interp(speed_kmh, speeds_kmh, col)) for col in table.T]
         return float(np.interp(math.log(max(zeta2, 1e-9)), np.log(self.zeta2), row))
 
 
@@ -54,8 +64,10 @@ def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
     bogie's motion, L/V later (or earlier), and a Welch segment not much longer than that
     delay loses part of it from the cross-spectrum. How much depends on the damping: a worn
     damper lets the bogie's own response dominate less in band. Dividing the measured share
-    by this one leaves the share lost to noise, which is what the correction is for. Every ζ2
-    and speed use the same random tracks, so that the table is smooth in both.
+    by this one leaves the share lost to noise, which is what the correction is for. The
+    windows' mean in-band coherence (``estimate.band_transfer``'s, the coherence gate's
+    quantity) is tabulated beside it: the gate compares a window with what the model itself
+    reaches. Every ζ2 and speed use the same random tracks, so that the table is smooth in both.
     """
     v = cal.full_vehicle()
     out: dict[str, ShareTable] = {}
@@ -67,16 +79,18 @@ def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
             pick = np.unique(np.round(np.linspace(0, len(p.zeta2) - 1, SHARE_ZETA2_POINTS)).astype(int))
             grid = np.asarray(p.zeta2)[pick]
             shares = np.empty((len(p.speeds_kmh), grid.size))
+            coherence = np.empty_like(shares)
             for j, z in enumerate(grid):
                 car = v.with_secondary_c(side, v.c_for_zeta2(float(z)))
                 for i, speed in enumerate(p.speeds_kmh):
                     rng = np.random.default_rng(20261224)  # fixed: a run's settings do not depend on chance
                     windows = model_windows(car, side, speed, fs, n, rng, MODEL_SHARE_SEEDS,
                                             f_max_hz=SHARE_F_MAX_BANDS * p.band_hz[1])
-                    vals = [coherent_share(frf_h1(bogie, body, fs, nperseg=nperseg, noverlap=0), p.band_hz, fs,
-                                           order).fraction for bogie, body in windows]
+                    trs = [band_transfer(bogie, body, fs, band=p.band_hz, nperseg=nperseg) for bogie, body in windows]
+                    vals = [coherent_share(tr.frf, p.band_hz, fs, order).fraction for tr in trs]
                     shares[i, j] = float(np.clip(np.mean(vals), 0.05, 1.0))
-            per_side[key] = ShareTable(grid, shares, v.zeta2(side))
+                    coherence[i, j] = float(np.clip(np.mean([tr.coherence for tr in trs]), 0.05, 1.0))
+            per_side[key] = ShareTable(grid, shares, v.zeta2(side), coherence)
         out[name] = per_side[key]
     return out
 
@@ -164,9 +178,24 @@ class CalibratedModel:
             return share
         table = self.model_share[position]
         speeds = np.asarray(self.calibration.position(position).speeds_kmh)
-        v = 0.5 * (speeds[0] + speeds[-1]) if speed_kmh is None or not math.isfinite(speed_kmh) else speed_kmh
-        c0 = table.at(speeds, v, table.nominal_zeta2 if zeta2 is None else zeta2)
+        c0 = table.at(speeds, self._speed(position, speed_kmh), table.nominal_zeta2 if zeta2 is None else zeta2)
         return CoherentShare(min(1.0, share.fraction / c0), share.stderr / c0)
+
+    def noise_coherence(self, coherence: float, position: str, speed_kmh: float | None,
+                        zeta2: float) -> float | None:
+        """The window's mean in-band coherence over the model's own noise-free one at damping
+        ``zeta2`` (at most 1): the coherence lost to noise alone. None without the table."""
+        if self.model_share is None:
+            return None
+        table = self.model_share[position]
+        c0 = table.coherence_at(np.asarray(self.calibration.position(position).speeds_kmh),
+                                self._speed(position, speed_kmh), zeta2)
+        return None if c0 is None else min(1.0, coherence / c0)
+
+    def _speed(self, position: str, speed_kmh: float | None) -> float:
+        """The window's speed; without one, the middle of the calibration's speeds."""
+        speeds = self.calibration.position(position).speeds_kmh
+        return 0.5 * (speeds[0] + speeds[-1]) if speed_kmh is None or not math.isfinite(speed_kmh) else speed_kmh
 
     def noise_share_read(self, share: CoherentShare, position: str, speed_kmh: float | None,
                          read: Callable[[CoherentShare], float]) -> CoherentShare:

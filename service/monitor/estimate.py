@@ -40,8 +40,10 @@ mapping (``EstimateSettings.mapping_for``: the run's ``mapping_from_config``, or
 ``monitor.calibrated``), the band, whether the weighted model gives the point estimate,
 the coherence correction and how wide the interval is. It also measures how far the
 window's phase is from the model's at the damping it reads (``quality.model_misfit``, the
-model-mismatch gate). Its ``Estimate`` is what stage 3 (``evaluate.decide``) gates and
-reports.
+model-mismatch gate), and, with a calibration, its in-band coherence over what the
+calibrated model itself reaches without noise at that damping (``noise_coherence``) and
+the bogie's band power over the window's own noise floor (``noise_floor.band_snr``). Its
+``Estimate`` is what stage 3 (``evaluate.decide``) gates and reports.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from service.dsp.correlation import band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
 from service.monitor import quality
 from service.monitor.coherence import CoherentShare, coherent_share
+from service.monitor.noise_floor import band_snr
 from service.monitor.window import AlignedWindow
 from service.physics.calibration import Eq18, SignedMapping
 from service.physics.twodof import frf_secondary
@@ -329,6 +332,8 @@ class Estimate:
     rho_sd: float = float("nan")  # its standard error
     rho_low: float = float("nan")  # its interval, the one ζ2's interval was mapped from
     rho_high: float = float("nan")
+    noise_coherence: float | None = None  # in-band coherence over the calibrated model's own; None: uncalibrated
+    bogie_snr: float | None = None  # band power over the window's own noise floor (calibrated only)
 
 
 def _readings(est: DampingEstimate, tr: BandTransfer, s: EstimateSettings,
@@ -382,8 +387,13 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     f = tr.frf
     model = s.model_transfer(position, speed_kmh, f.f, np.array([lo, z, hi]))  # at what the window reads
     misfit = quality.model_misfit(f.f, f.h, f.phase_error_rad, model, band)
+    noise_coh, snr = None, None
+    if s.calibrated is not None and position is not None:
+        noise_coh = s.calibrated.noise_coherence(tr.coherence, position, speed_kmh, z)
+        snr = band_snr(f, band, s.fs, s.order, est.rms_bogie)
     return Estimate(
         rho=est.rho, id=est.id, zeta2=z, zeta2_low=lo, zeta2_high=hi, zeta2_weighted=zw,
         n_eff=est.n_eff, bogie_band_rms=est.rms_bogie, rho_in_range=est.rho_in_range, transfer=tr,
         model_misfit=misfit, rho_read=est.rho_read, rho_sd=est.rho_sd, rho_low=est.rho_low, rho_high=est.rho_high,
+        noise_coherence=noise_coh, bogie_snr=snr,
     )

@@ -28,6 +28,7 @@ from service.errors import EstimationError
 from service.monitor import quality
 from service.monitor.estimate import Estimate, EstimateSettings, estimate_window
 from service.monitor.gate import GateSettings, WindowInputs, gate_window
+from service.monitor.noise_floor import MIN_BAND_SNR
 from service.monitor.ring import RingSlice
 from service.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra, WindowStatus
 
@@ -53,10 +54,20 @@ def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low"
 
 
 def estimate_reasons(est: Estimate, cfg: QualityConfig) -> list[str]:
-    """The gates on what the estimate found: excitation, coherence, wiring, mapping range."""
+    """The gates on what the estimate found: excitation, coherence, wiring, mapping range.
+
+    With a calibration the coherence gate takes the window's coherence over the calibrated
+    model's own noise-free one (``Estimate.noise_coherence``): on a full car the model does
+    not reach 1 without noise (the other bogie's delayed motion, a worn damper), and the
+    gate is about what noise took, not about what the car's own dynamics never give. And a
+    bogie under the fixed excitation level still passes when its band power stands
+    ``noise_floor.MIN_BAND_SNR`` times above the noise floor measured in the window
+    (``Estimate.bogie_snr``): the level is there to refuse a band that holds only noise."""
     tr = est.transfer
-    reasons = [*quality.excitation_reasons(est.bogie_band_rms, cfg),
-               *quality.coherence_reasons(tr.coherence, cfg),
+    coherence = tr.coherence if est.noise_coherence is None else est.noise_coherence
+    above_noise = est.bogie_snr is not None and est.bogie_snr >= MIN_BAND_SNR
+    reasons = [*([] if above_noise else quality.excitation_reasons(est.bogie_band_rms, cfg)),
+               *quality.coherence_reasons(coherence, cfg),
                *quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, cfg),
                *quality.mismatch_reasons(est.model_misfit)]
     if not est.rho_in_range:

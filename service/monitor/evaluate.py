@@ -17,6 +17,7 @@ at the interval as well.
 from __future__ import annotations
 
 from collections.abc import Collection, Mapping
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -27,6 +28,7 @@ from service.errors import EstimationError
 from service.monitor import quality
 from service.monitor.estimate import Estimate, EstimateSettings, estimate_window
 from service.monitor.gate import GateSettings, WindowInputs, gate_window
+from service.monitor.noise_floor import MIN_BAND_SNR
 from service.monitor.ring import RingSlice
 from service.records import SPECTRA_MAX_HZ, WindowResult, WindowSpectra, WindowStatus
 
@@ -52,10 +54,20 @@ def damping_status(zeta2: float, low: float, high: float) -> Literal["ok", "low"
 
 
 def estimate_reasons(est: Estimate, cfg: QualityConfig) -> list[str]:
-    """The gates on what the estimate found: excitation, coherence, wiring, mapping range."""
+    """The gates on what the estimate found: excitation, coherence, wiring, mapping range.
+
+    With a calibration the coherence gate takes the window's coherence over the calibrated
+    model's own noise-free one (``Estimate.noise_coherence``): on a full car the model does
+    not reach 1 without noise (the other bogie's delayed motion, a worn damper), and the
+    gate is about what noise took, not about what the car's own dynamics never give. And a
+    bogie under the fixed excitation level still passes when its band power stands
+    ``noise_floor.MIN_BAND_SNR`` times above the noise floor measured in the window
+    (``Estimate.bogie_snr``): the level is there to refuse a band that holds only noise."""
     tr = est.transfer
-    reasons = [*quality.excitation_reasons(est.bogie_band_rms, cfg),
-               *quality.coherence_reasons(tr.coherence, cfg),
+    coherence = tr.coherence if est.noise_coherence is None else est.noise_coherence
+    above_noise = est.bogie_snr is not None and est.bogie_snr >= MIN_BAND_SNR
+    reasons = [*([] if above_noise else quality.excitation_reasons(est.bogie_band_rms, cfg)),
+               *quality.coherence_reasons(coherence, cfg),
                *quality.phase_reasons(tr.gain, tr.phase_lead, tr.phase_lead_sigma, cfg),
                *quality.mismatch_reasons(est.model_misfit)]
     if not est.rho_in_range:
@@ -107,6 +119,15 @@ def estimation_failed(inputs: WindowInputs) -> WindowResult:
     return _result(inputs, (*inputs.reasons, "estimation_failed"), "invalid", None, None)
 
 
+@dataclass(frozen=True)
+class EvaluatedWindow:
+    """A window's result and the estimate behind it (None when it had none): what a
+    car-level step (``monitor.joint``) needs besides the result."""
+
+    result: WindowResult
+    estimate: Estimate | None
+
+
 class WindowEvaluator:
     """The three stages' settings, fixed for a run; ``evaluate`` is a function of one
     window's data. Reads the DBC named in the config once (the value ranges behind
@@ -129,12 +150,25 @@ class WindowEvaluator:
         rate_mismatch: Collection[str] = (),
     ) -> WindowResult:
         """``rate_mismatch``: the roles whose node samples at another rate than configured."""
+        return self.evaluate_window(pos, slices, start, end, speed_kmh, bus_time, rate_mismatch).result
+
+    def evaluate_window(
+        self,
+        pos: PositionConfig,
+        slices: Mapping[str, RingSlice],
+        start: float,
+        end: float,
+        speed_kmh: np.ndarray,
+        bus_time: float,
+        rate_mismatch: Collection[str] = (),
+    ) -> EvaluatedWindow:
+        """:meth:`evaluate` with the estimate the result was decided on."""
         inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch)
         if not inputs.estimable:
-            return decide(inputs, None, self.quality, self.alarms)
+            return EvaluatedWindow(decide(inputs, None, self.quality, self.alarms), None)
         try:
             est = estimate_window(inputs.aligned, inputs.timing_stderr_s, self.estimate,
                                   position=inputs.position, speed_kmh=inputs.speed_kmh)
         except EstimationError:  # e.g. a channel all zero in band: no estimate
-            return estimation_failed(inputs)
-        return decide(inputs, est, self.quality, self.alarms)
+            return EvaluatedWindow(estimation_failed(inputs), None)
+        return EvaluatedWindow(decide(inputs, est, self.quality, self.alarms), est)

@@ -206,12 +206,13 @@ def print_throughput(runs: Sequence[AnalyseRun]) -> None:
 
 
 def print_crossings(checks: Sequence[CrossingCheck]) -> None:
-    print(f"{'damper':<9} | {'ζ2/day':>8} | {'true crossing':<16} | {'projected':<16} | "
+    print(f"{'damper':<9} | {'ζ2/day':>8} | {'true crossing':<16} | {'projected':<16} | {'error d':>7} | "
           f"{'interval':<35} | {'state':<11} | inside?")
     for c in checks:
         interval = f"[{_date(c.low)}, {_date(c.high)}]"
+        error = "-" if c.projected_at is None else f"{(c.projected_at - c.true_at) / 86400:+.1f}"
         print(f"{c.law.vehicle_id}/{c.law.position:<3} | {c.law.rate_per_day:>8.5f} | {_date(c.true_at):<16} | "
-              f"{_date(c.projected_at):<16} | {interval:<35} | {c.state or 'missing':<11} | "
+              f"{_date(c.projected_at):<16} | {error:>7} | {interval:<35} | {c.state or 'missing':<11} | "
               f"{'yes' if c.inside else 'NO'}")
 
 

@@ -27,11 +27,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy; inherited by
 
 import argparse
 import json
+import resource
 import shutil
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +52,7 @@ class AnalyseRun:
     workers: int
     dataset: Path
     wall_s: float
+    cpu_s: float  # of the command and its worker processes
     logs: int  # health rows: one per analysed log
     frames: int
     errors: tuple[str, ...]  # sources whose health row carries an error
@@ -91,35 +93,54 @@ class RankCheck:
 
 
 @dataclass(frozen=True)
-class PositionError:
+class WindowError:
     position: str
+    true_zeta2: float
+    speed_kmh: float | None
+    error: float  # read − true
+
+
+@dataclass(frozen=True)
+class ErrorRow:
+    label: str
     windows: int  # valid windows with a ζ2
     bias: float  # mean of (read − true)
     rms: float
     max_abs: float
 
 
-def _dampwatch(args: Sequence[str]) -> float:
-    """Run ``dampwatch ARGS`` (this interpreter, this checkout); its wall time, s.
+@dataclass(frozen=True)
+class CommandTime:
+    wall_s: float
+    cpu_s: float  # user + system of the command and the processes it waited for (its workers)
+
+
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def _dampwatch(args: Sequence[str]) -> CommandTime:
+    """Run ``dampwatch ARGS`` (this interpreter, this checkout) and time it.
     SystemExit(2) naming the command when it fails."""
     cmd = [sys.executable, "-m", "service", *args]
-    t = time.perf_counter()
+    cpu, t = _children_cpu_s(), time.perf_counter()
     done = subprocess.run(cmd, check=False)
-    wall = time.perf_counter() - t
+    spent = CommandTime(time.perf_counter() - t, _children_cpu_s() - cpu)
     if done.returncode != 0:
         print(f"FAILED ({done.returncode}): {' '.join(cmd)}", file=sys.stderr)
         raise SystemExit(2)
-    return wall
+    return spent
 
 
 def run_analyse(archive: Path, dataset: Path, workers: int) -> AnalyseRun:
     """``fleet analyse`` into a fresh ``dataset`` with ``workers`` LocalCluster workers."""
     shutil.rmtree(dataset, ignore_errors=True)
-    wall = _dampwatch(["fleet", "analyse", str(archive), "--out", str(dataset), "--workers", str(workers)])
+    spent = _dampwatch(["fleet", "analyse", str(archive), "--out", str(dataset), "--workers", str(workers)])
     health = FleetDataset(dataset).read("health")
     errors = [s for s, e in zip(health["source"].to_pylist(), health["error"].to_pylist()) if e]
     frames = int(pc.sum(health["frames"]).as_py() or 0)
-    return AnalyseRun(workers, dataset, wall, health.num_rows, frames, tuple(errors))
+    return AnalyseRun(workers, dataset, spent.wall_s, spent.cpu_s, health.num_rows, frames, tuple(errors))
 
 
 def sorted_windows(dataset: Path) -> pa.Table:
@@ -159,23 +180,36 @@ def check_ranking(plan: FleetPlan, maintenance: list[dict[str, object]]) -> Rank
     return RankCheck(max(wearing, default=None), min(healthy, default=None), missing)
 
 
-def position_errors(plan: FleetPlan, windows: pa.Table) -> list[PositionError]:
+def zeta2_errors(plan: FleetPlan, windows: pa.Table) -> list[WindowError]:
     """ζ2 read by each valid window against its damper's law at the window's middle."""
     laws = {(law.vehicle_id, law.position): law for law in plan.laws}
-    cols = {k: windows[k].to_pylist() for k in ("vehicle_id", "position", "window_start", "window_end",
-                                                "zeta2", "status")}
-    errors: dict[str, list[float]] = {}
-    for vid, pos, t0, t1, z, status in zip(*cols.values()):
-        if z is None or status not in VALID_STATUS:
-            continue
-        truth = laws[(vid, pos)].zeta2_at(0.5 * (t0 + t1))
-        errors.setdefault(pos, []).append(z - truth)
+    cols = [windows[k].to_pylist() for k in ("vehicle_id", "position", "window_start", "window_end",
+                                             "zeta2", "status", "speed_kmh")]
     out = []
-    for pos in sorted(errors):
-        e = np.asarray(errors[pos])
-        out.append(PositionError(pos, e.size, float(e.mean()), float(np.sqrt(np.mean(e ** 2))),
-                                 float(np.abs(e).max())))
+    for vid, pos, t0, t1, z, status, speed in zip(*cols):
+        if z is not None and status in VALID_STATUS:
+            truth = laws[(vid, pos)].zeta2_at(0.5 * (t0 + t1))
+            out.append(WindowError(pos, truth, speed, z - truth))
     return out
+
+
+def summarise(errors: Sequence[WindowError], label: Callable[[WindowError], str]) -> list[ErrorRow]:
+    """One row per distinct ``label``, in label order."""
+    groups: dict[str, list[float]] = {}
+    for e in errors:
+        groups.setdefault(label(e), []).append(e.error)
+    out = []
+    for name in sorted(groups):
+        a = np.asarray(groups[name])
+        out.append(ErrorRow(name, a.size, float(a.mean()), float(np.sqrt(np.mean(a ** 2))), float(np.abs(a).max())))
+    return out
+
+
+def _band(value: float | None, width: float, fmt: str) -> str:
+    if value is None:
+        return "none"
+    lo = np.floor(value / width) * width
+    return f"{lo:{fmt}}-{lo + width:{fmt}}"
 
 
 def _num(x: object) -> float | None:
@@ -199,10 +233,12 @@ def _date(epoch: float | None) -> str:
 
 def print_throughput(runs: Sequence[AnalyseRun]) -> None:
     base = runs[0].frames_per_s
-    print(f"{'workers':>7} | {'wall s':>7} | {'frames/s':>10} | {'logs/s':>7} | {'scaling ratio':>13}")
+    print(f"{'workers':>7} | {'wall s':>7} | {'frames/s':>10} | {'logs/s':>7} | {'scaling ratio':>13} | "
+          f"{'cpu s':>7} | cpu/wall")
     for r in runs:
         print(f"{r.workers:>7} | {r.wall_s:>7.1f} | {r.frames_per_s:>10.0f} | {r.logs_per_s:>7.3f} | "
-              f"{r.frames_per_s / base:>13.2f}")
+              f"{r.frames_per_s / base:>13.2f} | {r.cpu_s:>7.1f} | {r.cpu_s / r.wall_s:>8.2f}")
+    print("(cpu/wall: the cores the run got; below its worker count the machine was shared)")
 
 
 def print_crossings(checks: Sequence[CrossingCheck]) -> None:
@@ -216,10 +252,10 @@ def print_crossings(checks: Sequence[CrossingCheck]) -> None:
               f"{'yes' if c.inside else 'NO'}")
 
 
-def print_errors(errors: Sequence[PositionError]) -> None:
-    print(f"{'position':>8} | {'windows':>7} | {'bias':>8} | {'rms':>7} | {'max |e|':>7}")
-    for e in errors:
-        print(f"{e.position:>8} | {e.windows:>7} | {e.bias:>+8.4f} | {e.rms:>7.4f} | {e.max_abs:>7.4f}")
+def print_errors(title: str, rows: Sequence[ErrorRow]) -> None:
+    print(f"{title:>11} | {'windows':>7} | {'bias':>8} | {'rms':>7} | {'max |e|':>7}")
+    for r in rows:
+        print(f"{r.label:>11} | {r.windows:>7} | {r.bias:>+8.4f} | {r.rms:>7.4f} | {r.max_abs:>7.4f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -251,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
 
     report_dir = args.out / "report"
     shutil.rmtree(report_dir, ignore_errors=True)
-    report_wall = _dampwatch(["fleet", "report", str(runs[-1].dataset), "--out", str(report_dir)])
+    report_time = _dampwatch(["fleet", "report", str(runs[-1].dataset), "--out", str(report_dir)])
     maintenance = json.loads((report_dir / "maintenance.json").read_text())
     crossings = check_crossings(plan, maintenance)
     ranking = check_ranking(plan, maintenance)
@@ -264,12 +300,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\n{windows[-1].num_rows} windows; windows identical across worker counts: "
           f"{'NO' if any(d for _, d in diffs) else 'yes'}")
     print_throughput(runs)
-    print(f"\nfleet report: {report_wall:.1f} s, {len(maintenance)} dampers in {report_dir / 'maintenance.json'}")
+    print(f"\nfleet report: {report_time.wall_s:.1f} s, {len(maintenance)} dampers in {report_dir}/maintenance.json")
     print_crossings(crossings)
     print(f"\nranking: max rank of a wearing damper {ranking.max_wearing}, min rank of a healthy one "
           f"{ranking.min_healthy}: {'ok' if ranking.ok else 'FAILED'}")
-    print("\nζ2 read by valid windows minus the truth law, per position:")
-    print_errors(position_errors(plan, windows[-1]))
+    errors = zeta2_errors(plan, windows[-1])
+    print("\nζ2 read by valid windows minus the truth law, per position, speed band and true ζ2 band:")
+    print_errors("position", summarise(errors, lambda e: e.position))
+    print_errors("km/h", summarise(errors, lambda e: _band(e.speed_kmh, 20.0, ".0f")))
+    print_errors("true ζ2", summarise(errors, lambda e: _band(e.true_zeta2, 0.04, ".2f")))
     print(f"\nbenchmark wall time {time.perf_counter() - t_start:.1f} s")
     for f in failures:
         print(f"CHECK FAILED: {f}", file=sys.stderr)

@@ -6,8 +6,10 @@ Usage: python -m tests.bench.bench_fleet [--archive DIR] [--vehicles N] [--worke
 1. Generates the simulated archive (``tests.bench.fleet_archive``) or reuses it.
 2. Runs ``dampwatch fleet analyse ARCHIVE --out OUT/dataset_w<N> --workers N`` as a subprocess
    per worker count, each into a fresh dataset: wall time, frames/s (the frames of the
-   health rows, one per log, over the wall time), logs/s, and the scaling ratio (frames/s
-   over that of the first worker count).
+   health rows, one per log, over the wall time), logs/s, the scaling ratio (frames/s
+   over that of the first worker count), and the CPU seconds of the command with its
+   workers: on a shared machine cpu/wall says how many cores a run really had, which the
+   scaling ratio cannot exceed.
 3. Checks every log was analysed without error and that all datasets hold identical
    windows tables (the analysis must not depend on how it was scheduled).
 4. Runs ``dampwatch fleet report`` on the last dataset and checks ``maintenance.json``:

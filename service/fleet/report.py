@@ -51,6 +51,7 @@ DAYS_SQL = f"""
 WITH w AS (
     SELECT vehicle_id, position, date, source, window_end AS t, zeta2 AS z,
            (zeta2_high - zeta2_low) / (2 * $z) AS sigma,
+           CASE WHEN isfinite(zeta2_weighted) THEN zeta2_weighted - zeta2 END AS gap,
            coalesce(window_end - window_start, $length) AS len
     FROM {_SOURCE}
     WHERE window_end <= $as_of AND status IS DISTINCT FROM 'invalid' AND isfinite(zeta2)
@@ -61,7 +62,7 @@ WITH w AS (
 )
 SELECT vehicle_id, position, date, count(*) AS n, avg(t) AS t_mean, avg(z) AS z_mean,
        coalesce(var_pop(z), 0) * count(*) AS z_ss, avg(sigma * sigma) AS stated_var,
-       sum(credit) AS covered_s, avg(len) AS length_s
+       sum(credit) AS covered_s, avg(len) AS length_s, avg(gap) AS mapping_gap
 FROM c
 GROUP BY vehicle_id, position, date
 ORDER BY vehicle_id, position, t_mean
@@ -166,14 +167,14 @@ def load_trends(dataset: Path, settings: ReportSettings, *, as_of: float | None 
     except duckdb.Error as exc:
         raise StoreError(f"fleet dataset {dataset}: cannot query its windows: {exc}") from exc
     d = _columns(days, ("vehicle_id", "position", "n", "t_mean", "z_mean", "z_ss", "stated_var", "covered_s",
-                        "length_s"))
+                        "length_s", "mapping_gap"))
     r = _columns(rides, ("vehicle_id", "position", "source", "t", "v"))
     day_rows = _groups(d["vehicle_id"], d["position"])
     trends: list[DamperTrend] = []
     for key, rows in sorted(_groups(r["vehicle_id"], r["position"]).items()):
         sel = day_rows.get(key, np.zeros(0, dtype=np.int64))
         moments = DayMoments(*(d[c][sel].astype(np.float64) for c in (
-            "n", "t_mean", "z_mean", "z_ss", "stated_var", "covered_s", "length_s")))
+            "n", "t_mean", "z_mean", "z_ss", "stated_var", "covered_s", "length_s", "mapping_gap")))
         points = day_points(moments)
         travel = travelled(r["t"][rows].astype(np.float64), r["v"][rows].astype(np.float64),
                            r["source"][rows].astype(str), hop_s=settings.hop_s)

@@ -19,7 +19,15 @@ window count), not the number of windows. Two errors make up the day's standard 
   end of its interval (n_eff - 1 degrees of freedom a day) so that a ratio below 1 by chance
   is not read as a common error. ``r`` times the stated variance is also the floor of a
   day's random part: a day whose few windows happen to agree must not claim more precision
-  than the others.
+  than the others;
+- the mapping part: the monitor reads ζ2 two ways (its mapping, and ``zeta2_weighted``, the
+  vehicle's model under the window's own excitation) and their gap is a systematic error of
+  the mapping: the same for every window of a day, so it does not average down, and nearly
+  the same from day to day. The day's mean gap is taken as a half-width at ``level`` (the
+  monitor's ``random+mapping`` interval spans the other reading in the same way), i.e. a
+  standard deviation of ``|gap| / z``. Without it a month of days would state the trend's
+  level more precisely than the mapping is known, and a projected crossing would miss the
+  truth by the mapping's bias.
 
 **Line.** ζ2(t) = a + b t is fitted by weighted least squares with weights
 ``1 / (se_i² + τ²)``. τ² is the day-to-day scatter beyond the stated errors (speed, track,
@@ -77,6 +85,7 @@ class DayMoments:
     stated_var: np.ndarray  # mean of the windows' stated variances (NaN: none stated)
     covered_s: np.ndarray  # length of the union of the windows' spans, s
     length_s: np.ndarray  # one window's length, s
+    mapping_gap: np.ndarray | None = None  # mean zeta2_weighted - zeta2 (NaN or None: not known)
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,6 +118,8 @@ def day_points(m: DayMoments, *, level: float = LEVEL) -> DayPoints:
         r = min(1.0, float((dof * scatter[both]).sum() / (dof * stated[both]).sum()) * nu
                 / float(stats.chi2.ppf(0.5 - 0.5 * level, nu)))
     common = np.nan_to_num((1.0 - r) * stated, nan=0.0)
+    if m.mapping_gap is not None:
+        common = common + np.nan_to_num(np.asarray(m.mapping_gap, np.float64) / normal_quantile(level), nan=0.0) ** 2
     var = np.fmax(scatter, r * stated) / n_eff + common
     order = np.argsort(np.asarray(m.t_mean, np.float64), kind="stable")
     return DayPoints(t=np.asarray(m.t_mean, np.float64)[order], zeta2=np.asarray(m.zeta2_mean, np.float64)[order],

@@ -33,6 +33,7 @@ import resource
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -262,7 +263,8 @@ def print_errors(title: str, rows: Sequence[ErrorRow]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--archive", type=Path, default=Path("/work/fleet_archive"))
+    ap.add_argument("--archive", type=Path, default=Path(tempfile.gettempdir()) / "dampwatch-fleet-archive",
+                    help="the simulated archive; logs already there are reused (default: in the temp folder)")
     ap.add_argument("--vehicles", type=int, default=20)
     ap.add_argument("--workers", default="1,2", help="comma-separated LocalCluster worker counts")
     ap.add_argument("--out", type=Path, default=Path("/tmp/bench_fleet"), help="datasets and the report go here")

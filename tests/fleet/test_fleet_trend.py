@@ -179,3 +179,22 @@ def test_distance_of_a_constant_speed_series_is_exact() -> None:
 def test_a_gap_in_a_log_counts_one_hop() -> None:
     travel = travelled(np.array([0.0, 10.0, 500.0, 510.0]), np.full(4, 36.0), np.array(["a"] * 4), hop_s=HOP_S)
     assert travel.total_km == pytest.approx(3 * 10.0 * 36.0 / 3600.0)
+
+
+def test_a_mapping_bias_the_two_readings_show_is_kept_in_the_crossing_interval() -> None:
+    """The mapping reads every window 0.007 low and the weighted reading is right: a month of
+    days averages the random errors away but not the bias, so without the two readings' gap the
+    crossing interval misses the truth, and with it the interval holds it."""
+    rng = np.random.default_rng(7)
+    days = np.arange(0.0, 36.0, 7.0)
+    z0, rate, bias = 0.36, -0.003, -0.007
+    m = simulate(rng, days, z0=z0 + bias, rate=rate, tau=0.0005, window_sd=0.004)
+    gap = np.full(days.size, -bias)  # zeta2_weighted - zeta2
+    truth = true_crossing(z0, rate)
+    blind = crossing(fit_trend(day_points(m)), LIMITS[0])  # type: ignore[arg-type]
+    seen = crossing(fit_trend(day_points(DayMoments(*(getattr(m, f) for f in (
+        "n", "t_mean", "zeta2_mean", "zeta2_ss", "stated_var", "covered_s", "length_s")), gap))), LIMITS[0])  # type: ignore[arg-type]
+    assert blind.high is not None and blind.high < truth  # the bias alone moves it 2.3 days early
+    assert seen.low is not None and seen.high is not None and seen.low <= truth <= seen.high
+    # the gap widens the interval; the estimate moves only through the days' weights
+    assert seen.at is not None and blind.at is not None and abs(seen.at - blind.at) < 0.1 * DAY_S

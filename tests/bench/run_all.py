@@ -13,6 +13,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,6 +30,9 @@ MODEST: dict[str, list[str]] = {
     "bench_accuracy.py": ["--duration", "300"],
     "bench_physics.py": [],
     "bench_diagnose.py": ["--quick"],
+    # 4 vehicles (16 dampers, 4 wearing) in their own archive: the full size is 20 (about 16 min)
+    "bench_fleet.py": ["--vehicles", "4", "--archive", str(Path(tempfile.gettempdir()) / "dampwatch-fleet-archive-4"),
+                       "--out", str(Path(tempfile.gettempdir()) / "dampwatch-bench-fleet-4")],
 }
 
 

@@ -9,12 +9,11 @@ whose config, calibration or content raises a ``DampwatchError``, comes back as 
 ``analyse_archive`` is the driver, in the client process, which is the dataset's single
 writer (``FleetDataset``): a task per log (one that raised runs again, ``TASK_RETRIES``;
 the scheduler itself reruns elsewhere what a dead worker held), and each result committed
-the moment it arrives, windows, alarms and health each with ``replace_source=True``. A run that is
-killed therefore keeps every log committed so far, and a re-run replaces each log's rows
-(a log that now gives fewer windows leaves none of its old ones). The three commits of a
-log are separate: a kill between them leaves that log's tables from two runs until it is
-analysed again. Results are only written by the client, so a task that ran twice (its
-worker died after finishing it) still lands once.
+the moment it arrives: a log's windows, alarms and health in one commit with
+``replace_source=True``. A run that is killed therefore keeps every log committed so far,
+each whole, and a re-run replaces each log's rows (a log that now gives fewer windows
+leaves none of its old ones). Results are only written by the client, so a task that ran
+twice (its worker died after finishing it) still lands once.
 
 Workers run one thread each with numpy's BLAS pools at one thread (``ONE_THREAD_ENV``):
 the monitor's small matrix products gain nothing from BLAS threads and lose much to their

@@ -148,21 +148,9 @@ class WindowEvaluator:
         speed_kmh: np.ndarray,
         bus_time: float,
         rate_mismatch: Collection[str] = (),
-    ) -> WindowResult:
-        """``rate_mismatch``: the roles whose node samples at another rate than configured."""
-        return self.evaluate_window(pos, slices, start, end, speed_kmh, bus_time, rate_mismatch).result
-
-    def evaluate_window(
-        self,
-        pos: PositionConfig,
-        slices: Mapping[str, RingSlice],
-        start: float,
-        end: float,
-        speed_kmh: np.ndarray,
-        bus_time: float,
-        rate_mismatch: Collection[str] = (),
     ) -> EvaluatedWindow:
-        """:meth:`evaluate` with the estimate the result was decided on."""
+        """The window's result, with the estimate it was decided on (None when there was
+        none). ``rate_mismatch``: the roles whose node samples at another rate than configured."""
         inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch)
         if not inputs.estimable:
             return EvaluatedWindow(decide(inputs, None, self.quality, self.alarms), None)

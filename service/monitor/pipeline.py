@@ -280,7 +280,7 @@ class Pipeline:
         speed = self._speed.extract(start, end)
         t0 = time.perf_counter()
         mismatch = [role for role in ROLES if self.ingest.nodes[st.cfg.node(role)].rate_mismatch(self.fs)]
-        w = self._evaluator.evaluate_window(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch)
+        w = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch)
         w = dataclasses.replace(w, result=self._with_timing_causes(st.cfg, w.result))
         st.compute_ms.append((time.perf_counter() - t0) * 1e3)
         if len(st.compute_ms) > 1000:

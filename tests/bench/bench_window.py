@@ -86,7 +86,7 @@ def main() -> int:
          lambda: align_window(slices, start, 60.0, fs, settle=ev.gates.settle, method="linear")),
         ("eq.17 + stderr", lambda: band_correlation(bogie, body, fs, valid=aligned.valid)),
         ("H1 transfer (frf_h1)", lambda: band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256)),
-        ("whole window evaluate", lambda: ev.evaluate(st.cfg, slices, start, end, speed, end + 1.0)),
+        ("whole window evaluate", lambda: ev.evaluate(st.cfg, slices, start, end, speed, end + 1.0).result),
     ]
     print(f"# bench_window: one position, 60 s window at {fs:.0f} Hz, {args.repeat} repeats")
     print(f"{'stage':>34} {'wall ms':>8} {'cpu ms':>8}")

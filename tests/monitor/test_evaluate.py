@@ -113,6 +113,6 @@ def test_a_failed_estimate_is_invalid_without_a_timing_error() -> None:
 def test_the_evaluator_turns_a_body_all_zero_in_band_into_estimation_failed() -> None:
     slices = _noise_slices(0.0, 60.0)
     slices["body"] = replace(slices["body"], value=np.zeros(slices["body"].t.shape[0]))
-    r = WindowEvaluator(CONFIG).evaluate(POS, slices, 0.0, 60.0, np.full(10, 80.0), bus_time=75.0)
+    r = WindowEvaluator(CONFIG).evaluate(POS, slices, 0.0, 60.0, np.full(10, 80.0), bus_time=75.0).result
     assert r.status == "invalid" and r.reasons == ("stuck:body", "estimation_failed")
     assert r.zeta2 is None and r.timing_stderr_s is None

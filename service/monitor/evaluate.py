@@ -26,6 +26,7 @@ from service.config import AlarmConfig, Config, PositionConfig, QualityConfig
 from service.dsp.spectra import FrfEstimate
 from service.errors import EstimationError
 from service.monitor import quality
+from service.monitor.blocks import BlockMemo
 from service.monitor.estimate import Estimate, EstimateSettings, estimate_window
 from service.monitor.gate import GateSettings, WindowInputs, gate_window
 from service.monitor.noise_floor import MIN_BAND_SNR
@@ -148,10 +149,12 @@ class WindowEvaluator:
         speed_kmh: np.ndarray,
         bus_time: float,
         rate_mismatch: Collection[str] = (),
+        memo: BlockMemo | None = None,
     ) -> EvaluatedWindow:
         """The window's result, with the estimate it was decided on (None when there was
-        none). ``rate_mismatch``: the roles whose node samples at another rate than configured."""
-        inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch)
+        none). ``rate_mismatch``: the roles whose node samples at another rate than configured;
+        ``memo``: the position's aligned blocks (``GateSettings.memo``), the same result faster."""
+        inputs = gate_window(self.gates, pos, slices, start, end, speed_kmh, bus_time, rate_mismatch, memo)
         if not inputs.estimable:
             return EvaluatedWindow(decide(inputs, None, self.quality, self.alarms), None)
         try:

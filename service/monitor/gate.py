@@ -19,6 +19,7 @@ from service.canio.decode import DbcDecoder
 from service.config import Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
 from service.monitor import quality
+from service.monitor.blocks import BlockMemo, block_length
 from service.monitor.ring import RingSlice
 from service.monitor.window import AlignedWindow, Interpolation, align_window
 
@@ -41,8 +42,15 @@ class GateSettings:
     interpolation: Interpolation
     max_gap: int  # sample steps one interpolation may bridge
     hop_s: float  # a channel without a sample in the window's last hop is silent
+    block: int | None  # grid points of one window block (``blocks.block_length``), None: no lattice
     quality: QualityConfig
     value_limits: Mapping[str, tuple[float, float]]  # per node, where its value saturates
+
+    def memo(self) -> BlockMemo | None:
+        """A new position's memo of aligned blocks; None when windows share no lattice."""
+        if self.block is None:
+            return None
+        return BlockMemo(self.block, self.fs, method=self.interpolation, max_gap=self.max_gap)
 
     @classmethod
     def from_config(cls, config: Config) -> GateSettings:
@@ -58,6 +66,7 @@ class GateSettings:
             interpolation=config.window.interpolation,
             max_gap=config.window.max_gap_samples,
             hop_s=config.window.hop_s,
+            block=block_length(config.window.length_s, config.window.hop_s, fs),
             quality=config.quality,
             value_limits=value_limits(config),
         )
@@ -101,6 +110,7 @@ def gate_window(
     speed_kmh: np.ndarray,
     bus_time: float,
     rate_mismatch: Collection[str] = (),
+    memo: BlockMemo | None = None,
 ) -> WindowInputs:
     """Align the window ``[start, end)`` of ``pos`` and run the channel and speed gates.
 
@@ -110,12 +120,14 @@ def gate_window(
     ``rate_mismatch``: roles whose node samples at another rate than ``can.sample_rate_hz``:
     their samples cannot be put on the window's grid, so the role is judged by that
     condition alone (``rate_mismatch:<role>``), not by faults it would only seem to have.
+    ``memo``: the position's aligned blocks of earlier windows (the same result, less work).
     """
     q = settings.quality
-    aligned = align_window(
-        slices, start, end - start, settings.fs, settle=settings.settle,
-        method=settings.interpolation, max_gap=settings.max_gap,
-    )
+    if memo is not None:
+        aligned = memo.aligned(slices, start, end - start, settle=settings.settle)
+    else:
+        aligned = align_window(slices, start, end - start, settings.fs, settle=settings.settle,
+                               method=settings.interpolation, max_gap=settings.max_gap, block=settings.block)
     reasons: list[str] = []
     worst_missing = 0.0
     silent: dict[str, bool] = {}

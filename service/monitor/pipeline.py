@@ -36,6 +36,7 @@ from service.config import ROLES, Config, PositionConfig
 from service.ingest import ClockSource, DecoderLike, Ingest, TimedBatch
 from service.input_health import ComputeTime, InputHealth, NodeInputHealth
 from service.monitor.alarms import AlarmMachine
+from service.monitor.blocks import BlockMemo
 from service.monitor.evaluate import EvaluatedWindow, WindowEvaluator
 from service.monitor.ring import ChannelRing, ring_capacity
 from service.records import RestoredAlarm, WindowResult
@@ -54,6 +55,7 @@ class _PositionState:
     cfg: PositionConfig
     rings: dict[str, ChannelRing]
     alarms: AlarmMachine
+    memo: BlockMemo | None  # aligned blocks of the last windows
     next_end: float | None = None
     resume_after: float = -math.inf
     windows: int = 0
@@ -91,7 +93,8 @@ class Pipeline:
         for p in config.can.positions:
             rings = {role: ChannelRing(cap) for role in ROLES}
             self._positions[p.name] = _PositionState(
-                cfg=p, rings=rings, alarms=AlarmMachine(p.name, config.alarms, active=restored.get(p.name))
+                cfg=p, rings=rings, alarms=AlarmMachine(p.name, config.alarms, active=restored.get(p.name)),
+                memo=self._evaluator.gates.memo(),
             )
             for role in ROLES:
                 self._channel[p.node(role)] = (p.name, role)
@@ -280,7 +283,7 @@ class Pipeline:
         speed = self._speed.extract(start, end)
         t0 = time.perf_counter()
         mismatch = [role for role in ROLES if self.ingest.nodes[st.cfg.node(role)].rate_mismatch(self.fs)]
-        w = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch)
+        w = self._evaluator.evaluate(st.cfg, slices, start, end, speed.value, self._bus_time, mismatch, st.memo)
         w = dataclasses.replace(w, result=self._with_timing_causes(st.cfg, w.result))
         st.compute_ms.append((time.perf_counter() - t0) * 1e3)
         if len(st.compute_ms) > 1000:

@@ -34,6 +34,19 @@ class RingSlice:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
+    def around(self, t0: float, t1: float, *, pad: int = 0) -> RingSlice:
+        """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (views), as
+        ``ChannelRing.extract`` would have cut them from the ring."""
+        lo = max(0, int(np.searchsorted(self.t, t0, "left")) - pad)
+        hi = min(len(self), int(np.searchsorted(self.t, t1, "right")) + pad)
+        sel = slice(lo, hi)
+        return RingSlice(
+            index=self.index[sel], t=self.t[sel], value=self.value[sel], status=self.status[sel],
+            segment=self.segment[sel],
+            usable=None if self.usable is None else self.usable[sel],
+            t_stderr=None if self.t_stderr is None else self.t_stderr[sel],
+        )
+
 
 def ring_capacity(fs: float, buffer_s: float, *, hold_s: float, max_ppm: float) -> int:
     """Samples needed to hold ``buffer_s`` plus ``hold_s`` of waiting at the fastest clock."""

@@ -18,7 +18,7 @@ window edges are treated as gaps for the same reason.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -52,10 +52,28 @@ class AlignedWindow:
         return int(self.valid.shape[0])
 
 
-def window_grid(start: float, length_s: float, fs: float) -> np.ndarray:
-    """Common sampling instants of a window: ``start + k/fs`` for k in [0, length_s·fs)."""
+def window_grid(start: float, length_s: float, fs: float, block: int | None = None) -> np.ndarray:
+    """Common sampling instants of a window: ``start + k/fs`` for k in [0, length_s·fs).
+
+    ``block`` (grid points): the window is made of blocks on one absolute lattice, each
+    ``block_grid``, so that a block is the same array in every window that holds it (the
+    window must start on the lattice and hold whole blocks). None: one stretch from ``start``.
+    """
     n = int(round(length_s * fs))
-    return start + np.arange(n, dtype=np.float64) / fs
+    if block is None:
+        return start + np.arange(n, dtype=np.float64) / fs
+    first = block_number(start, fs, block)
+    return np.concatenate([block_grid(first + j, block, fs) for j in range(n // block)])
+
+
+def block_number(t: float, fs: float, block: int) -> int:
+    """The lattice block that starts at ``t`` (to the nearest block)."""
+    return int(round(t * fs / block))
+
+
+def block_grid(number: int, block: int, fs: float) -> np.ndarray:
+    """Grid instants of lattice block ``number``: ``number·block/fs + k/fs``, k in [0, block)."""
+    return (number * block) / fs + np.arange(block, dtype=np.float64) / fs
 
 
 def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -113,19 +131,17 @@ def grid_coverage(samples: RingSlice, grid_t: np.ndarray, *, max_gap: int = 2) -
     return _brackets(samples, grid_t, max_gap).covered
 
 
-def align_channel(
+def interpolate_channel(
     samples: RingSlice,
     grid_t: np.ndarray,
     *,
     method: Interpolation = "cubic",
     max_gap: int = 2,
 ) -> AlignedChannel:
-    """Interpolate one channel at ``grid_t`` from its recovered sample instants.
-
-    A grid point is covered when it lies between two usable samples of the same segment
-    whose sample numbers differ by at most ``max_gap`` (2: one lost sample is bridged). The cubic
-    (4-point Lagrange) is used where the four neighbours are contiguous, linear otherwise.
-    """
+    """``align_channel`` without the fill: uncovered points hold whatever the interpolation
+    gave (finite, meaningless). A grid point's value and coverage depend only on the samples
+    around it (two on each side), so stretches of one grid may be interpolated separately
+    and joined (``join_spans``) with the same result as interpolating the whole grid."""
     n = len(samples)
     m = grid_t.shape[0]
     if n < 2:
@@ -151,7 +167,25 @@ def align_channel(
             ip = np.minimum(ic + 2, n - 1)
             c = _lagrange4(v[im], v0, v0 + dv, v[ip], u)
             out = np.where(cubic_ok, c, out)
-    return AlignedChannel(fill_uncovered(out, covered), covered)
+    return AlignedChannel(out, covered)
+
+
+def align_channel(
+    samples: RingSlice,
+    grid_t: np.ndarray,
+    *,
+    method: Interpolation = "cubic",
+    max_gap: int = 2,
+) -> AlignedChannel:
+    """Interpolate one channel at ``grid_t`` from its recovered sample instants.
+
+    A grid point is covered when it lies between two usable samples of the same segment
+    whose sample numbers differ by at most ``max_gap`` (2: one lost sample is bridged). The cubic
+    (4-point Lagrange) is used where the four neighbours are contiguous, linear otherwise.
+    Uncovered points are filled (``fill_uncovered``).
+    """
+    a = interpolate_channel(samples, grid_t, method=method, max_gap=max_gap)
+    return AlignedChannel(fill_uncovered(a.value, a.covered), a.covered)
 
 
 def fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
@@ -183,6 +217,57 @@ def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:
     return np.asarray(counts[:n] == 0)
 
 
+@dataclass(frozen=True)
+class AlignedSpan:
+    """One stretch of a window's grid, interpolated but not filled: what a window is joined
+    from (``join_spans``). ``values``: the joint channels, meaningless where not covered;
+    ``covered``: every channel."""
+
+    values: dict[str, np.ndarray]
+    covered: dict[str, np.ndarray]
+
+
+def align_span(
+    slices: Mapping[str, RingSlice],
+    grid_t: np.ndarray,
+    *,
+    method: Interpolation = "cubic",
+    max_gap: int = 2,
+    joint: tuple[str, ...] = ("bogie", "body"),
+) -> AlignedSpan:
+    """The ``joint`` channels interpolated at ``grid_t`` and every channel's coverage; each
+    slice must hold the two samples on each side of the stretch that it has at all."""
+    values: dict[str, np.ndarray] = {}
+    covered: dict[str, np.ndarray] = {}
+    for role, s in slices.items():
+        if role in joint:
+            a = interpolate_channel(s, grid_t, method=method, max_gap=max_gap)
+            values[role], covered[role] = a.value, a.covered
+        else:
+            covered[role] = grid_coverage(s, grid_t, max_gap=max_gap)
+    return AlignedSpan(values, covered)
+
+
+def join_spans(spans: Sequence[AlignedSpan], start: float, length_s: float, fs: float, *, settle: int,
+               joint: tuple[str, ...] = ("bogie", "body")) -> AlignedWindow:
+    """The window made of consecutive ``spans`` (in grid order, covering it exactly): gaps
+    filled over the whole window, the valid mask joined and dilated by ``settle``."""
+
+    def cat(parts: list[np.ndarray]) -> np.ndarray:
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    covered = {role: cat([sp.covered[role] for sp in spans]) for role in spans[0].covered}
+    channels = {role: AlignedChannel(fill_uncovered(cat([sp.values[role] for sp in spans]), covered[role]),
+                                     covered[role])
+                for role in spans[0].values}
+    both = np.ones(covered[next(iter(covered))].shape[0] if covered else 0, bool)
+    for role in joint:
+        if role in covered:
+            both &= covered[role]
+    return AlignedWindow(start=start, end=start + length_s, fs=fs, channels=channels, covered=covered,
+                         valid=dilate_invalid(both, settle))
+
+
 def align_window(
     slices: Mapping[str, RingSlice],
     start: float,
@@ -193,25 +278,12 @@ def align_window(
     method: Interpolation = "cubic",
     max_gap: int = 2,
     joint: tuple[str, ...] = ("bogie", "body"),
+    block: int | None = None,
 ) -> AlignedWindow:
     """Align the ``joint`` channels on the window grid (the two eq. 17 correlates, cubic)
     and find every channel's coverage; the valid mask joins the joint channels (an axle gap
     must not cost bogie/body samples). The others feed only quality gates (their gaps), so
-    their values are not interpolated."""
-    grid = window_grid(start, length_s, fs)
-    channels = {role: align_channel(s, grid, method=method, max_gap=max_gap)
-                for role, s in slices.items() if role in joint}
-    covered = {role: channels[role].covered if role in channels else grid_coverage(s, grid, max_gap=max_gap)
-               for role, s in slices.items()}
-    both = np.ones(grid.shape[0], bool)
-    for role in joint:
-        if role in covered:
-            both &= covered[role]
-    return AlignedWindow(
-        start=start,
-        end=start + length_s,
-        fs=fs,
-        channels=channels,
-        covered=covered,
-        valid=dilate_invalid(both, settle),
-    )
+    their values are not interpolated. ``block``: the grid's block length (``window_grid``)."""
+    grid = window_grid(start, length_s, fs, block)
+    span = align_span(slices, grid, method=method, max_gap=max_gap, joint=joint)
+    return join_spans([span], start, length_s, fs, settle=settle, joint=joint)

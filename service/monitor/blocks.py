@@ -1,0 +1,88 @@
+"""Aligned blocks of one position, each interpolated once while windows overlap it.
+
+Windows ``window.length_s`` long advance by ``window.hop_s``: consecutive windows share all
+but their newest block of grid points (a block is the greatest common divisor of the two, in
+samples). A block's values and coverage depend only on the samples around it (two on each
+side), and rings only grow forward in time, so once every channel has two samples after
+the block's last grid point nothing can change them. ``BlockMemo`` keeps such blocks and
+joins a window from them; a block without its final samples yet (a late or silent node, the
+end of the input) is interpolated again in the next window. The window is identical to
+``window.align_window`` of the same slices with the same ``block``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from service.monitor.ring import RingSlice
+from service.monitor.window import (
+    AlignedSpan,
+    AlignedWindow,
+    Interpolation,
+    align_span,
+    block_grid,
+    block_number,
+    join_spans,
+)
+
+_PAD = 2  # samples each side the interpolation reads (the cubic's four neighbours)
+
+
+def block_length(length_s: float, hop_s: float, fs: float) -> int | None:
+    """Grid points of one block: gcd of the window's and the hop's; None when either is not
+    a whole number of samples (windows then share no lattice)."""
+    n, h = length_s * fs, hop_s * fs
+    if abs(n - round(n)) > 1e-6 or abs(h - round(h)) > 1e-6 or round(n) < 1 or round(h) < 1:
+        return None
+    return math.gcd(int(round(n)), int(round(h)))
+
+
+def _final(s: RingSlice, last_t: float) -> bool:
+    return int(np.count_nonzero(s.t > last_t)) >= _PAD
+
+
+class BlockMemo:
+    """The final aligned blocks of one position's recent windows (at most one window's),
+    per channel: a silent node does not cost the others their reuse."""
+
+    def __init__(self, block: int, fs: float, *, method: Interpolation, max_gap: int,
+                 joint: tuple[str, ...] = ("bogie", "body")) -> None:
+        self.block = block
+        self.fs = fs
+        self.method: Interpolation = method
+        self.max_gap = max_gap
+        self.joint = joint
+        self._spans: dict[tuple[int, str], AlignedSpan] = {}  # (block number, role): one role's span
+        self.reused = 0  # channel blocks taken from the memo
+
+    def aligned(self, slices: Mapping[str, RingSlice], start: float, length_s: float, *,
+                settle: int) -> AlignedWindow:
+        """The window ``[start, start + length_s)`` (on the block lattice) aligned from
+        ``slices`` (each role's samples of the window with two neighbours each side)."""
+        first = block_number(start, self.fs, self.block)
+        count = int(round(length_s * self.fs)) // self.block
+        spans = []
+        for number in range(first, first + count):
+            values: dict[str, np.ndarray] = {}
+            covered: dict[str, np.ndarray] = {}
+            grid: np.ndarray | None = None
+            for role, s in slices.items():
+                span = self._spans.get((number, role))
+                if span is None:
+                    grid = block_grid(number, self.block, self.fs) if grid is None else grid
+                    around = s.around(grid[0], grid[-1], pad=_PAD)
+                    span = align_span({role: around}, grid, method=self.method, max_gap=self.max_gap,
+                                      joint=self.joint)
+                    if _final(around, grid[-1]):
+                        self._spans[number, role] = span
+                else:
+                    self.reused += 1
+                values.update(span.values)
+                covered.update(span.covered)
+            spans.append(AlignedSpan(values, covered))
+        for key in [k for k in self._spans if k[0] < first]:
+            del self._spans[key]
+        return join_spans(spans, start, length_s, self.fs, settle=settle, joint=self.joint)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -159,9 +160,33 @@ class ChannelRing:
         self._head = int((self._head + n) % self.capacity)
         self._size = min(self.capacity, self._size + n)
 
-    def _ordered(self) -> np.ndarray:
+    def _pieces(self) -> tuple[slice, slice]:
+        """The stored samples in time order as two physical slices (the second empty unless
+        the ring has wrapped): no gather of the whole ring per query."""
         start = (self._head - self._size) % self.capacity
-        return (start + np.arange(self._size)) % self.capacity
+        stop = start + self._size
+        if stop <= self.capacity:
+            return slice(start, stop), slice(0, 0)
+        return slice(start, self.capacity), slice(0, stop - self.capacity)
+
+    def _search(self, t: float, side: Literal["left", "right"]) -> int:
+        """``np.searchsorted`` of ``t`` on the stored instants in time order."""
+        first, second = self._pieces()
+        i = int(np.searchsorted(self._t[first], t, side))
+        n_first = int(first.stop) - int(first.start)
+        if i < n_first or second.stop == 0:
+            return i
+        return n_first + int(np.searchsorted(self._t[second], t, side))
+
+    def _take(self, arr: np.ndarray, lo: int, hi: int) -> np.ndarray:
+        """Copy of the samples at time-ordered positions ``[lo, hi)`` of one stored array."""
+        start = (self._head - self._size) % self.capacity
+        a, b = start + lo, start + hi
+        if b <= self.capacity:
+            return arr[a:b].copy()
+        if a >= self.capacity:
+            return arr[a - self.capacity:b - self.capacity].copy()
+        return np.concatenate([arr[a:], arr[:b - self.capacity]])
 
     def extract(self, t0: float, t1: float, *, pad: int = 0) -> RingSlice:
         """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (for interpolation)."""
@@ -169,19 +194,16 @@ class ChannelRing:
             e = np.empty(0)
             return RingSlice(e.astype(np.int64), e, e.copy(), e.astype(np.uint8), e.astype(np.int64),
                              np.empty(0, bool), np.empty(0, np.float32))
-        order = self._ordered()
-        t = self._t[order]
-        lo = max(0, int(np.searchsorted(t, t0, "left")) - pad)
-        hi = min(self._size, int(np.searchsorted(t, t1, "right")) + pad)
-        sel = order[lo:hi]
+        lo = max(0, self._search(t0, "left") - pad)
+        hi = min(self._size, self._search(t1, "right") + pad)
         return RingSlice(
-            index=self._index[sel].copy(),
-            t=self._t[sel].copy(),
-            value=self._value[sel].copy(),
-            status=self._status[sel].copy(),
-            segment=self._segment[sel].copy(),
-            usable=self._usable[sel].copy(),
-            t_stderr=self._t_stderr[sel].copy(),
+            index=self._take(self._index, lo, hi),
+            t=self._take(self._t, lo, hi),
+            value=self._take(self._value, lo, hi),
+            status=self._take(self._status, lo, hi),
+            segment=self._take(self._segment, lo, hi),
+            usable=self._take(self._usable, lo, hi),
+            t_stderr=self._take(self._t_stderr, lo, hi),
         )
 
     def first_t_after(self, t0: float, *, usable_only: bool = True) -> float | None:
@@ -190,12 +212,13 @@ class ChannelRing:
         ``usable_only=False`` the earliest instant of any kind."""
         if self._size == 0:
             return None
-        order = self._ordered()
-        t = self._t[order]
-        i = int(np.searchsorted(t, t0, "right"))
+        i = self._search(t0, "right")
         if i >= self._size:
             return None
         if not usable_only:
-            return float(t[i])
-        ok = np.flatnonzero(self._usable[order[i:]])
-        return float(t[i + ok[0]]) if ok.size else None
+            return self._t_at(i)
+        ok = np.flatnonzero(self._take(self._usable, i, self._size))
+        return self._t_at(i + int(ok[0])) if ok.size else None
+
+    def _t_at(self, i: int) -> float:
+        return float(self._t[(self._head - self._size + i) % self.capacity])

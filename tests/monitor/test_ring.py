@@ -65,3 +65,31 @@ def test_segments_change_at_reset_and_backwards_numbering() -> None:
 def test_rejects_tiny_capacity() -> None:
     with pytest.raises(ValueError):
         ChannelRing(2)
+
+
+def test_extract_and_first_after_match_a_plain_search_across_the_wrap() -> None:
+    """Random windows of a ring that has wrapped many times: the same samples as searching
+    the time-ordered copy of everything kept, for every pad and edge."""
+    rng = np.random.default_rng(8)
+    ring = ChannelRing(97)
+    kept_t, kept_u = np.empty(0), np.empty(0, bool)
+    n0 = 0
+    for _ in range(40):
+        k = int(rng.integers(1, 60))
+        idx = np.arange(n0, n0 + k)
+        n0 += k
+        t = idx * 0.005 + rng.uniform(0, 1e-3, k)
+        use = rng.random(k) > 0.3
+        ring.append(idx, t, idx * 1.0, np.zeros(k, np.uint8), usable=use)
+        kept_t, kept_u = np.r_[kept_t, t][-97:], np.r_[kept_u, use][-97:]
+        for _ in range(5):
+            t0 = float(rng.uniform(kept_t[0] - 0.02, kept_t[-1] + 0.02))
+            t1 = t0 + float(rng.uniform(0, 0.4))
+            pad = int(rng.integers(0, 3))
+            lo = max(0, int(np.searchsorted(kept_t, t0, "left")) - pad)
+            hi = min(kept_t.size, int(np.searchsorted(kept_t, t1, "right")) + pad)
+            np.testing.assert_array_equal(ring.extract(t0, t1, pad=pad).t, kept_t[lo:hi])
+            after = kept_t > t0
+            assert ring.first_t_after(t0, usable_only=False) == (kept_t[after][0] if after.any() else None)
+            good = after & kept_u
+            assert ring.first_t_after(t0) == (kept_t[good][0] if good.any() else None)

@@ -92,13 +92,17 @@ class WindowInputs:
     estimable: bool
 
 
-def _mean_square_stderr(s: RingSlice, inside: np.ndarray) -> float:
+def _mean_square_stderr(s: RingSlice, inside: slice) -> float:
     """Mean square standard error of the trusted sample instants of one channel in the window."""
     if s.t_stderr is None:
         return 0.0
-    sel = inside if s.usable is None else inside & s.usable
-    se = s.t_stderr[sel]
+    se = s.t_stderr[inside] if s.usable is None else s.t_stderr[inside][s.usable[inside]]
     return float(np.mean(np.square(se, dtype=np.float64))) if se.size else 0.0
+
+
+def _inside(s: RingSlice, start: float, end: float) -> slice:
+    """The samples with ``start <= t < end`` (instants are strictly increasing: one range)."""
+    return slice(int(np.searchsorted(s.t, start, "left")), int(np.searchsorted(s.t, end, "left")))
 
 
 def gate_window(
@@ -133,19 +137,21 @@ def gate_window(
     silent: dict[str, bool] = {}
     timing_var = 0.0  # variance of the bogie/body skew: the two clocks' errors add
     for role, s in slices.items():
-        inside = (s.t >= start) & (s.t < end)
+        inside = _inside(s, start, end)
         if role in ("bogie", "body"):
             timing_var += _mean_square_stderr(s, inside)
         v, st = s.value[inside], s.status[inside]
         missing = 1.0 - float(aligned.covered[role].mean())
         worst_missing = max(worst_missing, missing)
-        silent[role] = not bool(np.any(s.t[inside] >= end - settings.hop_s)) and bus_time >= end
+        recent = v.shape[0] > 0 and float(s.t[inside][-1]) >= end - settings.hop_s
+        silent[role] = not recent and bus_time >= end
         if role in rate_mismatch:
             reasons.append(f"rate_mismatch:{role}")
             continue
         unsettled = 0.0
         if s.usable is not None and aligned.n:
-            unsettled = min(missing, float(np.count_nonzero(~s.usable[inside])) / aligned.n)
+            usable = s.usable[inside]
+            unsettled = min(missing, float(usable.shape[0] - np.count_nonzero(usable)) / aligned.n)
         reasons += quality.channel_reasons(
             role,
             missing_fraction=missing,

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from service.errors import EstimationError
-from service.physics.lti import LtiState, StateSpace, simulate_lti
+from service.physics.lti import DiscreteSystem, LtiState, StateSpace, discretise, simulate_discrete
 
 PAPER_M1_KG = 485.0
 PAPER_M2_KG = 9000.0
@@ -179,12 +179,23 @@ def state_space(p: TwoDof) -> StateSpace:
     return StateSpace(a=a, b=b, c=c, d=np.zeros((2, 1)))
 
 
+def sampled(p: TwoDof, fs: float, *, method: str = "foh_eq") -> DiscreteSystem:
+    """The 2DOF sampled at ``fs`` (Hz): the costly step (a matrix exponential), so a caller
+    simulating many chunks with unchanged parameters keeps it and uses :func:`simulate_sampled`."""
+    return discretise(state_space(p), fs, method=method)
+
+
+def simulate_sampled(dsys: DiscreteSystem, x0dd: np.ndarray, *, state: LtiState | None = None) -> Simulation:
+    """Bogie and body accelerations through a system from :func:`sampled`, axle input at its fs."""
+    res = simulate_discrete(dsys, np.asarray(x0dd, dtype=float).reshape(-1, 1), state=state)
+    return Simulation(x1dd=res.y[:, 0], x2dd=res.y[:, 1], state=res.state)
+
+
 def simulate(
     p: TwoDof, x0dd: np.ndarray, fs: float, *, state: LtiState | None = None, method: str = "foh_eq"
 ) -> Simulation:
     """Bogie and body accelerations for an axle acceleration sampled at ``fs`` (paper §6)."""
-    res = simulate_lti(state_space(p), np.asarray(x0dd, dtype=float).reshape(-1, 1), fs, state=state, method=method)
-    return Simulation(x1dd=res.y[:, 0], x2dd=res.y[:, 1], state=res.state)
+    return simulate_sampled(sampled(p, fs, method=method), x0dd, state=state)
 
 
 __all__ = [
@@ -198,6 +209,8 @@ __all__ = [
     "frf_x1x0",
     "frf_x2x0",
     "frf_x2x1",
+    "sampled",
     "simulate",
+    "simulate_sampled",
     "state_space",
 ]

@@ -7,7 +7,8 @@ for a wheelset at distance s(t) − offset along the track (docs/method.md#track
 sensor bandwidth (a streaming Butterworth: the truth is the response to *that* input, so
 truth and model stay consistent), then driven through the 2DOF by the physics integrator
 in chunks, so that ζ1/ζ2 may change during the run (wear, a step failure) while the
-physical state carries over. A warm-up before t = 0 removes the start transient.
+physical state carries over: a staircase of bounded step in ζ (``service.sim.staircase``),
+each step discretised once. A warm-up before t = 0 removes the start transient.
 
 Anything else that produces a :class:`VehicleResponse` (richer vehicle models) goes
 through the same sensor and CAN path (``service.sim.recording.write_recording``).
@@ -15,7 +16,6 @@ through the same sensor and CAN path (``service.sim.recording.write_recording``)
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -23,15 +23,15 @@ import numpy as np
 import scipy.signal
 
 from service.errors import ConfigError
-from service.physics.lti import LtiState
+from service.physics.lti import DiscreteSystem, LtiState
 from service.physics.track import ProfileDerivatives, axle_acceleration_along, profile_derivatives, synthesise_profile
-from service.physics.twodof import TwoDof, simulate
+from service.physics.twodof import TwoDof, sampled, simulate_sampled
 from service.sim.schedule import Schedule
+from service.sim.staircase import DEFAULT_MAX_ZETA_STEP, damping_staircase
 
 DEFAULT_FS_FINE = 1000.0
 DEFAULT_BANDWIDTH_HZ = 80.0  # below the nodes' 100 Hz Nyquist: what an anti-alias filter keeps
 DEFAULT_WARMUP_S = 10.0  # body mode 1.3 Hz, ζ2 ≥ 0.05: transient decays by e^-3 in < 10 s
-DEFAULT_PARAM_STEP_S = 1.0  # damping re-evaluated this often when it changes over time
 
 
 @dataclass(frozen=True)
@@ -127,6 +127,10 @@ class ResponseStream:
     The first block starts at ``start_s``; the ``warmup_s`` before it are simulated and
     discarded so that the start transient of the body mode is gone.
     Memory stays bounded for runs of any length; :func:`simulate_response` joins blocks.
+    A changing damping is held on the pieces of :func:`~service.sim.staircase.damping_staircase`:
+    at every fine sample within ``max_zeta_step / 2`` of its schedule, steps on their sample,
+    the same whatever the block sizes (up to float rounding where a block edge splits a piece).
+    A damping that never changes is one system for the whole run.
     """
 
     def __init__(
@@ -137,7 +141,7 @@ class ResponseStream:
         *,
         bandwidth_hz: float | None = DEFAULT_BANDWIDTH_HZ,
         warmup_s: float = DEFAULT_WARMUP_S,
-        param_step_s: float = DEFAULT_PARAM_STEP_S,
+        max_zeta_step: float = DEFAULT_MAX_ZETA_STEP,
         start_s: float = 0.0,
     ) -> None:
         if not fs_fine > 0:
@@ -147,7 +151,8 @@ class ResponseStream:
         self.vehicle = vehicle
         self.track = track
         self.fs = float(fs_fine)
-        self._param_step = max(1, int(round(param_step_s * fs_fine)))  # damping update interval
+        self._staircase = damping_staircase(vehicle.zeta1, vehicle.zeta2, self.fs, max_zeta_step)
+        self._system: tuple[TwoDof, DiscreteSystem] | None = None  # the last one sampled, reused
         self._sos = (
             None if bandwidth_hz is None
             else scipy.signal.butter(8, bandwidth_hz, "lowpass", fs=fs_fine, output="sos")
@@ -171,27 +176,20 @@ class ResponseStream:
             x0, self._zi = scipy.signal.sosfilt(self._sos, x0, zi=self._zi)
         bogie = np.empty(n)
         body = np.empty(n)
-        for a, b in self._chunks(idx):
-            p = self.vehicle.at(0.5 * (t[a] + t[b - 1]))
-            sim = simulate(p, x0[a:b], self.fs, state=self._state)
+        for span in self._staircase.spans(self._next, n):
+            a, b = span.start, span.stop
+            p = self.vehicle.base.replace(zeta1=span.zeta1, zeta2=span.zeta2)
+            sim = simulate_sampled(self._sampled(p), x0[a:b], state=self._state)
             bogie[a:b], body[a:b], self._state = sim.x1dd, sim.x2dd, sim.state
         out = VehicleResponse(self.fs, self._next / self.fs, x0, bogie, body)
         self._next += n
         return out
 
-    def _chunks(self, idx: np.ndarray) -> list[tuple[int, int]]:
-        """Spans of constant damping: every param_step samples and at every schedule knot
-        (so a step failure lands on its sample, not on a chunk boundary)."""
-        n = idx.size
-        if self.vehicle.is_constant:
-            return [(0, n)]
-        cuts = set(range(0, n, self._param_step))
-        for knot in (*self.vehicle.zeta1.times_s, *self.vehicle.zeta2.times_s):
-            k = int(np.ceil(knot * self.fs)) - int(idx[0])
-            if 0 < k < n:
-                cuts.add(k)
-        edges = [*sorted(cuts), n]
-        return list(itertools.pairwise(edges))
+    def _sampled(self, p: TwoDof) -> DiscreteSystem:
+        """The 2DOF at ``p`` sampled at fs; pieces arrive in time order, so only the last is kept."""
+        if self._system is None or self._system[0] != p:
+            self._system = (p, sampled(p, self.fs))
+        return self._system[1]
 
     def next_block(self, duration_s: float) -> VehicleResponse:
         return self._advance(max(1, int(round(duration_s * self.fs))))

@@ -7,16 +7,18 @@ import pytest
 import scipy.signal
 
 from service.physics.track import Profile, german_psd, profile_derivatives
-from service.physics.twodof import TwoDof
+from service.physics.twodof import TwoDof, simulate
 from service.sim.response import (
     ResponseStream,
     TrackRun,
     TwoDofSchedule,
+    VehicleResponse,
     kmh_to_m_s,
     simulate_response,
     synthesise_track,
 )
 from service.sim.schedule import Schedule
+from service.sim.staircase import DEFAULT_MAX_ZETA_STEP
 
 FS = 1000.0
 
@@ -26,6 +28,26 @@ def _band_rho(r, t0: float, t1: float) -> float:
     a, b = int((t0 - r.t0) * r.fs), int((t1 - r.t0) * r.fs)
     x, y = (scipy.signal.sosfiltfilt(sos, s[a:b]) for s in (r.bogie, r.body))
     return float(np.sum(x * y) / np.sqrt(np.sum(x * x) * np.sum(y * y)))
+
+
+def _track(duration_s: float, seed: int) -> TrackRun:
+    d = synthesise_track("german-low", Schedule.constant(128.0), duration_s, FS, np.random.default_rng(seed))
+    return TrackRun(d, kmh_to_m_s(Schedule.constant(128.0)))
+
+
+def _one_second_staircase(veh: TwoDofSchedule, axle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reference: the 2DOF from rest, a new damping every second (its value mid-second)."""
+    bogie, body = np.empty(axle.size), np.empty(axle.size)
+    state = None
+    for a in range(0, axle.size, int(FS)):
+        b = min(axle.size, a + int(FS))
+        sim = simulate(veh.at(0.5 * (a + b - 1) / FS), axle[a:b], FS, state=state)
+        bogie[a:b], body[a:b], state = sim.x1dd, sim.x2dd, sim.state
+    return bogie, body
+
+
+def _rel_rms(x: np.ndarray, ref: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((x - ref) ** 2) / np.mean(ref**2)))
 
 
 def test_accelerating_wheel_on_a_sine_rail_known_answer() -> None:
@@ -101,3 +123,49 @@ def test_a_damping_step_lands_on_its_sample() -> None:
     b = ResponseStream(TwoDofSchedule.constant(base), run, FS).next_block(5.0).body
     first = int(np.flatnonzero(np.abs(a - b) > 1e-9 * np.abs(b).max())[0])  # chunking: float-level only
     assert first == 2346
+
+
+def test_slow_wear_matches_a_one_second_staircase_within_the_stated_bound() -> None:
+    """ζ2 0.30 -> 0.25 over 5 min: the bounded-step staircase against a new damping every second.
+
+    Both hold ζ2 within ε of the schedule (ε = max_step/2, resp. half a second of the slope),
+    so their ζ2 differ by at most the sum; the staircase docstring bounds a damping error ε
+    at 2ε/ζ relative in the FRF, hence in the response RMS. Eq. 17 (5–12 Hz) per minute must
+    agree far better than one minute of this wear moves it.
+    """
+    duration, z_end = 300.0, 0.25
+    veh = TwoDofSchedule(TwoDof.paper(0.1, 0.3), Schedule.constant(0.1), Schedule.linear(0.3, z_end, 0.0, duration))
+    r = ResponseStream(veh, _track(duration, 4), FS, warmup_s=0.0).next_block(duration)
+    bogie, body = _one_second_staircase(veh, r.axle)
+    eps = DEFAULT_MAX_ZETA_STEP / 2 + 0.5 * (0.3 - z_end) / duration
+    assert _rel_rms(r.bogie, bogie) <= 2 * eps / z_end
+    assert _rel_rms(r.body, body) <= 2 * eps / z_end
+    ref = VehicleResponse(FS, r.t0, r.axle, bogie, body)
+    minutes = np.arange(0.0, duration, 60.0)
+    got = np.array([_band_rho(r, t, t + 60.0) for t in minutes])
+    want = np.array([_band_rho(ref, t, t + 60.0) for t in minutes])
+    assert np.max(np.abs(got - want)) < 0.1 * np.min(np.abs(np.diff(want)))
+
+
+def test_fast_wear_follows_its_schedule() -> None:
+    """ζ2 0.30 -> 0.12 in 10 min: eq. 17 over a minute equals that of a damper held at the
+    schedule's value mid-minute (same track), at the start, the middle and the end."""
+    duration = 600.0
+    veh = TwoDofSchedule(TwoDof.paper(0.1, 0.3), Schedule.constant(0.1), Schedule.linear(0.3, 0.12, 0.0, duration))
+    run = _track(duration, 4)
+    r = ResponseStream(veh, run, FS).next_block(duration)
+    for t in (0.0, 300.0, 540.0):
+        held = TwoDofSchedule.constant(TwoDof.paper(0.1, float(veh.zeta2.value(t + 30.0))))
+        c = ResponseStream(held, run, FS, start_s=t).next_block(60.0)
+        assert _band_rho(r, t, t + 60.0) == pytest.approx(_band_rho(c, t, t + 60.0), abs=0.005)
+    assert _band_rho(r, 540.0, 600.0) < _band_rho(r, 0.0, 60.0) - 0.25  # ρ really moved
+
+
+def test_wearing_blocks_continue_exactly() -> None:
+    """Block size does not change a wearing truth either: the pieces are fixed in time."""
+    veh = TwoDofSchedule(TwoDof.paper(0.1, 0.3), Schedule.constant(0.1), Schedule.linear(0.3, 0.1, 0.0, 30.0))
+    run = _track(30.0, 1)
+    whole = ResponseStream(veh, run, FS).next_block(30.0).body
+    st = ResponseStream(veh, run, FS)
+    body = np.concatenate([st.next_block(s).body for s in (0.3, 7.7, 2.0, 20.0)])
+    assert np.allclose(body, whole, rtol=0, atol=1e-9 * np.abs(whole).max())

@@ -23,7 +23,7 @@ from service.sim.staircase import DEFAULT_MAX_ZETA_STEP
 FS = 1000.0
 
 
-def _band_rho(r, t0: float, t1: float) -> float:
+def _band_rho(r: VehicleResponse, t0: float, t1: float) -> float:
     sos = scipy.signal.butter(4, [5.0, 12.0], "bandpass", fs=r.fs, output="sos")
     a, b = int((t0 - r.t0) * r.fs), int((t1 - r.t0) * r.fs)
     x, y = (scipy.signal.sosfiltfilt(sos, s[a:b]) for s in (r.bogie, r.body))

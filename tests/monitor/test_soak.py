@@ -34,7 +34,7 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-@pytest.mark.timeout(3600)  # ~7 CPU-minutes
+@pytest.mark.timeout(3600)  # ~3 CPU-minutes (simulator and monitor)
 def test_wearing_damper_one_raise_at_the_right_time_memory_flat() -> None:
     sc = Scenario(zeta2=0.30, zeta2_end=0.12, duration_s=DAY, seed=31, ppm=50.0, jitter_s=0.001, loss=0.005)
     sink = _CountingSink()

@@ -58,9 +58,25 @@ def bandpass_gain2(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, o
 
 
 def power_response(f_hz: np.ndarray, low_hz: float, high_hz: float, fs: float, order: int = 4) -> np.ndarray:
-    """|H_bp(f)|⁴: the weight the zero-phase band-pass gives to a power spectrum at ``f_hz``."""
-    result: np.ndarray = bandpass_gain2(f_hz, low_hz, high_hz, fs, order) ** 2
+    """|H_bp(f)|⁴: the weight the zero-phase band-pass gives to a power spectrum at ``f_hz``.
+
+    A short frequency grid (a window's spectra: the same grid every window) is looked up by
+    value; the array returned is then shared and read-only."""
+    f = np.asarray(f_hz, dtype=float)
+    if f.ndim == 1 and f.size <= _CACHED_GRID:
+        return _power_response_of(f.tobytes(), float(low_hz), float(high_hz), float(fs), int(order))
+    result: np.ndarray = bandpass_gain2(f, low_hz, high_hz, fs, order) ** 2
     return result
+
+
+_CACHED_GRID = 4096  # frequency bins up to which power_response is cached
+
+
+@lru_cache(maxsize=32)
+def _power_response_of(f_bytes: bytes, low_hz: float, high_hz: float, fs: float, order: int) -> np.ndarray:
+    g: np.ndarray = bandpass_gain2(np.frombuffer(f_bytes, dtype=np.float64), low_hz, high_hz, fs, order) ** 2
+    g.setflags(write=False)
+    return g
 
 
 def fast_len(n: int) -> int:

@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -137,11 +138,21 @@ def weighted_zeta2(rho: np.ndarray, omega2: float, f: np.ndarray, weight: np.nda
     keep = weight > 1e-6 * weight.max() if weight.size and weight.max() > 0 else np.zeros(weight.shape, bool)
     if not keep.any():
         return np.full(rho.shape, np.nan)
-    w, om = weight[keep], 2.0 * math.pi * f[keep]
-    h = frf_secondary(omega2, _WEIGHT_ZETA2[:, None], om[None, :])
+    w = weight[keep]
+    h = _secondary_on_grid(float(omega2), np.ascontiguousarray(f[keep], dtype=float).tobytes())
     curve = (h.real @ w) / np.sqrt(w.sum() * ((np.abs(h) ** 2) @ w))
     curve = np.maximum.accumulate(curve)  # guard: strictly the theory says monotone
     return np.asarray(np.interp(rho, curve, _WEIGHT_ZETA2))
+
+
+@lru_cache(maxsize=8)
+def _secondary_on_grid(omega2: float, f_bytes: bytes) -> np.ndarray:
+    """The 2DOF secondary FRF on the ζ2 grid × a window's weighted frequencies (almost
+    always the same bins: computed once; shared, read-only)."""
+    om = 2.0 * math.pi * np.frombuffer(f_bytes, dtype=np.float64)
+    h: np.ndarray = frf_secondary(omega2, _WEIGHT_ZETA2[:, None], om[None, :])
+    h.setflags(write=False)
+    return h
 
 
 def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> float:

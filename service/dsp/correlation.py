@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from statistics import NormalDist
 
 import numpy as np
@@ -93,16 +94,26 @@ def _lagged_sums(rows: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: 
     return np.concatenate([full[:, nfft - max_lag:], full[:, :max_lag + 1]], axis=-1)
 
 
+def _one_run(valid: np.ndarray) -> bool:
+    """Whether the true samples of ``valid`` form one unbroken run."""
+    idx = np.flatnonzero(valid)
+    return bool(idx.size) and int(idx[-1]) - int(idx[0]) + 1 == idx.size
+
+
 def correlation_stderr(
     x1: np.ndarray, x2: np.ndarray, rho: float, valid: np.ndarray, max_lag: int
 ) -> float:
     """Bartlett standard error of ρ̂ for filtered signals x1, x2 (zero where invalid)."""
     m = valid.astype(float)
     n = int(valid.sum())
-    c = _lagged_sums(np.stack([m, x1 * m, x2 * m]), ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
-    pairs = np.maximum(np.rint(c[0]), 1.0)
-    s11, s22 = c[1] / pairs, c[2] / pairs
-    s12 = c[3] / pairs  # E[x1(t) x2(t+k)]
+    if _one_run(valid):  # the usual window: pairs per lag are n − |k|, no transform needed
+        c = _lagged_sums(np.stack([x1 * m, x2 * m]), ((0, 0), (1, 1), (0, 1)), max_lag)
+        pairs = np.maximum(float(n) - np.abs(np.arange(-max_lag, max_lag + 1, dtype=float)), 1.0)
+        s11, s22, s12 = c[0] / pairs, c[1] / pairs, c[2] / pairs
+    else:
+        c = _lagged_sums(np.stack([m, x1 * m, x2 * m]), ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
+        pairs = np.maximum(np.rint(c[0]), 1.0)
+        s11, s22, s12 = c[1] / pairs, c[2] / pairs, c[3] / pairs  # s12[k] = E[x1(t) x2(t+k)]
     r11, r22 = s11 / s11[max_lag], s22 / s22[max_lag]
     norm = math.sqrt(s11[max_lag] * s22[max_lag])
     r12, r21 = s12 / norm, s12[::-1] / norm  # r21[k] = r12[-k]
@@ -121,11 +132,19 @@ def correlation_stderr(
 def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
     """Sum over a box of ``width`` samples around each sample (zeros outside): [i - w//2, i + (w-1)//2]."""
     c = np.concatenate([[0.0], np.cumsum(x)])
-    i = np.arange(x.shape[0])
-    hi = np.minimum(i + (width - 1) // 2 + 1, x.shape[0])
-    lo = np.maximum(i - width // 2, 0)
+    lo, hi = _box_bounds(x.shape[0], width)
     result: np.ndarray = c[hi] - c[lo]
     return result
+
+
+@lru_cache(maxsize=8)
+def _box_bounds(n: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cumulative-sum positions of ``_centred_sum``'s boxes (the same every window; read-only)."""
+    i = np.arange(n)
+    lo, hi = np.maximum(i - width // 2, 0), np.minimum(i + (width - 1) // 2 + 1, n)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
 
 
 def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: int) -> float:

@@ -99,6 +99,14 @@ class NodeTiming:
         """The node's true sample period on the receiver's time base at start_s."""
         return 1.0 / (self.fs_nominal * (1.0 + self.ppm * 1e-6))
 
+    @property
+    def frame_span_s(self) -> float:
+        """From a frame's oldest sample to its instant (its newest sample), s; 0 for one
+        sample a frame. A frame's k samples lie ``period_s / k`` apart, so the span carries
+        the crystal's error; truth must be at hand this long before every frame instant."""
+        k = self.samples_per_frame
+        return (k - 1) * self.period_s / k
+
 
 @dataclass(frozen=True)
 class SensorScale:

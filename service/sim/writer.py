@@ -2,13 +2,14 @@
 
 Each node samples its channel at its own instants (sensors.py), frames are encoded through
 the DBC (canpath.py) and either merged in reception order or serialised on a shared bus
-(arbitration.py). Blocks arrive consecutively; a short tail of each is kept so that the
-interpolation around a block boundary has support on both sides.
+(arbitration.py). Blocks arrive consecutively; a tail of each is kept so that every frame
+of the next span finds its truth: back to its oldest sample (a frame of k samples reaches
+back its frame span), plus the interpolation's support.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,18 @@ from service.sim.sensors import INTERP_SUPPORT, NodeStream, NodeTiming, sample_i
 
 SPEED_MESSAGE = "VEHICLE_SPEED"
 SUPPORT_MARGIN = 20  # fine samples kept either side of a sampled span (interpolation support)
+
+
+def support_before(timings: Iterable[NodeTiming], fs: float) -> int:
+    """Fine samples (at ``fs``, Hz) of truth a span needs before its first frame instant.
+
+    ``SUPPORT_MARGIN`` plus the longest frame span of the nodes, rounded up: a frame
+    sampled at t carries samples back to t - ``frame_span_s``. Exactly ``SUPPORT_MARGIN``
+    when every node sends one sample a frame. Reception latency and jitter do not enter:
+    they move stamps, never sampling instants, and frames are released on stamps.
+    """
+    span = max((t.frame_span_s for t in timings), default=0.0)
+    return SUPPORT_MARGIN + int(np.ceil(span * fs))
 
 
 @dataclass(frozen=True)
@@ -66,6 +79,10 @@ class RecordingWriter:
     node (its timing from ``speed_timing``). Frames are stamped start_epoch + t. With
     ``bus_bitrate`` the frames, ready at sample + latency + jitter, are serialised on one
     bus with CAN arbitration and stamped at the end of their transmission.
+
+    Frames are sampled from ``support_before`` fine samples after the first block's start
+    (or from 0 s if that is earlier): the memory held between blocks is that support plus
+    ``2 * SUPPORT_MARGIN`` fine samples per position, whatever the run's length.
     """
 
     nodes: Mapping[str, tuple[str, str, NodeTiming]]
@@ -112,12 +129,13 @@ class RecordingWriter:
         """Consecutive blocks for every position (same span); returns the frames now safe."""
         joined = {p: self._join(p, b) for p, b in blocks.items()}
         ref = next(iter(joined.values()))
+        before = support_before((timing for _, _, timing in self.nodes.values()), ref.fs)
         if self._ready_from is None:
-            self._ready_from = max(0.0, ref.t0 + SUPPORT_MARGIN / ref.fs)
+            self._ready_from = max(0.0, ref.t0 + before / ref.fs)
         t_to = min(self.t_stop, ref.t_end - SUPPORT_MARGIN / ref.fs)
         out = self._emit(joined, self._ready_from, t_to, safe_until=t_to)
         self._ready_from = max(self._ready_from, t_to)
-        self._tails = {p: _tail(r, 3 * SUPPORT_MARGIN) for p, r in joined.items()}
+        self._tails = {p: _tail(r, before + 2 * SUPPORT_MARGIN) for p, r in joined.items()}
         return out
 
     def finish(self) -> FrameBatch:
@@ -197,4 +215,4 @@ def _tail(r: VehicleResponse, n: int) -> VehicleResponse:
     return VehicleResponse(r.fs, r.t0 + k / r.fs, r.axle[k:], r.bogie[k:], r.body[k:])
 
 
-__all__ = ["SPEED_MESSAGE", "SUPPORT_MARGIN", "NodeTruth", "RecordingWriter"]
+__all__ = ["SPEED_MESSAGE", "SUPPORT_MARGIN", "NodeTruth", "RecordingWriter", "support_before"]

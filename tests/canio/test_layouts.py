@@ -1,10 +1,12 @@
 """Sensor-node layouts other than the CAN contract, end to end through the CLI.
 
-For each layout of ``layout_dbcs.LAYOUTS``: ``config --check`` passes, ``simulate --config``
-writes a log through the layout's DBC, and ``replay`` reads it into windows whose ζ2 is
-that of the CAN contract on the same signal (same seed, noise-free nodes: only the layout
-and the frames' timing differ). No layout may raise a fault (a false ``sensor_fault``) or
-lose samples silently; layouts outside what is supported exit 2 naming the feature.
+For each layout of ``layout_dbcs.LAYOUTS`` and of ``tests.sim.wide_layouts`` (64-byte FD
+frames of 16 and 32 samples, each frame spanning many sample periods): ``config --check``
+passes, ``simulate --config`` writes a log through the layout's DBC, and ``replay`` reads
+it into windows whose ζ2 is that of the CAN contract on the same signal (same seed,
+noise-free nodes: only the layout and the frames' timing differ). No layout may raise a
+fault (a false ``sensor_fault``) or lose samples silently; layouts outside what is
+supported exit 2 naming the feature.
 """
 
 from __future__ import annotations
@@ -22,9 +24,12 @@ from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
 from tests.canio.layout_dbcs import DURATION_S, LAYOUTS, REFUSED, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
+from tests.sim.wide_layouts import WIDE_FD_LAYOUTS
+
+END_TO_END = LAYOUTS + WIDE_FD_LAYOUTS
 
 
-@pytest.mark.parametrize("layout", LAYOUTS, ids=[lay.name for lay in LAYOUTS])
+@pytest.mark.parametrize("layout", END_TO_END, ids=[lay.name for lay in END_TO_END])
 def test_a_layout_checks_simulates_and_replays_like_the_contract(
         layout: Layout, contract_zeta2: list[float], tmp_path: Path) -> None:
     cfg = layout.write(tmp_path / "layout")

@@ -81,7 +81,7 @@ class RecordingWriter:
     bus with CAN arbitration and stamped at the end of their transmission.
 
     Frames are sampled from ``support_before`` fine samples after the first block's start
-    (or from 0 s if that is earlier): the memory held between blocks is that support plus
+    (or from 0 s if that is earlier): the truth held between blocks is that support plus
     ``2 * SUPPORT_MARGIN`` fine samples per position, whatever the run's length.
     """
 

@@ -33,7 +33,7 @@ from service.sim.scenario import (
 )
 from service.sim.schedule import Schedule
 from service.sim.sensors import NodeTiming
-from service.sim.writer import SPEED_MESSAGE, SUPPORT_MARGIN, NodeTruth, RecordingWriter
+from service.sim.writer import SPEED_MESSAGE, SUPPORT_MARGIN, NodeTruth, RecordingWriter, support_before
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,10 @@ class RecordingRun:
         track_rng, timing_rng, node_rng = (np.random.default_rng(s) for s in seeds)
         sc = scenario
         max_offset = max(sc.offset_m(p) for p in sc.positions)
-        lead_s = 3 * SUPPORT_MARGIN / sc.fs_fine  # pre-roll so the first samples have interpolation support
+        timings = draw_timings(sc, timing_rng)
+        # pre-roll so that the first frames (and every sample they carry) have interpolation support
+        lead = support_before((t for _, _, t in timings.values()), sc.fs_fine) + 2 * SUPPORT_MARGIN
+        lead_s = lead / sc.fs_fine
         derivs = synthesise_track(sc.track, sc.speed(), sc.duration_s + lead_s + 1.0, sc.fs_fine, track_rng,
                                   max_offset_m=max_offset)
         speed_m_s = kmh_to_m_s(sc.speed())
@@ -118,7 +121,7 @@ class RecordingRun:
             speed_timing = NodeTiming(fs_nominal=sc.speed_message_hz, offset_s=0.0,
                                       latency_s=sc.latency_s, jitter_s=sc.jitter_s, loss=sc.loss)
         self._writer = RecordingWriter(
-            draw_timings(sc, timing_rng), node_rng, noise=sc.noise, noise_floor=sc.noise_floor_ms2,
+            timings, node_rng, noise=sc.noise, noise_floor=sc.noise_floor_ms2,
             start_epoch=sc.start_epoch,
             t_stop=sc.duration_s, speed_kmh=sc.speed() if speed_timing else None,
             speed_timing=speed_timing, dbc_path=dbc_path, bus_bitrate=sc.bus_bitrate,

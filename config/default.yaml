@@ -40,7 +40,8 @@ window:
   hop_s: 10.0
   buffer_s: 60.0
   interpolation: cubic  # linear | cubic: channels put on one grid (cubic adds < 1 us skew at 12 Hz)
-  max_gap_samples: 2    # a sample step up to this is bridged; larger gaps are masked
+  max_gap_samples: 2    # a sample step up to this is bridged; larger gaps are masked (a node packing
+                        # k samples per frame also bridges one lost frame when it is short: README)
 
 band:
   low_hz: 5.0

@@ -48,12 +48,12 @@ class BlockMemo:
     """The final aligned blocks of one position's recent windows (at most one window's),
     per channel: a silent node does not cost the others their reuse."""
 
-    def __init__(self, block: int, fs: float, *, method: Interpolation, max_gap: int,
+    def __init__(self, block: int, fs: float, *, method: Interpolation, max_gap: Mapping[str, int],
                  joint: tuple[str, ...] = ("bogie", "body")) -> None:
         self.block = block
         self.fs = fs
         self.method: Interpolation = method
-        self.max_gap = max_gap
+        self.max_gap = dict(max_gap)  # per role: sample steps one interpolation may bridge
         self.joint = joint
         self._spans: dict[tuple[int, str], AlignedSpan] = {}  # (block number, role): one role's span
         self.reused = 0  # channel blocks taken from the memo

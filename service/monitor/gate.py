@@ -16,7 +16,7 @@ import numpy as np
 
 from service.calibration.calfile import calibration_from_config
 from service.canio.decode import DbcDecoder
-from service.config import Config, PositionConfig, QualityConfig
+from service.config import ROLES, Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
 from service.monitor import quality
 from service.monitor.blocks import BlockMemo, block_length
@@ -24,6 +24,10 @@ from service.monitor.ring import RingSlice
 from service.monitor.window import AlignedWindow, Interpolation, align_window
 
 MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estimate at all
+# A gap bridged by the cubic through two samples on each side may span this share of a period
+# of the band's upper edge: its error there is then a few per cent of the signal (window.py's
+# tests measure it), below what masking the gap and its settling time would cost.
+SHORT_GAP_PERIODS = 0.3
 
 
 def value_limits(config: Config) -> dict[str, tuple[float, float]]:
@@ -40,17 +44,27 @@ class GateSettings:
     fs: float  # Hz, nominal sample rate: the window grid's
     settle: int  # samples the band-pass needs to settle after a gap (valid-mask dilation)
     interpolation: Interpolation
-    max_gap: int  # sample steps one interpolation may bridge
+    max_gap: int  # sample steps one interpolation may bridge (``window.max_gap_samples``)
     hop_s: float  # a channel without a sample in the window's last hop is silent
     block: int | None  # grid points of one window block (``blocks.block_length``), None: no lattice
     quality: QualityConfig
     value_limits: Mapping[str, tuple[float, float]]  # per node, where its value saturates
+    frame_samples: Mapping[str, int]  # per node, the samples one of its frames carries
+    short_gap: int  # sample steps short enough to bridge with a cubic at the band's upper edge
 
-    def memo(self) -> BlockMemo | None:
-        """A new position's memo of aligned blocks; None when windows share no lattice."""
+    def max_gaps(self, pos: PositionConfig) -> dict[str, int]:
+        """Per role, the sample steps one interpolation may bridge: ``max_gap``, and one lost
+        frame of a node that packs several samples per frame when that gap is short (its
+        samples are lost ``k`` at a time: masking every such gap with the band-pass's settling
+        time around it costs far more of the window than the cubic's error across it does)."""
+        return {role: max(self.max_gap, min(self.frame_samples.get(pos.node(role), 1) + 1, self.short_gap))
+                for role in ROLES}
+
+    def memo(self, pos: PositionConfig) -> BlockMemo | None:
+        """A new memo of aligned blocks for ``pos``; None when windows share no lattice."""
         if self.block is None:
             return None
-        return BlockMemo(self.block, self.fs, method=self.interpolation, max_gap=self.max_gap)
+        return BlockMemo(self.block, self.fs, method=self.interpolation, max_gap=self.max_gaps(pos))
 
     @classmethod
     def from_config(cls, config: Config) -> GateSettings:
@@ -69,6 +83,8 @@ class GateSettings:
             block=block_length(config.window.length_s, config.window.hop_s, fs),
             quality=config.quality,
             value_limits=value_limits(config),
+            frame_samples={p.node(role): len(p.layout(role).values) for p in config.can.positions for role in ROLES},
+            short_gap=max(1, int(SHORT_GAP_PERIODS * fs / max(hi for _, hi in bands))),
         )
 
 
@@ -131,7 +147,7 @@ def gate_window(
         aligned = memo.aligned(slices, start, end - start, settle=settings.settle)
     else:
         aligned = align_window(slices, start, end - start, settings.fs, settle=settings.settle,
-                               method=settings.interpolation, max_gap=settings.max_gap, block=settings.block)
+                               method=settings.interpolation, max_gap=settings.max_gaps(pos), block=settings.block)
     reasons: list[str] = []
     worst_missing = 0.0
     silent: dict[str, bool] = {}

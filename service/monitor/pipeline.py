@@ -94,7 +94,7 @@ class Pipeline:
             rings = {role: ChannelRing(cap) for role in ROLES}
             self._positions[p.name] = _PositionState(
                 cfg=p, rings=rings, alarms=AlarmMachine(p.name, config.alarms, active=restored.get(p.name)),
-                memo=self._evaluator.gates.memo(),
+                memo=self._evaluator.gates.memo(p),
             )
             for role in ROLES:
                 self._channel[p.node(role)] = (p.name, role)

@@ -92,6 +92,20 @@ def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u
     )
 
 
+def _lagrange_gap(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, x: np.ndarray,
+                  g: np.ndarray) -> np.ndarray:
+    """Cubic Lagrange through samples at −1, 0, g, g + 1 (sample steps: a gap of g steps
+    between the middle two), evaluated at x ∈ [0, g]; ``_lagrange4`` is the case g = 1."""
+    xm, xg, xg1 = x + 1.0, x - g, x - g - 1.0
+    g1 = g + 1.0
+    return np.asarray(
+        -x * xg * xg1 / (g1 * (g + 2.0)) * p0
+        + xm * xg * xg1 / (g * g1) * p1
+        - xm * x * xg1 / (g * g1) * p2
+        + xm * x * xg / (g1 * (g + 2.0)) * p3
+    )
+
+
 @dataclass(frozen=True)
 class _Brackets:
     """Per grid point, the sample pair (ic, ic + 1) around it and whether it may be bridged."""
@@ -167,6 +181,15 @@ def interpolate_channel(
             ip = np.minimum(ic + 2, n - 1)
             c = _lagrange4(v[im], v0, v0 + dv, v[ip], u)
             out = np.where(cubic_ok, c, out)
+        # a bridged gap (lost samples, or a lost frame of packed samples) between contiguous
+        # neighbours: the cubic through the two samples on each side of it
+        gap_pair = np.zeros(n - 1, bool)
+        gap_pair[1:-1] = br.pair_ok[1:-1] & ~unit[1:-1] & unit[:-2] & unit[2:]
+        at = np.flatnonzero(covered & gap_pair[ic])
+        if at.size:
+            j = ic[at]
+            g = (samples.index[j + 1] - samples.index[j]).astype(np.float64)
+            out[at] = _lagrange_gap(v[j - 1], v[j], v[j + 1], v[j + 2], u[at] * g, g)
     return AlignedChannel(out, covered)
 
 
@@ -232,19 +255,21 @@ def align_span(
     grid_t: np.ndarray,
     *,
     method: Interpolation = "cubic",
-    max_gap: int = 2,
+    max_gap: int | Mapping[str, int] = 2,
     joint: tuple[str, ...] = ("bogie", "body"),
 ) -> AlignedSpan:
     """The ``joint`` channels interpolated at ``grid_t`` and every channel's coverage; each
-    slice must hold the two samples on each side of the stretch that it has at all."""
+    slice must hold the two samples on each side of the stretch that it has at all.
+    ``max_gap``: one for every channel, or per role."""
     values: dict[str, np.ndarray] = {}
     covered: dict[str, np.ndarray] = {}
     for role, s in slices.items():
+        gap = max_gap if isinstance(max_gap, int) else max_gap[role]
         if role in joint:
-            a = interpolate_channel(s, grid_t, method=method, max_gap=max_gap)
+            a = interpolate_channel(s, grid_t, method=method, max_gap=gap)
             values[role], covered[role] = a.value, a.covered
         else:
-            covered[role] = grid_coverage(s, grid_t, max_gap=max_gap)
+            covered[role] = grid_coverage(s, grid_t, max_gap=gap)
     return AlignedSpan(values, covered)
 
 
@@ -276,7 +301,7 @@ def align_window(
     *,
     settle: int,
     method: Interpolation = "cubic",
-    max_gap: int = 2,
+    max_gap: int | Mapping[str, int] = 2,
     joint: tuple[str, ...] = ("bogie", "body"),
     block: int | None = None,
 ) -> AlignedWindow:

@@ -23,7 +23,7 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
-from tests.canio.layout_dbcs import DURATION_S, LAYOUTS, REFUSED, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
+from tests.canio.layout_dbcs import DURATION_S, LAYOUTS, REFUSED, SIM, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
 from tests.sim.wide_layouts import WIDE_FD_LAYOUTS
 
 END_TO_END = LAYOUTS + WIDE_FD_LAYOUTS
@@ -212,3 +212,20 @@ def test_packed_samples_under_a_bare_role_are_refused_naming_the_signals_to_list
     assert ("message AXLE_ACCEL lacks signals AccelZ, Counter, Status (set `counter: null` if it has none and "
             "`status: null` if it has none and `value` naming its sample signal(s), oldest first, among "
             "AccelZ_0, AccelZ_1, AccelZ_2, AccelZ_3 in its role's mapping)") in run.err
+
+
+def test_lost_frames_of_packed_samples_are_bridged_not_masked(contract_zeta2: list[float], tmp_path: Path) -> None:
+    """A lost frame of a node packing four samples is a gap of four samples: bridged (one lost
+    frame at least, whatever ``window.max_gap_samples``) instead of masked with the band-pass's
+    settling time around it. At 2 % frame loss every window stays ok and reads what the
+    contract reads without loss; masked, the windows were invalid (missing samples)."""
+    packed = next(lay for lay in LAYOUTS if lay.name == "packed_4_samples")
+    cfg = packed.write(tmp_path / "layout")
+    log = tmp_path / "lossy.log"
+    sim = cli("simulate", "--config", str(cfg), "--out", str(log), *SIM, "--loss", "0.02")
+    assert sim.code == 0, sim.err
+    rep = cli("replay", str(log), "--config", str(cfg))
+    windows = rep.windows()
+    assert [w["status"] for w in windows] == ["ok"] * len(contract_zeta2), [w["reasons"] for w in windows]
+    got = np.array([float(w["zeta2"]) for w in windows])  # type: ignore[arg-type]
+    assert np.max(np.abs(got - np.array(contract_zeta2))) < ZETA2_TOLERANCE

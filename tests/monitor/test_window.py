@@ -126,3 +126,22 @@ def test_grid_coverage_is_the_aligned_coverage() -> None:
     assert 0 < cover.sum() < grid.size
     for method in ("linear", "cubic"):
         np.testing.assert_array_equal(cover, align_channel(s, grid, method=method).covered)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("lost", [1, 4])
+def test_a_bridged_gap_takes_the_cubic_through_two_samples_on_each_side(lost: int) -> None:
+    """A lost sample, or a lost frame of four packed samples, bridged (max_gap 5): on a
+    12 Hz sine (the band's top, the worst case) the gap is filled by the cubic through the
+    two samples each side, far closer than the straight line across it."""
+    w = 2 * np.pi * 12.0
+    idx = np.delete(np.arange(400), np.arange(200, 200 + lost))
+    t = (idx + 0.3) / FS
+    s = _slice(idx, t, np.sin(w * t))
+    grid = window_grid(0.0, 2.0, FS)
+    inside = (grid > t[idx == 199][0]) & (grid < t[idx == 200 + lost][0])
+    err = {m: np.max(np.abs(align_channel(s, grid, method=m, max_gap=5).value[inside] - np.sin(w * grid[inside])))
+           for m in ("linear", "cubic")}
+    assert align_channel(s, grid, max_gap=5).covered[inside].all()
+    # measured: one lost sample 0.00026 against the line's 0.0072, four lost 0.037 against 0.27
+    assert err["cubic"] < 0.2 * err["linear"]
+    assert err["cubic"] < (0.001 if lost == 1 else 0.06)

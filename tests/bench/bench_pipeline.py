@@ -36,7 +36,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the target says
 
@@ -44,6 +46,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the target sa
 import numpy as np
 
 from tests.bench.bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config
+
+if TYPE_CHECKING:
+    from service.sim.recording import RecordingInfo
 
 REPO = Path(__file__).resolve().parents[2]
 TARGET_FPS = 2e6
@@ -102,7 +107,20 @@ def baseline(path: Path, db) -> int:  # type: ignore[no-untyped-def]
     return n
 
 
-def ours_in_process(paths: list[Path]) -> dict[str, object]:
+@dataclass(frozen=True)
+class InProcessReplay:
+    """One ``replay`` in this process: frames, windows (and how many valid), CPU and wall
+    seconds of the whole replay, CPU seconds of every window evaluation."""
+
+    frames: int
+    windows: int
+    valid: int
+    cpu_s: float
+    wall_s: float
+    window_cpu_s: tuple[float, ...]
+
+
+def ours_in_process(paths: list[Path]) -> InProcessReplay:
     """``replay`` into a counting sink; CPU of the whole replay and of every window."""
     from service.config import load_config
     from service.monitor.pipeline import Pipeline
@@ -114,8 +132,8 @@ def ours_in_process(paths: list[Path]) -> dict[str, object]:
     cpu_windows = time_evaluations(pipe)
     c0, w0 = time.process_time(), time.perf_counter()
     s = replay(paths, config, sink, pipeline=pipe)
-    return {"frames": s.frames, "windows": s.windows, "cpu": time.process_time() - c0,
-            "wall": time.perf_counter() - w0, "window_cpu": cpu_windows, "valid": sink.valid}
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    return InProcessReplay(s.frames, s.windows, sink.valid, cpu, wall, tuple(cpu_windows))
 
 
 def _timed(fn):  # type: ignore[no-untyped-def]
@@ -135,15 +153,28 @@ HEADER = (f"| {'path':58s} | {'frames':>9s} | {'wall s':>7s} | {'cpu s':>7s} | {
           f"{'-' * 12}|{'-' * 16}|")
 
 
-def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
+def simulated_log(path: Path, positions: int, minutes: float, **scenario: Any) -> RecordingInfo:
+    """Write the simulated candump log the tables replay (positions 1..``positions`` of the
+    shipped DBC, ``minutes`` long); returns the recording's truth (``RecordingInfo``)."""
+    from service.sim.recording import Scenario, simulate_recording
+
+    names = tuple(str(k) for k in range(1, positions + 1))
+    return simulate_recording(Scenario(positions=names, duration_s=60 * minutes, **scenario), path)
+
+
+def baseline_database() -> Any:
+    """The shipped DBC loaded by cantools, as the baseline decodes with it."""
     import cantools
 
     from service.config import DEFAULT_DBC_PATH
-    from service.sim.recording import Scenario, simulate_recording
 
-    db = cantools.database.load_file(str(DEFAULT_DBC_PATH))
+    return cantools.database.load_file(str(DEFAULT_DBC_PATH))
+
+
+def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
+    db = baseline_database()
     log = tmp / "one_position.log"
-    g_w, _g_c, info = _timed(lambda: simulate_recording(Scenario(positions=("1",), duration_s=60 * args.minutes), log))
+    g_w, _g_c, info = _timed(lambda: simulated_log(log, 1, args.minutes))
     size = log.stat().st_size / 1e6
     print(f"\n## Replay, one position, {args.minutes:g} min: {info.frames:,} frames, {size:.0f} MB candump log "
           f"(simulated in {g_w:.1f} s); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores\n")
@@ -161,24 +192,24 @@ def replay_tables(args: argparse.Namespace, tmp: Path) -> None:
                                           "service.timing.factory, service.cli"])
     rows.append(_row("  of which start-up: interpreter + imports", 0, imp_w, imp_c, None))
     res = ours_in_process([log])
-    rows.append(_row("ours, in process after imports: replay()", int(res["frames"]), float(res["wall"]),  # type: ignore[arg-type]
-                     float(res["cpu"]), base_rate, ">= 2 M/s, 10x"))  # type: ignore[arg-type]
+    rows.append(_row("ours, in process after imports: replay()", res.frames, res.wall_s, res.cpu_s, base_rate,
+                     ">= 2 M/s, 10x"))
     print(HEADER)
     print("\n".join(rows))
     whole = frames / c
-    inproc = int(res["frames"]) / float(res["cpu"])  # type: ignore[arg-type]
+    inproc = res.frames / res.cpu_s
     print(f"\nwhole process {whole / 1e6:.3f} M frames/s = {whole / base_rate:.1f}x baseline "
           f"({'met' if whole >= TARGET_FPS and whole / base_rate >= TARGET_RATIO else 'NOT met'}); "
           f"in process {inproc / 1e6:.3f} M frames/s = {inproc / base_rate:.1f}x; "
-          f"{res['windows']} windows ({res['valid']} valid); peak RSS of the replay process {rss:.0f} MB "
+          f"{res.windows} windows ({res.valid} valid); peak RSS of the replay process {rss:.0f} MB "
           f"(start-up alone {imp_rss:.0f} MB)")
-    cpu_ms = np.array(res["window_cpu"]) * 1e3  # type: ignore[arg-type]
+    cpu_ms = np.array(res.window_cpu_s) * 1e3
     if cpu_ms.size:
         print(f"\n## Per-window compute, one position ({cpu_ms.size} windows of 60 s, CPU ms per evaluate)\n")
         print("| mean | median | p95 | max | target | met |\n|---|---|---|---|---|---|")
         print(f"| {cpu_ms.mean():.2f} | {np.median(cpu_ms):.2f} | {np.percentile(cpu_ms, 95):.2f} | {cpu_ms.max():.2f} "
               f"| <= {TARGET_WINDOW_MS:g} | {'yes' if np.median(cpu_ms) <= TARGET_WINDOW_MS else 'no'} |")
-        share = cpu_ms.sum() / 1e3 / float(res["cpu"])  # type: ignore[arg-type]
+        share = cpu_ms.sum() / 1e3 / res.cpu_s
         print(f"\nwindow evaluation is {100 * share:.0f} % of the in-process replay CPU; the rest is reading, "
               f"decoding, clock recovery and rings")
     if args.formats_minutes > 0:
@@ -220,8 +251,7 @@ def formats_table(log: Path, info, minutes: float, db, tmp: Path) -> None:  # ty
         except Exception as exc:
             print(f"| {suffix + ' ours: failed: ' + str(exc)[:40]:58s} |")
             continue
-        print(_row(f"{suffix} ours: replay() ({res['windows']} windows)", int(res["frames"]),  # type: ignore[arg-type]
-                   float(res["wall"]), float(res["cpu"]), rate))  # type: ignore[arg-type]
+        print(_row(f"{suffix} ours: replay() ({res.windows} windows)", res.frames, res.wall_s, res.cpu_s, rate))
 
 
 # -- memory and scaling: one fresh process per configuration ------------------------------
@@ -282,10 +312,8 @@ def memory_tables(args: argparse.Namespace) -> None:
           "CPU s per sim. hour | ms/window/position | target |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        from service.sim.recording import Scenario, simulate_recording
-
         log = Path(tmp) / "four.log"
-        info = simulate_recording(Scenario(positions=("1", "2", "3", "4"), duration_s=dur, seed=7), log)
+        info = simulated_log(log, 4, args.scale_minutes, seed=7)
         _w, c, err, rss = run_child(measured(["replay", str(log)]))
         m = re.search(r"(\d+) windows", err)
         met = "met" if rss <= TARGET_RSS_MB else "NOT met"

@@ -2,7 +2,8 @@
 
 Loaded once, from YAML (``config/default.yaml`` unless told otherwise), then overridden
 by environment variables ``DAMPWATCH_<SECTION>__<FIELD>`` (for example
-``DAMPWATCH_BUS__CHANNEL=can1`` or ``DAMPWATCH_ALARMS__ZETA2_LOW=0.18``). Every model
+``DAMPWATCH_BUS__CHANNEL=can1`` or ``DAMPWATCH_ALARMS__ZETA2_LOW=0.18``; how they are read:
+``service.config_env``). Every model
 forbids unknown keys, so a misspelt setting is an error, not a silent default. The loaded
 object is passed down explicitly: there is no module-level config.
 """
@@ -10,14 +11,11 @@ object is passed down explicitly: there is no module-level config.
 from __future__ import annotations
 
 import os
-import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Literal, get_origin
+from typing import Any, Literal, get_origin
 
-from pydantic import BaseModel, Field, SecretStr, ValidationError, model_validator
-from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
-from pydantic_settings.exceptions import SettingsError
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, model_validator
 
 from service.config_base import (
     DEFAULT_CONFIG_PATH,
@@ -31,6 +29,7 @@ from service.config_base import (
     _Section,
 )
 from service.config_can import BusConfig, CanConfig, PositionConfig, RoleLayout
+from service.config_env import environment_values, merged
 from service.config_file import read_config_file
 from service.config_vehicle import TWODOF_KEYS, BendingConfig, VehicleConfig
 from service.errors import ConfigError
@@ -240,12 +239,17 @@ class DiagnoseConfig(_Section):
     max_nfev_held_out: Int = Field(4, ge=1, le=10000)
 
 
-class Config(BaseSettings):
+class Config(BaseModel):
     """Everything dampwatch can be told. Sections mirror ``config/default.yaml``."""
 
-    model_config = SettingsConfigDict(
-        extra="forbid", frozen=True, env_prefix=ENV_PREFIX, env_nested_delimiter="__"
-    )
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+    def __init__(self, /, **data: Any) -> None:
+        """``data`` (the file's values) with the ``DAMPWATCH_*`` environment over it, so that a
+        ``Config()`` sees the environment as a loaded file does; variables that name no
+        setting are passed over here (``load_config`` refuses them, naming them)."""
+        known = {var: parts for var, parts, problem in _settings_variables(os.environ) if problem is None}
+        super().__init__(**merged(data, environment_values(known, os.environ, type(self))))
 
     vehicle: VehicleConfig = VehicleConfig()
     bus: BusConfig = BusConfig()
@@ -267,18 +271,6 @@ class Config(BaseSettings):
         if self.quality.require_speed and self.can.speed_message is None:
             raise ValueError("quality.require_speed is true but can.speed_message is null (no speed on this bus)")
         return self
-
-    @classmethod
-    def settings_customise_sources(
-        cls,
-        settings_cls: type[BaseSettings],
-        init_settings: PydanticBaseSettingsSource,
-        env_settings: PydanticBaseSettingsSource,
-        dotenv_settings: PydanticBaseSettingsSource,
-        file_secret_settings: PydanticBaseSettingsSource,
-    ) -> tuple[PydanticBaseSettingsSource, ...]:
-        # The environment overrides the YAML file (passed in as init kwargs).
-        return (env_settings, init_settings)
 
 
 def _env_problem(parts: list[str]) -> str | None:
@@ -302,23 +294,28 @@ def _env_problem(parts: list[str]) -> str | None:
     return None
 
 
-def env_overrides(environ: Mapping[str, str]) -> dict[str, tuple[str, ...]]:
-    """Each ``DAMPWATCH_*`` settings variable in ``environ`` and the setting path it sets.
-
-    pydantic-settings silently skips a variable that matches no field, so a misspelt section
-    (``DAMPWATCH_NOSECTION__X``) would be ignored while a misspelt file key is refused: this
-    refuses it, naming the variable. Matching is case-insensitive, as pydantic-settings'.
-    """
-    found: dict[str, tuple[str, ...]] = {}
+def _settings_variables(environ: Mapping[str, str]) -> Iterator[tuple[str, tuple[str, ...], str | None]]:
+    """Each ``DAMPWATCH_*`` settings variable in ``environ`` (sorted), the setting path it
+    names (lower case: matching is case-insensitive) and why it reaches none, or None."""
     for var in sorted(environ):
         if not var.upper().startswith(ENV_PREFIX) or var.upper() in ENV_NOT_SETTINGS:
             continue
         parts = var[len(ENV_PREFIX):].lower().split("__")
-        problem = _env_problem(parts)
+        yield var, tuple(parts), _env_problem(parts)
+
+
+def env_overrides(environ: Mapping[str, str]) -> dict[str, tuple[str, ...]]:
+    """Each ``DAMPWATCH_*`` settings variable in ``environ`` and the setting path it sets.
+
+    A variable that matches no setting is refused, naming it: a misspelt section
+    (``DAMPWATCH_NOSECTION__X``) must not be ignored while a misspelt file key is refused.
+    """
+    found: dict[str, tuple[str, ...]] = {}
+    for var, parts, problem in _settings_variables(environ):
         if problem is not None:
             raise ConfigError(f"environment variable {var} names no setting: {problem} "
                               f"(`dampwatch config --env` lists them)")
-        found[var] = tuple(parts)
+        found[var] = parts
     return found
 
 
@@ -354,18 +351,6 @@ def _format_validation_error(err: ValidationError, source: str,
     return "\n".join([f"invalid configuration in {where}:", *lines])
 
 
-def _format_settings_error(err: SettingsError, env: Mapping[str, tuple[str, ...]]) -> str:
-    """pydantic-settings names only the section whose variable is not valid JSON (a list or
-    mapping setting must be JSON); name the variables that set that section."""
-    match = re.search(r'field "([^"]+)"', str(err))
-    section = match.group(1).lower() if match else None
-    named = [v for v, p in env.items() if p[0] == section] or list(env)
-    cause = f": {err.__cause__}" if err.__cause__ is not None else ""
-    return (f"cannot parse the environment override of {section or 'a setting'} "
-            f"({', '.join(named)} {'is' if len(named) == 1 else 'are'} set); a list or mapping "
-            f"setting such as can.positions must be given as JSON{cause}")
-
-
 def load_config(path: Path | str | None = None) -> Config:
     """Read YAML at ``path`` (default ``config/default.yaml``), apply env overrides, validate.
 
@@ -382,7 +367,5 @@ def load_config(path: Path | str | None = None) -> Config:
             part[key] = os.path.normpath(base / part[key])
     try:
         return Config(**data)
-    except SettingsError as exc:
-        raise ConfigError(_format_settings_error(exc, env)) from exc
     except ValidationError as exc:
         raise ConfigError(_format_validation_error(exc, str(path), env)) from exc

@@ -1,7 +1,9 @@
 """DBC decoding and encoding of whole frame batches.
 
 The fast path is *derived* from the cantools signal definitions at load time
-(``canio.payload``: each signal's place in a 64-bit view of the payload); a message it
+(``canio.payload``: each signal's place in a 64-bit view of the payload), read from the
+DBC's cached summary (``canio.dbc_cache``) so that cantools is imported and the DBC
+parsed only when the summary is not cached or a message needs cantools; a message it
 cannot express exactly (multiplexed, float signals, CAN FD messages longer than 8 bytes)
 is decoded frame by frame with cantools instead; tests check both paths against
 ``cantools.decode_message``/``encode_message`` on random payloads. Encoding:
@@ -26,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from service.canio.dbc_cache import DbcSummary, load_summary
 from service.canio.encode import encode_fast, encode_per_frame, node_signal_values
 from service.canio.frames import EXTENDED_FLAG, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.canio.layout import NodeSpec, node_spec
@@ -53,7 +56,8 @@ class DbcDecoder:
     ``nodes`` (node name -> ``RoleLayout``) says where each configured node's samples sit;
     every other message carrying the CAN contract's ``AccelZ``/``Counter``/``Status`` is a
     sample message too, named by its message (its samples are counted as unmapped by the
-    stage). ``speed_message`` None: the bus carries no speed."""
+    stage). ``speed_message`` None: the bus carries no speed. ``db``: a parsed cantools
+    database or a ``DbcSummary`` (whose database is parsed when cantools is needed)."""
 
     def __init__(self, db, *, nodes: Mapping[str, RoleLayout] | None = None,  # type: ignore[no-untyped-def]
                  speed_message: str | None = "VEHICLE_SPEED", speed_signal: str = "Speed",
@@ -86,13 +90,11 @@ class DbcDecoder:
 
     @classmethod
     def from_file(cls, path: str | Path, **kwargs: Any) -> DbcDecoder:
-        import cantools
-
         path = Path(path)
         if not path.is_file():
             raise DbcError(f"DBC file {path} {'is a directory' if path.is_dir() else 'does not exist'}")
         try:
-            db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
+            db = load_summary(path)
         except Exception as exc:  # cantools raises many unrelated types on bad input
             raise DbcError(f"DBC file {path} cannot be parsed: {exc}") from exc
         return cls(db, source=str(path), **kwargs)
@@ -120,7 +122,8 @@ class DbcDecoder:
     def dbc_message(self, name: str) -> Any:
         """The cantools message ``name`` (``DbcError`` if the DBC has none)."""
         self._layout(name)
-        return self._db.get_message_by_name(name)
+        db = self._db.database() if isinstance(self._db, DbcSummary) else self._db
+        return db.get_message_by_name(name)
 
     def fast_path(self, name: str) -> bool:
         """Whether ``name`` is decoded by the numpy path (else cantools per frame)."""
@@ -199,7 +202,7 @@ class DbcDecoder:
             le = data.view("<u8")[:, 0]
             be = data.view(">u8")[:, 0].astype(np.uint64) if any(s.big_endian for s in lay.signals.values()) else None
             return {s.name: s.decode(le, be) for s in lay.signals.values()}
-        msg = self._db.get_message_by_name(name)
+        msg = self.dbc_message(name)
         cols: dict[str, list[float]] = {s.name: [] for s in msg.signals}
         for row in data:
             try:
@@ -314,6 +317,6 @@ class DbcDecoder:
         lay = self._layout(spec.message)
         values = node_signal_values(spec, value_ms2, counter, status)
         if lay.signals is None:
-            return encode_per_frame(self._db.get_message_by_name(spec.message), spec, values)
+            return encode_per_frame(self.dbc_message(spec.message), spec, values)
         n = np.shape(status)[0]
         return encode_fast(lay, {name: values.get(name, np.zeros(n)) for name in lay.signals})

@@ -38,8 +38,19 @@ def build_parser() -> argparse.ArgumentParser:
     return _build()[0]
 
 
-def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
-    """The parser and each command's own (an unknown option is reported by its command's)."""
+def _named_command(argv: Sequence[str]) -> str:
+    """The command ``argv`` names: its first word that is not an option (the top level's
+    options take no value), or "" if that is none of ``COMMANDS``."""
+    word = next((a for a in argv if not a.startswith("-")), "")
+    return word if word in dict(COMMANDS) else ""
+
+
+def _build(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The parser and each command's own (an unknown option is reported by its command's).
+
+    ``only``: import and add the arguments of that command alone ("" none), the others
+    listed by name and help only: importing every command module would cost each run the
+    start-up of all of them, and argparse uses no other command's parser."""
     parser = argparse.ArgumentParser(
         prog="dampwatch",
         description="Condition monitoring of railway secondary vertical dampers from CAN accelerometers.",
@@ -48,15 +59,17 @@ def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     commands: dict[str, argparse.ArgumentParser] = {}
     for name, help_text in COMMANDS:
-        module = importlib.import_module(f"service.commands.{name.replace('-', '_')}_cmd")
         p = commands[name] = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        p.set_defaults(_main=module.main)
+        if only is None or only == name:
+            module = importlib.import_module(f"service.commands.{name.replace('-', '_')}_cmd")
+            module.add_arguments(p)
+            p.set_defaults(_main=module.main)
     return parser, commands
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser, commands = _build()
+    argv = sys.argv[1:] if argv is None else argv
+    parser, commands = _build(_named_command(argv))
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the command's usage and name, not the top level's
         commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")

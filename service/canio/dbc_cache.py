@@ -25,7 +25,6 @@ import importlib.util
 import io
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -151,6 +150,8 @@ def _from_json(data: dict[str, Any], stamp: dict[str, Any], path: Path, raw: byt
 def _write(file: Path, summary: DbcSummary, stamp: dict[str, Any]) -> None:
     """Write atomically (temporary file, then rename); a folder that cannot be written is
     passed over."""
+    import tempfile  # only on a miss: not at every start
+
     text = json.dumps({"stamp": stamp, "messages": [asdict(m) for m in summary.messages]})
     with contextlib.suppress(OSError):
         file.parent.mkdir(parents=True, exist_ok=True)

@@ -23,13 +23,14 @@ One row per target, each with the measured figure, the target and whether it is 
    of ``--rss-minutes``. Target: <= 150 MB.
 
 A start-up row (no target): the same command over a one-frame log, CPU and wall, the best
-of ``STARTUP_RUNS`` runs, with a bytecode cache and without one. Every child except the
-cold start-up runs has a bytecode cache (``PYTHONPYCACHEPREFIX`` in the work folder, warmed
-by the start-up runs), also when the caller's environment sets PYTHONDONTWRITEBYTECODE: an
-installed package has its ``.pyc`` files, and compiling every module again on each run is
-not a cost of the replay. Children run with one BLAS thread (``bench_pipeline`` sets it:
-one core, as the targets say). ``--keep DIR`` writes the logs and the cache to DIR and
-reuses logs already there, so later runs skip the simulation.
+of ``STARTUP_RUNS`` runs, warm and cold. Warm, as every other child here: a bytecode cache
+(``PYTHONPYCACHEPREFIX`` in the work folder, also when the caller's environment sets
+PYTHONDONTWRITEBYTECODE: an installed package has its ``.pyc`` files, and compiling every
+module again on each run is not a cost of the replay) and a DBC cache (``XDG_CACHE_HOME``
+in the work folder), both filled by a first run. Cold, as the first run after an install:
+neither (an empty cache folder for each run). Children run with one BLAS thread
+(``bench_pipeline`` sets it: one core, as the targets say). ``--keep DIR`` writes the logs
+and the caches to DIR and reuses logs already there, so later runs skip the simulation.
 """
 
 from __future__ import annotations
@@ -103,9 +104,25 @@ def replay_child(log: Path) -> tuple[float, float, int, float]:
     return wall, cpu, int(m.group(1)), rss
 
 
-def startup(one_frame: Path) -> tuple[float, float]:
-    """Best CPU s and best wall s of ``STARTUP_RUNS`` replays of a one-frame log."""
-    runs = [replay_child(one_frame) for _ in range(STARTUP_RUNS)]
+def warm(work: Path) -> dict[str, str | None]:
+    """The environment of a warm child: bytecode and DBC caches in ``work``."""
+    return {"PYTHONDONTWRITEBYTECODE": None, "PYTHONPYCACHEPREFIX": str(work / "pycache"),
+            "XDG_CACHE_HOME": str(work / "xdg")}
+
+
+def startup(one_frame: Path, work: Path, *, cold: bool) -> tuple[float, float]:
+    """Best CPU s and best wall s of ``STARTUP_RUNS`` replays of a one-frame log, cold (no
+    cache of either kind) or warm (after a first run that fills them)."""
+    runs = []
+    for _ in range(STARTUP_RUNS + (0 if cold else 1)):
+        with contextlib.ExitStack() as stack:
+            env = warm(work)
+            if cold:
+                env = {"PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": None,
+                       "XDG_CACHE_HOME": stack.enter_context(tempfile.TemporaryDirectory())}
+            with environment(**env):
+                runs.append(replay_child(one_frame))
+    runs = runs if cold else runs[1:]
     return min(r[1] for r in runs), min(r[0] for r in runs)
 
 
@@ -129,11 +146,9 @@ def main() -> int:
         one_frame = work / "one_frame.log"
         with one.open() as f:
             one_frame.write_text(f.readline())
-        with environment(PYTHONDONTWRITEBYTECODE="1", PYTHONPYCACHEPREFIX=None):
-            cold_cpu, cold_wall = startup(one_frame)
-        with environment(PYTHONDONTWRITEBYTECODE=None, PYTHONPYCACHEPREFIX=str(work / "pycache")):
-            startup(one_frame)  # writes the cache
-            warm_cpu, warm_wall = startup(one_frame)
+        cold_cpu, cold_wall = startup(one_frame, work, cold=True)
+        warm_cpu, warm_wall = startup(one_frame, work, cold=False)
+        with environment(**warm(work)):
             wall, cpu, frames, _ = replay_child(one)
             _, _, _, rss = replay_child(four)
         db = baseline_database()
@@ -158,8 +173,8 @@ def main() -> int:
         (f"4. peak RSS, `python -m service replay`, 4 positions, {args.rss_minutes:g} min",
          f"{rss:.0f} MB", f"<= {TARGET_RSS_MB:g} MB", _met(rss <= TARGET_RSS_MB)),
         ("start-up: `python -m service replay` of a one-frame log",
-         f"CPU {warm_cpu:.3f} s, wall {warm_wall:.3f} s (no bytecode cache: CPU {cold_cpu:.3f} s, "
-         f"wall {cold_wall:.3f} s)", "-", "-"),
+         f"warm: CPU {warm_cpu:.3f} s, wall {warm_wall:.3f} s; cold (no bytecode or DBC cache): "
+         f"CPU {cold_cpu:.3f} s, wall {cold_wall:.3f} s", "-", "-"),
     ]
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     print(f"# bench_replay_speed: logs {'reused or written' if args.keep else 'written'} in {made_s:.1f} s; "

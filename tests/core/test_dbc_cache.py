@@ -1,14 +1,10 @@
 """The DBC summary cache: a decoder built from the cached summary derives exactly the tables and
 node specs of one built from cantools' parse; a corrupt, foreign or stale cache file is
-ignored and replaced; a folder that cannot be written costs only the parse; and a replay
-with the cache warm imports neither cantools nor any command's heavy dependencies."""
+ignored and replaced; a folder that cannot be written costs only the parse."""
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,7 +15,7 @@ import pytest
 from service.canio.dbc_cache import cache_folder, load_summary
 from service.canio.decode import DbcDecoder
 from service.canio.payload import MessageLayout
-from service.config import DEFAULT_DBC_PATH, REPO_ROOT, CanConfig, load_config
+from service.config import DEFAULT_DBC_PATH, CanConfig, load_config
 from tests.canio.layout_dbcs import LAYOUTS, NESTED_MUX, REFUSED, UNCONFIGURED_SAMPLES
 from tests.canio.test_decode import EXOTIC_DBC
 
@@ -136,19 +132,3 @@ def test_a_cache_folder_that_cannot_be_written_costs_only_the_parse(tmp_path: Pa
     dec = DbcDecoder.from_file(DEFAULT_DBC_PATH)
     assert "VEHICLE_SPEED" in dec.message_names
     assert list(tmp_path.iterdir()) == [blocker]
-
-
-def test_replay_with_a_warm_cache_imports_no_heavy_dependency(tmp_path: Path) -> None:
-    log = tmp_path / "one.log"
-    log.write_text("(1700000000.500) can0 200#0032000000000000\n")
-    code = ("import sys\nfrom service.cli import main\n"
-            f"assert main(['replay', {str(log)!r}]) == 0\n"
-            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))\n")
-    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "XDG_CACHE_HOME": str(tmp_path / "xdg")}
-    for _ in range(2):  # the first run fills the cache
-        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-    loaded = set(run.stdout.split())
-    assert "service" in loaded and "numpy" in loaded
-    heavy = {"cantools", "can", "pydantic_settings", "matplotlib", "paho", "dask", "distributed", "scipy",
-             "prometheus_client", "pyarrow", "duckdb", "asyncio"}
-    assert loaded & heavy == set()

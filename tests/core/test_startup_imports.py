@@ -1,0 +1,37 @@
+"""What ``dampwatch replay`` imports: start-up is part of every replay's time, so the replay
+must not pull in what it does not use (plots, MQTT, metrics, the fleet's Dask and Arrow,
+scipy, pydantic-settings) nor, with the DBC cache warm, cantools and python-can."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from service.config import REPO_ROOT
+
+HEAVY = frozenset({"cantools", "can", "pydantic_settings", "matplotlib", "paho", "dask", "distributed", "scipy",
+                   "prometheus_client", "pyarrow", "duckdb", "asyncio"})
+
+
+def _replay_modules(log: Path, cache: Path) -> set[str]:
+    """Every module loaded by the end of ``dampwatch replay log`` in a fresh interpreter."""
+    code = ("import json, sys\nfrom service.cli import main\n"
+            f"assert main(['replay', {str(log)!r}]) == 0\n"
+            "print(json.dumps(sorted(sys.modules)))\n")
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "XDG_CACHE_HOME": str(cache)}
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    return set(json.loads(run.stdout.splitlines()[-1]))
+
+
+def test_replay_imports_no_heavy_dependency_and_no_other_command(tmp_path: Path) -> None:
+    log = tmp_path / "one.log"
+    log.write_text("(1700000000.500) can0 200#0032000000000000\n")
+    cold = _replay_modules(log, tmp_path / "xdg")  # fills the DBC cache
+    assert "cantools" in cold  # the DBC was parsed
+    loaded = _replay_modules(log, tmp_path / "xdg")
+    assert {"service.commands.replay_cmd", "numpy"} <= loaded
+    assert {m.split(".")[0] for m in loaded} & HEAVY == set()
+    assert {m for m in loaded if m.endswith("_cmd")} == {"service.commands.replay_cmd"}

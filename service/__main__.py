@@ -1,5 +1,5 @@
 """``python -m service`` is the ``dampwatch`` command."""
 
-from service.cli import main
+from service.cli import run
 
-raise SystemExit(main())
+run()

@@ -15,6 +15,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from service import __version__
 from service.errors import ConfigError, DampwatchError, InputError
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     return _build()[0]
 
 
-def _named_command(argv: Sequence[str]) -> str:
+def named_command(argv: Sequence[str]) -> str:
     """The command ``argv`` names: its first word that is not an option (the top level's
     options take no value), or "" if that is none of ``COMMANDS``."""
     word = next((a for a in argv if not a.startswith("-")), "")
@@ -69,7 +70,7 @@ def _build(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser, commands = _build(_named_command(argv))
+    parser, commands = _build(named_command(argv))
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the command's usage and name, not the top level's
         commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
@@ -93,6 +94,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def run() -> NoReturn:
+    """``main`` on the command line's arguments, then exit with its status.
+
+    After ``replay`` the process ends with ``os._exit`` once stdout and stderr are flushed:
+    tearing the interpreter down (freeing every module's objects) costs a short replay a
+    visible share of its CPU, and a replay leaves it nothing to do (its outputs are closed,
+    it leaves no thread running and configures no logging handler). Every other command,
+    and a flush that fails, exits the normal way, so that libraries' exit handlers (Dask,
+    paho) run and the interpreter reports a failed flush as it always did."""
+    status = main()
+    if named_command(sys.argv[1:]) == "replay":
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        else:
+            os._exit(status)
+    raise SystemExit(status)
+
+
 def _silence_stdout() -> None:
     """Point stdout at /dev/null so that the interpreter's flush at exit does not fail again."""
     with contextlib.suppress(OSError, ValueError):
@@ -100,4 +122,4 @@ def _silence_stdout() -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()

@@ -1,6 +1,7 @@
-"""What ``dampwatch replay`` imports: start-up is part of every replay's time, so the replay
-must not pull in what it does not use (plots, MQTT, metrics, the fleet's Dask and Arrow,
-scipy, pydantic-settings) nor, with the DBC cache warm, cantools and python-can."""
+"""What ``dampwatch replay`` imports and how it ends: start-up and teardown are part of every
+replay's time, so the replay must not pull in what it does not use (plots, MQTT, metrics, the
+fleet's Dask and Arrow, scipy, pydantic-settings) nor, with the DBC cache warm, cantools and
+python-can; and its quick exit (``service.cli.run``) must lose no output and keep the status."""
 
 from __future__ import annotations
 
@@ -35,3 +36,20 @@ def test_replay_imports_no_heavy_dependency_and_no_other_command(tmp_path: Path)
     assert {"service.commands.replay_cmd", "numpy"} <= loaded
     assert {m.split(".")[0] for m in loaded} & HEAVY == set()
     assert {m for m in loaded if m.endswith("_cmd")} == {"service.commands.replay_cmd"}
+
+
+def test_replay_process_ends_with_all_its_output_and_its_status(tmp_path: Path) -> None:
+    from service.sim.recording import Scenario, simulate_recording
+
+    log = tmp_path / "sim.log"
+    simulate_recording(Scenario(positions=("1",), duration_s=80.0, seed=3), log)
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT), "XDG_CACHE_HOME": str(tmp_path / "xdg")}
+    run = subprocess.run([sys.executable, "-m", "service", "replay", str(log)], capture_output=True, text=True,
+                         env=env, cwd=tmp_path)
+    assert run.returncode == 0, run.stderr
+    records = [json.loads(line) for line in run.stdout.splitlines()]  # every line whole
+    windows = int(run.stderr.split(" frames, ")[1].split(" windows")[0])
+    assert windows > 0 and sum(r["type"] == "window" for r in records) == windows
+    bad = subprocess.run([sys.executable, "-m", "service", "replay", str(tmp_path / "none.log")],
+                         capture_output=True, text=True, env=env, cwd=tmp_path)
+    assert bad.returncode == 2 and bad.stderr.startswith("dampwatch replay: error: log file ")

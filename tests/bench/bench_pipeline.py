@@ -80,11 +80,18 @@ def run_child(argv: list[str], *, capture: bool = False, root: Path = REPO) -> t
     return wall, ru.ru_utime + ru.ru_stime, text_out if capture else text_err, peak_mb
 
 
-HWM = ("import atexit, runpy, sys\n"
+# Prints the peak RSS at exit: at a normal one, and before ``os._exit`` (which skips exit
+# handlers, and ends ``python -m service replay``).
+HWM = ("import atexit, os, runpy, sys\n"
        "def _hwm():\n"
        "    for line in open('/proc/self/status'):\n"
-       "        if line.startswith('VmHWM:'): print('VMHWM_KB=' + line.split()[1], file=sys.stderr)\n"
-       "atexit.register(_hwm)\n")
+       "        if line.startswith('VmHWM:'): print('VMHWM_KB=' + line.split()[1], file=sys.stderr, flush=True)\n"
+       "atexit.register(_hwm)\n"
+       "_os_exit = os._exit\n"
+       "def _exit_after_hwm(status):\n"
+       "    _hwm()\n"
+       "    _os_exit(status)\n"
+       "os._exit = _exit_after_hwm\n")
 
 
 def measured(module_argv: list[str]) -> list[str]:

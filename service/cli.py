@@ -15,6 +15,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from service import __version__
 from service.errors import ConfigError, DampwatchError, InputError
@@ -38,8 +39,19 @@ def build_parser() -> argparse.ArgumentParser:
     return _build()[0]
 
 
-def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
-    """The parser and each command's own (an unknown option is reported by its command's)."""
+def named_command(argv: Sequence[str]) -> str:
+    """The command ``argv`` names: its first word that is not an option (the top level's
+    options take no value), or "" if that is none of ``COMMANDS``."""
+    word = next((a for a in argv if not a.startswith("-")), "")
+    return word if word in dict(COMMANDS) else ""
+
+
+def _build(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser]]:
+    """The parser and each command's own (an unknown option is reported by its command's).
+
+    ``only``: import and add the arguments of that command alone ("" none), the others
+    listed by name and help only: importing every command module would cost each run the
+    start-up of all of them, and argparse uses no other command's parser."""
     parser = argparse.ArgumentParser(
         prog="dampwatch",
         description="Condition monitoring of railway secondary vertical dampers from CAN accelerometers.",
@@ -48,15 +60,17 @@ def _build() -> tuple[argparse.ArgumentParser, dict[str, argparse.ArgumentParser
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     commands: dict[str, argparse.ArgumentParser] = {}
     for name, help_text in COMMANDS:
-        module = importlib.import_module(f"service.commands.{name.replace('-', '_')}_cmd")
         p = commands[name] = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        p.set_defaults(_main=module.main)
+        if only is None or only == name:
+            module = importlib.import_module(f"service.commands.{name.replace('-', '_')}_cmd")
+            module.add_arguments(p)
+            p.set_defaults(_main=module.main)
     return parser, commands
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser, commands = _build()
+    argv = sys.argv[1:] if argv is None else argv
+    parser, commands = _build(named_command(argv))
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the command's usage and name, not the top level's
         commands[args.command].error(f"unrecognized arguments: {' '.join(unknown)}")
@@ -80,6 +94,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
+def run() -> NoReturn:
+    """``main`` on the command line's arguments, then exit with its status.
+
+    After ``replay`` the process ends with ``os._exit`` once stdout and stderr are flushed:
+    tearing the interpreter down (freeing every module's objects) costs a short replay a
+    visible share of its CPU, and a replay leaves it nothing to do (its outputs are closed,
+    it leaves no thread running and configures no logging handler). Every other command,
+    and a flush that fails, exits the normal way, so that libraries' exit handlers (Dask,
+    paho) run and the interpreter reports a failed flush as it always did."""
+    status = main()
+    if named_command(sys.argv[1:]) == "replay":
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):
+            pass
+        else:
+            os._exit(status)
+    raise SystemExit(status)
+
+
 def _silence_stdout() -> None:
     """Point stdout at /dev/null so that the interpreter's flush at exit does not fail again."""
     with contextlib.suppress(OSError, ValueError):
@@ -87,4 +122,4 @@ def _silence_stdout() -> None:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    run()

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import os
+import tempfile
 
 # Before numpy loads: OpenBLAS threads on the integrator's 4 x n products make tests up to
 # 5x slower on a busy 2-core machine (tests/sim/test_response.py: 3.6 s vs 16.5 s).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# The DBC cache (service/canio/dbc_cache.py) of the tests' processes goes to a folder of this
+# run, not the user's ~/.cache.
+os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="dampwatch-tests-cache-"))
 
 import matplotlib
 import pytest

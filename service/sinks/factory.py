@@ -18,10 +18,10 @@ from service.input_health import InputHealth
 from service.records import AlarmEvent, RestoredAlarm, WindowResult
 from service.sinks.base import FanOut, Sink
 from service.sinks.jsonlines import JsonLinesSink
-from service.sinks.store import StoreSink
 
 if TYPE_CHECKING:
     from service.sinks.outbox import Outbox
+    from service.sinks.store import StoreSink
 
 
 @dataclass
@@ -50,6 +50,8 @@ def open_sinks(config: Config, *, store_path: Path | str | None = None,
                 from service.sinks.uplink_topics import UplinkTopics
 
                 uplink = UplinkTopics.from_config(config.mqtt)
+            from service.sinks.store import StoreSink  # sqlite3 only when a store is configured
+
             store = StoreSink.from_config(config.store, target, uplink=uplink, uplink_qos=config.mqtt.qos)
             opened.append(store)
             sinks.append(store)

@@ -22,6 +22,7 @@ import numpy as np
 
 from service.errors import EstimationError
 from service.timing.bins import BinEdges, bin_edges
+from service.timing.order_stats import median as _median
 
 _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6  # bins this close to the line are never rejected
@@ -29,12 +30,6 @@ _EDGE_BELOW = 4.5  # gap ratio below this: the law has an edge (minimum)
 _NO_EDGE_ABOVE = 6.5  # above this: it has none (centre / extrapolated); between: hysteresis
 _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE = 0.55, 0.85  # the same by the tail ratio (quantised stamps)
 _SYMMETRIC_SKEW = 0.1  # |quantile skewness| up to this: symmetric (centre); from twice: skewed
-
-
-def _median(x: np.ndarray) -> float:
-    s = np.sort(x)
-    n = s.shape[0]
-    return float(0.5 * (s[(n - 1) // 2] + s[n // 2]))
 
 
 @dataclass(frozen=True)

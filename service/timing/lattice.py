@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.timing.counter import COUNTER_MODULUS
+from service.timing.order_stats import quantile
 
 
 @dataclass(frozen=True)
@@ -107,7 +108,7 @@ class LatticeWatch:
         if not jumps.size:  # steps of one period: on any lattice, and no jump to count
             return 0.0
         self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
-        spacing = float(np.quantile(self._jumps, self.spacing_quantile))
+        spacing = quantile(self._jumps, self.spacing_quantile)
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += off.size  # no resolvable lattice: these steps count against one
             return 0.0

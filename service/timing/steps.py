@@ -68,8 +68,8 @@ def newest_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, step_bin
     """(+1 / −1 / 0, smallest deviation, s): have the newest ``step_bins`` bins (envelope
     values ``env``) all left ``fit``'s line? The robust fit rejects such bins and would keep
     extrapolating the old line for half a fit span."""
-    b = bins.take(np.arange(max(0, len(bins) - step_bins), len(bins)))
-    pred = fit.offset - b.t_origin + fit.period * (b.centre - fit.index_ref)
+    centre = bins.centre[max(0, len(bins) - step_bins):]
+    pred = fit.offset - bins.t_origin + fit.period * (centre - fit.index_ref)
     lim = max(1.25 * fit.reject_limit_s, step_floor_s)  # 5 robust sigmas
     # A bin minimum's excess over the edge has an exponential upper tail (mean
     # min_excess): all the newest bins above 8 means is practically impossible.

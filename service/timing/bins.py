@@ -12,7 +12,9 @@ estimators judge the law's shape and serve quantised stamps.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -76,44 +78,71 @@ _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 
 
+@lru_cache(maxsize=64)
+def _plotting_sums(m_bytes: bytes) -> tuple[np.ndarray, ...]:
+    """The parts of the edge's quadratic fit that depend only on the order statistics used
+    per bin (``m``, int64 bytes): most bins of a stream hold the same number of points, so
+    the same few ``m`` vectors come back call after call. Read-only arrays: (use, u, u², s0,
+    s1, s2, s3, s4, s2·s4 − s3², det, usable), as ``_edges_of_sorted_rows`` defines them."""
+    m = np.frombuffer(m_bytes, np.int64)
+    mw = int(m.max())
+    j = np.arange(1, mw + 1, dtype=np.float64)
+    use = j[None, :] <= m[:, None]
+    u = np.where(use, j[None, :] / m[:, None], 0.0)  # plotting position scaled to (0, 1]
+    s0 = use.sum(1).astype(np.float64)
+    s1, s2 = u.sum(1), (u * u).sum(1)
+    s3, s4 = (u**3).sum(1), (u**4).sum(1)
+    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+    usable = (m >= _MIN_EDGE_POINTS) & (np.abs(det) > 1e-12 * np.maximum(s0, 1.0) ** 3)
+    out = (use, u, u * u, s0, s1, s2, s3, s4, s2 * s4 - s3 * s3, det, usable)
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
+@lru_cache(maxsize=4096)
+def _order_positions(count: int) -> tuple[int, ...]:
+    """Positions in a sorted bin of ``count`` points of: the median, the 99th percentile,
+    the end of the low spacings, the start and end of the mid spacings, the 10 % and 90 %
+    quantiles and the last point of the low mean."""
+    g = _SPACINGS
+    mid = min(math.floor(0.25 * count), max(count - 1 - g, 0))
+    return ((count - 1) // 2, min(count - 1, math.floor(0.99 * count)), min(count - 1, g), mid,
+            min(mid + g, count - 1), math.floor(0.1 * (count - 1)), math.ceil(0.9 * (count - 1)),
+            max(math.ceil(_LOW_MEAN_FRACTION * count), 1) - 1)
+
 
 def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: float
                           ) -> tuple[np.ndarray, ...]:
     """Edge (intercept of a quadratic in the plotting position through the lowest order
-    statistics), and the median and 99th percentile above it, of each sorted row."""
+    statistics), the median and 99th percentile above it, the spacings, median, quantile
+    skewness and spread, and the low mean of each sorted row (+inf pads a row's end)."""
     nb = rows.shape[0]
-    ar = np.arange(nb)
     m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
-    mw = int(m.max())
-    y = rows[:, :mw]
-    j = np.arange(1, mw + 1, dtype=np.float64)
-    use = j[None, :] <= m[:, None]
-    u = np.where(use, j[None, :] / m[:, None], 0.0)  # plotting position scaled to (0, 1]
+    use, u, uu, s0, s1, s2, s3, s4, a, det, usable = _plotting_sums(m.tobytes())
+    y = rows[:, :use.shape[1]]
     y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
-    s0 = use.sum(1).astype(np.float64)
-    s1, s2 = u.sum(1), (u * u).sum(1)
-    s3, s4 = (u**3).sum(1), (u**4).sum(1)
-    t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (u * u * y0).sum(1)
+    t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (uu * y0).sum(1)
     # Cramer's rule for [[s0 s1 s2] [s1 s2 s3] [s2 s3 s4]] c = [t0 t1 t2], c0 only.
-    det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
-    num = t0 * (s2 * s4 - s3 * s3) - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
-    big = (m >= _MIN_EDGE_POINTS) & (np.abs(det) > 1e-12 * np.maximum(s0, 1.0) ** 3)
-    c0 = np.divide(num, det, out=np.zeros(nb), where=big)
-    edge = rows[:, 0] + np.where(big, c0, 0.0)
-    q50 = rows[ar, (count - 1) // 2] - edge
-    q99 = rows[ar, np.minimum(count - 1, np.floor(0.99 * count).astype(np.int64))] - edge
+    num = t0 * a - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
+    lowest = rows[:, 0]
+    edge = lowest + np.divide(num, det, out=np.zeros(nb), where=usable)
+    at = np.array([_order_positions(c) for c in count.tolist()], np.int64).T
+    med, q99, lo, mid0, mid1, q10, q90 = rows[np.arange(nb), at[:7]]
     g = _SPACINGS
     enough = count > 2 * g + 10
-    lo_i = np.minimum(count - 1, g)
-    spacing_low = np.where(enough, (rows[ar, lo_i] - rows[:, 0]) / g, np.nan)
-    mid = np.minimum(np.floor(0.25 * count).astype(np.int64), np.maximum(count - 1 - g, 0))
-    spacing_mid = np.where(enough, (rows[ar, np.minimum(mid + g, count - 1)] - rows[ar, mid]) / g, np.nan)
-    med = rows[ar, (count - 1) // 2]
-    q10 = rows[ar, np.floor(0.1 * (count - 1)).astype(np.int64)]
-    q90 = rows[ar, np.ceil(0.9 * (count - 1)).astype(np.int64)]
+    spacing_low = np.where(enough, (lo - lowest) / g, np.nan)
+    spacing_mid = np.where(enough, (mid1 - mid0) / g, np.nan)
     spread = q90 - q10
     skew_q = np.divide(q90 + q10 - 2.0 * med, spread, out=np.full(nb, np.nan), where=spread > 0)
-    return edge, q50, q99, spacing_low, spacing_mid, med, skew_q, spread
+    # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
+    # its variance, not its information): for exponential delays 0.81x the plain mean's
+    # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
+    last = at[7]
+    head = rows[:, :int(last.max()) + 1]
+    csum = np.cumsum(np.where(np.isfinite(head), head, 0.0), axis=1)
+    mean = csum[np.arange(nb), last] / (last + 1)
+    return edge, med - edge, q99 - edge, spacing_low, spacing_mid, med, skew_q, spread, mean
 
 
 def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id: np.ndarray,
@@ -131,8 +160,11 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     raw = raw - raw.min()
     full = np.bincount(raw)
     present = full > 0
-    b = (np.cumsum(present) - 1)[raw]
-    count = full[present]
+    if present.all():  # consecutive bins, the usual case: the ids are the rows
+        b, count = raw, full
+    else:
+        b = (np.cumsum(present) - 1)[raw]
+        count = full[present]
     nb = count.shape[0]
     k = index.astype(np.float64)
     centre = np.bincount(b, weights=k, minlength=nb) / count
@@ -141,17 +173,12 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     if n > 1 and np.any(b[1:] < b[:-1]):
         order = np.argsort(b, kind="stable")
         b, r = b[order], r[order]
-    start = np.cumsum(count) - count
-    rows = np.full((nb, int(count.max())), np.inf)
-    rows[b, np.arange(n) - start[b]] = r
+    width = int(count.max())
+    row_start = np.arange(0, nb * width, width) - (np.cumsum(count) - count)  # flat offset of each bin's points
+    rows = np.full((nb, width), np.inf)
+    rows.ravel()[np.arange(n) + row_start[b]] = r
     rows.sort(axis=1)
-    edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread = _edges_of_sorted_rows(rows, count, edge_fraction)
-    # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
-    # its variance, not its information): for exponential delays 0.81x the plain mean's
-    # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
-    m_low = np.maximum(np.ceil(_LOW_MEAN_FRACTION * count).astype(np.int64), 1)
-    csum = np.cumsum(np.where(np.isfinite(rows), rows, 0.0), axis=1)
-    mean = csum[np.arange(nb), m_low - 1] / m_low
+    edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)
     return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
                     skew_q=skew_q,
                     spacing_low=sp_lo, spacing_mid=sp_mid, count=count.astype(np.int64), q50=q50, q99=q99,

@@ -103,13 +103,16 @@ def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     i, j = _pairs(k.shape[0])
     dk = k[j] - k[i]
     ok = dk != 0
-    slope = _median((e[j] - e[i])[ok] / dk[ok]) if ok.any() else 0.0
+    if ok.all():  # distinct bin centres, the usual case
+        slope = _median((e[j] - e[i]) / dk)
+    else:
+        slope = _median((e[j] - e[i])[ok] / dk[ok]) if ok.any() else 0.0
     res = e - slope * k
     res -= _median(res)
     mad = _median(np.abs(res))
     lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
     keep = np.abs(res) <= lim
-    return keep if keep.sum() >= 4 else np.ones(k.shape[0], bool)
+    return keep if np.count_nonzero(keep) >= 4 else np.ones(k.shape[0], bool)
 
 
 @dataclass(frozen=True)
@@ -217,17 +220,19 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     slope, a, kbar, s2, sxx = period_guess, 0.0, 0.0, np.inf, 0.0
     lim = np.inf
     for _ in range(5):
-        ww, kk, ee = w[keep], kc[keep], e[keep]
-        nk = int(keep.sum())
-        kbar = float(np.sum(ww * kk) / ww.sum())
-        a = float(np.sum(ww * ee) / ww.sum())
+        nk = int(np.count_nonzero(keep))
+        ww, kk, ee = (w, kc, e) if nk == nb else (w[keep], kc[keep], e[keep])
+        w_sum = ww.sum()
+        kbar = float((ww * kk).sum() / w_sum)
+        a = float((ww * ee).sum() / w_sum)
         dx = kk - kbar
-        sxx = float(np.sum(ww * dx * dx))
+        wdx = ww * dx
+        sxx = float((wdx * dx).sum())
         s2 = np.inf
         if nk >= 2 and sxx > 0:
-            slope_ls = float(np.sum(ww * dx * (ee - a)) / sxx)
+            slope_ls = float((wdx * (ee - a)).sum() / sxx)
             if nk >= 4:
-                s2 = max(float(np.sum(ww * (ee - a - slope_ls * dx) ** 2) / (nk - 2)), 1e-18)
+                s2 = max(float((ww * (ee - a - slope_ls * dx) ** 2).sum() / (nk - 2)), 1e-18)
             if period_prior is None:
                 slope = slope_ls
             elif nk >= 4:
@@ -241,25 +246,28 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         if nk < 5:
             break
         res = e - a - slope * (kc - kbar)
-        mad = _median(np.abs(res[keep] - _median(res[keep])))
+        res_kept = res[keep]
+        mad = _median(np.abs(res_kept - _median(res_kept)))
         lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
         new = np.abs(res) <= lim
-        if new.sum() < 4 or np.array_equal(new, keep):
+        if np.count_nonzero(new) < 4 or (new == keep).all():
             break
         keep = new
-    nk = int(keep.sum())
+    nk = int(np.count_nonzero(keep))
     ww = w[keep]
     if nk >= 4 and np.isfinite(s2):
         var_a = s2 / ww.sum()
         prec = sxx / s2 + (1.0 / period_prior[1] ** 2 if period_prior else 0.0)
         var_p = 1.0 / prec
-        scatter = float(np.sqrt(s2 / ww.mean()))
+        scatter = math.sqrt(s2 / ww.mean())
     else:
         var_a, var_p, scatter = np.inf, np.inf, np.inf
     # Lowest residual a frame plausibly has: bin minima about the line, 5 robust sigmas down.
-    dmin = bins.minimum[keep] - a - slope * (kc[keep] - kbar)
+    minimum = bins.minimum[keep]
+    dmin = minimum - a - slope * (kc[keep] - kbar)
     if nk >= 4:
-        floor = _median(dmin) - 5.0 * 1.4826 * _median(np.abs(dmin - _median(dmin))) - _SCATTER_FLOOR_S
+        dmin_median = _median(dmin)
+        floor = dmin_median - 5.0 * 1.4826 * _median(np.abs(dmin - dmin_median)) - _SCATTER_FLOOR_S
     else:
         floor = -np.inf
     kref = int(round(kbar))
@@ -274,7 +282,7 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         residual_median=_median(bins.q50[keep]), residual_p99=_median(bins.q99[keep]),
         edge_mode=mode, edge_sharpness=float(sharpness), floor_s=float(floor),
         mode_uncertainty_s=float(env.mode_uncertainty_s),
-        min_excess_s=_median(bins.minimum[keep] - e[keep]) if nk else 0.0,
+        min_excess_s=_median(minimum - e[keep]) if nk else 0.0,
     )
 
 

@@ -61,19 +61,24 @@ class BinEdges:
             e = np.empty(0)
             return BinEdges(e, e, e, e, e, e, e, e, e, np.empty(0, np.int64), e, e, t_origin)
         cols = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _BIN_COLUMNS}
-        shift = np.concatenate([np.full(len(p), p.t_origin - t_origin) for p in parts])
-        cols["edge"] = cols["edge"] + shift
-        cols["minimum"] = cols["minimum"] + shift
-        cols["median"] = cols["median"] + shift
-        cols["mean"] = cols["mean"] + shift
+        shifts = {p.t_origin - t_origin for p in parts}
+        shift = shifts.pop() if len(shifts) == 1 else np.concatenate(
+            [np.full(len(p), p.t_origin - t_origin) for p in parts])  # (one origin: a scalar, the same sums)
+        for f in _TIME_COLUMNS:
+            cols[f] = cols[f] + shift
         return BinEdges(**cols, t_origin=t_origin)
 
     def take(self, keep: np.ndarray) -> BinEdges:
         return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
 
+    def tail(self, start: int) -> BinEdges:
+        """The bins from ``start`` on (views of these columns)."""
+        return BinEdges(**{f: getattr(self, f)[start:] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+
 
 _BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid",
                 "count", "q50", "q99")
+_TIME_COLUMNS = ("edge", "minimum", "median", "mean")  # times relative to t_origin (the rest are not)
 _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a bin
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 

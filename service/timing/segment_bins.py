@@ -60,7 +60,9 @@ class SegmentBins:
             if sel.any():
                 new = bin_edges(self.raw_k[sel], self.raw_t[sel], period=period, bin_id=bno[sel],
                                 t_origin=self.ref_t, edge_fraction=self.edge_fraction)
-                new = new.take(new.count >= min_count)
+                enough = new.count >= min_count
+                if not enough.all():
+                    new = new.take(enough)
                 if poll_s > 0:
                     polled.add(self.raw_k[sel], self.raw_t[sel] - self.ref_t, bno[sel], poll_s)
                 self.bins = BinEdges.concat([self.bins, new], self.ref_t)
@@ -71,7 +73,10 @@ class SegmentBins:
             if len(self.bins) > self.min_fit_bins:
                 stale = self.bins.centre < last_index - span
                 stale[-self.min_fit_bins:] = False
-                if stale.any():
+                n_stale = int(np.count_nonzero(stale))
+                if n_stale and stale[:n_stale].all():  # the oldest bins (centres increase): a slice
+                    self.bins = self.bins.tail(n_stale)
+                elif n_stale:
                     self.bins = self.bins.take(~stale)
         if len(self.bins) >= self.min_fit_bins and self.warm_k.size:
             self.warm_k, self.warm_t = np.empty(0, np.int64), np.empty(0)

@@ -273,10 +273,12 @@ def envelope_step(envelope: np.ndarray, predicted: np.ndarray, *, up_s: float, d
     """(+1 / −1 / 0, smallest |deviation|): have all the given (newest) bins left the
     line by more than ``up_s`` above or ``down_s`` below it?"""
     d = envelope - predicted
-    size = float(np.min(np.abs(d))) if d.size else 0.0
-    if d.size and np.all(d > up_s):
+    if not d.size:
+        return 0, 0.0
+    size = float(np.abs(d).min())
+    if (d > up_s).all():
         return 1, size
-    if d.size and np.all(d < -down_s):
+    if (d < -down_s).all():
         return -1, size
     return 0, size
 

@@ -172,7 +172,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)  # no spread: minimum = median = edge
         sharpness, below, above = _median(shape), _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE
         doubt = 1.0 / np.sqrt(shape.size)
-    elif ok.sum() < 3:
+    elif np.count_nonzero(ok) < 3:
         if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
             # Every delay the same (stamps on the sampling grid): minimum = median = edge.
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
@@ -180,7 +180,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     else:
         sharpness = _median(d_lo) / max(_median(n1[ok] * mid[ok]), 1e-300)
         below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
-        doubt = 1.0 / np.sqrt(ok.sum())
+        doubt = 1.0 / math.sqrt(np.count_nonzero(ok))
     typical = d_lo[d_lo <= 5.0 * _median(d_lo)] if d_lo.size else d_lo  # congested bins out
     by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
     sk = bins.skew_q[np.isfinite(bins.skew_q)]

@@ -45,7 +45,7 @@ class HeldSamples:
         t = np.concatenate([self.stamp, part.stamp])
         q = np.concatenate([self.suspect, part.suspect])
         duplicates = 0
-        if k.size > 1 and not np.all(np.diff(k) > 0):
+        if k.size > 1 and not (k[1:] > k[:-1]).all():
             uk, first = np.unique(k, return_index=True)  # first copy wins (held first)
             duplicates = int(k.size - uk.size)
             fresh = np.zeros(part.index.size, bool)
@@ -58,10 +58,10 @@ class HeldSamples:
     def take(self, sel: slice) -> HeldPart:
         """Remove and return the samples ``sel`` (a slice from the start or to the end)."""
         part = HeldPart(self.index[sel], self.value[sel], self.status[sel], self.stamp[sel], self.suspect[sel])
-        keep = np.ones(self.index.size, bool)
-        keep[sel] = False
-        self.index, self.value, self.status = self.index[keep], self.value[keep], self.status[keep]
-        self.stamp, self.suspect = self.stamp[keep], self.suspect[keep]
+        start, stop, _ = sel.indices(self.index.size)
+        rest = slice(stop, None) if start == 0 else slice(0, start)
+        self.index, self.value, self.status = self.index[rest], self.value[rest], self.status[rest]
+        self.stamp, self.suspect = self.stamp[rest], self.suspect[rest]
         return part
 
 

@@ -69,16 +69,16 @@ class SegmentClock:
                    span: int) -> bool:
         """Add fitted points (``SegmentBins.add``) and refit when due; True when a refit
         succeeded."""
+        profile = self._profile()  # (adding points changes no evidence it is made of)
         due = self.bins.add(k, ts, last_index=last_index, hold=hold, period=self.period(), min_count=min_count,
-                            span=span, has_fit=self.fit is not None, poll_s=self._profile().poll_s,
-                            polled=self._polled)
-        return due and self._refit(last_index)
+                            span=span, has_fit=self.fit is not None, poll_s=profile.poll_s, polled=self._polled)
+        return due and self._refit(last_index, profile)
 
-    def _refit(self, last_index: int) -> bool:
+    def _refit(self, last_index: int, profile: ReceiverProfile) -> bool:
         # Closed bins only once there are enough: refits happen as a bin closes, when the
         # next holds a few points (an edge too noisy, at the end of the line where it weighs most).
         sb = self.bins
-        estimator = choose_estimator(self._profile(), closed_bins=len(sb.bins), warm_points=sb.warm_k.size,
+        estimator = choose_estimator(profile, closed_bins=len(sb.bins), warm_points=sb.warm_k.size,
                                      history=self._polled, t_origin=self.ref_t, tuning=self.tuning)
         if estimator is None:
             return False

@@ -233,12 +233,13 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     n = ts.size
     if n < 2:
         return PollSlips(0, 0)
-    off = np.diff(ts) - period
-    consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
+    off = (ts[1:] - ts[:-1]) - period
+    consecutive = ((counter[1:] - counter[:-1]) % COUNTER_MODULUS) == 1
     tight = consecutive & (np.abs(off) < tol_s)
     lattice = tight | (consecutive & (np.abs(off) > 0.5 * period - tol_s) & (np.abs(off) < period + tol_s))
     # anchors: tight runs at least ``run`` long
-    d = np.diff(np.concatenate([[0], tight.astype(np.int8), [0]]))
+    padded = np.concatenate([[0], tight.astype(np.int8), [0]])
+    d = padded[1:] - padded[:-1]
     starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
     long = stops - starts >= run
     starts, stops = starts[long], stops[long]

@@ -165,6 +165,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
     d_lo = n1[ok] * lo[ok]
+    d_lo_median = _median(d_lo) if d_lo.size else 0.0
     if quantised:
         shape = _tail_ratio(bins)
         shape = shape[np.isfinite(shape)]
@@ -178,11 +179,14 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
     else:
-        sharpness = _median(d_lo) / max(_median(n1[ok] * mid[ok]), 1e-300)
+        sharpness = d_lo_median / max(_median(n1[ok] * mid[ok]), 1e-300)
         below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
         doubt = 1.0 / math.sqrt(np.count_nonzero(ok))
-    typical = d_lo[d_lo <= 5.0 * _median(d_lo)] if d_lo.size else d_lo  # congested bins out
+    typical = d_lo[d_lo <= 5.0 * d_lo_median] if d_lo.size else d_lo  # congested bins out
     by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
+    # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
+    if sharpness * (1.0 + doubt) < below:
+        return Envelope(by_minimum, "minimum", sharpness, 0.0)
     sk = bins.skew_q[np.isfinite(bins.skew_q)]
     skew = abs(_median(sk)) if sk.size >= 3 else 1.0
     v = _weight(skew, _SYMMETRIC_SKEW)  # 0: symmetric
@@ -190,9 +194,6 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     other = (1.0 - v) * bins.median + v * bins.edge
     no_edge = "centre" if v == 0.0 else "extrapolated" if v == 1.0 else "centre+extrapolated"
     unc_v = abs(v_alt - v) * _median(np.abs(bins.median - bins.edge))
-    # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
-    if sharpness * (1.0 + doubt) < below:
-        return Envelope(by_minimum, "minimum", sharpness, 0.0)
     if sharpness / (1.0 + doubt) > above:
         return Envelope(other, no_edge, sharpness, unc_v)
     unc = _median(np.abs(by_minimum - other))  # ambiguous: keep the choice, do not settle

@@ -37,8 +37,8 @@ def step_offsets(ts: np.ndarray, counter: np.ndarray, period: float) -> np.ndarr
     """Stamp step minus one period, for consecutive samples (counter + 1) only."""
     if ts.size < 2:
         return np.empty(0)
-    consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
-    return np.asarray((np.diff(ts) - period)[consecutive])
+    consecutive = ((counter[1:] - counter[:-1]) % COUNTER_MODULUS) == 1
+    return np.asarray(((ts[1:] - ts[:-1]) - period)[consecutive])
 
 
 def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> LatticeCount:
@@ -94,7 +94,7 @@ class LatticeWatch:
         if self._prev is not None:
             ts = np.concatenate([[self._prev[0]], ts])
         self._prev = (float(ts[-1]), 0)
-        return self.judge(np.diff(ts), quantum_s=quantum_s)
+        return self.judge(ts[1:] - ts[:-1], quantum_s=quantum_s)
 
     def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
         """Count steps (offsets from the expected step) against the lattice they suggest."""

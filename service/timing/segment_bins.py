@@ -55,20 +55,23 @@ class SegmentBins:
         closable = (last_index - hold - k0 + 1) // size
         closed_any = False
         if closable > self.closed_upto:
-            bno = (self.raw_k - k0) // size
-            sel = (bno >= self.closed_upto) & (bno < closable)
+            # bin number (k - k0) // size in [closed_upto, closable): k in [lo_k, hi_k)
+            lo_k, hi_k = k0 + self.closed_upto * size, k0 + closable * size
+            sel = (self.raw_k >= lo_k) & (self.raw_k < hi_k)
             if sel.any():
-                new = bin_edges(self.raw_k[sel], self.raw_t[sel], period=period, bin_id=bno[sel],
-                                t_origin=self.ref_t, edge_fraction=self.edge_fraction)
+                k_sel, t_sel = self.raw_k[sel], self.raw_t[sel]
+                bno = (k_sel - k0) // size
+                new = bin_edges(k_sel, t_sel, period=period, bin_id=bno, t_origin=self.ref_t,
+                                edge_fraction=self.edge_fraction)
                 enough = new.count >= min_count
                 if not enough.all():
                     new = new.take(enough)
                 if poll_s > 0:
-                    polled.add(self.raw_k[sel], self.raw_t[sel] - self.ref_t, bno[sel], poll_s)
+                    polled.add(k_sel, t_sel - self.ref_t, bno, poll_s)
                 self.bins = BinEdges.concat([self.bins, new], self.ref_t)
                 closed_any = len(new) > 0
             self.closed_upto = int(closable)
-            keep = bno >= self.closed_upto
+            keep = self.raw_k >= hi_k
             self.raw_k, self.raw_t = self.raw_k[keep], self.raw_t[keep]
             if len(self.bins) > self.min_fit_bins:
                 stale = self.bins.centre < last_index - span

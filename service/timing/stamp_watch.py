@@ -96,7 +96,7 @@ class StampWatch:
         n = int(np.count_nonzero(distinct))
         if n == 0:
             return
-        shared = int(np.count_nonzero((np.abs(np.diff(ts)) < self.tuning.shared_stamp_s) & distinct))
+        shared = int(np.count_nonzero((np.abs(ts[1:] - ts[:-1]) < self.tuning.shared_stamp_s) & distinct))
         self.stats.shared_stamps += shared
         a = math.exp(-n / self.tuning.shared_memory_frames)
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n

@@ -20,7 +20,8 @@ def nearest_congruent(target: np.ndarray, residue: np.ndarray, *, lowest: np.nda
     """The integer ≡ ``residue`` (mod ``modulus``) nearest to ``target`` (float), or, with
     ``lowest``, the nearest that is not below ``lowest``. Vectorised; int64 out."""
     t = np.minimum(np.maximum(np.asarray(target, np.float64), -1e15), 1e15)
-    r = np.asarray(residue, np.int64) % modulus
+    r = np.asarray(residue, np.int64)
+    r = r & (modulus - 1) if modulus & (modulus - 1) == 0 else r % modulus  # (a power of two: the same, quicker)
     k = r + modulus * np.round((t - r) / modulus).astype(np.int64)
     if lowest is not None:
         lo = np.asarray(lowest, np.int64)

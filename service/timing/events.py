@@ -235,28 +235,37 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
         return PollSlips(0, 0)
     off = (ts[1:] - ts[:-1]) - period
     consecutive = ((counter[1:] - counter[:-1]) % COUNTER_MODULUS) == 1
-    tight = consecutive & (np.abs(off) < tol_s)
-    lattice = tight | (consecutive & (np.abs(off) > 0.5 * period - tol_s) & (np.abs(off) < period + tol_s))
+    size = np.abs(off)
+    tight = consecutive & (size < tol_s)
     # anchors: tight runs at least ``run`` long
     padded = np.concatenate([[0], tight.astype(np.int8), [0]])
     d = padded[1:] - padded[:-1]
     starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
     long = stops - starts >= run
     starts, stops = starts[long], stops[long]
+    if not stops.size:  # no anchor, no stretch to judge
+        return PollSlips(0, _tight_tail(tight, run))
+    lattice = tight | (consecutive & (size > 0.5 * period - tol_s) & (size < period + tol_s))
     slips = 0
     for a, b in zip(stops[:-1], starts[1:]):  # the stretch of steps [a, b) between two anchors
         if b - a <= max_stretch and lattice[a:b].all():
             net = abs(float(ts[b] - ts[a]) - (b - a) * period)
             slips += 0.5 * period - 2 * tol_s < net < period + 2 * tol_s
-    if stops.size and stops[-1] == off.size:  # an anchor still running at the end
+    if stops[-1] == off.size:  # an anchor still running at the end
         carry = max(int(starts[-1]), off.size - run)
-    elif stops.size and off.size - stops[-1] <= max_stretch and lattice[stops[-1]:].all():
+    elif off.size - stops[-1] <= max_stretch and lattice[stops[-1]:].all():
         carry = max(int(starts[-1]), int(stops[-1]) - run)  # an open stretch: keep its anchor
-    else:  # only a tight tail can start the next anchor
-        trail = np.flatnonzero(~tight)
-        carry = int(trail[-1]) + 1 if trail.size else 0
-        carry = max(carry, off.size - run)
+    else:
+        carry = _tight_tail(tight, run)
     return PollSlips(int(slips), carry)
+
+
+def _tight_tail(tight: np.ndarray, run: int) -> int:
+    """Where the steps' tight tail starts (only it can start the next anchor), at most
+    ``run`` steps from the end."""
+    trail = np.flatnonzero(~tight)
+    carry = int(trail[-1]) + 1 if trail.size else 0
+    return max(carry, tight.size - run)
 
 
 def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | None:
@@ -319,11 +328,15 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lowest = trailing_min(residual, window)[history:]
-    ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
+    lifted = trailing_min(residual, window)[history:] > lifted_s
     i = np.arange(history, n)
+    if history + 1 < window:  # the first frames: fewer than ``window`` behind them
+        lifted &= i + 1 >= window
+    if not early.any():
+        return lifted
+    ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]
-    return np.asarray(((lowest > lifted_s) & (i + 1 >= window)) | (n_early > 0))
+    return np.asarray(lifted | (n_early > 0))
 
 
 __all__ = [

@@ -48,9 +48,9 @@ class SuspectWatch:
 
     def _judge(self, res: np.ndarray, early: np.ndarray, *, fit: ClockFit | None, settle_bins: int,
                bin_samples: int, step_floor_s: float, max_jitter_s: float) -> np.ndarray:
-        tail_r, tail_e = self._tail_res, self._tail_early
-        self._tail_res = np.concatenate([tail_r, res])[-(self.window - 1):]
-        self._tail_early = np.concatenate([tail_e, early])[-(self.window - 1):]
+        history = self._tail_res.size
+        all_r, all_e = np.concatenate([self._tail_res, res]), np.concatenate([self._tail_early, early])
+        self._tail_res, self._tail_early = all_r[-(self.window - 1):], all_e[-(self.window - 1):]
         if fit is None or res.size == 0 or fit.n_bins < settle_bins:
             return np.zeros(res.size, bool)
         inv_f0 = 2 * fit.residual_median
@@ -59,8 +59,8 @@ class SuspectWatch:
         # Congestion also lifts every delay for a while: below half the jitter bound a
         # lifted minimum is left to the bin detector rather than flagged here.
         lifted = 7.0 * inv_f0 / (self.window + 1) + max(1.25 * fit.reject_limit_s, step_floor_s)
-        return envelope_moved(np.concatenate([tail_r, res]), np.concatenate([tail_e, early]), history=tail_r.size,
-                              window=self.window, lifted_s=max(lifted, 0.5 * max_jitter_s))
+        return envelope_moved(all_r, all_e, history=history, window=self.window,
+                              lifted_s=max(lifted, 0.5 * max_jitter_s))
 
 
 def newest_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, step_bins: int,

@@ -133,7 +133,7 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     lowest = rows[:, 0]
     edge = lowest + np.divide(num, det, out=np.zeros(nb), where=usable)
     at = np.array([_order_positions(c) for c in count.tolist()], np.int64).T
-    med, q99, lo, mid0, mid1, q10, q90 = rows[np.arange(nb), at[:7]]
+    med, q99, lo, mid0, mid1, q10, q90, low_end = rows[np.arange(nb), at]
     g = _SPACINGS
     enough = count > 2 * g + 10
     spacing_low = np.where(enough, (lo - lowest) / g, np.nan)
@@ -143,10 +143,13 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
     # its variance, not its information): for exponential delays 0.81x the plain mean's
     # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
+    # (sorted rows: when each one's first and last value of the mean are finite, so is all
+    # between; accumulated down the transposed rows, the same sums, in the order they are kept)
     last = at[7]
     head = rows[:, :int(last.max()) + 1]
-    csum = np.cumsum(np.where(np.isfinite(head), head, 0.0), axis=1)
-    mean = csum[np.arange(nb), last] / (last + 1)
+    if not (np.isfinite(lowest).all() and np.isfinite(low_end).all()):
+        head = np.where(np.isfinite(head), head, 0.0)
+    mean = np.add.accumulate(head.T, axis=0)[last, np.arange(nb)] / (last + 1)
     return edge, med - edge, q99 - edge, spacing_low, spacing_mid, med, skew_q, spread, mean
 
 

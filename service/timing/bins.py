@@ -87,8 +87,8 @@ _SPACINGS = 6  # gaps averaged for the spacing statistics
 def _plotting_sums(m_bytes: bytes) -> tuple[np.ndarray, ...]:
     """The parts of the edge's quadratic fit that depend only on the order statistics used
     per bin (``m``, int64 bytes): most bins of a stream hold the same number of points, so
-    the same few ``m`` vectors come back call after call. Read-only arrays: (use, u, u², s0,
-    s1, s2, s3, s4, s2·s4 − s3², det, usable), as ``_edges_of_sorted_rows`` defines them."""
+    the same few ``m`` vectors come back call after call. Read-only arrays: (use, u, u², s1,
+    s2, s3, s4, s2·s4 − s3², det, usable), as ``_edges_of_sorted_rows`` defines them."""
     m = np.frombuffer(m_bytes, np.int64)
     mw = int(m.max())
     j = np.arange(1, mw + 1, dtype=np.float64)
@@ -99,7 +99,7 @@ def _plotting_sums(m_bytes: bytes) -> tuple[np.ndarray, ...]:
     s3, s4 = (u**3).sum(1), (u**4).sum(1)
     det = s0 * (s2 * s4 - s3 * s3) - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
     usable = (m >= _MIN_EDGE_POINTS) & (np.abs(det) > 1e-12 * np.maximum(s0, 1.0) ** 3)
-    out = (use, u, u * u, s0, s1, s2, s3, s4, s2 * s4 - s3 * s3, det, usable)
+    out = (use, u, u * u, s1, s2, s3, s4, s2 * s4 - s3 * s3, det, usable)
     for a in out:
         a.flags.writeable = False
     return out
@@ -124,7 +124,7 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     skewness and spread, and the low mean of each sorted row (+inf pads a row's end)."""
     nb = rows.shape[0]
     m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
-    use, u, uu, s0, s1, s2, s3, s4, a, det, usable = _plotting_sums(m.tobytes())
+    use, u, uu, s1, s2, s3, s4, a, det, usable = _plotting_sums(m.tobytes())
     y = rows[:, :use.shape[1]]
     y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
     t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (uu * y0).sum(1)

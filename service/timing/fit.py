@@ -101,12 +101,11 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Bins within 4 robust sigmas of the Theil-Sen line (median of pairwise slopes)."""
     i, j = _pairs(k.shape[0])
-    dk = k[j] - k[i]
+    dk, de = k[j] - k[i], e[j] - e[i]
     ok = dk != 0
-    if ok.all():  # distinct bin centres, the usual case
-        slope = _median((e[j] - e[i]) / dk)
-    else:
-        slope = _median((e[j] - e[i])[ok] / dk[ok]) if ok.any() else 0.0
+    if not ok.all():  # equal centres have no slope between them
+        dk, de = dk[ok], de[ok]
+    slope = _median(de / dk) if dk.size else 0.0
     res = e - slope * k
     res -= _median(res)
     mad = _median(np.abs(res))

@@ -34,7 +34,7 @@ def median(x: np.ndarray) -> float:
 def quantile(x: np.ndarray, q: float) -> float:
     """``np.quantile(x, q)`` (its default linear method) of a non-empty float array, the
     same float: the same neighbours, weight and interpolation formula, NaN if any is NaN."""
-    n = x.shape[0]
+    n: int = x.shape[0]
     virtual = (n - 1) * q
     if virtual >= n - 1:
         below = above = n - 1

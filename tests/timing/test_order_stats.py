@@ -27,7 +27,7 @@ def _arrays() -> list[np.ndarray]:
 
 
 def _same(a: float, b: float) -> bool:
-    return (a == b and np.signbit(a) == np.signbit(b)) or (np.isnan(a) and np.isnan(b))
+    return bool((a == b and np.signbit(a) == np.signbit(b)) or (np.isnan(a) and np.isnan(b)))
 
 
 def test_median_is_the_mean_of_the_middle_sorted_values() -> None:

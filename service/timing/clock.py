@@ -104,6 +104,8 @@ class NodeClock:
         self._calls_resets = 0
         self._restart_next = False
         self._stamps = StampWatch(self.fs, stats=self.stats, receiver=self.receiver, tuning=tuning)
+        self._profile: ReceiverProfile | None = None
+        self._profile_findings: tuple[object, ...] = ()
         self._cause = ""
         self._polled = PolledHistory(period=self.period_nominal, max_ppm=self.max_ppm, bin_samples=self._bin,
                                      min_samples=self._span, max_samples=self.tuning.walk_span_max * self._span)
@@ -161,10 +163,17 @@ class NodeClock:
         return coarse.fit_span(self._sc.fit, self.quantum_s, self._span, self.tuning)
 
     def profile(self) -> ReceiverProfile:
-        """How this node's stamps relate to its sampling instants, as the detectors see them now."""
-        st = self._stamps
-        return receiver_profile(self.receiver, period=self.period_nominal, quantum_s=st.quantum_s,
-                                grid_stamped=st.grid_stamped, grid_quantum_s=st.grid_quantum_s, tuning=self.tuning)
+        """How this node's stamps relate to its sampling instants, as the detectors see them now
+        (made again only when a finding it is made of changed: it is asked several times per batch)."""
+        st, rec = self._stamps, self.receiver
+        findings = (rec.poll_slips, rec.lattice_s, rec.stream_lattice_s, rec.quantum_lattice_s, rec.bus.serial,
+                    st.quantum_s, st.grid_stamped, st.grid_quantum_s)
+        if self._profile is None or findings != self._profile_findings:
+            self._profile_findings = findings
+            self._profile = receiver_profile(rec, period=self.period_nominal, quantum_s=st.quantum_s,
+                                             grid_stamped=st.grid_stamped, grid_quantum_s=st.grid_quantum_s,
+                                             tuning=self.tuning)
+        return self._profile
 
     def flush(self) -> TimedSamples:
         """End of input: decide the undecided frames and emit everything held back."""

@@ -178,7 +178,7 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     centre = np.bincount(b, weights=k, minlength=nb) / count
     r = (timestamp - t_origin) - period * (k - centre[b])
     # Residuals of each bin in one padded row, sorted along the row (+inf pads the end).
-    if n > 1 and np.any(b[1:] < b[:-1]):
+    if n > 1 and (b[1:] < b[:-1]).any():
         order = np.argsort(b, kind="stable")
         b, r = b[order], r[order]
     width = int(count.max())

@@ -133,11 +133,12 @@ class NodeClock:
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         if not good.all():
             self.stats.bad += int(n - good.sum())
-        self._stamps.update(ts[good], counter[good], last_index=self._last_index)
+        ts, counter = ts[good], counter[good]  # (copies: the batch's arrays stay the caller's)
+        self._stamps.update(ts, counter, last_index=self._last_index)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
-        if queued is not None and not self._masked and np.any(queued):
+        if queued is not None and not self._masked and np.asarray(queued).any():
             self._masked = True
-        frames = RawFrames(ts[good], counter[good].astype(np.int64),
+        frames = RawFrames(ts, counter.astype(np.int64),
                            np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good],
                            None if queued is None else ~np.asarray(queued, bool)[good])
         outs: list[TimedSamples] = []

@@ -256,10 +256,11 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     nk = int(np.count_nonzero(keep))
     ww = w[keep]
     if nk >= 4 and np.isfinite(s2):
-        var_a = s2 / ww.sum()
+        w_total = ww.sum()
+        var_a = s2 / w_total
         prec = sxx / s2 + (1.0 / period_prior[1] ** 2 if period_prior else 0.0)
         var_p = 1.0 / prec
-        scatter = math.sqrt(s2 / ww.mean())
+        scatter = math.sqrt(s2 / (w_total / nk))  # (the mean weight, as ww.mean() divides)
     else:
         var_a, var_p, scatter = np.inf, np.inf, np.inf
     # Lowest residual a frame plausibly has: bin minima about the line, 5 robust sigmas down.

@@ -44,7 +44,10 @@ def quantile(x: np.ndarray, q: float) -> float:
         below = math.floor(virtual)
         above = below + 1
     s = x.copy()
-    s.partition((below, above, n - 1))
+    if n <= _SORT_MAX:
+        s.sort()
+    else:
+        s.partition((below, above, n - 1))
     if math.isnan(s[n - 1]):
         return float("nan")
     a, b = float(s[below]), float(s[above])

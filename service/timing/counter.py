@@ -13,6 +13,7 @@ import numpy as np
 from service.errors import EstimationError
 
 COUNTER_MODULUS = 256
+COUNTER_MASK = COUNTER_MODULUS - 1  # x & COUNTER_MASK == x % COUNTER_MODULUS for every int (a power of two)
 
 
 def nearest_congruent(target: np.ndarray, residue: np.ndarray, *, lowest: np.ndarray | int | None = None,

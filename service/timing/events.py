@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.timing.counter import COUNTER_MODULUS, nearest_congruent
+from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.fit import ClockFit
 
 _NEVER = -(2**62)
@@ -234,7 +234,7 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     if n < 2:
         return PollSlips(0, 0)
     off = (ts[1:] - ts[:-1]) - period
-    consecutive = ((counter[1:] - counter[:-1]) % COUNTER_MODULUS) == 1
+    consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
     size = np.abs(off)
     tight = consecutive & (size < tol_s)
     # anchors: tight runs at least ``run`` long

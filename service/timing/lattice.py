@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.timing.counter import COUNTER_MODULUS
+from service.timing.counter import COUNTER_MASK
 from service.timing.order_stats import quantile
 
 
@@ -37,7 +37,7 @@ def step_offsets(ts: np.ndarray, counter: np.ndarray, period: float) -> np.ndarr
     """Stamp step minus one period, for consecutive samples (counter + 1) only."""
     if ts.size < 2:
         return np.empty(0)
-    consecutive = ((counter[1:] - counter[:-1]) % COUNTER_MODULUS) == 1
+    consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
     return np.asarray(((ts[1:] - ts[:-1]) - period)[consecutive])
 
 

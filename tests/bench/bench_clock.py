@@ -37,7 +37,7 @@ the samples after both nodes' phases walked the lattice 2.25 times; |z| = |error
 error of each settled sample (the same for both nodes). Before ``clock_poll`` (session 8)
 NodeClock settled nothing on a polled receiver (cover 0 %).
 
-Usage: .venv/bin/python -m tests.bench.bench_clock [--duration 120] [--quick] [--polls]
+Usage: .venv/bin/python -m tests.bench.bench_clock [--duration 120] [--quick] [--polls | --throughput]
 """
 
 from __future__ import annotations
@@ -293,9 +293,13 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--polls", action="store_true", help="only the 1 ms lattice rows (polled, truncated)")
+    ap.add_argument("--throughput", action="store_true", help="only the update() throughput rows")
     args = ap.parse_args()
     if args.polls:
         polls(args.quick)
+        return
+    if args.throughput:
+        throughput(args.quick)
         return
     accuracy(args.duration, args.quick)
     quantised(args.duration, args.quick)

@@ -83,13 +83,24 @@ _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 
 
-@lru_cache(maxsize=64)
-def _plotting_sums(m_bytes: bytes) -> tuple[np.ndarray, ...]:
+_CACHED_SUMS_MAX = 64  # bins: the ~10 a replay slice closes are kept, a whole log's table is not
+
+
+def _plotting_sums(m: np.ndarray) -> tuple[np.ndarray, ...]:
     """The parts of the edge's quadratic fit that depend only on the order statistics used
-    per bin (``m``, int64 bytes): most bins of a stream hold the same number of points, so
-    the same few ``m`` vectors come back call after call. Read-only arrays: (use, u, u², s1,
-    s2, s3, s4, s2·s4 − s3², det, usable), as ``_edges_of_sorted_rows`` defines them."""
-    m = np.frombuffer(m_bytes, np.int64)
+    per bin (``m``, int64): most bins of a stream hold the same number of points, so the
+    same few ``m`` vectors come back call after call, and small tables are kept. Read-only
+    arrays: (use, u, u², s1, s2, s3, s4, s2·s4 − s3², det, usable), as
+    ``_edges_of_sorted_rows`` defines them."""
+    return _cached_sums(m.tobytes()) if m.shape[0] <= _CACHED_SUMS_MAX else _sums_of(m)
+
+
+@lru_cache(maxsize=64)  # at most 64 tables of at most 64 bins
+def _cached_sums(m_bytes: bytes) -> tuple[np.ndarray, ...]:
+    return _sums_of(np.frombuffer(m_bytes, np.int64))
+
+
+def _sums_of(m: np.ndarray) -> tuple[np.ndarray, ...]:
     mw = int(m.max())
     j = np.arange(1, mw + 1, dtype=np.float64)
     use = j[None, :] <= m[:, None]
@@ -124,7 +135,7 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     skewness and spread, and the low mean of each sorted row (+inf pads a row's end)."""
     nb = rows.shape[0]
     m = np.maximum(np.ceil(edge_fraction * count).astype(np.int64), 1)
-    use, u, uu, s1, s2, s3, s4, a, det, usable = _plotting_sums(m.tobytes())
+    use, u, uu, s1, s2, s3, s4, a, det, usable = _plotting_sums(m)
     y = rows[:, :use.shape[1]]
     y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
     t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (uu * y0).sum(1)

@@ -104,6 +104,8 @@ class NodeClock:
         self._calls_resets = 0
         self._restart_next = False
         self._stamps = StampWatch(self.fs, stats=self.stats, receiver=self.receiver, tuning=tuning)
+        self._profile: ReceiverProfile | None = None
+        self._profile_findings: tuple[object, ...] = ()
         self._cause = ""
         self._polled = PolledHistory(period=self.period_nominal, max_ppm=self.max_ppm, bin_samples=self._bin,
                                      min_samples=self._span, max_samples=self.tuning.walk_span_max * self._span)
@@ -131,11 +133,12 @@ class NodeClock:
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         if not good.all():
             self.stats.bad += int(n - good.sum())
-        self._stamps.update(ts[good], counter[good], last_index=self._last_index)
+        ts, counter = ts[good], counter[good]  # (copies: the batch's arrays stay the caller's)
+        self._stamps.update(ts, counter, last_index=self._last_index)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
-        if queued is not None and not self._masked and np.any(queued):
+        if queued is not None and not self._masked and np.asarray(queued).any():
             self._masked = True
-        frames = RawFrames(ts[good], counter[good].astype(np.int64),
+        frames = RawFrames(ts, counter.astype(np.int64),
                            np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good],
                            None if queued is None else ~np.asarray(queued, bool)[good])
         outs: list[TimedSamples] = []
@@ -161,10 +164,17 @@ class NodeClock:
         return coarse.fit_span(self._sc.fit, self.quantum_s, self._span, self.tuning)
 
     def profile(self) -> ReceiverProfile:
-        """How this node's stamps relate to its sampling instants, as the detectors see them now."""
-        st = self._stamps
-        return receiver_profile(self.receiver, period=self.period_nominal, quantum_s=st.quantum_s,
-                                grid_stamped=st.grid_stamped, grid_quantum_s=st.grid_quantum_s, tuning=self.tuning)
+        """How this node's stamps relate to its sampling instants, as the detectors see them now
+        (made again only when a finding it is made of changed: it is asked several times per batch)."""
+        st, rec = self._stamps, self.receiver
+        findings = (rec.poll_slips, rec.lattice_s, rec.stream_lattice_s, rec.quantum_lattice_s, rec.bus.serial,
+                    st.quantum_s, st.grid_stamped, st.grid_quantum_s)
+        if self._profile is None or findings != self._profile_findings:
+            self._profile_findings = findings
+            self._profile = receiver_profile(rec, period=self.period_nominal, quantum_s=st.quantum_s,
+                                             grid_stamped=st.grid_stamped, grid_quantum_s=st.grid_quantum_s,
+                                             tuning=self.tuning)
+        return self._profile
 
     def flush(self) -> TimedSamples:
         """End of input: decide the undecided frames and emit everything held back."""

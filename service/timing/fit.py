@@ -22,6 +22,7 @@ import numpy as np
 
 from service.errors import EstimationError
 from service.timing.bins import BinEdges, bin_edges
+from service.timing.order_stats import median as _median
 
 _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6  # bins this close to the line are never rejected
@@ -29,12 +30,6 @@ _EDGE_BELOW = 4.5  # gap ratio below this: the law has an edge (minimum)
 _NO_EDGE_ABOVE = 6.5  # above this: it has none (centre / extrapolated); between: hysteresis
 _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE = 0.55, 0.85  # the same by the tail ratio (quantised stamps)
 _SYMMETRIC_SKEW = 0.1  # |quantile skewness| up to this: symmetric (centre); from twice: skewed
-
-
-def _median(x: np.ndarray) -> float:
-    s = np.sort(x)
-    n = s.shape[0]
-    return float(0.5 * (s[(n - 1) // 2] + s[n // 2]))
 
 
 @dataclass(frozen=True)
@@ -106,15 +101,17 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Bins within 4 robust sigmas of the Theil-Sen line (median of pairwise slopes)."""
     i, j = _pairs(k.shape[0])
-    dk = k[j] - k[i]
+    dk, de = k[j] - k[i], e[j] - e[i]
     ok = dk != 0
-    slope = _median((e[j] - e[i])[ok] / dk[ok]) if ok.any() else 0.0
+    if not ok.all():  # equal centres have no slope between them
+        dk, de = dk[ok], de[ok]
+    slope = _median(de / dk) if dk.size else 0.0
     res = e - slope * k
     res -= _median(res)
     mad = _median(np.abs(res))
     lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
     keep = np.abs(res) <= lim
-    return keep if keep.sum() >= 4 else np.ones(k.shape[0], bool)
+    return keep if np.count_nonzero(keep) >= 4 else np.ones(k.shape[0], bool)
 
 
 @dataclass(frozen=True)
@@ -167,6 +164,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
     d_lo = n1[ok] * lo[ok]
+    d_lo_median = _median(d_lo) if d_lo.size else 0.0
     if quantised:
         shape = _tail_ratio(bins)
         shape = shape[np.isfinite(shape)]
@@ -174,17 +172,20 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)  # no spread: minimum = median = edge
         sharpness, below, above = _median(shape), _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE
         doubt = 1.0 / np.sqrt(shape.size)
-    elif ok.sum() < 3:
+    elif np.count_nonzero(ok) < 3:
         if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
             # Every delay the same (stamps on the sampling grid): minimum = median = edge.
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
     else:
-        sharpness = _median(d_lo) / max(_median(n1[ok] * mid[ok]), 1e-300)
+        sharpness = d_lo_median / max(_median(n1[ok] * mid[ok]), 1e-300)
         below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
-        doubt = 1.0 / np.sqrt(ok.sum())
-    typical = d_lo[d_lo <= 5.0 * _median(d_lo)] if d_lo.size else d_lo  # congested bins out
+        doubt = 1.0 / math.sqrt(np.count_nonzero(ok))
+    typical = d_lo[d_lo <= 5.0 * d_lo_median] if d_lo.size else d_lo  # congested bins out
     by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
+    # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
+    if sharpness * (1.0 + doubt) < below:
+        return Envelope(by_minimum, "minimum", sharpness, 0.0)
     sk = bins.skew_q[np.isfinite(bins.skew_q)]
     skew = abs(_median(sk)) if sk.size >= 3 else 1.0
     v = _weight(skew, _SYMMETRIC_SKEW)  # 0: symmetric
@@ -192,9 +193,6 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     other = (1.0 - v) * bins.median + v * bins.edge
     no_edge = "centre" if v == 0.0 else "extrapolated" if v == 1.0 else "centre+extrapolated"
     unc_v = abs(v_alt - v) * _median(np.abs(bins.median - bins.edge))
-    # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
-    if sharpness * (1.0 + doubt) < below:
-        return Envelope(by_minimum, "minimum", sharpness, 0.0)
     if sharpness / (1.0 + doubt) > above:
         return Envelope(other, no_edge, sharpness, unc_v)
     unc = _median(np.abs(by_minimum - other))  # ambiguous: keep the choice, do not settle
@@ -222,17 +220,19 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     slope, a, kbar, s2, sxx = period_guess, 0.0, 0.0, np.inf, 0.0
     lim = np.inf
     for _ in range(5):
-        ww, kk, ee = w[keep], kc[keep], e[keep]
-        nk = int(keep.sum())
-        kbar = float(np.sum(ww * kk) / ww.sum())
-        a = float(np.sum(ww * ee) / ww.sum())
+        nk = int(np.count_nonzero(keep))
+        ww, kk, ee = (w, kc, e) if nk == nb else (w[keep], kc[keep], e[keep])
+        w_sum = ww.sum()
+        kbar = float((ww * kk).sum() / w_sum)
+        a = float((ww * ee).sum() / w_sum)
         dx = kk - kbar
-        sxx = float(np.sum(ww * dx * dx))
+        wdx = ww * dx
+        sxx = float((wdx * dx).sum())
         s2 = np.inf
         if nk >= 2 and sxx > 0:
-            slope_ls = float(np.sum(ww * dx * (ee - a)) / sxx)
+            slope_ls = float((wdx * (ee - a)).sum() / sxx)
             if nk >= 4:
-                s2 = max(float(np.sum(ww * (ee - a - slope_ls * dx) ** 2) / (nk - 2)), 1e-18)
+                s2 = max(float((ww * (ee - a - slope_ls * dx) ** 2).sum() / (nk - 2)), 1e-18)
             if period_prior is None:
                 slope = slope_ls
             elif nk >= 4:
@@ -246,25 +246,29 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         if nk < 5:
             break
         res = e - a - slope * (kc - kbar)
-        mad = _median(np.abs(res[keep] - _median(res[keep])))
+        res_kept = res[keep]
+        mad = _median(np.abs(res_kept - _median(res_kept)))
         lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
         new = np.abs(res) <= lim
-        if new.sum() < 4 or np.array_equal(new, keep):
+        if np.count_nonzero(new) < 4 or (new == keep).all():
             break
         keep = new
-    nk = int(keep.sum())
+    nk = int(np.count_nonzero(keep))
     ww = w[keep]
     if nk >= 4 and np.isfinite(s2):
-        var_a = s2 / ww.sum()
+        w_total = ww.sum()
+        var_a = s2 / w_total
         prec = sxx / s2 + (1.0 / period_prior[1] ** 2 if period_prior else 0.0)
         var_p = 1.0 / prec
-        scatter = float(np.sqrt(s2 / ww.mean()))
+        scatter = math.sqrt(s2 / (w_total / nk))  # (the mean weight, as ww.mean() divides)
     else:
         var_a, var_p, scatter = np.inf, np.inf, np.inf
     # Lowest residual a frame plausibly has: bin minima about the line, 5 robust sigmas down.
-    dmin = bins.minimum[keep] - a - slope * (kc[keep] - kbar)
+    minimum = bins.minimum[keep]
+    dmin = minimum - a - slope * (kc[keep] - kbar)
     if nk >= 4:
-        floor = _median(dmin) - 5.0 * 1.4826 * _median(np.abs(dmin - _median(dmin))) - _SCATTER_FLOOR_S
+        dmin_median = _median(dmin)
+        floor = dmin_median - 5.0 * 1.4826 * _median(np.abs(dmin - dmin_median)) - _SCATTER_FLOOR_S
     else:
         floor = -np.inf
     kref = int(round(kbar))
@@ -279,7 +283,7 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         residual_median=_median(bins.q50[keep]), residual_p99=_median(bins.q99[keep]),
         edge_mode=mode, edge_sharpness=float(sharpness), floor_s=float(floor),
         mode_uncertainty_s=float(env.mode_uncertainty_s),
-        min_excess_s=_median(bins.minimum[keep] - e[keep]) if nk else 0.0,
+        min_excess_s=_median(minimum - e[keep]) if nk else 0.0,
     )
 
 

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.timing.counter import COUNTER_MODULUS
+from service.timing.counter import COUNTER_MASK
+from service.timing.order_stats import quantile
 
 
 @dataclass(frozen=True)
@@ -36,8 +37,8 @@ def step_offsets(ts: np.ndarray, counter: np.ndarray, period: float) -> np.ndarr
     """Stamp step minus one period, for consecutive samples (counter + 1) only."""
     if ts.size < 2:
         return np.empty(0)
-    consecutive = (np.diff(counter) % COUNTER_MODULUS) == 1
-    return np.asarray((np.diff(ts) - period)[consecutive])
+    consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
+    return np.asarray(((ts[1:] - ts[:-1]) - period)[consecutive])
 
 
 def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> LatticeCount:
@@ -93,7 +94,7 @@ class LatticeWatch:
         if self._prev is not None:
             ts = np.concatenate([[self._prev[0]], ts])
         self._prev = (float(ts[-1]), 0)
-        return self.judge(np.diff(ts), quantum_s=quantum_s)
+        return self.judge(ts[1:] - ts[:-1], quantum_s=quantum_s)
 
     def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
         """Count steps (offsets from the expected step) against the lattice they suggest."""
@@ -107,7 +108,7 @@ class LatticeWatch:
         if not jumps.size:  # steps of one period: on any lattice, and no jump to count
             return 0.0
         self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
-        spacing = float(np.quantile(self._jumps, self.spacing_quantile))
+        spacing = quantile(self._jumps, self.spacing_quantile)
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += off.size  # no resolvable lattice: these steps count against one
             return 0.0

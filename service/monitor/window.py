@@ -171,21 +171,19 @@ def interpolate_channel(
     np.clip(u, 0.0, 1.0, out=u)
     out = v0 + u * dv
     if method == "cubic" and n >= 4:
-        # pair j takes the cubic if samples j-1 .. j+2 are contiguous in one segment
+        # pair j takes a cubic if its neighbours j-1, j and j+1, j+2 are contiguous: the
+        # uniform one if j, j+1 are too, else the one across the bridged gap between them
+        # (lost samples, or a lost frame of packed samples)
         unit = br.unit
-        cubic_pair = np.zeros(n - 1, bool)
-        cubic_pair[1:-1] = br.pair_ok[1:-1] & unit[1:-1] & unit[:-2] & unit[2:]
-        cubic_ok = covered & cubic_pair[ic]
+        flanked = np.zeros(n - 1, bool)
+        flanked[1:-1] = br.pair_ok[1:-1] & unit[:-2] & unit[2:]
+        cubic_ok = covered & (flanked & unit)[ic]
         if cubic_ok.any():
             im = np.maximum(ic - 1, 0)
             ip = np.minimum(ic + 2, n - 1)
             c = _lagrange4(v[im], v0, v0 + dv, v[ip], u)
             out = np.where(cubic_ok, c, out)
-        # a bridged gap (lost samples, or a lost frame of packed samples) between contiguous
-        # neighbours: the cubic through the two samples on each side of it
-        gap_pair = np.zeros(n - 1, bool)
-        gap_pair[1:-1] = br.pair_ok[1:-1] & ~unit[1:-1] & unit[:-2] & unit[2:]
-        at = np.flatnonzero(covered & gap_pair[ic])
+        at = np.flatnonzero(covered & (flanked & ~unit)[ic])
         if at.size:
             j = ic[at]
             g = (samples.index[j + 1] - samples.index[j]).astype(np.float64)
@@ -204,7 +202,8 @@ def align_channel(
 
     A grid point is covered when it lies between two usable samples of the same segment
     whose sample numbers differ by at most ``max_gap`` (2: one lost sample is bridged). The cubic
-    (4-point Lagrange) is used where the four neighbours are contiguous, linear otherwise.
+    (4-point Lagrange) is used where the two samples on each side are contiguous (across a
+    bridged gap too), linear otherwise.
     Uncovered points are filled (``fill_uncovered``).
     """
     a = interpolate_channel(samples, grid_t, method=method, max_gap=max_gap)

@@ -4,13 +4,6 @@ Per position: the band and the ρ → ζ2 mapping at the window's speed (from th
 model's body/bogie transfer for the model-mismatch gate (rebuilt from the calibration's
 vehicle) and the coherent share and mean in-band coherence the model itself gives on
 noise-free windows, per ζ2 of the position's damper, taken at the damping the window reads.
-
-The coherent share, measured and modelled alike, comes from Welch segments
-``SHARE_SEGMENT_FACTOR`` times the window's: on a one-second segment the Hann window leaks
-body power from below the band into its lower edge, coherent with the bogie's own leakage,
-and the body's group delay is corrected for only to first order; both read a noisy window's
-share high, so that its ρ is corrected too little, towards more damping. Longer segments
-resolve the band's edge; the cost is fewer averages, which the share's standard error says.
 """
 
 from __future__ import annotations
@@ -25,7 +18,6 @@ from service.calibration.calfile import Calibration, calibration_from_config
 from service.calibration.model_rho import model_windows
 from service.calibration.reference import TransferTable, references
 from service.config import Config
-from service.dsp.spectra import frf_h1
 from service.monitor.coherence import CoherentShare, coherent_share
 from service.monitor.estimate import band_transfer
 from service.physics.calibration import SignedMapping
@@ -33,7 +25,6 @@ from service.physics.fullcar_model import Side
 
 MODEL_SHARE_SEEDS = 4  # noise-free model windows averaged per speed bin and ζ2
 SHARE_ZETA2_POINTS = 10  # of the calibration's ζ2 grid, at which the model share is tabulated
-SHARE_SEGMENT_FACTOR = 2  # the share's Welch segments over the window's (a power of two)
 SHARE_F_MAX_BANDS = 2.5  # the model windows carry content up to this many times the band's top
 REREAD_TOL = 1e-4  # ζ2: the self-consistent reading stops when a re-read moves it less
 MAX_READS = 30  # each a mapping and table look-up
@@ -67,8 +58,7 @@ def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
                          n: int) -> dict[str, ShareTable]:
     """Per position, speed bin and ζ2 of its damper (the other as calibrated), the coherent
     share :func:`coherent_share` finds on the calibrated model's own noise-free windows
-    (``calibration.model_rho.model_windows``), on the Welch segments a window's share is
-    measured with (:func:`measured_share`; ``nperseg``: the window's segment).
+    (``calibration.model_rho.model_windows``).
 
     On a full car it is below 1 without any noise: each body sensor also sees the other
     bogie's motion, L/V later (or earlier), and a Welch segment not much longer than that
@@ -97,21 +87,12 @@ def model_coherent_share(cal: Calibration, fs: float, nperseg: int, order: int,
                     windows = model_windows(car, side, speed, fs, n, rng, MODEL_SHARE_SEEDS,
                                             f_max_hz=SHARE_F_MAX_BANDS * p.band_hz[1])
                     trs = [band_transfer(bogie, body, fs, band=p.band_hz, nperseg=nperseg) for bogie, body in windows]
-                    vals = [measured_share(bogie, body, fs, nperseg, p.band_hz, order).fraction
-                            for bogie, body in windows]
+                    vals = [coherent_share(tr.frf, p.band_hz, fs, order).fraction for tr in trs]
                     shares[i, j] = float(np.clip(np.mean(vals), 0.05, 1.0))
                     coherence[i, j] = float(np.clip(np.mean([tr.coherence for tr in trs]), 0.05, 1.0))
             per_side[key] = ShareTable(grid, shares, v.zeta2(side), coherence)
         out[name] = per_side[key]
     return out
-
-
-def measured_share(bogie: np.ndarray, body: np.ndarray, fs: float, nperseg: int, band: tuple[float, float],
-                   order: int) -> CoherentShare:
-    """A window's coherent share (:func:`coherent_share`) on segments ``SHARE_SEGMENT_FACTOR``
-    times ``nperseg`` (the window's own Welch segment), without overlap as the window's."""
-    est = frf_h1(bogie, body, fs, nperseg=SHARE_SEGMENT_FACTOR * nperseg, noverlap=0)
-    return coherent_share(est, band, fs, order)
 
 
 @dataclass(frozen=True)

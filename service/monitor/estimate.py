@@ -30,8 +30,7 @@ incoherent with the bogie and shrink |ρ| towards 0, i.e. towards *more* damping
 damper read as healthy. The 2DOF behind eq. 18 has no such content, so ρ is divided by
 sqrt(c), c the share of the body's eq.-17-weighted band power that is coherent with the
 bogie (:func:`coherent_share`, from the window's Welch spectra; exact for noise on the body,
-first-order for noise on the bogie; with a calibration on longer segments,
-``calibrated.measured_share``). ``rho``/``id`` stay the measured eq. 17 values; ζ2,
+first-order for noise on the bogie). ``rho``/``id`` stay the measured eq. 17 values; ζ2,
 its interval and ``zeta2_weighted`` come from the corrected ρ.
 
 Stage 2 of a window. ``estimate_window`` takes the aligned channels of stage 1
@@ -388,12 +387,9 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     mapping = s.mapping_for(position, speed_kmh)
     share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
     if share is not None and s.calibrated is not None and position is not None:
-        from service.monitor.calibrated import measured_share  # loaded with the calibration
-
         rho = float(band_correlation(bogie, body, s.fs, band=band, order=s.order, valid=aligned.valid).rho)
         share = s.calibrated.noise_share_read(
-            measured_share(bogie, body, s.fs, s.nperseg, band, s.order), position, speed_kmh,
-            lambda c: float(mapping.zeta2(coherent_rho(rho, c.fraction))))
+            share, position, speed_kmh, lambda c: float(mapping.zeta2(coherent_rho(rho, c.fraction))))
     est = estimate_damping(
         bogie, body, s.fs, aligned.valid, mapping=mapping, band=band, order=s.order,
         confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,

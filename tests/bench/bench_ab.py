@@ -8,8 +8,10 @@ commit out into a temporary git worktree, writes one simulated one-position cand
 (with this tree's simulator), then replays it as a whole ``python -m service replay``
 process with each tree on ``PYTHONPATH``, alternating A and B for ``--rounds`` rounds. It
 prints each run's CPU seconds and the median of the per-round ratios B/A (B = this tree);
-a ratio below 1 means this tree is faster. The replays' stdout must be identical (the
-same windows), or the table says so.
+a ratio below 1 means this tree is faster. Each round also replays the log in process in a
+child per tree (imports excluded), with the CPU of every window evaluation: the in-process
+and per-window ratios. The replays' stdout must be identical (the same windows), or the
+table says so.
 """
 
 from __future__ import annotations
@@ -34,6 +36,35 @@ def _replay(tree: Path, log: Path) -> tuple[float, str]:
     return cpu, hashlib.sha256(out.encode()).hexdigest()[:12]
 
 
+# In a child with one tree's code: the log replayed in process after imports, with the CPU of
+# every WindowEvaluator.evaluate (patched on the class: every version has it); prints the
+# replay's CPU seconds and the mean window CPU in ms.
+_IN_PROCESS = """
+import statistics, sys, time
+from pathlib import Path
+from service.config import load_config
+from service.monitor import evaluate
+from service.monitor.replay import replay
+from service.sinks.base import MemorySink
+cpu, inner = [], evaluate.WindowEvaluator.evaluate
+def timed(self, *a, **k):
+    c0 = time.process_time(); out = inner(self, *a, **k); cpu.append(time.process_time() - c0); return out
+evaluate.WindowEvaluator.evaluate = timed
+config = load_config()
+c0 = time.process_time()
+replay([Path(sys.argv[1])], config, MemorySink())
+print(time.process_time() - c0, 1e3 * statistics.mean(cpu))
+"""
+
+
+def _in_process(tree: Path, log: Path) -> tuple[float, float]:
+    """CPU seconds of ``tree``'s replay in process (imports excluded) and its mean window CPU, ms."""
+    out = subprocess.run([sys.executable, "-c", _IN_PROCESS, str(log)], check=True, capture_output=True, text=True,
+                         cwd=tree, env={**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}).stdout
+    total, per_window = out.split()
+    return float(total), float(per_window)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", required=True, help="commit to compare against (A); this tree is B")
@@ -49,18 +80,24 @@ def main() -> int:
             subprocess.run([sys.executable, "-m", "service", "simulate", "--out", str(log), "--duration",
                             str(args.minutes * 60), "--seed", "1"], check=True, cwd=REPO, stdout=subprocess.DEVNULL,
                            env={**os.environ, "PYTHONPATH": str(REPO)})
-            rows, ratios, digests = [], [], set()
+            rows, ratios, inner, digests = [], [], [], set()
             for k in range(args.rounds):
                 a, da = _replay(other, log)
                 b, db = _replay(REPO, log)
+                (ia, wa), (ib, wb) = _in_process(other, log), _in_process(REPO, log)
                 ratios.append(b / a)
+                inner.append((ib / ia, wb / wa))
                 digests.add((da, db))
-                rows.append(f"| {k + 1:5d} | {a:8.2f} | {b:8.2f} | {b / a:6.3f} |")
+                rows.append(f"| {k + 1:5d} | {a:8.2f} | {b:8.2f} | {b / a:6.3f} | {ia:8.2f} | {ib:8.2f} | "
+                            f"{wa:8.2f} | {wb:8.2f} |")
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)], check=False)
     print(f"A = {args.ref}, B = this tree; whole replay process of a {args.minutes:g} min one-position log, CPU s\n")
-    print("| round | A cpu s  | B cpu s  |  B/A   |\n|-------|----------|----------|--------|")
+    print("| round | A cpu s  | B cpu s  |  B/A   | A in-process s | B in-process s | A ms/window | B ms/window |\n"
+          "|-------|----------|----------|--------|----------|----------|----------|----------|")
     print("\n".join(rows))
+    print(f"\nin process: median B/A {statistics.median(r for r, _ in inner):.3f}; "
+          f"per window: median B/A {statistics.median(w for _, w in inner):.3f}")
     same = all(da == db for da, db in digests)
     print(f"\nmedian B/A {statistics.median(ratios):.3f} (range {min(ratios):.3f}-{max(ratios):.3f}); "
           f"outputs {'identical' if same else 'DIFFER'}")

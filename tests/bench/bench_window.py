@@ -23,7 +23,7 @@ from service.dsp.correlation import band_correlation
 from service.monitor.estimate import band_transfer
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.pipeline import Pipeline
-from service.monitor.window import align_window
+from service.monitor.window import align_window, block_number
 from service.sinks.base import MemorySink
 from tests.monitor.monitor_frames import simulated
 
@@ -76,6 +76,20 @@ def main() -> int:
     aligned = align_window(slices, start, 60.0, fs, settle=ev.gates.settle)
     bogie, body = aligned.channels["bogie"].value, aligned.channels["body"].value
     speed = np.array([128.0])
+    # The pipeline's path: a window ending on the hop lattice, its blocks in the position's memo
+    # (monitor/blocks.py); the newest block forgotten before each call, as a new window meets it.
+    lat_end = round(end / config.window.hop_s) * config.window.hop_s
+    lat_slices = {role: ring.extract(lat_end - 60.0, lat_end, pad=2) for role, ring in st.rings.items()}
+    memo = ev.gates.memo(st.cfg)
+    assert memo is not None
+    newest = block_number(lat_end - 60.0, fs, memo.block) + 60 * int(fs) // memo.block - 1
+
+    def memo_window(*, new_block: bool) -> object:
+        if new_block:
+            for role in lat_slices:
+                memo._spans.pop((newest, role), None)  # bench instrumentation
+        return memo.aligned(lat_slices, lat_end - 60.0, 60.0, settle=ev.gates.settle)
+
     rows = [
         ("baseline: scipy eq.17+sums+Welch", lambda: scipy_reference(bogie, body, aligned.valid, fs)),
         ("ours: same work (dsp/)", lambda: (band_correlation(bogie, body, fs, valid=aligned.valid),
@@ -87,6 +101,8 @@ def main() -> int:
         ("eq.17 + stderr", lambda: band_correlation(bogie, body, fs, valid=aligned.valid)),
         ("H1 transfer (frf_h1)", lambda: band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256)),
         ("whole window evaluate", lambda: ev.evaluate(st.cfg, slices, start, end, speed, end + 1.0).result),
+        ("align through the memo, one new block", lambda: memo_window(new_block=True)),
+        ("memo, every block cached", lambda: memo_window(new_block=False)),
     ]
     print(f"# bench_window: one position, 60 s window at {fs:.0f} Hz, {args.repeat} repeats")
     print(f"{'stage':>34} {'wall ms':>8} {'cpu ms':>8}")

@@ -143,13 +143,16 @@ class IngestSettings:
 @dataclass(frozen=True)
 class IngestStats:
     """Counts since the ingest started. ``duplicates``: rows not written because their key was
-    stored already or came twice in one commit."""
+    stored already or came twice in one commit. ``redelivered``: messages the broker flagged as
+    sent again (MQTT's DUP: it had not seen them acknowledged, e.g. across a reconnect); a
+    vehicle sending a message again arrives unflagged."""
 
     messages: int
     written: Mapping[str, int]
     duplicates: int
     rejected: Mapping[str, int]
     commits: int
+    redelivered: int = 0
 
     def summary(self) -> str:
         written = ", ".join(f"{kind} {self.written.get(kind, 0)}" for kind in KINDS)
@@ -157,7 +160,7 @@ class IngestStats:
         reasons = ", ".join(f"{r} {n}" for r, n in sorted(self.rejected.items()))
         return (f"{self.messages} messages, {sum(self.written.values())} rows written ({written}), "
                 f"{self.duplicates} duplicates dropped, {rejected} rejected" + (f" ({reasons})" if reasons else "")
-                + f", {self.commits} commits")
+                + f", {self.commits} commits, {self.redelivered} redelivered by the broker")
 
 
 @dataclass(frozen=True)
@@ -175,6 +178,7 @@ class _Counts:
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
     commits: int = 0
+    redelivered: int = 0
 
 
 class UplinkIngest:
@@ -293,7 +297,7 @@ class UplinkIngest:
     def stats(self) -> IngestStats:
         with self._lock:
             c = self._counts
-            return IngestStats(c.messages, dict(c.written), c.duplicates, dict(c.rejected), c.commits)
+            return IngestStats(c.messages, dict(c.written), c.duplicates, dict(c.rejected), c.commits, c.redelivered)
 
     def _due_in(self, now: float) -> float | None:
         """Seconds until the held rows are due for a commit (<= 0: now); None: nothing held."""
@@ -314,6 +318,7 @@ class UplinkIngest:
         n = 0  # how many of this reason so far (rejections only)
         with self._lock:
             self._counts.messages += 1
+            self._counts.redelivered += bool(message.dup)
             if isinstance(result, Rejected):
                 self._counts.rejected[result.reason] += 1
                 n = self._counts.rejected[result.reason]

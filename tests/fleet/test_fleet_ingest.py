@@ -221,8 +221,11 @@ def test_a_restart_with_the_same_client_id_loses_nothing(broker: Broker, tmp_pat
         stats = second.close()
     finally:
         car.close()
-    assert stats.messages == 20, "the first run acknowledged what it committed: nothing comes twice"
-    assert stats.written == {"windows": 20} and stats.duplicates == 0
+    # the first run acknowledged what it committed: the broker sends none of it again; a message
+    # the vehicle itself sent twice (its own at-least-once) is recognised as a duplicate
+    assert stats.redelivered == 0, stats
+    assert stats.messages - stats.duplicates == 20, stats
+    assert stats.written == {"windows": 20}
     assert _stored_ends(ds) == _ends(range(30))
 
 
@@ -247,6 +250,7 @@ def test_a_broker_restart_before_the_commit_loses_nothing(broker: Broker, tmp_pa
     finally:
         car.close()
     assert (stats.messages, stats.written, stats.duplicates) == (20, {"windows": 10}, 10)
+    assert stats.redelivered == 10  # the resumed session's copies carry the broker's DUP flag
     assert after.messages == 0, "every message was acknowledged once committed"
     assert _stored_ends(ds) == _ends(range(10))
 

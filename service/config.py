@@ -84,7 +84,9 @@ class WindowConfig(_Section):
     hop_s: Float = Field(10.0, ge=1, le=600)
     buffer_s: Float = Field(60.0, ge=10, le=600, description="ring buffer length per channel")
     interpolation: Literal["linear", "cubic"] = Field("cubic", description="alignment on the common grid")
-    max_gap_samples: Int = Field(2, ge=1, le=10, description="largest sample step bridged by interpolation")
+    max_gap_samples: Int = Field(2, ge=1, le=10, description=(
+        "largest sample step every node bridges by interpolation (a node packing k samples per "
+        "frame also bridges one short lost frame)"))
 
     @model_validator(mode="after")
     def _fits_buffer(self) -> WindowConfig:

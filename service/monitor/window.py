@@ -284,7 +284,7 @@ def join_spans(spans: Sequence[AlignedSpan], start: float, length_s: float, fs: 
     channels = {role: AlignedChannel(fill_uncovered(cat([sp.values[role] for sp in spans]), covered[role]),
                                      covered[role])
                 for role in spans[0].values}
-    both = np.ones(covered[next(iter(covered))].shape[0] if covered else 0, bool)
+    both = np.ones(int(round(length_s * fs)), bool)
     for role in joint:
         if role in covered:
             both &= covered[role]

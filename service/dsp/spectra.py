@@ -64,6 +64,36 @@ def segment_window(window: str, nperseg: int) -> np.ndarray:
     return result
 
 
+def window_lag_factor(window: str, nperseg: int, lag: float) -> float:
+    """Σ w[n]·w[n+lag] / Σ w[n]², the segment window's normalised autocorrelation at ``lag``
+    samples (linear between whole lags; 0 from ``nperseg`` on).
+
+    It is the factor by which a delay of ``lag`` samples between x and y shrinks the expected
+    |Gxy| of a Welch average, and, squared, the correlation of two segments ``lag`` apart.
+    For a rectangular window it is 1 − lag/nperseg (Bendat & Piersol §9.1.4); a Hann window
+    tapers to zero at both ends, so it falls only quadratically near zero (0.994 at 3 %).
+    """
+    w = segment_window(window, nperseg)
+    lag = abs(float(lag))
+    k = int(lag)
+    if k >= nperseg - 1:
+        return 0.0
+    at = [float(np.dot(w[: nperseg - j], w[j:])) for j in (k, k + 1)]
+    return (at[0] + (lag - k) * (at[1] - at[0])) / float(np.dot(w, w))
+
+
+def window_kernel_variance(window: str, nperseg: int, fs: float) -> float:
+    """Second moment (Hz²) of the segment window's spectral power kernel |W(f)|²/∫|W|²:
+    fs²·Σ(Δw)² / (4π²·Σw²), Δw the periodic window's circular difference (Parseval on w').
+
+    A Welch estimate at f averages the true spectra over this kernel. For a Hann window it is
+    1/(3T²), T = nperseg/fs.
+    """
+    w = segment_window(window, nperseg)
+    dw = np.diff(w, append=w[:1])
+    return float(fs * fs * np.dot(dw, dw) / (4.0 * np.pi**2 * np.dot(w, w)))
+
+
 @dataclass(frozen=True, eq=False)  # holds arrays
 class WelchSpectra:
     """One-sided densities on ``f`` (Hz): scipy's ``welch(x)``, ``welch(y)``, ``csd(x, y)``."""
@@ -95,16 +125,13 @@ def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, nove
 
 def equivalent_averages(n_segments: int, nperseg: int, noverlap: int, window: str) -> float:
     """Independent-equivalent number of Welch averages given the window overlap correlation."""
-    w = segment_window(window, nperseg)
     step = nperseg - noverlap
-    denom = float(np.sum(w**2)) ** 2
     total = 1.0
     for j in range(1, n_segments):
         shift = j * step
         if shift >= nperseg:
             break
-        c = float(np.sum(w[:-shift] * w[shift:])) ** 2 / denom
-        total += 2.0 * (1.0 - j / n_segments) * c
+        total += 2.0 * (1.0 - j / n_segments) * window_lag_factor(window, nperseg, shift) ** 2
     return n_segments / total
 
 
@@ -141,4 +168,5 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
 
 __all__ = [
     "FrfEstimate", "WelchSpectra", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra",
+    "window_kernel_variance", "window_lag_factor",
 ]

@@ -11,9 +11,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.polynomial.polynomial as P
 
 from service.dsp.bandpass import power_response
-from service.dsp.spectra import FrfEstimate
+from service.dsp.spectra import FrfEstimate, window_kernel_variance
 
 
 @dataclass(frozen=True)
@@ -24,15 +25,26 @@ class CoherentShare:
     stderr: float
 
 
-def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4) -> CoherentShare:
+def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order: int = 4,
+                   window: str = "hann") -> CoherentShare:
     """Σ w γ² Gyy / Σ w Gyy with w = |H_bp|⁴, the weight eq. 17 gives each frequency.
 
-    Two biases of Welch's γ̂² are removed. The body lags the bogie by a group delay τ in
-    band, which shrinks |Gxy| of segments T long by (1 − τ/T) (Bendat & Piersol §9.1.4):
-    uncorrected, part of the response would read as noise. τ comes
-    from the slope of H1's phase (unbiased by noise on the body). Finite averaging raises
-    γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973). The per-bin standard errors
-    sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann bins overlap), an upper bound.
+    ``frf``: H1 from Welch segments of ``window`` (the one ``frf_h1`` used), whose length is
+    fs over the bin spacing. Two biases of Welch's γ̂² are removed, so that the share is what
+    noise takes, not what the estimator loses:
+
+    - Resolution. A Welch bin averages the true spectra over the window's power kernel, of
+      variance σ² (``window_kernel_variance``, 1/(3T²) for Hann). Where H varies within it,
+      |Ê Gxy|² < Ê Gxx·Ê Gyy even without noise: to second order γ² = 1 − σ²·|d ln H/df|².
+      Both parts count: the phase slope (a group delay τ; for a pure delay this is the
+      window's autocorrelation at τ squared, ``window_lag_factor``) and the magnitude slope
+      (a response falling with frequency, as a body above its suspension mode does). d ln H/df
+      comes from weighted quadratic fits of ln|H1| and its unwrapped phase over the band
+      (H1 is unbiased by noise on the body); the factor is floored at 1/2.
+    - Finite averaging raises γ̂² by about (1 − γ²)²/n_d (Carter, Knapp & Nuttall 1973).
+
+    The per-bin standard errors sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann
+    bins overlap), an upper bound.
     """
     w = power_response(frf.f, band[0], band[1], fs, order) * np.nan_to_num(frf.gyy)
     total = float(np.sum(w))
@@ -40,18 +52,32 @@ def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order
         return CoherentShare(float("nan"), float("nan"))
     n = max(float(frf.n_effective), 1.0)
     g = np.nan_to_num(frf.coherence)
-    keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h))
+    keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h) & (np.abs(frf.h) > 0))
     if keep.size >= 3 and np.all(np.diff(keep) == 1):
-        h = frf.h[keep]
-        phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])  # unwrapped
-        x, wt = frf.f[keep], w[keep] * g[keep]
-        dx = x - np.average(x, weights=wt)
-        slope = float(np.sum(wt * dx * phase) / np.sum(wt * dx * dx))  # rad/Hz: −2π τ
-        lag = min(abs(slope) * (frf.f[1] - frf.f[0]) / (2.0 * math.pi), 0.25)  # τ/T
-        g = g / (1.0 - lag) ** 2
+        df = float(frf.f[1] - frf.f[0])
+        sigma2 = window_kernel_variance(window, int(round(fs / df)), fs)
+        g = g.copy()
+        slope2 = _log_slope_squared(frf.f[keep], frf.h[keep], w[keep] * g[keep])
+        g[keep] = g[keep] / np.maximum(1.0 - sigma2 * slope2, 0.5)
     g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
     se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)
     return CoherentShare(float(np.sum(w * g)) / total, float(np.sum(w * se)) / total)
+
+
+def _log_slope_squared(f: np.ndarray, h: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """|d ln H/df|² (1/Hz²) on ``f`` (contiguous bins), from weighted least-squares
+    polynomials (quadratic from 5 bins, else linear) in f of ln|H| and of the phase unwrapped
+    bin to bin."""
+    phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])
+    x = (f - f.mean()) / (f[-1] - f[0])
+    deg = 2 if f.size >= 5 else 1
+    sw = np.sqrt(np.maximum(weight, 0.0))
+    if not np.any(sw > 0):
+        return np.zeros(f.shape)
+    d_mag, d_phase = (P.polyval(x, P.polyder(P.polyfit(x, y, deg, w=sw))) / (f[-1] - f[0])
+                      for y in (np.log(np.abs(h)), phase))
+    result: np.ndarray = d_mag**2 + d_phase**2
+    return result
 
 
 __all__ = ["CoherentShare", "coherent_share"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from service.dsp.spectra import band_coherence, equivalent_averages, frf_h1, welch_spectra
+from service.dsp.spectra import band_coherence, equivalent_averages, frf_h1, welch_spectra, window_lag_factor
 from service.errors import EstimationError
 
 FS = 200.0
@@ -87,3 +87,16 @@ def test_batched_welch_equals_scipys_welch_and_csd(nperseg: int, noverlap: int) 
     for ours, ref in ((w.gxx, gxx), (w.gyy, gyy), (w.gxy, gxy)):
         np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-13 * float(np.max(np.abs(ref))))
     assert w.n_segments == 1 + (x.size - nperseg) // (nperseg - noverlap)
+
+
+def test_window_lag_factor_is_the_windows_autocorrelation() -> None:
+    # rectangular: Bendat & Piersol's 1 - lag/T exactly, fractional lags included
+    for lag in (0.0, 3.0, 10.5, 64.0):
+        assert window_lag_factor("boxcar", 256, lag) == pytest.approx(1.0 - lag / 256.0, abs=1e-12)
+    # Hann: the closed form of the periodic window's autocorrelation, (1-u)(1 + cos 2πu / 2)
+    # + 3 sin(2πu)/(4π), over its zero-lag value 3/2 (u = lag/T, continuous limit)
+    for lag in (8.0, 32.0):
+        u = lag / 256.0
+        closed = ((1 - u) * (1 + 0.5 * np.cos(2 * np.pi * u)) + 3 * np.sin(2 * np.pi * u) / (4 * np.pi)) / 1.5
+        assert window_lag_factor("hann", 256, lag) == pytest.approx(closed, abs=2e-4)
+    assert window_lag_factor("hann", 256, 256.0) == 0.0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter, lfilter, sosfiltfilt
 
 from service.config import load_config
 from service.monitor.estimate import (
@@ -147,7 +147,7 @@ def test_coherent_share_is_the_body_band_power_share_of_the_response(ratio: floa
     sh = coherent_share(band_transfer(bogie, _noisy_body(body, ratio), FS, band=(5.0, 12.0), nperseg=256).frf,
                         (5.0, 12.0), FS)
     truth = 1.0 / (1.0 + ratio)
-    assert abs(sh.fraction - truth) < 0.025  # measured: 0.991 for 1, 0.484 for 0.5
+    assert abs(sh.fraction - truth) < 0.025  # measured: 0.998 for 1, 0.494 for 0.5
     assert abs(sh.fraction - truth) < 2.0 * sh.stderr + 0.01
 
 
@@ -167,3 +167,31 @@ def test_body_sensor_noise_is_not_read_as_extra_damping(zeta2: float) -> None:
     assert corrected.rho == raw.rho and corrected.rho_read == corrected.rho_coherent
     assert abs(corrected.zeta2 - clean.zeta2) < 0.005
     assert corrected.zeta2_low <= zeta2 <= corrected.zeta2_high
+
+
+@pytest.mark.parametrize("delay", [0, 10, 20])
+def test_coherent_share_of_a_delayed_response_is_not_inflated(delay: int) -> None:
+    """y = x delayed by 0-20 samples (up to 8 % of a 256-sample segment) plus noise of x's
+    own power: the coherent share is 1/2 at every delay. The delay's loss of |Gxy| is the Hann
+    window's autocorrelation (0.985 at 20 samples); correcting it as a rectangular window's
+    1 - τ/T read 0.531 and 0.550 at 10 and 20 samples."""
+    rng = np.random.default_rng(7)
+    n = 1600 * 256
+    x = rng.standard_normal(n + delay)
+    y = x[: n] + rng.standard_normal(n)  # y[i] = x[i]: y lags x[delay:] by delay samples
+    tr = band_transfer(x[delay:], y, FS, band=(5.0, 12.0), nperseg=256)
+    sh = coherent_share(tr.frf, (5.0, 12.0), FS)
+    assert abs(sh.fraction - 0.5) < 0.02  # 24 draws (6 seeds x 0-30 samples): 0.487-0.508
+    assert abs(sh.fraction - 0.5) < 2.0 * sh.stderr
+
+
+def test_coherent_share_of_a_steep_noise_free_response_is_one() -> None:
+    """A second-order low-pass at 1 Hz (|H| falls as f⁻² through the band, little delay):
+    without noise every bin is coherent, yet a 1.28 s Welch bin averages H over ±0.45 Hz and
+    loses 1.5 % of γ². The resolution correction's magnitude-slope term restores it (0.9988
+    measured; the delay-only correction read 0.9853)."""
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal(400 * 256)
+    y = lfilter(*butter(2, 1.0, fs=FS), x)
+    sh = coherent_share(band_transfer(x[2000:], y[2000:], FS, band=(5.0, 12.0), nperseg=256).frf, (5.0, 12.0), FS)
+    assert sh.fraction > 0.995

@@ -43,7 +43,7 @@ def test_mean_zeta2_within_0_02_of_truth(zeta2: float, zeta1: float) -> None:
 def test_interval_coverage_85_to_95_percent() -> None:
     """Coverage of the 90 % interval over non-overlapping windows of several recordings.
 
-    Measured: 0.911 over 56 windows here (seeds fixed before the first run); the bench's
+    Measured: 0.893 over 56 windows here (seeds fixed before the first run); the bench's
     seeds give 0.98 over 56 (tests/bench/bench_accuracy.py): with ~56 windows the binomial
     error alone is ±0.04. The interval spans the eq.-18 and the weighted-model readings
     (estimate.py): with eq. 18 alone (random error only) coverage drops to 0.0-0.9.

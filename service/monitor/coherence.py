@@ -11,7 +11,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import numpy.polynomial.polynomial as P
 
 from service.dsp.bandpass import power_response
 from service.dsp.spectra import FrfEstimate, window_kernel_variance
@@ -69,14 +68,16 @@ def _log_slope_squared(f: np.ndarray, h: np.ndarray, weight: np.ndarray) -> np.n
     polynomials (quadratic from 5 bins, else linear) in f of ln|H| and of the phase unwrapped
     bin to bin."""
     phase = np.concatenate([[0.0], np.cumsum(np.angle(h[1:] * np.conj(h[:-1])))])
-    x = (f - f.mean()) / (f[-1] - f[0])
-    deg = 2 if f.size >= 5 else 1
+    span = float(f[-1] - f[0])
+    x = (f - f.mean()) / span
     sw = np.sqrt(np.maximum(weight, 0.0))
     if not np.any(sw > 0):
         return np.zeros(f.shape)
-    d_mag, d_phase = (P.polyval(x, P.polyder(P.polyfit(x, y, deg, w=sw))) / (f[-1] - f[0])
-                      for y in (np.log(np.abs(h)), phase))
-    result: np.ndarray = d_mag**2 + d_phase**2
+    powers = np.vander(x, 3 if f.size >= 5 else 2, increasing=True)  # 1, x[, x²]
+    coef = np.linalg.lstsq(powers * sw[:, None], np.stack([np.log(np.abs(h)), phase], axis=1) * sw[:, None],
+                           rcond=None)[0]
+    slopes = coef[1] + (2.0 * x[:, None] * coef[2] if coef.shape[0] == 3 else 0.0)  # d/dx, both columns
+    result: np.ndarray = np.sum((slopes / span) ** 2, axis=1)
     return result
 
 

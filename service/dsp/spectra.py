@@ -19,6 +19,7 @@ window's 11 ms in the monitor (BENCHMARKS.md).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -82,6 +83,7 @@ def window_lag_factor(window: str, nperseg: int, lag: float) -> float:
     return (at[0] + (lag - k) * (at[1] - at[0])) / float(np.dot(w, w))
 
 
+@lru_cache(maxsize=16)  # one value per window shape and rate: read once per window
 def window_kernel_variance(window: str, nperseg: int, fs: float) -> float:
     """Second moment (Hz²) of the segment window's spectral power kernel |W(f)|²/∫|W|²:
     fs²·Σ(Δw)² / (4π²·Σw²), Δw the periodic window's circular difference (Parseval on w').

@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
 # Before numpy loads: OpenBLAS threads on the integrator's 4 x n products make tests up to
 # 5x slower on a busy 2-core machine (tests/sim/test_response.py: 3.6 s vs 16.5 s).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-# The DBC cache (service/canio/dbc_cache.py) of the tests' processes goes to a folder of this
-# run, not the user's ~/.cache.
-os.environ.setdefault("XDG_CACHE_HOME", tempfile.mkdtemp(prefix="dampwatch-tests-cache-"))
+# The DBC cache (service/canio/dbc_cache.py) of the tests' processes goes to one folder of this
+# run, not the user's ~/.cache: made by the first process (xdist's controller), inherited by
+# its workers and subprocesses, removed when that first process exits.
+if "PYTEST_DAMPWATCH_CACHE" not in os.environ:
+    os.environ["PYTEST_DAMPWATCH_CACHE"] = tempfile.mkdtemp(prefix="dampwatch-tests-cache-")
+    atexit.register(shutil.rmtree, os.environ["PYTEST_DAMPWATCH_CACHE"], True)
+os.environ["XDG_CACHE_HOME"] = os.environ["PYTEST_DAMPWATCH_CACHE"]
 
 import matplotlib
 import pytest

@@ -76,7 +76,9 @@ def _log_slope_squared(f: np.ndarray, h: np.ndarray, weight: np.ndarray) -> np.n
     powers = np.vander(x, 3 if f.size >= 5 else 2, increasing=True)  # 1, x[, x²]
     coef = np.linalg.lstsq(powers * sw[:, None], np.stack([np.log(np.abs(h)), phase], axis=1) * sw[:, None],
                            rcond=None)[0]
-    slopes = coef[1] + (2.0 * x[:, None] * coef[2] if coef.shape[0] == 3 else 0.0)  # d/dx, both columns
+    slopes = np.tile(coef[1], (x.size, 1))  # d/dx of both fits, per bin
+    if coef.shape[0] == 3:
+        slopes += 2.0 * x[:, None] * coef[2]
     result: np.ndarray = np.sum((slopes / span) ** 2, axis=1)
     return result
 

@@ -195,3 +195,15 @@ def test_coherent_share_of_a_steep_noise_free_response_is_one() -> None:
     y = lfilter(*butter(2, 1.0, fs=FS), x)
     sh = coherent_share(band_transfer(x[2000:], y[2000:], FS, band=(5.0, 12.0), nperseg=256).frf, (5.0, 12.0), FS)
     assert sh.fraction > 0.995
+
+
+@pytest.mark.parametrize("band", [(5.0, 7.0), (5.0, 8.0)])
+def test_coherent_share_in_a_narrow_band_fits_a_line(band: tuple[float, float]) -> None:
+    """Four bins carry a 2 Hz band's weight at 0.78 Hz bins: the slopes come from straight
+    lines (six bins, 3 Hz: quadratics); the pure delay's share is still 1/2 (0.502, 0.504)."""
+    rng = np.random.default_rng(8)
+    n = 1600 * 256
+    x = rng.standard_normal(n + 10)
+    y = x[:n] + rng.standard_normal(n)
+    sh = coherent_share(band_transfer(x[10:], y, FS, band=band, nperseg=256).frf, band, FS)
+    assert abs(sh.fraction - 0.5) < 0.03

@@ -61,28 +61,50 @@ class BlockMemo:
     def aligned(self, slices: Mapping[str, RingSlice], start: float, length_s: float, *,
                 settle: int) -> AlignedWindow:
         """The window ``[start, start + length_s)`` (on the block lattice) aligned from
-        ``slices`` (each role's samples of the window with two neighbours each side)."""
+        ``slices`` (each role's samples of the window with two neighbours each side).
+
+        Consecutive blocks a channel lacks are interpolated as one stretch and split (a
+        first window, or the blocks after a silent node, cost one interpolation, not one
+        per block); the split blocks are exactly those of separate interpolations."""
         first = block_number(start, self.fs, self.block)
-        count = int(round(length_s * self.fs)) // self.block
-        spans = []
-        for number in range(first, first + count):
-            values: dict[str, np.ndarray] = {}
-            covered: dict[str, np.ndarray] = {}
-            grid: np.ndarray | None = None
-            for role, s in slices.items():
-                span = self._spans.get((number, role))
-                if span is None:
-                    grid = block_grid(number, self.block, self.fs) if grid is None else grid
-                    around = s.around(grid[0], grid[-1], pad=_PAD)
-                    span = align_span({role: around}, grid, method=self.method, max_gap=self.max_gap,
-                                      joint=self.joint)
-                    if _final(around, grid[-1]):
-                        self._spans[number, role] = span
-                else:
-                    self.reused += 1
-                values.update(span.values)
-                covered.update(span.covered)
-            spans.append(AlignedSpan(values, covered))
+        numbers = range(first, first + int(round(length_s * self.fs)) // self.block)
+        grids: dict[int, np.ndarray] = {}
+        per_block: dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = {n: ({}, {}) for n in numbers}
+        for role, s in slices.items():
+            missing = [n for n in numbers if (n, role) not in self._spans]
+            self.reused += len(numbers) - len(missing)
+            for run in _runs(missing):
+                for n in run:
+                    if n not in grids:
+                        grids[n] = block_grid(n, self.block, self.fs)
+                grid = grids[run[0]] if len(run) == 1 else np.concatenate([grids[n] for n in run])
+                around = s.around(grid[0], grid[-1], pad=_PAD)
+                whole = align_span({role: around}, grid, method=self.method, max_gap=self.max_gap, joint=self.joint)
+                for k, n in enumerate(run):
+                    part = slice(k * self.block, (k + 1) * self.block)
+                    span = AlignedSpan({r: v[part] for r, v in whole.values.items()},
+                                       {r: c[part] for r, c in whole.covered.items()})
+                    if _final(around, grids[n][-1]):
+                        self._spans[n, role] = span
+                    per_block[n][0].update(span.values)
+                    per_block[n][1].update(span.covered)
+            for n in numbers:
+                span = self._spans.get((n, role))
+                if span is not None and role not in per_block[n][1]:
+                    per_block[n][0].update(span.values)
+                    per_block[n][1].update(span.covered)
         for key in [k for k in self._spans if k[0] < first]:
             del self._spans[key]
+        spans = [AlignedSpan(*per_block[n]) for n in numbers]
         return join_spans(spans, start, length_s, self.fs, settle=settle, joint=self.joint)
+
+
+def _runs(numbers: list[int]) -> list[list[int]]:
+    """Ascending ``numbers`` cut into runs of consecutive integers."""
+    runs: list[list[int]] = []
+    for n in numbers:
+        if runs and n == runs[-1][-1] + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    return runs

@@ -168,7 +168,7 @@ def run(frames: FrameBatch, rate: float | None, *, drain_timeout_s: float = 30.0
     return {"sent": len(frames), "received": int(bus["received"]), "frames": summary.frames,  # type: ignore[index]
             "drops": int(bus["queue_drops"]), "windows": summary.windows, "alarms": summary.alarms,  # type: ignore[index]
             "cpu": cpu, "sender_cpu": send_cpu[0] if send_cpu else float("nan"), "wall": wall_send,
-            "drain_s": drained["at"] - float(sent_wall.max()), "latency": lat,
+            "drain_s": drained["at"] - float(sent_wall.max()), "latency": lat, "compute": summary.health.compute,
             "achieved_rate": len(frames) / wall_send if wall_send > 0 else float("nan")}
 
 
@@ -266,6 +266,9 @@ def main() -> int:
             print("| median ms | p95 ms | max ms | target | met |\n|---|---|---|---|---|")
             print(f"| {1e3 * np.median(lat):.1f} | {1e3 * np.percentile(lat, 95):.1f} | {1e3 * lat.max():.1f} | "  # type: ignore[union-attr]
                   f"<= 100 ms | {'yes' if lat.max() <= TARGET_LATENCY_S else 'NO'} |")  # type: ignore[union-attr]
+            compute = r["compute"]  # wall time of each window's evaluation, a part of the latency
+            print("\nwindow evaluation, wall ms mean / max: " + ", ".join(  # type: ignore[union-attr]
+                f"position {name} {c.mean_ms:.1f} / {c.max_ms:.1f}" for name, c in compute.items()))  # type: ignore[union-attr]
         else:
             print("\n(no window completed: --real-s must exceed the 60 s window plus clock settling)")
     if args.parts_s > 0:

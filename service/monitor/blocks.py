@@ -89,10 +89,10 @@ class BlockMemo:
                     per_block[n][0].update(span.values)
                     per_block[n][1].update(span.covered)
             for n in numbers:
-                span = self._spans.get((n, role))
-                if span is not None and role not in per_block[n][1]:
-                    per_block[n][0].update(span.values)
-                    per_block[n][1].update(span.covered)
+                kept = self._spans.get((n, role))
+                if kept is not None and role not in per_block[n][1]:
+                    per_block[n][0].update(kept.values)
+                    per_block[n][1].update(kept.covered)
         for key in [k for k in self._spans if k[0] < first]:
             del self._spans[key]
         spans = [AlignedSpan(*per_block[n]) for n in numbers]

@@ -131,19 +131,28 @@ class NodeClock:
         if counter.shape != ts.shape or np.shape(batch.value) != ts.shape or np.shape(batch.status) != ts.shape:
             raise EstimationError(f"NodeClock: batch {batch.message!r} has columns of unequal length")
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
-        if not good.all():
-            self.stats.bad += int(n - good.sum())
-        ts, counter = ts[good], counter[good]  # (copies: the batch's arrays stay the caller's)
-        self._stamps.update(ts, counter, last_index=self._last_index)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
+        # (copies: the batch's arrays stay the caller's)
+        if good.all():
+            ts, counter = ts.copy(), counter.copy()
+            value, status = np.array(batch.value, np.float64), np.array(batch.status, np.uint8)
+            fit = None if queued is None else ~np.asarray(queued, bool)
+        else:
+            self.stats.bad += int(n - good.sum())
+            ts, counter = ts[good], counter[good]
+            value, status = np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good]
+            fit = None if queued is None else ~np.asarray(queued, bool)[good]
+        self._stamps.update(ts, counter, last_index=self._last_index)
         if queued is not None and not self._masked and np.asarray(queued).any():
             self._masked = True
-        frames = RawFrames(ts, counter.astype(np.int64),
-                           np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good],
-                           None if queued is None else ~np.asarray(queued, bool)[good])
+        frames = RawFrames(ts, counter.astype(np.int64), value, status, fit)
         outs: list[TimedSamples] = []
-        for a in range(0, len(frames), self._cfg.chunk_frames):
-            outs.extend(self._ingest(frames.part(slice(a, a + self._cfg.chunk_frames)), final=False))
+        step = self._cfg.chunk_frames
+        if 0 < len(frames) <= step:  # (one part: the frames themselves)
+            outs.extend(self._ingest(frames, final=False))
+        else:
+            for a in range(0, len(frames), step):
+                outs.extend(self._ingest(frames.part(slice(a, a + step)), final=False))
         return TimedSamples.join(outs or [self._emit(everything=False)], self._calls_resets)
 
     @property
@@ -305,14 +314,17 @@ class NodeClock:
     def _commit(self, fr: RawFrames, pl: Placement, cut: int) -> None:
         """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the consistent."""
         res, ok = pl.residual[:cut], pl.ok[:cut]
-        keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
-        nkeep = int(keep.sum())
-        self.stats.unplaceable += cut - nkeep
-        self.stats.delayed += nkeep - int(ok.sum())
         clean = fr.fittable()[:cut]  # did not wait for the bus
-        k, ts = pl.index[:cut][keep], fr.ts[:cut][keep]
-        v, st, fitted = fr.value[:cut][keep], fr.status[:cut][keep], (ok & clean)[keep]
-        sus = self._suspect.judge_clean(res[keep], pl.early[:cut][keep], clean[keep], fit=self._sc.fit,
+        k, ts, v, st, early = pl.index[:cut], fr.ts[:cut], fr.value[:cut], fr.status[:cut], pl.early[:cut]
+        fitted = ok & clean
+        if not ok.all():  # (all consistent, the usual case: every frame is kept as it is)
+            keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
+            nkeep = int(keep.sum())
+            self.stats.unplaceable += cut - nkeep
+            self.stats.delayed += nkeep - int(ok.sum())
+            k, ts, v, st, fitted = k[keep], ts[keep], v[keep], st[keep], fitted[keep]
+            res, early, clean = res[keep], early[keep], clean[keep]
+        sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
         if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:

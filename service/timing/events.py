@@ -97,7 +97,7 @@ def consistency_bounds(fit: ClockFit | None, kmin: int, kmax: int, *, max_jitter
         unc = max_ppm * 1e-6 * reach + w + 1e-4 * period_nominal
         return -(0.5 * w + unc), 2.0 * w + unc
     far = max(abs(kmax - fit.index_ref), abs(kmin - fit.index_ref))
-    se = float(fit.stderr(np.array([fit.index_ref + far]))[0])
+    se = fit.stderr_at(fit.index_ref + far)
     se = se if math.isfinite(se) else w
     reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
     unc = 6.0 * se + drift * reach + 1e-4 * period_nominal

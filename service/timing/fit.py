@@ -77,6 +77,15 @@ class ClockFit:
             return np.full(d.shape, np.inf)
         return np.sqrt(self.offset_stderr**2 + (d * self.period_stderr) ** 2 + self.mode_uncertainty_s**2)
 
+    def stderr_at(self, index: int) -> float:
+        """``stderr`` of one index, in scalars: the same operations in the same order (the
+        array's square is a product), so the same bits, without an array's overhead."""
+        if not (math.isfinite(self.offset_stderr) and math.isfinite(self.period_stderr)
+                and math.isfinite(self.mode_uncertainty_s)):
+            return math.inf
+        dp = float(index - self.index_ref) * self.period_stderr
+        return math.sqrt(self.offset_stderr**2 + dp * dp + self.mode_uncertainty_s**2)
+
     def rate_ppm(self, fs_nominal: float) -> float:
         """The crystal's error: positive when the node samples faster than nominal."""
         return (1.0 / (self.period * fs_nominal) - 1.0) * 1e6

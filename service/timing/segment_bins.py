@@ -26,14 +26,14 @@ class SegmentBins:
         self.min_fit_bins = min_fit_bins
         self.bins = BinEdges.concat([], ref_t)
         self.closed_upto = 0  # bins (numbered from ref_index) below this are closed
-        self.raw_k = np.empty(0, np.int64)  # fitted points of bins still open
-        self.raw_t = np.empty(0)
+        # fitted points of bins still open, as added (joined once, when bins close)
+        self._raw: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0, np.int64), np.empty(0))]
         self.warm_k = np.empty(0, np.int64)  # every fitted point, until enough bins closed
         self.warm_t = np.empty(0)
         self.since_fit = 0  # points added since the last fit
 
     def footprint(self) -> int:
-        return int(self.bins.centre.size + self.raw_k.size + self.warm_k.size)
+        return int(self.bins.centre.size + sum(k.size for k, _ in self._raw) + self.warm_k.size)
 
     def add(self, k: np.ndarray, ts: np.ndarray, *, last_index: int, hold: int, period: float, min_count: int,
             span: int, has_fit: bool, poll_s: float, polled: PolledHistory) -> bool:
@@ -42,11 +42,11 @@ class SegmentBins:
         slide the history to ``span`` samples. A polled node's closed frames also go to
         ``polled`` (lattice ``poll_s`` > 0). Returns whether a refit is due: a bin closed
         (once per bin of data, whatever the batch size), the first points of a fit, or
-        while warming up the points grew by an eighth."""
+        while warming up the points grew by an eighth. ``k`` and ``ts`` are kept as given
+        (handed over, not copied)."""
         warm = len(self.bins) < self.min_fit_bins
         if k.size:
-            self.raw_k = np.concatenate([self.raw_k, k])
-            self.raw_t = np.concatenate([self.raw_t, ts])
+            self._raw.append((k, ts))
             if warm:
                 self.warm_k = np.concatenate([self.warm_k, k])
                 self.warm_t = np.concatenate([self.warm_t, ts])
@@ -57,9 +57,11 @@ class SegmentBins:
         if closable > self.closed_upto:
             # bin number (k - k0) // size in [closed_upto, closable): k in [lo_k, hi_k)
             lo_k, hi_k = k0 + self.closed_upto * size, k0 + closable * size
-            sel = (self.raw_k >= lo_k) & (self.raw_k < hi_k)
+            raw_k = np.concatenate([p[0] for p in self._raw])
+            raw_t = np.concatenate([p[1] for p in self._raw])
+            sel = (raw_k >= lo_k) & (raw_k < hi_k)
             if sel.any():
-                k_sel, t_sel = self.raw_k[sel], self.raw_t[sel]
+                k_sel, t_sel = raw_k[sel], raw_t[sel]
                 bno = (k_sel - k0) // size
                 new = bin_edges(k_sel, t_sel, period=period, bin_id=bno, t_origin=self.ref_t,
                                 edge_fraction=self.edge_fraction)
@@ -71,8 +73,8 @@ class SegmentBins:
                 self.bins = BinEdges.concat([self.bins, new], self.ref_t)
                 closed_any = len(new) > 0
             self.closed_upto = int(closable)
-            keep = self.raw_k >= hi_k
-            self.raw_k, self.raw_t = self.raw_k[keep], self.raw_t[keep]
+            keep = raw_k >= hi_k
+            self._raw = [(raw_k[keep], raw_t[keep])]
             if len(self.bins) > self.min_fit_bins:
                 stale = self.bins.centre < last_index - span
                 stale[-self.min_fit_bins:] = False

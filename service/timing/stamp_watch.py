@@ -88,15 +88,16 @@ class StampWatch:
         ``tuning.shared_stamp_s``."""
         if not ts.size:
             return
-        if self._prev_frame is not None:
-            ts = np.concatenate([[self._prev_frame[0]], ts])
-            counter = np.concatenate([[self._prev_frame[1]], counter])
-        self._prev_frame = (float(ts[-1]), int(counter[-1]))
+        tol = self.tuning.shared_stamp_s
+        prev, self._prev_frame = self._prev_frame, (float(ts[-1]), int(counter[-1]))
         distinct = counter[1:] != counter[:-1]
         n = int(np.count_nonzero(distinct))
+        shared = int(np.count_nonzero((np.abs(ts[1:] - ts[:-1]) < tol) & distinct)) if n else 0
+        if prev is not None and int(counter[0]) != prev[1]:  # the step from the last frame before
+            n += 1
+            shared += abs(float(ts[0]) - prev[0]) < tol
         if n == 0:
             return
-        shared = int(np.count_nonzero((np.abs(ts[1:] - ts[:-1]) < self.tuning.shared_stamp_s) & distinct))
         self.stats.shared_stamps += shared
         a = math.exp(-n / self.tuning.shared_memory_frames)
         self._shared_fraction = a * self._shared_fraction + (1.0 - a) * shared / n

@@ -53,6 +53,7 @@ from service.timing.events import (
 )
 from service.timing.fit import ClockFit
 from service.timing.held import HeldPart, HeldSamples
+from service.timing.masks import every, some
 from service.timing.poll import POLLED_MODE
 from service.timing.poll_history import PolledHistory
 from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
@@ -133,7 +134,7 @@ class NodeClock:
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
         # (copies: the batch's arrays stay the caller's)
-        if good.all():
+        if every(good):
             ts, counter = ts.copy(), counter.copy()
             value, status = np.array(batch.value, np.float64), np.array(batch.status, np.uint8)
             fit = None if queued is None else ~np.asarray(queued, bool)
@@ -143,7 +144,7 @@ class NodeClock:
             value, status = np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good]
             fit = None if queued is None else ~np.asarray(queued, bool)[good]
         self._stamps.update(ts, counter, last_index=self._last_index)
-        if queued is not None and not self._masked and np.asarray(queued).any():
+        if queued is not None and not self._masked and some(np.asarray(queued)):
             self._masked = True
         frames = RawFrames(ts, counter.astype(np.int64), value, status, fit)
         outs: list[TimedSamples] = []
@@ -243,7 +244,7 @@ class NodeClock:
             if gap is not None:  # commit up to a long gap, emit, then go on after it
                 cut, reset_at, pend = gap, None, None
             if (cut > 0 and self._last_index is not None and len(self._held)
-                    and int(pl.index[:cut].min()) > self._last_index + self._hold):
+                    and int(np.minimum.reduce(pl.index[:cut])) > self._last_index + self._hold):
                 outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
                 self._commit(fr, pl, cut)
@@ -297,7 +298,8 @@ class NodeClock:
         idx = nearest_congruent(m, fr.counter + self._sc.cshift)
         res = ts - self._sc.time(idx)
         lattice = 0.0 if fit is None or fit.edge_mode == POLLED_MODE else self.profile().lattice_s
-        lo, hi = consistency_bounds(fit, int(idx.min()), int(idx.max()), max_jitter_s=w, max_ppm=self.max_ppm,
+        kmin, kmax = int(np.minimum.reduce(idx)), int(np.maximum.reduce(idx))  # (idx.min(): a wrapper of this)
+        lo, hi = consistency_bounds(fit, kmin, kmax, max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
                                     ref_index=self._sc.ref_index, lattice_s=lattice)
         return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
@@ -317,7 +319,7 @@ class NodeClock:
         clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts, v, st, early = pl.index[:cut], fr.ts[:cut], fr.value[:cut], fr.status[:cut], pl.early[:cut]
         fitted = ok & clean
-        if not ok.all():  # (all consistent, the usual case: every frame is kept as it is)
+        if not every(ok):  # (all consistent, the usual case: every frame is kept as it is)
             keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
             nkeep = int(keep.sum())
             self.stats.unplaceable += cut - nkeep
@@ -327,7 +329,7 @@ class NodeClock:
         sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
-        if self._last_emitted is not None and k.size and k.min() <= self._last_emitted:
+        if self._last_emitted is not None and k.size and np.minimum.reduce(k) <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
             self.stats.duplicates += int(dup.sum())
@@ -337,7 +339,7 @@ class NodeClock:
             return
         fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
         self.stats.duplicates += duplicates
-        top = int(k.max())
+        top = int(np.maximum.reduce(k))
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         self._add_fit_points(k[fitted], ts[fitted])
 
@@ -367,7 +369,7 @@ class NodeClock:
         if everything or self._last_index is None:
             n = len(self._held)
         else:
-            n = int(np.searchsorted(self._held.index, self._last_index - self._hold, "right"))
+            n = int(self._held.index.searchsorted(self._last_index - self._hold, "right"))
         out = self._held.take(slice(0, n))
         k, v, s, q = out.index, out.value, out.status, out.suspect
         t = self._sc.time(k)
@@ -378,8 +380,10 @@ class NodeClock:
             self._last_emitted = int(k[-1])
             self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]
             self.stats.emitted += n
-        return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=np.full(n, self._seg, np.int64),
-                            t_stderr=se, settled=settled)
+        segment = np.empty(n, np.int64)
+        segment.fill(self._seg)  # (np.full, without its Python wrapper)
+        return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=segment, t_stderr=se,
+                            settled=settled)
 
     def _trust_evidence(self, k: np.ndarray, suspect: np.ndarray) -> TrustEvidence:
         fit, profile, on_line = self._sc.fit, self.profile(), self._sc.on_line()

@@ -23,7 +23,7 @@ def nearest_congruent(target: np.ndarray, residue: np.ndarray, *, lowest: np.nda
     t = np.minimum(np.maximum(np.asarray(target, np.float64), -1e15), 1e15)
     r = np.asarray(residue, np.int64)
     r = r & (modulus - 1) if modulus & (modulus - 1) == 0 else r % modulus  # (a power of two: the same, quicker)
-    k = r + modulus * np.round((t - r) / modulus).astype(np.int64)
+    k = r + modulus * ((t - r) / modulus).round().astype(np.int64)  # (np.round is this method, wrapped)
     if lowest is not None:
         lo = np.asarray(lowest, np.int64)
         short = k < lo

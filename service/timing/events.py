@@ -19,6 +19,7 @@ import numpy as np
 
 from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.fit import ClockFit
+from service.timing.masks import every, some
 
 _NEVER = -(2**62)
 
@@ -124,7 +125,7 @@ def reset_candidates(early: np.ndarray, late: np.ndarray, *, cluster: int, run: 
         for i in np.nonzero((within >= cluster) | (at + run > n))[0][:4].tolist():
             s = int(at[i])
             out.append((s, min(n, s + run), cluster if within[i] >= cluster else n + 1))
-    if late.any():
+    if some(late):
         edges = np.diff(np.concatenate([[0], late.view(np.int8), [0]]))
         starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
         long = (ends - starts >= run) | ((ends == n) & (ends - starts >= wait_run))
@@ -157,7 +158,7 @@ def segment_start(ts: np.ndarray, counter: np.ndarray, pl: Placement, *, final: 
     frames agree as a fresh clock (``fresh_clock_start``); evidence cut short by the end of
     the frames waits for more unless ``final``."""
     n = ts.shape[0]
-    if pl.ok.all() and not pl.late.any():
+    if every(pl.ok) and not some(pl.late):
         return n, None, None
     for s0, e0, need in reset_candidates(pl.early, pl.late, cluster=cluster, run=run, wait_run=wait_run):
         if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
@@ -275,7 +276,7 @@ def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | Non
         return None
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)
-    jump = np.nonzero(k[1:] - run[:-1] > gap)[0]
+    jump = (k[1:] - run[:-1] > gap).nonzero()[0]
     return int(jump[0]) + 1 if jump.size and run[jump[0]] > _NEVER else None
 
 
@@ -311,7 +312,9 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     """min(x[i - window + 1 .. i]) per i, the first value repeated before the start."""
     if x.shape[0] == 0:
         return x.copy()
-    padded = np.concatenate([np.full(window - 1, x[0]), x])
+    padded = np.empty(window - 1 + x.shape[0], x.dtype)
+    padded[:window - 1] = x[0]
+    padded[window - 1:] = x
     # doubling: m[i] = min(padded[i .. i + span - 1]) with span 1, 2, 4, ... then one last
     # overlapping step to reach ``window`` exactly (min is idempotent): O(n log window)
     m, span = padded, 1
@@ -332,7 +335,7 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     i = np.arange(history, n)
     if history + 1 < window:  # the first frames: fewer than ``window`` behind them
         lifted &= i + 1 >= window
-    if not early.any():
+    if not some(early):
         return lifted
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.timing.masks import every
+
 
 @dataclass(frozen=True)
 class HeldPart:
@@ -45,7 +47,7 @@ class HeldSamples:
         t = np.concatenate([self.stamp, part.stamp])
         q = np.concatenate([self.suspect, part.suspect])
         duplicates = 0
-        if k.size > 1 and not (k[1:] > k[:-1]).all():
+        if k.size > 1 and not every(k[1:] > k[:-1]):
             uk, first = np.unique(k, return_index=True)  # first copy wins (held first)
             duplicates = int(k.size - uk.size)
             fresh = np.zeros(part.index.size, bool)

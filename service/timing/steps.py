@@ -16,6 +16,7 @@ import numpy as np
 from service.timing.bins import BinEdges
 from service.timing.events import envelope_moved, envelope_step
 from service.timing.fit import ClockFit
+from service.timing.masks import every
 
 
 class SuspectWatch:
@@ -37,7 +38,7 @@ class SuspectWatch:
             return self._judge(r, e, fit=fit, settle_bins=settle_bins, bin_samples=bin_samples,
                                step_floor_s=step_floor_s, max_jitter_s=max_jitter_s)
 
-        if clean.all():
+        if every(clean):
             return judge(res, early)
         flags = judge(res[clean], early[clean])
         at = np.cumsum(clean) - 1  # the clean frame at or before each frame

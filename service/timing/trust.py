@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.timing.masks import every, some
+
 
 @dataclass(frozen=True)
 class TrustEvidence:
@@ -82,9 +84,9 @@ def trust(e: TrustEvidence) -> TrustVerdict:
     if e.grid_left_at is not None:
         after_grid = e.index > e.grid_left_at + e.span
         settled &= after_grid
-        cause = cause or ("left_grid" if not after_grid.all() else "")
-    error_cause = "" if below.all() else "poll_line" if e.on_line else "stderr"
-    cause = cause or ("step_suspected" if e.suspect.any() else "") or error_cause
+        cause = cause or ("left_grid" if not every(after_grid) else "")
+    error_cause = "" if every(below) else "poll_line" if e.on_line else "stderr"
+    cause = cause or ("step_suspected" if some(e.suspect) else "") or error_cause
     if e.grid_quantum_s > 0:
         # Stamps on a lattice that sits on a quantum: where inside it the node samples is
         # unknown (uniform), which the error says and the interval then carries.

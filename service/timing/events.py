@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -274,6 +275,8 @@ def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | Non
     usable frame before it (where a sliding fit would lose its past), or None."""
     if index.shape[0] < 2:
         return None
+    if int(np.maximum.reduce(index)) - int(np.minimum.reduce(index)) <= gap:
+        return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)
     jump = (k[1:] - run[:-1] > gap).nonzero()[0]
@@ -326,12 +329,35 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     return m[: x.shape[0]]
 
 
+_GATHERED_MAX = 128  # frames judged at once up to which ``trailing_min_from`` gathers the windows
+
+
+@lru_cache(maxsize=64)  # a stream's batches come back with the same few sizes
+def _window_rows(start: int, n: int, window: int) -> np.ndarray:
+    """Positions of the ``window`` values ending at each of ``start`` .. ``n - 1`` (clipped
+    at 0: the first value repeated before the start), one row per position; read-only."""
+    rows: np.ndarray = np.maximum(np.arange(start, n)[:, None] - np.arange(window - 1, -1, -1)[None, :], 0)
+    rows.flags.writeable = False
+    return rows
+
+
+def trailing_min_from(x: np.ndarray, window: int, start: int) -> np.ndarray:
+    """``trailing_min(x, window)[start:]``, the same values (a minimum is exact whatever the
+    order it is taken in): for a few positions one gather of their windows, cheaper than
+    the doubling's dozen array operations."""
+    n = x.shape[0]
+    if n - start > _GATHERED_MAX or start >= n:
+        return trailing_min(x, window)[start:]
+    out: np.ndarray = np.minimum.reduce(x[_window_rows(start, n, window)], axis=1)
+    return out
+
+
 def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, window: int,
                    lifted_s: float) -> np.ndarray:
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lifted = trailing_min(residual, window)[history:] > lifted_s
+    lifted = trailing_min_from(residual, window, history) > lifted_s
     i = np.arange(history, n)
     if history + 1 < window:  # the first frames: fewer than ``window`` behind them
         lifted &= i + 1 >= window
@@ -357,4 +383,6 @@ __all__ = [
     "restart_index",
     "segment_start",
     "timestamp_quantum",
+    "trailing_min",
+    "trailing_min_from",
 ]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import minimum_filter1d
 
-from service.timing.events import envelope_moved, trailing_min
+from service.timing.events import envelope_moved, trailing_min, trailing_min_from
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 39, 40, 41, 500])
@@ -15,6 +15,16 @@ def test_trailing_min_equals_scipys_shifted_minimum_filter(n: int, window: int) 
     x = np.random.default_rng(n * 100 + window).standard_normal(n)
     want = minimum_filter1d(x, window, origin=(window - 1) // 2, mode="nearest") if n else x
     np.testing.assert_array_equal(trailing_min(x, window), want)
+
+
+@pytest.mark.parametrize("n, start", [(0, 0), (1, 0), (59, 39), (60, 0), (200, 72), (300, 100), (20, 25)])
+@pytest.mark.parametrize("window", [1, 2, 40, 77])
+def test_trailing_min_from_is_the_trailing_minimum_from_start_bit_for_bit(n: int, start: int, window: int) -> None:
+    x = np.random.default_rng(n * 1000 + start + window).standard_normal(n)
+    if n > 10:
+        x[n // 2] = np.nan  # a minimum over a NaN is NaN both ways
+    got, want = trailing_min_from(x, window, start), trailing_min(x, window)[start:]
+    assert got.dtype == want.dtype and np.array_equal(got, want, equal_nan=True)
 
 
 def test_envelope_moved_needs_a_whole_window_lifted_or_one_early_frame() -> None:

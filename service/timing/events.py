@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.fit import ClockFit
+from service.timing.masks import every, some
 
 _NEVER = -(2**62)
 
@@ -97,7 +99,7 @@ def consistency_bounds(fit: ClockFit | None, kmin: int, kmax: int, *, max_jitter
         unc = max_ppm * 1e-6 * reach + w + 1e-4 * period_nominal
         return -(0.5 * w + unc), 2.0 * w + unc
     far = max(abs(kmax - fit.index_ref), abs(kmin - fit.index_ref))
-    se = float(fit.stderr(np.array([fit.index_ref + far]))[0])
+    se = fit.stderr_at(fit.index_ref + far)
     se = se if math.isfinite(se) else w
     reach = max(abs(kmax - fit.index_last), abs(kmin - fit.index_last)) * fit.period
     unc = 6.0 * se + drift * reach + 1e-4 * period_nominal
@@ -124,7 +126,7 @@ def reset_candidates(early: np.ndarray, late: np.ndarray, *, cluster: int, run: 
         for i in np.nonzero((within >= cluster) | (at + run > n))[0][:4].tolist():
             s = int(at[i])
             out.append((s, min(n, s + run), cluster if within[i] >= cluster else n + 1))
-    if late.any():
+    if some(late):
         edges = np.diff(np.concatenate([[0], late.view(np.int8), [0]]))
         starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
         long = (ends - starts >= run) | ((ends == n) & (ends - starts >= wait_run))
@@ -157,7 +159,7 @@ def segment_start(ts: np.ndarray, counter: np.ndarray, pl: Placement, *, final: 
     frames agree as a fresh clock (``fresh_clock_start``); evidence cut short by the end of
     the frames waits for more unless ``final``."""
     n = ts.shape[0]
-    if pl.ok.all() and not pl.late.any():
+    if every(pl.ok) and not some(pl.late):
         return n, None, None
     for s0, e0, need in reset_candidates(pl.early, pl.late, cluster=cluster, run=run, wait_run=wait_run):
         if need > n:  # not enough evidence yet: wait at the end, ignore elsewhere
@@ -273,9 +275,11 @@ def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | Non
     usable frame before it (where a sliding fit would lose its past), or None."""
     if index.shape[0] < 2:
         return None
+    if int(np.maximum.reduce(index)) - int(np.minimum.reduce(index)) <= gap:
+        return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)
-    jump = np.nonzero(k[1:] - run[:-1] > gap)[0]
+    jump = (k[1:] - run[:-1] > gap).nonzero()[0]
     return int(jump[0]) + 1 if jump.size and run[jump[0]] > _NEVER else None
 
 
@@ -311,7 +315,9 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     """min(x[i - window + 1 .. i]) per i, the first value repeated before the start."""
     if x.shape[0] == 0:
         return x.copy()
-    padded = np.concatenate([np.full(window - 1, x[0]), x])
+    padded = np.empty(window - 1 + x.shape[0], x.dtype)
+    padded[:window - 1] = x[0]
+    padded[window - 1:] = x
     # doubling: m[i] = min(padded[i .. i + span - 1]) with span 1, 2, 4, ... then one last
     # overlapping step to reach ``window`` exactly (min is idempotent): O(n log window)
     m, span = padded, 1
@@ -323,16 +329,39 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     return m[: x.shape[0]]
 
 
+_GATHERED_MAX = 128  # frames judged at once up to which ``trailing_min_from`` gathers the windows
+
+
+@lru_cache(maxsize=64)  # a stream's batches come back with the same few sizes
+def _window_rows(start: int, n: int, window: int) -> np.ndarray:
+    """Positions of the ``window`` values ending at each of ``start`` .. ``n - 1`` (clipped
+    at 0: the first value repeated before the start), one row per position; read-only."""
+    rows: np.ndarray = np.maximum(np.arange(start, n)[:, None] - np.arange(window - 1, -1, -1)[None, :], 0)
+    rows.flags.writeable = False
+    return rows
+
+
+def trailing_min_from(x: np.ndarray, window: int, start: int) -> np.ndarray:
+    """``trailing_min(x, window)[start:]``, the same values (a minimum is exact whatever the
+    order it is taken in): for a few positions one gather of their windows, cheaper than
+    the doubling's dozen array operations."""
+    n = x.shape[0]
+    if n - start > _GATHERED_MAX or start >= n:
+        return trailing_min(x, window)[start:]
+    out: np.ndarray = np.minimum.reduce(x[_window_rows(start, n, window)], axis=1)
+    return out
+
+
 def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, window: int,
                    lifted_s: float) -> np.ndarray:
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lifted = trailing_min(residual, window)[history:] > lifted_s
+    lifted = trailing_min_from(residual, window, history) > lifted_s
     i = np.arange(history, n)
     if history + 1 < window:  # the first frames: fewer than ``window`` behind them
         lifted &= i + 1 >= window
-    if not early.any():
+    if not some(early):
         return lifted
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]
@@ -354,4 +383,6 @@ __all__ = [
     "restart_index",
     "segment_start",
     "timestamp_quantum",
+    "trailing_min",
+    "trailing_min_from",
 ]

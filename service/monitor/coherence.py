@@ -50,12 +50,11 @@ def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order
     if not total > 0 or frf.f.size < 2:
         return CoherentShare(float("nan"), float("nan"))
     n = max(float(frf.n_effective), 1.0)
-    g = np.nan_to_num(frf.coherence)
+    g = np.nan_to_num(frf.coherence)  # a copy: corrected in place below
     keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h) & (np.abs(frf.h) > 0))
     if keep.size >= 3 and np.all(np.diff(keep) == 1):
         df = float(frf.f[1] - frf.f[0])
         sigma2 = window_kernel_variance(window, int(round(fs / df)), fs)
-        g = g.copy()
         slope2 = _log_slope_squared(frf.f[keep], frf.h[keep], w[keep] * g[keep])
         g[keep] = g[keep] / np.maximum(1.0 - sigma2 * slope2, 0.5)
     g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)

@@ -57,7 +57,7 @@ import numpy as np
 
 from service.config import Config
 from service.dsp.bandpass import power_response
-from service.dsp.correlation import band_correlation, rho_interval
+from service.dsp.correlation import BandCorrelation, band_correlation, rho_interval
 from service.dsp.spectra import FrfEstimate, frf_h1
 from service.monitor import quality
 from service.monitor.coherence import CoherentShare, coherent_share
@@ -196,6 +196,20 @@ def estimate_damping(
     ``coherent``: the window's :func:`coherent_share`; ζ2 is then read from ρ/sqrt(c), whose
     error adds c's own in quadrature. None reads ζ2 from the measured ρ."""
     bc = band_correlation(bogie, body, fs, band=band, order=order, valid=valid)
+    return damping_from_correlation(bc, mapping=mapping, confidence=confidence, rho_timing_sd=rho_timing_sd,
+                                    coherent=coherent)
+
+
+def damping_from_correlation(
+    bc: BandCorrelation,
+    *,
+    mapping: SignedMapping,
+    confidence: float = 0.90,
+    rho_timing_sd: float = 0.0,
+    coherent: CoherentShare | None = None,
+) -> DampingEstimate:
+    """:func:`estimate_damping` from the window's eq. 17 result ``bc``, when the caller
+    already has it (a calibrated window needs ρ before its coherent share is read)."""
     rho_measured = float(bc.rho)
     rho, sd = rho_measured, math.hypot(bc.stderr, rho_timing_sd)
     if coherent is not None and coherent.fraction > 0:
@@ -386,14 +400,13 @@ def estimate_window(aligned: AlignedWindow, timing_stderr_s: float, s: EstimateS
     slope = rho_skew_slope(tr.frf, band, s.fs, s.order)
     mapping = s.mapping_for(position, speed_kmh)
     share = coherent_share(tr.frf, band, s.fs, s.order) if s.coherence_correction else None
+    bc = band_correlation(bogie, body, s.fs, band=band, order=s.order, valid=aligned.valid)
     if share is not None and s.calibrated is not None and position is not None:
-        rho = float(band_correlation(bogie, body, s.fs, band=band, order=s.order, valid=aligned.valid).rho)
+        rho = float(bc.rho)
         share = s.calibrated.noise_share_read(
             share, position, speed_kmh, lambda c: float(mapping.zeta2(coherent_rho(rho, c.fraction))))
-    est = estimate_damping(
-        bogie, body, s.fs, aligned.valid, mapping=mapping, band=band, order=s.order,
-        confidence=s.confidence, rho_timing_sd=slope * timing_stderr_s, coherent=share,
-    )
+    est = damping_from_correlation(bc, mapping=mapping, confidence=s.confidence,
+                                   rho_timing_sd=slope * timing_stderr_s, coherent=share)
     z, lo, hi, zw = _readings(est, tr, s, band)
     f = tr.frf
     model = s.model_transfer(position, speed_kmh, f.f, np.array([lo, z, hi]))  # at what the window reads

@@ -5,9 +5,11 @@ generator (``logs.py``), replay it with ``python -m service replay LOG --config 
 score the windows and alarms of positions 1 (front bogie) and 2 (rear bogie) against the
 truth. Cases: healthy; worn front damper (−50 % c_s on the front bogie); seized front (×4);
 a first body bending mode inside the 5–12 Hz band, healthy and with the worn front damper.
-Logs are short (150 s by default: nine 60 s windows a position, three needed to raise an
-alarm) so that a whole run stays within minutes on one core; one seed, the same track for
-every case at one speed.
+Logs are 300 s by default (24 overlapping 60 s windows a position, about five independent
+ones; three windows are needed to raise an alarm): with half that, a seized damper's mean
+scatters between tracks by about the whole tolerance, where ρ hardly moves with ζ2, and in
+the narrow band a bending mode leaves a worn damper is not always alarmed yet
+(BENCHMARKS.md has the seed studies). One seed, the same track for every case at one speed.
 
 The monitor (``--monitor``): ``full`` (default) configures the full vehicle as a user who
 knows the car would (nominal dampers, no bending mode: nobody measured it), commissions it
@@ -22,7 +24,7 @@ The target: mean ζ2 within 0.03 of the truth per position, damping alarms right
 by position (the one the truth calls for, no other), no false damping alarm on a bending
 case; with ``--diagnose``, diagnose's corrected ζ2 within 0.03 of the truth.
 
-Usage: python -m tests.bench.fullcar.bench_fullcar [--monitor full|2dof] [--duration 150]
+Usage: python -m tests.bench.fullcar.bench_fullcar [--monitor full|2dof] [--duration 300]
            [--jobs 1] [--speeds 80,140,200] [--only A] [--keep DIR [--reuse]]
            [--diagnose KMH]
 """
@@ -305,7 +307,7 @@ def summary(scores: Sequence[CaseScore]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--duration", type=float, default=150.0, help="log length, s (default 150)")
+    ap.add_argument("--duration", type=float, default=300.0, help="log length, s (default 300)")
     ap.add_argument("--jobs", type=int, default=1, help="parallel cases (default 1)")
     ap.add_argument("--speeds", default="80,140,200", help="km/h, comma separated (default 80,140,200)")
     ap.add_argument("--only", default="", help="vehicle letters to run, e.g. AC")

@@ -54,7 +54,7 @@ class Run:
 
     vehicle: Vehicle
     speed_kmh: float
-    duration_s: float = 150.0
+    duration_s: float = 300.0
     seed: int = 1
     nuisances: Nuisances = Nuisances()
 

@@ -7,9 +7,7 @@ side), and rings only grow forward in time, so once every channel has two sample
 the block's last grid point nothing can change them. ``BlockMemo`` keeps such blocks and
 joins a window from them; a block without its final samples yet (a late or silent node, the
 end of the input) is interpolated again in the next window. The window is identical to
-``window.align_window`` of the same slices with the same ``block``. ``prepare`` interpolates
-blocks before any window asks for them (the pipeline calls it while no window is due), so
-that a first window does not wait for five blocks more than a later one.
+``window.align_window`` of the same slices with the same ``block``.
 """
 
 from __future__ import annotations
@@ -60,57 +58,45 @@ class BlockMemo:
         self._spans: dict[tuple[int, str], AlignedSpan] = {}  # (block number, role): one role's span
         self.reused = 0  # channel blocks taken from the memo
 
-    def missing(self, role: str, numbers: range) -> list[int]:
-        """The blocks of ``numbers`` the memo holds no final span of for ``role``."""
-        return [n for n in numbers if (n, role) not in self._spans]
-
-    def prepare(self, role: str, samples: RingSlice, numbers: list[int]) -> None:
-        """Interpolate ``role``'s blocks ``numbers`` ahead of the window that will hold them,
-        keeping those that are final already (``samples``: the channel's samples over them,
-        two neighbours each side). A position's first window, or its first after a gap, then
-        finds its older blocks done, as every later window does, and costs one block."""
-        self._interpolate(role, samples, numbers)
-
     def aligned(self, slices: Mapping[str, RingSlice], start: float, length_s: float, *,
                 settle: int) -> AlignedWindow:
         """The window ``[start, start + length_s)`` (on the block lattice) aligned from
-        ``slices`` (each role's samples of the window with two neighbours each side)."""
+        ``slices`` (each role's samples of the window with two neighbours each side).
+
+        Consecutive blocks a channel lacks are interpolated as one stretch and split (a
+        first window, or the blocks after a silent node, cost one interpolation, not one
+        per block); the split blocks are exactly those of separate interpolations."""
         first = block_number(start, self.fs, self.block)
         numbers = range(first, first + int(round(length_s * self.fs)) // self.block)
+        grids: dict[int, np.ndarray] = {}
         per_block: dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = {n: ({}, {}) for n in numbers}
         for role, s in slices.items():
-            missing = self.missing(role, numbers)
+            missing = [n for n in numbers if (n, role) not in self._spans]
             self.reused += len(numbers) - len(missing)
-            fresh = self._interpolate(role, s, missing)
+            for run in _runs(missing):
+                for n in run:
+                    if n not in grids:
+                        grids[n] = block_grid(n, self.block, self.fs)
+                grid = grids[run[0]] if len(run) == 1 else np.concatenate([grids[n] for n in run])
+                around = s.around(grid[0], grid[-1], pad=_PAD)
+                whole = align_span({role: around}, grid, method=self.method, max_gap=self.max_gap, joint=self.joint)
+                for k, n in enumerate(run):
+                    part = slice(k * self.block, (k + 1) * self.block)
+                    span = AlignedSpan({r: v[part] for r, v in whole.values.items()},
+                                       {r: c[part] for r, c in whole.covered.items()})
+                    if _final(around, grids[n][-1]):
+                        self._spans[n, role] = span
+                    per_block[n][0].update(span.values)
+                    per_block[n][1].update(span.covered)
             for n in numbers:
-                span = fresh[n] if n in fresh else self._spans[n, role]
-                per_block[n][0].update(span.values)
-                per_block[n][1].update(span.covered)
+                kept = self._spans.get((n, role))
+                if kept is not None and role not in per_block[n][1]:
+                    per_block[n][0].update(kept.values)
+                    per_block[n][1].update(kept.covered)
         for key in [k for k in self._spans if k[0] < first]:
             del self._spans[key]
         spans = [AlignedSpan(*per_block[n]) for n in numbers]
         return join_spans(spans, start, length_s, self.fs, settle=settle, joint=self.joint)
-
-    def _interpolate(self, role: str, s: RingSlice, numbers: list[int]) -> dict[int, AlignedSpan]:
-        """``role``'s spans of the blocks ``numbers`` (ascending), keeping the final ones.
-
-        Consecutive blocks are interpolated as one stretch and split (a first window, or the
-        blocks after a silent node, cost one interpolation, not one per block); the split
-        blocks are exactly those of separate interpolations."""
-        out: dict[int, AlignedSpan] = {}
-        for run in _runs(numbers):
-            grids = [block_grid(n, self.block, self.fs) for n in run]
-            grid = grids[0] if len(run) == 1 else np.concatenate(grids)
-            around = s.around(grid[0], grid[-1], pad=_PAD)
-            whole = align_span({role: around}, grid, method=self.method, max_gap=self.max_gap, joint=self.joint)
-            for k, n in enumerate(run):
-                part = slice(k * self.block, (k + 1) * self.block)
-                span = AlignedSpan({r: v[part] for r, v in whole.values.items()},
-                                   {r: c[part] for r, c in whole.covered.items()})
-                if _final(around, grids[k][-1]):
-                    self._spans[n, role] = span
-                out[n] = span
-        return out
 
 
 def _runs(numbers: list[int]) -> list[list[int]]:

@@ -39,7 +39,6 @@ from service.monitor.alarms import AlarmMachine
 from service.monitor.blocks import BlockMemo
 from service.monitor.evaluate import EvaluatedWindow, WindowEvaluator
 from service.monitor.ring import ChannelRing, ring_capacity
-from service.monitor.window import block_grid_end, block_number
 from service.records import RestoredAlarm, WindowResult
 from service.sinks.base import Sink
 
@@ -49,7 +48,6 @@ if TYPE_CHECKING:
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
 START_SLACK_S = 0.5  # the first window may start this much before the first sample
-PREPARE_AFTER_SAMPLES = 3  # a block is interpolated ahead of its window this many samples after its end
 
 
 @dataclass
@@ -225,7 +223,6 @@ class Pipeline:
             st = self._positions[name]
             if not self._ready(st, end, final):
                 if not final:
-                    self._prepare_blocks()
                     return  # keep global time order: wait for the earliest window
                 blocked.add(name)
                 continue
@@ -236,30 +233,6 @@ class Pipeline:
             for g in group:
                 if g.next_end is not None:
                     g.next_end = end + hop
-
-    def _prepare_blocks(self) -> None:
-        """While no window is due: interpolate the blocks of each position's next window that
-        the samples have passed (``BlockMemo.prepare``). The work is the same; it is then
-        not done when the window falls due, so a position's first window (and its first
-        after a gap) costs its window line no more latency than a later one."""
-        length = self.config.window.length_s
-        for st in self._positions.values():
-            memo = st.memo
-            if memo is None or st.next_end is None:
-                continue
-            first = block_number(st.next_end - length, self.fs, memo.block)
-            numbers = range(first, first + int(round(length * self.fs)) // memo.block)
-            for role, ring in st.rings.items():
-                latest = ring.latest_t
-                if latest is None:
-                    continue
-                # a block is final once two samples lie past its last instant (a third: margin)
-                passed = [n for n in memo.missing(role, numbers)
-                          if block_grid_end(n, memo.block, self.fs) + PREPARE_AFTER_SAMPLES / self.fs <= latest]
-                if passed:
-                    t0 = block_grid_end(passed[0] - 1, memo.block, self.fs)
-                    memo.prepare(role, ring.extract(t0, block_grid_end(passed[-1], memo.block, self.fs), pad=2),
-                                 passed)
 
     def _car_group(self, st: _PositionState, end: float, cands: list[tuple[float, str]],
                    final: bool) -> list[_PositionState] | None:

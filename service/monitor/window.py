@@ -76,11 +76,6 @@ def block_grid(number: int, block: int, fs: float) -> np.ndarray:
     return (number * block) / fs + np.arange(block, dtype=np.float64) / fs
 
 
-def block_grid_end(number: int, block: int, fs: float) -> float:
-    """The last grid instant of lattice block ``number`` (``block_grid``'s last element)."""
-    return (number * block + block - 1) / fs
-
-
 def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Cubic Lagrange through samples at −1, 0, 1, 2, evaluated at u ∈ [0, 1].
 

@@ -56,22 +56,3 @@ def test_block_is_the_gcd_of_window_and_hop_in_samples() -> None:
     assert block_length(60.0, 10.0, 200.0) == 2000
     assert block_length(45.0, 10.0, 200.0) == 1000
     assert block_length(60.0, 1.0 / 3.0, 200.0) is None  # the hop is not whole samples: no lattice
-
-
-def test_every_window_finds_all_but_its_newest_block_ready_the_first_too() -> None:
-    """Blocks are interpolated as soon as the samples have passed them, while no window is
-    due: a position's first window, like each later one, interpolates only its newest block
-    when it falls due (five blocks of the 60 s window taken ready, for each of three roles)."""
-    frames, _ = simulated(0.3, 120.0)
-    sink = MemorySink()
-    pipe = Pipeline(CONFIG, sink)
-    memo = next(iter(pipe._positions.values())).memo
-    assert memo is not None
-    taken = []
-    for b in split(frames, 401):  # about 0.7 s of frames a feed: at most one window each
-        before, emitted = memo.reused, len(sink.windows)
-        pipe.feed(b)
-        if len(sink.windows) > emitted:
-            taken.append(memo.reused - before)
-    assert len(taken) >= 4
-    assert taken == [5 * 3] * len(taken)

@@ -268,6 +268,16 @@ class Config(BaseModel):
     diagnose: DiagnoseConfig = DiagnoseConfig()
 
     @model_validator(mode="after")
+    def _band_below_nyquist(self) -> Config:
+        """Samples at ``can.sample_rate_hz`` hold nothing at or above half that rate: a band
+        reaching there cannot be designed, and would fail only when the first window comes."""
+        fs = self.can.sample_rate_hz
+        if not self.band.high_hz < fs / 2:
+            raise ValueError(f"band.high_hz ({self.band.high_hz:g} Hz) must be below half of can.sample_rate_hz "
+                             f"({fs:g} Hz)")
+        return self
+
+    @model_validator(mode="after")
     def _speed_required_and_present(self) -> Config:
         """``quality.require_speed`` with no speed message would make every window ``no_speed``."""
         if self.quality.require_speed and self.can.speed_message is None:

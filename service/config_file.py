@@ -10,6 +10,8 @@ import yaml
 
 from service.errors import ConfigError
 
+MAX_VALUES = 100_000  # keys and values of a file, aliases expanded; a real config holds hundreds
+
 
 class _DuplicateKeyError(yaml.YAMLError):
     """A key given twice in one YAML mapping (PyYAML itself keeps the last one silently)."""
@@ -45,7 +47,7 @@ def read_config_file(path: Path) -> dict[str, Any]:
 
     Every way a file can be unusable is a ``ConfigError`` naming the file: unreadable, not
     UTF-8 (with the byte offset, so an editor can find a stray latin-1 ``ä``), not YAML, a
-    key given twice, or not a mapping.
+    key given twice, not a mapping, or more than ``MAX_VALUES`` values (aliases expanded).
     """
     try:
         raw = path.read_bytes()
@@ -65,7 +67,29 @@ def read_config_file(path: Path) -> dict[str, Any]:
         raise ConfigError(f"config file {path} is not valid YAML: {exc}") from exc
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path} must hold a mapping, got {type(data).__name__}")
+    if _more_values_than(data, MAX_VALUES):
+        raise ConfigError(f"config file {path} holds more than {MAX_VALUES} values once its YAML aliases "
+                          f"(*name) are expanded: a configuration needs far fewer")
     return data
+
+
+def _more_values_than(data: object, limit: int) -> bool:
+    """Whether ``data`` counts more than ``limit`` values, a value reached through several
+    aliases counted each time. Stops at the limit, so a file of nested aliases (a few
+    lines that expand to billions of values, which validation would walk for ever) costs
+    no more than ``limit`` steps."""
+    stack, seen = [data], 0
+    while stack:
+        seen += 1
+        if seen > limit:
+            return True
+        node = stack.pop()
+        if isinstance(node, dict):
+            stack.extend(node.keys())
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
+    return False
 
 
 __all__ = ["read_config_file"]

@@ -178,7 +178,9 @@ class DbcDecoder:
             message = lay.message if lay is not None else name
             if message not in self._layouts:
                 problems.append(f"message {message} is missing")
-            elif name == self.speed_message:
+                continue
+            problems += self._id_shared(message)
+            if name == self.speed_message:
                 if self.speed_signal not in {s.name for s in self._db.get_message_by_name(name).signals}:
                     problems.append(f"message {name} lacks signal {self.speed_signal}")
             elif lay is not None:
@@ -186,7 +188,15 @@ class DbcDecoder:
             else:
                 problems += node_spec(name, self._db.get_message_by_name(name), _contract_layout(name))[1]
         if problems:
-            raise DbcError(f"DBC {self._source}: " + "; ".join(problems))
+            raise DbcError(f"DBC {self._source}: " + "; ".join(dict.fromkeys(problems)))
+
+    def _id_shared(self, message: str) -> list[str]:
+        """Frames are matched to messages by ID: a required message whose ID (and frame
+        format) another message has too would be decoded as whichever the DBC gave last."""
+        lay = self._layouts[message]
+        others = [o.name for o in self._layouts.values()
+                  if o.name != message and o.frame_id == lay.frame_id and o.extended == lay.extended]
+        return [f"message {message} shares frame ID 0x{lay.frame_id:X} with {', '.join(others)}"] if others else []
 
     # ---------------------------------------------------------------- decoding
     def decode_signals(self, name: str, data: np.ndarray, stats: InputStats | None = None) -> dict[str, np.ndarray]:

@@ -11,7 +11,9 @@ readers ignore are invisible here; when a reader raises it cannot resume, so the
 of the file is lost and counted once as ``reader_error``, with the reason in
 ``stats.reader_errors`` (the replay then names the log and exits 2; strict mode raises
 ``LogFormatError`` whose ``line_number`` is the record number). A BLF cut short
-raises nothing: its header's byte and object counts tell, and it is counted the same way.
+raises nothing: its header's byte and object counts tell, and it is counted the same way;
+nor does an ASC cut short, whose last line is not the ``End TriggerBlock`` its writers
+close it with (an ``.asc.gz`` is not checked: that would read it twice).
 
 ``write_candump`` is vectorised (one byte matrix per line shape) so that the simulator can
 write hours of frames in seconds.
@@ -119,7 +121,7 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
                 ts, aid, ext, payload, fd = [], [], [], [], []
         if ts:
             yield _batch(ts, aid, ext, payload, fd, stats)
-        short = _short_of_header(reader, path, stats.lines - first)
+        short = _short_of_header(reader, path, stats.lines - first) or _asc_cut_short(path)
         if short is not None:
             if strict:
                 raise LogFormatError(f"{path}: {short}", line_number=stats.lines - first + 1, unit="record")
@@ -166,6 +168,24 @@ def _short_of_header(reader: object, path: Path, records: int) -> str | None:
     if count and records < count:
         return f"the file ends after {records} of the {count} objects its header states"
     return None
+
+
+ASC_END = b"End TriggerBlock"
+ASC_TAIL_BYTES = 4096
+
+
+def _asc_cut_short(path: Path) -> str | None:
+    """An ASC log's last line is ``End TriggerBlock``; one without it was cut short (a
+    logger killed, a copy interrupted) and python-can's reader passes the cut line over
+    without a word. An empty file is an empty recording, not a cut one."""
+    if _suffix(path) != ".asc":
+        return None
+    with open(path, "rb") as fh:
+        fh.seek(max(0, path.stat().st_size - ASC_TAIL_BYTES))
+        tail = fh.read().rstrip()
+    if not tail or tail.rsplit(b"\n", 1)[-1].strip() == ASC_END:
+        return None
+    return f"the file is cut short: its last line is not '{ASC_END.decode()}'"
 
 
 def _batch(ts: list[float], aid: list[int], ext: list[bool], payload: list[bytes], fd: list[bool],

@@ -111,7 +111,8 @@ def settling_samples(low_hz: float, high_hz: float, fs: float, order: int = 4, *
     autocorrelation of the forward filter's impulse response); a disturbance at sample j
     reaches the output within ± this many samples.
     """
-    n = int(max_s * fs)
+    check_band(low_hz, high_hz, fs, order)
+    n = max(int(max_s * fs), 1)  # a rate below 1 / max_s still has the impulse's own lag
     r = np.fft.irfft(_spectral_gain(4 * n, low_hz, high_hz, fs, order), 4 * n)[:n]  # lags 0..n-1
     e = r**2
     tail = np.cumsum(e[::-1])[::-1]  # energy from lag k on

@@ -1,0 +1,51 @@
+"""Config inputs found by ``tests.bench.fuzz_inputs`` to hang or crash the CLI, refused now
+with a message naming the problem (exit status 2)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from service.cli import main as cli_main
+from service.config import load_config
+from service.errors import ConfigError
+
+ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{c}: &{c} [*{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}, *{p}]\n"
+    for p, c in zip("abcde", "bcdef", strict=True)) + "can: *f\n"  # 9**6 values: a few seconds to walk
+
+
+@pytest.mark.timeout(20)
+def test_yaml_aliases_that_expand_past_the_limit_are_refused_not_walked(tmp_path: Path) -> None:
+    """Nested aliases: each level multiplies the values by 9, and nine levels (9**9) had
+    validation walking them for ever; six are enough to be over the limit."""
+    f = tmp_path / "bomb.yaml"
+    f.write_text(ALIAS_BOMB)
+    with pytest.raises(ConfigError, match=r"bomb\.yaml holds more than 100000 values"):
+        load_config(f)
+
+
+def test_yaml_aliases_of_ordinary_size_still_load(tmp_path: Path) -> None:
+    f = tmp_path / "anchors.yaml"
+    f.write_text("alarms: &alarms {zeta2_low: 0.18}\nwindow: {hop_s: 5}\n")
+    assert load_config(f).alarms.zeta2_low == 0.18
+
+
+@pytest.mark.parametrize("rate", [1e-9, 2.0, 20.0, 24.0])
+def test_a_band_at_or_above_half_the_sample_rate_is_a_config_error(
+        tmp_path: Path, rate: float, capsys: pytest.CaptureFixture[str]) -> None:
+    """A sample rate of 1e-9 Hz crashed the replay with ZeroDivisionError; 2 and 20 Hz
+    failed only at the first window, with exit status 1."""
+    f = tmp_path / "c.yaml"
+    f.write_text(f"can:\n  sample_rate_hz: {rate}\n")
+    with pytest.raises(ConfigError, match=r"band\.high_hz \(12 Hz\) must be below half of can\.sample_rate_hz"):
+        load_config(f)
+    assert cli_main(["config", "--check", str(f)]) == 2
+    assert "must be below half of can.sample_rate_hz" in capsys.readouterr().err
+
+
+def test_a_band_just_below_half_the_sample_rate_loads(tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("can:\n  sample_rate_hz: 24.1\n")
+    assert load_config(f).can.sample_rate_hz == 24.1

@@ -54,6 +54,13 @@ class PositionTable:
             raise ConfigError(f"calibration of position {self.name}: band must satisfy 0 < low < high")
         if any(b <= a for a, b in zip(self.speeds_kmh[:-1], self.speeds_kmh[1:], strict=True)):
             raise ConfigError(f"calibration of position {self.name}: speeds must ascend")
+        # a NaN compares false, so the checks above let one through to the mapping (a NaN ρ
+        # cell gave windows an estimate; a NaN ζ2 failed at the first window, exit status 1)
+        if not (np.isfinite(self.speeds_kmh).all() and np.isfinite(self.zeta2).all()
+                and np.isfinite(np.asarray(self.rho, float)).all()):
+            raise ConfigError(f"calibration of position {self.name}: speeds, ζ2 and ρ must be finite numbers")
+        if any(b <= a for a, b in zip(self.zeta2[:-1], self.zeta2[1:], strict=True)):
+            raise ConfigError(f"calibration of position {self.name}: the ζ2 grid must ascend")
 
     def _bin(self, speed_kmh: float | None) -> tuple[int, int, float]:
         s = np.asarray(self.speeds_kmh)
@@ -159,7 +166,7 @@ def read_calibration(path: Path) -> Calibration:
     """ConfigError (exit status 2) for a missing, unreadable or malformed file."""
     try:
         data = yaml.load(path.read_text(encoding="utf-8"), Loader=_LOADER)
-    except (OSError, yaml.YAMLError) as exc:
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read calibration {path}: {exc}") from exc
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ConfigError(f"{path} is not a {FORMAT} file")

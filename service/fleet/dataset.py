@@ -168,7 +168,7 @@ class FleetDataset:
             for old in self.files(kind, replaces):
                 if old.name == f"part-{tag}.parquet":
                     plan.deletes.append(old)
-                    plan.replaced += pq.read_metadata(old).num_rows
+                    plan.replaced += _row_count(old)
         for vid, date in sorted({(v, d) for v, d in zip(table["vehicle_id"].to_pylist(),
                                                          table["date"].to_pylist())}):
             part = table.filter(pc.and_(pc.equal(table["vehicle_id"], vid), pc.equal(table["date"], date)))
@@ -274,6 +274,15 @@ class FleetDataset:
                 yield
             finally:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+
+def _row_count(path: Path) -> int:
+    """The rows of a stored file, from its footer (a file cut short or corrupt has none)."""
+    try:
+        return int(pq.read_metadata(path).num_rows)
+    except (OSError, pa.ArrowException) as exc:
+        raise StoreError(f"fleet dataset: cannot read {path}: {exc}") from exc
 
 
 def _kind_of(path: Path, root: Path) -> TableKind:

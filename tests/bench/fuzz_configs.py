@@ -9,12 +9,14 @@ base log with an absolute ``can.dbc`` so that the case folder is self-contained.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from service.calibration.calfile import Calibration, PositionTable, write_calibration
 from service.config import DEFAULT_CONFIG_PATH, DEFAULT_DBC_PATH
 from tests.bench.fuzz_case import Case
 
@@ -58,6 +60,31 @@ def _dbcs() -> dict[str, str]:
         "empty": "",
         "binary": "\x00\x01\x02\xff" * 100,
     }
+
+
+def _calibrations(work: Path) -> dict[str, Path]:
+    """A valid calibration of the four positions, and copies wrong in one way each."""
+    table = PositionTable(name="1", over="front", band_hz=(3.0, 8.0), speeds_kmh=(100.0, 200.0),
+                          zeta2=(0.1, 0.5, 1.0), rho=((-0.6, -0.2, 0.2), (-0.4, 0.0, 0.4)))
+    good = work / "cal_good.yaml"
+    write_calibration(Calibration(positions={n: dataclasses.replace(table, name=n) for n in "1234"}, vehicle={}),
+                      good)
+    text = good.read_text()
+    variants = {"band_inverted": ("band_hz: [3.0, 8.0]", "band_hz: [8.0, 3.0]"),
+                "band_above_nyquist": ("band_hz: [3.0, 8.0]", "band_hz: [3.0, 150.0]"),
+                "band_text": ("band_hz: [3.0, 8.0]", "band_hz: '3-8'"),
+                "speeds_descending": ("speeds_kmh: [100.0, 200.0]", "speeds_kmh: [200.0, 100.0]"),
+                "zeta2_nan": ("zeta2: [0.1, 0.5, 1.0]", "zeta2: [0.1, .nan, 1.0]"),
+                "rho_nan": ("- [-0.6, -0.2, 0.2]", "- [-0.6, .nan, 0.2]"),
+                "rho_short_row": ("- [-0.6, -0.2, 0.2]", "- [-0.6, -0.2]"),
+                "format_other": ("dampwatch-calibration/1", "dampwatch-calibration/9")}
+    out = {"good": good}
+    for name, (old, new) in variants.items():
+        out[name] = work / f"cal_{name}.yaml"
+        out[name].write_text(text.replace(old, new, 1))
+    out["binary"] = work / "cal_binary.yaml"
+    out["binary"].write_bytes(b"\xff\xfe\x00format")
+    return out
 
 
 def config_cases(work: Path) -> list[Case]:
@@ -105,6 +132,8 @@ def config_cases(work: Path) -> list[Case]:
         "metrics_bad_port": _variant({"metrics.enabled": True, "metrics.port": 70000}),
         "full_vehicle_with_2dof_keys": _variant({"vehicle.model": "full"}),
     }
+    for name, path in _calibrations(work).items():
+        configs[f"calibration_{name}"] = _variant({"estimate.calibration": str(path)})
     for name, text in _dbcs().items():
         dbc = work / f"bad_{name}.dbc"
         dbc.write_text(text, errors="surrogateescape")

@@ -3,10 +3,14 @@ with a message naming the problem (exit status 2)."""
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from service.calibration.calfile import PositionTable, read_calibration
 from service.cli import main as cli_main
 from service.config import load_config
 from service.errors import ConfigError
@@ -49,3 +53,32 @@ def test_a_band_just_below_half_the_sample_rate_loads(tmp_path: Path) -> None:
     f = tmp_path / "c.yaml"
     f.write_text("can:\n  sample_rate_hz: 24.1\n")
     assert load_config(f).can.sample_rate_hz == 24.1
+
+
+def _table(**change: Any) -> PositionTable:
+    """A valid table with ``change``; built first, so that only the change can be refused."""
+    good = PositionTable(name="1", over="front", band_hz=(3.0, 8.0), speeds_kmh=(100.0, 200.0),
+                         zeta2=(0.1, 0.5, 1.0), rho=((-0.6, -0.2, 0.2), (-0.4, 0.0, 0.4)))
+    return dataclasses.replace(good, **change)
+
+
+@pytest.mark.parametrize("change", [{"rho": ((-0.6, math.nan, 0.2), (-0.4, 0.0, 0.4))},
+                                    {"zeta2": (0.1, math.nan, 1.0)}, {"speeds_kmh": (100.0, math.inf)}])
+def test_a_calibration_table_with_a_non_finite_number_is_refused(change: dict[str, Any]) -> None:
+    """A NaN ρ cell gave windows an estimate without a word; a NaN ζ2 failed at the first
+    window with a message about the vehicle (exit status 1)."""
+    with pytest.raises(ConfigError, match="must be finite numbers"):
+        _table(**change)
+
+
+def test_a_calibration_whose_zeta2_grid_does_not_ascend_is_refused() -> None:
+    with pytest.raises(ConfigError, match="the ζ2 grid must ascend"):
+        _table(zeta2=(0.1, 1.0, 0.5))
+
+
+def test_a_calibration_file_that_is_not_utf8_is_a_config_error(tmp_path: Path) -> None:
+    """It raised UnicodeDecodeError: a traceback from replay."""
+    f = tmp_path / "cal.yaml"
+    f.write_bytes(b"\xff\xfe\x00format")
+    with pytest.raises(ConfigError, match="cannot read calibration"):
+        read_calibration(f)

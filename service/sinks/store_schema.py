@@ -207,6 +207,10 @@ def _check_version(conn: sqlite3.Connection, path: Path) -> None:
         row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"store {path} is not a dampwatch store: {exc}") from exc
-    if row is None or int(row[0]) != SCHEMA_VERSION:
+    try:
+        version = None if row is None else int(row[0])
+    except (TypeError, ValueError):  # a file anyone wrote: any text may stand there
+        version = None
+    if version != SCHEMA_VERSION:
         found = None if row is None else row[0]
         raise StoreError(f"store {path} has schema version {found}, this dampwatch needs {SCHEMA_VERSION}")

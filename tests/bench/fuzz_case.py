@@ -12,13 +12,15 @@ import numpy as np
 class Case:
     """``argv``: the ``dampwatch`` arguments, run in the cases' folder. ``same_as``: a case
     whose window and alarm lines this one must reproduce exactly. ``expect_status``: the
-    exit status the case must give (None: any of 0, 1, 2 with a message)."""
+    exit status the case must give (None: any of 0, 1, 2 with a message). ``after``: an
+    earlier case that writes what this one reads (it runs once that one has ended)."""
 
     name: str
     argv: tuple[str, ...]
     same_as: str | None = None
     expect_status: int | None = None
     env: Mapping[str, str] = field(default_factory=dict)
+    after: str | None = None
 
 
 def flip_bytes(data: bytes, n: int, rng: np.random.Generator) -> bytes:

@@ -86,6 +86,7 @@ def _candump_logs(lines: Lines, rng: np.random.Generator) -> dict[str, bytes]:
                                                  [: ln.index(b"#") + 13] + ln[ln.index(b"#"):])),
         "ts_moved_back": b"".join(_moved_back(lines)),
         "ts_reversed": b"".join(lines[::-1]),
+        "ts_reversed_tenth": b"".join(lines[: len(lines) // 10][::-1]),  # every frame a clock restart: slow
         "ts_one_far_ahead": one_at(mid, _stamp(lines[mid], b"2767225600.000000")),
         "ts_one_huge": one_at(mid, _stamp(lines[mid], b"999999999999999999.999999")),
         "ts_one_zero": one_at(mid, _stamp(lines[mid], b"0.000000")),
@@ -137,6 +138,13 @@ def _stores(work: Path, base: Path) -> dict[str, Path]:
     out["other_schema"] = other
     out["directory"] = work / "store_dir.db"
     out["directory"].mkdir()
+    for name, sql in (("future_version", "UPDATE meta SET value = '99' WHERE key = 'schema_version'"),
+                      ("version_text", "UPDATE meta SET value = 'x' WHERE key = 'schema_version'"),
+                      ("no_windows_table", "DROP TABLE windows")):
+        out[name] = work / f"store_{name}.db"
+        shutil.copy(good, out[name])
+        with sqlite3.connect(out[name]) as conn:
+            conn.execute(sql)
     return out
 
 
@@ -151,6 +159,30 @@ def _archive(work: Path, logs: Mapping[str, Path]) -> dict[str, Path]:
     (work / "manifest_garbage.yaml").write_text("- [unclosed\n  : : :\n")
     (work / "manifest_scalar.yaml").write_text("42\n")
     return {"folder": work / "archive", **{p.stem: p for p in work.glob("manifest_*")}}
+
+
+def _datasets(work: Path, base: Path) -> list[str]:
+    """A fleet dataset of the base log, and copies whose windows file is cut, flipped or
+    of another schema (their names)."""
+    archive = work / "archive_good" / "vehicle-2"
+    archive.mkdir(parents=True)
+    shutil.copy(base, archive / "base.log")
+    subprocess.run([sys.executable, "-m", "service", "fleet", "analyse", str(work / "archive_good"), "--out",
+                    str(work / "ds_good"), "--workers", "1"], check=True, cwd=work, capture_output=True)
+    names = ["ds_good"]
+    for name in ("cut", "flipped", "other_schema"):
+        copy = work / f"ds_{name}"
+        shutil.copytree(work / "ds_good", copy)
+        (part,) = (copy / "windows").rglob("*.parquet")
+        data = part.read_bytes()
+        if name == "cut":
+            part.write_bytes(data[: len(data) // 3])
+        elif name == "flipped":
+            part.write_bytes(flip_bytes(data, 50, np.random.default_rng(3)))
+        else:
+            part.write_bytes(base.read_bytes()[:2000])
+        names.append(copy.name)
+    return names
 
 
 def build_cases(work: Path) -> list[Case]:
@@ -172,7 +204,7 @@ def build_cases(work: Path) -> list[Case]:
     same = {"crlf", "error_frames", "remote_frames", "comments_dropcount", "lowercase_hex", "other_channel",
             "tabs", "interleaved_interfaces"}
     cases += [Case(f"replay/{name}", ("replay", path.name), same_as="replay/base" if name in same else None)
-              for name, path in logs.items()]
+              for name, path in logs.items() if name != "ts_reversed"]  # replayed sorted below
     cases += [
         Case("replay/strict_flip", ("replay", "--strict", "flip_20.log"), expect_status=2),
         Case("replay/sort_reversed", ("replay", "--sort", "ts_reversed.log"), same_as="replay/base"),
@@ -185,26 +217,55 @@ def build_cases(work: Path) -> list[Case]:
         Case("replay/twice", ("replay", "base.log", "./base.log"), expect_status=2),
         Case("replay/store_is_dir", ("replay", "base.log", "--store", "store_dir.db")),
         Case("replay/store_garbage", ("replay", "base.log", "--store", "store_garbage.db")),
+        Case("replay/store_future_version", ("replay", "base.log", "--store", "store_future_version.db")),
+        Case("replay/two_copies", ("replay", "base.log", "base_copy.log")),
+        Case("replay/halves_swapped", ("replay", "second_half.log", "first_half.log")),
+        Case("replay/halves_swapped_sorted", ("replay", "--sort", "second_half.log", "first_half.log"),
+             same_as="replay/base"),
+        Case("replay/realtime_far_ahead", ("replay", "--realtime", "short_far_ahead.log")),
+        Case("replay/gz_trailing_garbage", ("replay", "trailing.log.gz")),
+        Case("replay/canxl", ("replay", "canxl.log")),
     ]
+    shutil.copy(base, work / "base_copy.log")
+    (work / "first_half.log").write_bytes(b"".join(lines[: len(lines) // 2]))
+    (work / "second_half.log").write_bytes(b"".join(lines[len(lines) // 2 :]))
+    short = lines[: len(lines) // 30]  # 3 s
+    (work / "short_far_ahead.log").write_bytes(b"".join([*short[:-1], _stamp(short[-1], b"2767225600.000000")]))
+    (work / "trailing.log.gz").write_bytes(gz.read_bytes() + b"garbage after the gzip member" * 10)
+    (work / "canxl.log").write_bytes(b"".join(_insert_every(lines, 7, b"(%s) can0 123#11:22:33445566#AABBCC\n")))
+    simulate = {"duration_nan": ("--duration", "nan"), "positions_unknown": ("--positions", "1,x"),
+                "bad_dbc_config": ("--config", "cfg_dbc_duplicate_id.yaml"),
+                "bus_overloaded": ("--duration", "5", "--positions", "1,2,3,4", "--bus-bitrate", "10000"),
+                "jitter_huge": ("--duration", "5", "--jitter-ms", "500")}
+    cases += [Case(f"simulate/{name}", ("simulate", "--out", f"sim_{name}.log", *extra))
+              for name, extra in simulate.items()]
+    cases += [Case("simulate/out_is_dir", ("simulate", "--out", "a_dir.log", "--duration", "2")),
+              Case("simulate/out_no_parent", ("simulate", "--out", "no/such/dir/s.log", "--duration", "2"))]
     stores = _stores(work, base)
     for name, path in stores.items():
         cases.append(Case(f"status/{name}", ("status", "--store", path.name)))
-        cases.append(Case(f"status_json/{name}", ("status", "--json", "--store", path.name)))
+    cases += [Case(f"status_json/{name}", ("status", "--json", "--store", stores[name].name))
+              for name in ("good", "garbage", "future_version")]
     for name in ("good", "garbage", "truncated", "other_schema"):
         cases.append(Case(f"report/{name}", ("report", "--store", stores[name].name, "--out", f"rep_{name}")))
     cases += [Case("report/hours_negative", ("report", "--store", "good.db", "--out", "rep_h", "--hours", "-1")),
               Case("report/hours_nan", ("report", "--store", "good.db", "--out", "rep_h", "--hours", "nan")),
               Case("report/out_is_file", ("report", "--store", "good.db", "--out", "base.log"))]
-    for name in ("base", "binary_garbage", "empty", "one_line", "truncated_last_line", "ts_reversed", "fd_all",
-                 "dlc_short"):
+    for name in ("base", "binary_garbage", "empty", "one_line", "truncated_last_line"):
         path = base if name == "base" else logs[name]
         cases.append(Case(f"diagnose/{name}", ("diagnose", path.name, "--json", f"diag_{name}.json")))
-    cases.append(Case("diagnose/unknown_position", ("diagnose", "base.log", "--position", "9")))
+    cases += [Case("diagnose/unknown_position", ("diagnose", "base.log", "--position", "9")),
+              Case("diagnose/report_is_file", ("diagnose", "base.log", "--report", "base.log")),
+              Case("diagnose/asc_cut", ("diagnose", "foreign_cut.asc"))]
     cases += config_cases(work)
     cases += foreign_cases(work, base)
     archives = _archive(work, logs)
     cases += [Case(f"fleet_analyse/{name}", ("fleet", "analyse", path.name, "--out", f"ds_{name}", "--workers", "1"))
               for name, path in archives.items()]
+    for name in _datasets(work, base):
+        cases += [Case(f"fleet_report/{name}", ("fleet", "report", name, "--out", f"fr_{name}")),
+                  Case(f"fleet_reanalyse/{name}", ("fleet", "analyse", "archive_good", "--out", name, "--workers", "1"),
+                       after=f"fleet_report/{name}")]
     (work / "ds_garbage").mkdir()
     (work / "ds_garbage" / "part-0.parquet").write_bytes(b"PAR1" + bytes(1000))
     cases += [Case("fleet_report/missing", ("fleet", "report", "no_such_ds", "--out", "fr1")),

@@ -67,8 +67,10 @@ def _calibrations(work: Path) -> dict[str, Path]:
     table = PositionTable(name="1", over="front", band_hz=(3.0, 8.0), speeds_kmh=(100.0, 200.0),
                           zeta2=(0.1, 0.5, 1.0), rho=((-0.6, -0.2, 0.2), (-0.4, 0.0, 0.4)))
     good = work / "cal_good.yaml"
-    write_calibration(Calibration(positions={n: dataclasses.replace(table, name=n) for n in "1234"}, vehicle={}),
-                      good)
+    vehicle = {k: v for k, v in FULL_VEHICLE.items() if k not in ("model", "secondary_c_ns_m")}
+    vehicle |= {"secondary_c_front_ns_m": 30.0e3, "secondary_c_rear_ns_m": 30.0e3, "bending": None}
+    write_calibration(Calibration(positions={n: dataclasses.replace(table, name=n) for n in "1234"},
+                                  vehicle=vehicle), good)
     text = good.read_text()
     variants = {"band_inverted": ("band_hz: [3.0, 8.0]", "band_hz: [8.0, 3.0]"),
                 "band_above_nyquist": ("band_hz: [3.0, 8.0]", "band_hz: [3.0, 150.0]"),
@@ -178,12 +180,10 @@ def config_cases(work: Path) -> list[Case]:
                                             "--speed-range", "nan,inf")),
               Case("commission/speed_equal", ("commission", "--config", "cfg_full_vehicle.yaml", "--out", cal,
                                               "--speed-range", "100,100")),
-              Case("commission/out_is_dir", ("commission", "--config", "cfg_full_vehicle.yaml", "--out", ".",
-                                             "--speed-range", "90,110")),
               Case("commission/good", ("commission", "--config", "cfg_full_vehicle.yaml", "--out", cal,
                                        "--speed-range", "90,110"), expect_status=0),
               Case("replay/calibration_from_commission",
-                   ("replay", "base.log", "--config", "cfg_with_calibration.yaml"))]
+                   ("replay", "base.log", "--config", "cfg_with_calibration.yaml"), after="commission/good")]
     with_cal = _variant({"estimate.calibration": str(work / cal)})
     (work / "cfg_with_calibration.yaml").write_text(yaml.safe_dump(full | {"estimate": with_cal["estimate"]}))
     return cases

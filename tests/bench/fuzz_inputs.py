@@ -1,6 +1,6 @@
 """Fuzz the inputs a user hands dampwatch: logs, configs, stores, archives, through the CLI.
 
-Usage: .venv/bin/python -m tests.bench.fuzz_inputs [--only SUBSTRING] [--timeout S] [--keep DIR]
+Usage: .venv/bin/python -m tests.bench.fuzz_inputs [--only SUBSTRING] [--timeout S] [--keep DIR] [--jobs N]
 
 Every case (``tests.bench.fuzz_cases``) is written into a temp dir and run as its own
 ``python -m service ...`` subprocess with a timeout; the table shows the case, the exit
@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -106,20 +107,49 @@ def judge(case: Case, status: int | None, stdout: str, stderr: str, reference: d
     return "ok", first
 
 
-def run_case(case: Case, work: Path, timeout: float, reference: dict[str, str]) -> Outcome:
+@dataclass(frozen=True)
+class Run:
+    """What one case's process gave (status None: killed at the timeout)."""
+
+    status: int | None
+    stdout: str
+    stderr: str
+    seconds: float
+
+
+def run_case(case: Case, work: Path, timeout: float) -> Run:
     env = {**os.environ, "PYTHONPATH": str(REPO), **case.env}
     t0 = time.perf_counter()
     try:
         proc = subprocess.run([sys.executable, "-m", "service", *case.argv], cwd=work, env=env,
                               capture_output=True, text=True, errors="replace", timeout=timeout, check=False)
-        status: int | None = proc.returncode
-        stdout, stderr = proc.stdout, proc.stderr
+        return Run(proc.returncode, proc.stdout, proc.stderr, time.perf_counter() - t0)
     except subprocess.TimeoutExpired as exc:
-        status, stdout = None, ""
         stderr = exc.stderr.decode(errors="replace") if isinstance(exc.stderr, bytes) else (exc.stderr or "")
-    reference[case.name] = stdout
-    verdict, message = judge(case, status, stdout, stderr, reference)
-    return Outcome(case, status, message, verdict, time.perf_counter() - t0)
+        return Run(None, "", stderr, time.perf_counter() - t0)
+
+
+def run_all(cases: list[Case], work: Path, timeout: float, jobs: int) -> list[Outcome]:
+    """Run ``cases`` on ``jobs`` threads, in list order; a case with ``after`` starts when
+    that (earlier) case has ended. Judged once all have run (``same_as`` needs its reference)."""
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        runs: dict[str, Future[Run]] = {}
+
+        def one(case: Case) -> Run:
+            if case.after is not None and case.after in runs:
+                runs[case.after].result()
+            return run_case(case, work, timeout)
+
+        for case in cases:
+            runs[case.name] = pool.submit(one, case)
+        done = {name: f.result() for name, f in runs.items()}
+    reference = {name: r.stdout for name, r in done.items()}
+    outcomes = []
+    for case in cases:
+        r = done[case.name]
+        verdict, message = judge(case, r.status, r.stdout, r.stderr, reference)
+        outcomes.append(Outcome(case, r.status, message, verdict, r.seconds))
+    return outcomes
 
 
 def print_table(outcomes: list[Outcome]) -> None:
@@ -138,6 +168,7 @@ def main() -> int:
     ap.add_argument("--only", default="", help="run the cases whose name contains this (and their references)")
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per case before it counts as a hang")
     ap.add_argument("--keep", type=Path, default=None, help="write the cases here and keep them")
+    ap.add_argument("--jobs", type=int, default=2, help="cases run at once (default 2)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="dampwatch-fuzz-") as tmp:
         work = args.keep or Path(tmp)
@@ -146,9 +177,8 @@ def main() -> int:
         cases = build_cases(work)
         print(f"{len(cases)} cases written to {work} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
         wanted = {c.name for c in cases if args.only in c.name}
-        wanted |= {c.same_as for c in cases if c.name in wanted and c.same_as is not None}
-        reference: dict[str, str] = {}
-        outcomes = [run_case(c, work, args.timeout, reference) for c in cases if c.name in wanted]
+        wanted |= {dep for c in cases if c.name in wanted for dep in (c.same_as, c.after) if dep is not None}
+        outcomes = run_all([c for c in cases if c.name in wanted], work, args.timeout, args.jobs)
     print_table(outcomes)
     print(f"total {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 1 if any(o.verdict != "ok" for o in outcomes) else 0

@@ -1,0 +1,27 @@
+"""Store inputs found by ``tests.bench.fuzz_inputs`` to crash the CLI: refused with a
+``StoreError`` naming the file now."""
+
+from __future__ import annotations
+
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from service.errors import StoreError
+from service.sinks.store import StoreSink
+from service.sinks.store_reader import StoreReader
+
+
+@pytest.mark.parametrize("version", ["x", "", "1.5"])
+def test_a_schema_version_that_is_not_a_number_is_a_store_error(tmp_path: Path, version: str) -> None:
+    """``int()`` of the stored text raised ValueError: ``status`` showed a traceback."""
+    path = tmp_path / "s.db"
+    StoreSink(path).close()
+    with sqlite3.connect(path) as conn:
+        conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (version,))
+    conn.close()
+    with pytest.raises(StoreError, match=rf"store {path} has schema version {version}, this dampwatch needs 1"):
+        StoreReader(path)
+    with pytest.raises(StoreError, match="has schema version"):
+        StoreSink(path)

@@ -29,6 +29,7 @@ from typing import Literal
 import numpy as np
 import pyarrow as pa
 
+from service.canio.frames import MAX_EPOCH_S
 from service.errors import InputError
 
 TableKind = Literal["windows", "alarms", "health"]
@@ -129,8 +130,9 @@ def make_rows(kind: TableKind, records: Iterable[Mapping[str, object]], *, vehic
         rec = {k: v for k, v in rec.items() if k != "type"}
         stamp = "bus_time" if kind == "health" else time_key
         t = _number(rec.get(stamp))
-        if t is None:
-            raise InputError(f"a {kind} record without a finite {stamp}: {str(dict(rec))[:200]}")
+        if t is None or not 0.0 <= t <= MAX_EPOCH_S:  # a year past 9999 has no date (report, partition)
+            raise InputError(f"a {kind} record without a {stamp} in [0, {MAX_EPOCH_S:g}] epoch seconds: "
+                             f"{str(dict(rec))[:200]}")
         row: dict[str, object] = {"vehicle_id": vehicle_id, "source": source, "date": None}
         if kind == "windows":
             row["window_end_ms"] = _ms(t, "window_end")

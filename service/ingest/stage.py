@@ -3,10 +3,11 @@
 Per batch of frames, in reception order:
 
 1. **Screen** (``Ingest.screen``): stamps far ahead of the stream (``ForwardJumpFilter``)
-   are held or dropped, and frames with a non-finite stamp are dropped; both counted in
-   ``stats.skipped``. A caller that must see the screened frames before they are decoded
-   (a realtime replay paces on them) screens first and hands them to ``feed_screened``;
-   everyone else calls ``feed``. Either way each frame is screened once.
+   are held or dropped, and frames with a non-finite stamp, or one outside [0,
+   ``MAX_EPOCH_S``], are dropped; all counted in ``stats.skipped``. A caller that must see
+   the screened frames before they are decoded (a realtime replay paces on them) screens
+   first and hands them to ``feed_screened``; everyone else calls ``feed``. Either way each
+   frame is screened once.
 2. **Stream evidence**: every frame's stamp and ID go to the clock source
    (``ClockSource.note_stream``), which watches the receiver as a whole (a poll lattice, a
    serial bus) and says which frames waited for the bus.
@@ -31,7 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from service.canio.decode import DbcDecoder, Decoded
-from service.canio.frames import FrameBatch, InputStats, SampleBatch, SpeedBatch
+from service.canio.frames import MAX_EPOCH_S, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
 from service.ingest.numbering import NodeNumbering
 from service.ingest.time_outliers import ForwardJumpFilter
@@ -39,6 +40,7 @@ from service.timing.factory import clock_factory
 from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
+OUT_OF_RANGE_REASON = "timestamp_out_of_range"  # below 0 or past MAX_EPOCH_S
 
 
 class DecoderLike(Protocol):
@@ -196,11 +198,15 @@ class Ingest:
     def screen(self, batch: FrameBatch) -> FrameBatch:
         """The frames of ``batch`` (and of any held before) that may go on now; see step 1."""
         batch = self._jumps.push(batch)
-        finite = np.isfinite(batch.timestamp)
-        if finite.all():
+        ts = batch.timestamp
+        usable = (ts >= 0.0) & (ts <= MAX_EPOCH_S)  # False for NaN too
+        if usable.all():
             return batch
-        self.stats.skip(NON_FINITE_REASON, int((~finite).sum()))
-        return batch.take(finite)
+        finite = np.isfinite(ts)
+        for reason, bad in ((NON_FINITE_REASON, ~finite), (OUT_OF_RANGE_REASON, finite & ~usable)):
+            if bad.any():
+                self.stats.skip(reason, int(bad.sum()))
+        return batch.take(usable)
 
     def feed(self, batch: FrameBatch) -> TimedBatch:
         """Screen, decode and re-clock ``batch`` (any size, reception order)."""

@@ -54,6 +54,12 @@ def _insert_every(lines: Lines, step: int, extra: bytes) -> Lines:
     return out
 
 
+def _shifted(lines: Lines, to: int) -> bytes:
+    """The log with its first stamp moved to ``to`` seconds (exact: integer arithmetic)."""
+    first = int(lines[0][1 : lines[0].index(b".")])
+    return b"".join(b"(%d%s" % (int(ln[1 : ln.index(b".")]) - first + to, ln[ln.index(b".") :]) for ln in lines)
+
+
 def _moved_back(lines: Lines) -> Lines:
     """A 5 s block of the middle written again 30 s later: stamps go back in the file."""
     n = len(lines)
@@ -96,6 +102,9 @@ def _candump_logs(lines: Lines, rng: np.random.Generator) -> dict[str, bytes]:
         "ts_long_fraction": b"".join(_every(lines, 3, lambda ln: ln.replace(b")", b"123456789012)", 1))),
         "ts_no_fraction": b"".join(_every(lines, 3, lambda ln: ln[: ln.index(b".")] + ln[ln.index(b")"):])),
         "ts_all_equal": b"".join(_stamp(ln, b"1767225600.000000") for ln in lines),
+        "ts_year_2286": _shifted(lines, 10**10),
+        "ts_float64_ms": _shifted(lines, 10**13),  # float64 holds these stamps to 2 ms
+        "ts_float64_s": _shifted(lines, 10**15),  # and these to 0.125 s
         "ts_zero_based": b"".join(_stamp(ln, b"%.6f" % (float(ln[1 : ln.index(b")")]) - 1767225600.0))
                                   for ln in lines),
         "fd_some": b"".join(_every(lines, 4, lambda ln: ln.replace(b"#", b"##0", 1))),

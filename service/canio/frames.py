@@ -12,10 +12,10 @@ from typing import Any
 import numpy as np
 
 EXTENDED_FLAG = 0x80000000  # a DBC's mark of a 29-bit ID (``BO_`` numbers)
-# Stamps are epoch (or log-relative) seconds in [0, MAX_EPOCH_S] (2096-10-02): float64 keeps
-# them to the microsecond there, and loses the sample period past 1e13 s (the clocks then
-# cannot tell the samples apart).
-MAX_EPOCH_S = 4e9
+# Stamps are epoch (or log-relative) seconds in [0, MAX_EPOCH_S] (2106-02-07): a double
+# steps by at most 0.48 µs there, and by more than the sample period past 1e13 s (the clocks
+# then cannot tell the samples apart).
+MAX_EPOCH_S = float(2**32)
 
 
 @dataclass(frozen=True)

@@ -131,7 +131,7 @@ def make_rows(kind: TableKind, records: Iterable[Mapping[str, object]], *, vehic
         stamp = "bus_time" if kind == "health" else time_key
         t = _number(rec.get(stamp))
         if t is None or not 0.0 <= t <= MAX_EPOCH_S:  # a year past 9999 has no date (report, partition)
-            raise InputError(f"a {kind} record without a {stamp} in [0, {MAX_EPOCH_S:g}] epoch seconds: "
+            raise InputError(f"a {kind} record without a {stamp} in [0, {MAX_EPOCH_S:.0f}] epoch seconds: "
                              f"{str(dict(rec))[:200]}")
         row: dict[str, object] = {"vehicle_id": vehicle_id, "source": source, "date": None}
         if kind == "windows":

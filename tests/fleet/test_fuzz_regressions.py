@@ -35,7 +35,7 @@ def test_an_uplink_window_stamped_outside_the_epoch_range_is_rejected(window_end
     payload = json.dumps({"type": "window", "position": "1", "window_end": window_end, "zeta2": 0.3}).encode()
     got = parse_message("dampwatch", "dampwatch/v1/1/window", payload)
     assert isinstance(got, Rejected) and got.reason == "record" and "epoch seconds" in got.detail
-    with pytest.raises(InputError, match=r"without a window_end in \[0, 4e\+09\] epoch seconds"):
+    with pytest.raises(InputError, match=r"without a window_end in \[0, 4294967296\] epoch seconds"):
         make_rows("windows", [{"window_end": window_end}], vehicle_id="v1", source="x")
 
 

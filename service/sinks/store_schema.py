@@ -148,7 +148,8 @@ def connect(
     try:
         if readonly:
             if not path.is_file():
-                raise InputError(f"store {path} does not exist")  # a wrong path given: exit 2
+                what = "is a directory, not a store file" if path.is_dir() else "does not exist"
+                raise InputError(f"store {path} {what}")  # a wrong path given: exit 2
             conn = sqlite3.connect(
                 f"file:{path.resolve()}?mode=ro", uri=True, isolation_level=None,
                 timeout=busy_timeout_s, check_same_thread=False,

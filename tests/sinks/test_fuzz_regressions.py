@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from service.errors import StoreError
+from service.errors import InputError, StoreError
 from service.sinks.store import StoreSink
 from service.sinks.store_reader import StoreReader
 
@@ -25,3 +25,11 @@ def test_a_schema_version_that_is_not_a_number_is_a_store_error(tmp_path: Path, 
         StoreReader(path)
     with pytest.raises(StoreError, match="has schema version"):
         StoreSink(path)
+
+
+def test_a_store_path_that_is_a_directory_is_named_as_one(tmp_path: Path) -> None:
+    """``status --store DIR`` said the store did not exist."""
+    with pytest.raises(InputError, match=rf"store {tmp_path} is a directory, not a store file"):
+        StoreReader(tmp_path)
+    with pytest.raises(InputError, match="does not exist"):
+        StoreReader(tmp_path / "missing.db")

@@ -148,7 +148,8 @@ def connect(
     try:
         if readonly:
             if not path.is_file():
-                raise InputError(f"store {path} does not exist")  # a wrong path given: exit 2
+                what = "is a directory, not a store file" if path.is_dir() else "does not exist"
+                raise InputError(f"store {path} {what}")  # a wrong path given: exit 2
             conn = sqlite3.connect(
                 f"file:{path.resolve()}?mode=ro", uri=True, isolation_level=None,
                 timeout=busy_timeout_s, check_same_thread=False,
@@ -207,6 +208,10 @@ def _check_version(conn: sqlite3.Connection, path: Path) -> None:
         row = conn.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"store {path} is not a dampwatch store: {exc}") from exc
-    if row is None or int(row[0]) != SCHEMA_VERSION:
+    try:
+        version = None if row is None else int(row[0])
+    except (TypeError, ValueError):  # a file anyone wrote: any text may stand there
+        version = None
+    if version != SCHEMA_VERSION:
         found = None if row is None else row[0]
         raise StoreError(f"store {path} has schema version {found}, this dampwatch needs {SCHEMA_VERSION}")

@@ -191,13 +191,21 @@ def read_calibration(path: Path) -> Calibration:
 
 def calibration_from_config(config: Config) -> Calibration | None:
     """The calibration ``estimate.calibration`` names, checked to cover every configured
-    position; None when none is named (today's band and mapping)."""
+    position and to hold each band below half of ``can.sample_rate_hz``; None when none is
+    named (today's band and mapping). Every position's band is checked, not only the
+    configured ones': the gate's settling time takes them all. A band reaching Nyquist
+    cannot be designed, and failed only at the first window (exit status 1)."""
     path = config.estimate.calibration
     if path is None:
         return None
     cal = read_calibration(path)
     for p in config.can.positions:
         cal.position(p.name)
+    fs = config.can.sample_rate_hz
+    for t in cal.positions.values():
+        if not t.band_hz[1] < fs / 2:
+            raise ConfigError(f"calibration {path}: position {t.name}: band_hz [{t.band_hz[0]:g}, {t.band_hz[1]:g}] Hz "
+                              f"must lie below {fs / 2:g} Hz, half of can.sample_rate_hz ({fs:g} Hz)")
     return cal
 
 

@@ -2,7 +2,8 @@
 
 ``--check`` loads the file exactly as ``run`` would (YAML, then the ``DAMPWATCH_*``
 environment overrides, then validation, including the bus interface's name, then the DBC
-with every message the positions and ``can.speed_message`` name) and prints ``OK`` or the
+with every message the positions and ``can.speed_message`` name, then the calibration
+``estimate.calibration`` names) and prints ``OK`` or the
 message naming the field, variable or DBC problem (exit status 2 via the CLI). What the command
 line can still supply (``--store`` for an MQTT outbox) is a note, not an error. ``--show``
 prints the effective configuration with secrets masked; ``--env`` lists every environment
@@ -87,6 +88,9 @@ def main(args: argparse.Namespace) -> int:
 
         check_interface(config.bus.interface)
         _check_dbc(config)
+        from service.calibration.calfile import calibration_from_config
+
+        calibration_from_config(config)  # its positions and bands, as the monitor checks them at start
         if config.mqtt.enabled and config.store.path is None:
             print("note: mqtt.enabled needs store.path, or --store on the command line (the outbox "
                   "lives in the store)", file=sys.stderr)

@@ -10,9 +10,15 @@ from typing import Any
 
 import pytest
 
-from service.calibration.calfile import PositionTable, read_calibration
+from service.calibration.calfile import (
+    Calibration,
+    PositionTable,
+    calibration_from_config,
+    read_calibration,
+    write_calibration,
+)
 from service.cli import main as cli_main
-from service.config import load_config
+from service.config import Config, load_config
 from service.errors import ConfigError
 
 ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
@@ -82,3 +88,31 @@ def test_a_calibration_file_that_is_not_utf8_is_a_config_error(tmp_path: Path) -
     f.write_bytes(b"\xff\xfe\x00format")
     with pytest.raises(ConfigError, match="cannot read calibration"):
         read_calibration(f)
+
+
+def test_a_calibration_band_at_or_above_half_the_sample_rate_is_a_config_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A band of [3, 150] Hz at 200 samples/s failed the replay at the first window, in the
+    band-pass design (EstimationError: exit status 1), without naming the file."""
+    cal = tmp_path / "cal.yaml"
+    write_calibration(Calibration(positions={n: _table(name=n, band_hz=(3.0, 150.0)) for n in "1234"},
+                                  vehicle={}), cal)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"estimate:\n  calibration: {cal}\n")
+    message = r"calibration .*cal\.yaml: position 1: band_hz \[3, 150\] Hz must lie below 100 Hz"
+    with pytest.raises(ConfigError, match=message):
+        calibration_from_config(load_config(cfg))
+    log = tmp_path / "x.log"
+    log.write_text("(1767225600.000000) can0 111#0000000000000000\n")
+    assert cli_main(["replay", str(log), "--config", str(cfg)]) == 2
+    assert cli_main(["config", "--check", str(cfg)]) == 2
+    assert capsys.readouterr().err.count("band_hz [3, 150] Hz must lie below 100 Hz") == 2
+
+
+def test_a_calibration_band_just_below_half_the_sample_rate_loads(tmp_path: Path) -> None:
+    cal = tmp_path / "cal.yaml"
+    write_calibration(Calibration(positions={n: _table(name=n, band_hz=(3.0, 99.9)) for n in "1234"},
+                                  vehicle={}), cal)
+    config = Config.model_validate({"estimate": {"calibration": cal}})
+    loaded = calibration_from_config(config)
+    assert loaded is not None and loaded.position("4").band_hz == (3.0, 99.9)

@@ -5,8 +5,9 @@ exits 0 after the last window. A one-line summary goes to stderr. When stderr is
 (and not with ``--realtime``, whose output paces itself) a progress line is drawn there while
 the logs are read and erased at the end (``service.commands.progress``); a pipe or a file
 gets exactly the same bytes as without it. A log of the wrong format
-(lines but not one frame), of only CAN FD frames, or whose reader stopped before its end
-(python-can readers cannot resume after a bad record) is named and the exit status is 2,
+(lines but not one frame), of only CAN FD frames, of frames not one of which passed the
+ingest's time screen, or whose reader stopped before its end (python-can readers cannot
+resume after a bad record) is named and the exit status is 2,
 after the other logs were replayed; an empty recording is named in a note.
 """
 
@@ -73,6 +74,7 @@ def main(args: argparse.Namespace) -> int:
     from service.commands.progress import ProgressLine
     from service.config import load_config
     from service.errors import InputError
+    from service.ingest.stage import SCREEN_REASONS
     from service.monitor.replay import replay
     from service.sinks.factory import open_sinks
 
@@ -106,9 +108,15 @@ def main(args: argparse.Namespace) -> int:
               f"--sort replays it in time order", file=sys.stderr)
     if summary.windows == 0 and summary.frames:
         decoded = sum(n.samples for n in h.nodes.values())
-        why = (f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)" if decoded else
-               f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
-               f"{h.unknown_ids}, short frames {h.short_frames})")
+        screened = {r: n for r, n in sorted(h.skipped.items()) if r in SCREEN_REASONS}
+        if decoded:
+            why = f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)"
+        elif sum(screened.values()) >= summary.frames:  # nothing reached the decoder: do not blame it
+            why = f"not one of the {summary.frames} frames passed the time screen (skipped {screened})"
+        else:
+            why = (f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
+                   f"{h.unknown_ids}, short frames {h.short_frames}"
+                   + "".join(f", {r} {n}" for r, n in screened.items()) + ")")
         print(f"dampwatch replay: no window was complete: {why}", file=sys.stderr)
     for line in layout_notes(config, h):
         print(f"dampwatch replay: {line}", file=sys.stderr)

@@ -35,12 +35,14 @@ from service.canio.decode import DbcDecoder, Decoded
 from service.canio.frames import MAX_EPOCH_S, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
 from service.ingest.numbering import NodeNumbering
+from service.ingest.time_outliers import SKIP_REASON as TIME_OUTLIER_REASON
 from service.ingest.time_outliers import ForwardJumpFilter
 from service.timing.factory import clock_factory
 from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
 OUT_OF_RANGE_REASON = "timestamp_out_of_range"  # below 0 or past MAX_EPOCH_S
+SCREEN_REASONS = frozenset({NON_FINITE_REASON, OUT_OF_RANGE_REASON, TIME_OUTLIER_REASON})  # ``screen``'s skips
 
 
 class DecoderLike(Protocol):
@@ -269,4 +271,5 @@ class Ingest:
         into[message] = ChannelSamples(idx, timed.t, timed.value, timed.status, seg, breaks, timed.settled, t_stderr)
 
 
-__all__ = ["ChannelSamples", "ClockSource", "DecoderLike", "Ingest", "NodeClockLike", "NodeStats", "TimedBatch"]
+__all__ = ["SCREEN_REASONS", "ChannelSamples", "ClockSource", "DecoderLike", "Ingest", "NodeClockLike", "NodeStats",
+           "TimedBatch"]

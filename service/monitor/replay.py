@@ -21,6 +21,7 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
+from service.ingest.stage import SCREEN_REASONS
 from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
 from service.records import RestoredAlarm
@@ -36,8 +37,9 @@ NO_USE = frozenset({"canxl"})  # log content, but frames dampwatch cannot decode
 class LogVerdict:
     """What one log gave, when it gave less than it held. ``refused``: another format
     (lines that are not log content and not one frame, or a file a reader found nothing
-    in), only CAN FD/XL frames, or a reader that stopped before the end: the CLI names the
-    log and exits 2 after the others. Otherwise a note: a log of only comments, error or
+    in), only CAN FD/XL frames, frames of which not one passed the ingest's time screen,
+    or a reader that stopped before the end: the CLI names the log and exits 2 after the
+    others. Otherwise a note: a log of only comments, error or
     remote frames, or an empty file, is an empty recording, not an error."""
 
     path: str
@@ -126,16 +128,21 @@ def replay(
     pipe = pipeline or Pipeline(config, sink, alarm_state=alarm_state, stats=stats)
     t0 = time.perf_counter()
     verdicts: list[LogVerdict] = []
+    marks: list[_Mark] = []
 
     def all_batches() -> Iterator[FrameBatch]:
         for p in paths:
             lines, frames, skipped = stats.lines, stats.frames, stats.skipped.copy()
             stops = len(stats.reader_errors)
+            mark = _Mark(p, _screen_counts(stats))
+            marks.append(mark)
             yield from iter_log(p, stats, strict=strict)
-            v = _verdict(p, stats.lines - lines, stats.frames - frames, stats.skipped - skipped,
+            mark.frames = stats.frames - frames
+            v = _verdict(p, stats.lines - lines, mark.frames, stats.skipped - skipped,
                          stats.reader_errors[stops:])
             if v is not None:
                 verdicts.append(v)
+                mark.judged = True
 
     batches = _time_ordered(all_batches()) if sort else all_batches()
     # Realtime is paced on screened stamps (one years ahead would have the pacing sleep for
@@ -148,14 +155,59 @@ def replay(
             progress(stats)
     pipe.flush()
     h = pipe.health()
+    verdicts += _screen_verdicts(marks, _screen_counts(stats), together=sort)
+    order = {str(p): i for i, p in enumerate(paths)}
     return ReplaySummary(
         frames=stats.frames,
         windows=pipe.windows_emitted,
         alarms=pipe.alarms_emitted,
         elapsed_s=time.perf_counter() - t0,
         health=h,
-        verdicts=tuple(verdicts),
+        verdicts=tuple(sorted(verdicts, key=lambda v: order[v.path])),
     )
+
+
+@dataclass
+class _Mark:
+    """One log as it was read: the time screen's counts when its first frame was read, its
+    frames, and whether its reading was already judged (``_verdict``)."""
+
+    path: Path
+    screened_before: Counter[str]
+    frames: int = 0
+    judged: bool = False
+
+
+def _screen_counts(stats: InputStats) -> Counter[str]:
+    return Counter({r: stats.skipped[r] for r in SCREEN_REASONS if stats.skipped[r]})
+
+
+def _screen_verdicts(marks: list[_Mark], end: Counter[str], *, together: bool) -> list[LogVerdict]:
+    """Logs whose frames were read but not one passed the ingest's time screen (every stamp
+    out of range, not a number, or far ahead): the log has nothing to monitor, as a log of
+    the wrong format has not. A log's share of the screen's counts is what the screen
+    skipped while its frames were fed (a run the screen held can be decided with the next
+    log's first batch: at most ``time_outliers.MAX_RUN`` frames). A sorted replay feeds
+    nothing before every log is read: ``together``, its logs are judged as one input."""
+    read = [m for m in marks if m.frames and not m.judged]
+    if together:
+        total = sum(m.frames for m in read)
+        screened = end - marks[0].screened_before if marks else Counter()
+        if not read or screened.total() < total:
+            return []
+        return [LogVerdict(str(m.path), _screen_message(total, screened, "the sorted logs' "), True) for m in read]
+    ends = {id(a): b.screened_before for a, b in itertools.pairwise(marks)}
+    out = []
+    for m in read:
+        screened = ends.get(id(m), end) - m.screened_before
+        if screened.total() >= m.frames:
+            out.append(LogVerdict(str(m.path), _screen_message(m.frames, screened, "its "), True))
+    return out
+
+
+def _screen_message(frames: int, screened: Counter[str], whose: str) -> str:
+    return (f"not one of {whose}{frames} frames passed the time screen (skipped {dict(sorted(screened.items()))}): "
+            "stamps not a number, outside 1970-2106, or far ahead of the frames before them")
 
 
 def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str]) -> LogVerdict | None:

@@ -10,6 +10,7 @@ import pytest
 
 from service.canio.frames import MAX_EPOCH_S, FrameBatch, InputStats
 from service.canio.logs import write_candump
+from service.cli import main as cli_main
 from service.config import load_config
 from service.ingest import Ingest
 from service.ingest.stage import NON_FINITE_REASON, OUT_OF_RANGE_REASON
@@ -53,4 +54,27 @@ def test_a_log_stamped_past_max_epoch_is_skipped_not_clocked(tmp_path: Path, off
     sink = MemorySink()
     summary = replay([log], CONFIG, sink)
     assert summary.windows == 0 and not sink.alarms
+    assert dict(summary.health.skipped) == {OUT_OF_RANGE_REASON: len(frames)}
+
+
+@pytest.mark.parametrize("sort", [False, True])
+def test_a_log_of_which_no_frame_passes_the_time_screen_is_refused_naming_the_screen(
+        tmp_path: Path, sort: bool, capsys: pytest.CaptureFixture[str]) -> None:
+    """Every frame stamped past MAX_EPOCH_S: the replay exited 0, saying not one sample was
+    decoded (unknown ids 0, short frames 0), as if the DBC were at fault."""
+    frames = _frames(5.0)
+    good, far = tmp_path / "good.log", tmp_path / "far.log"
+    write_candump(good, frames)
+    write_candump(far, frames.with_timestamps(frames.timestamp - frames.timestamp[0] + 1e10))
+    summary = replay([far], CONFIG, MemorySink(), sort=sort)
+    (v,) = summary.refused
+    assert v.path == str(far) and f"{len(frames)} frames passed the time screen" in v.message
+    assert f"'{OUT_OF_RANGE_REASON}': {len(frames)}" in v.message
+    assert cli_main(["replay", str(far), *(["--sort"] if sort else [])]) == 2
+    err = capsys.readouterr().err
+    assert f"no window was complete: not one of the {len(frames)} frames passed the time screen" in err
+    assert "was decoded" not in err
+    # beside a log with frames that pass, only the screened-out one is refused (sorted, one input: none)
+    summary = replay([good, far], CONFIG, MemorySink(), sort=sort)
+    assert [v.path for v in summary.refused] == ([] if sort else [str(far)])
     assert dict(summary.health.skipped) == {OUT_OF_RANGE_REASON: len(frames)}

@@ -34,10 +34,12 @@ def main(args: argparse.Namespace) -> int:
     from service.calibration.commission import Setup, commission_vehicle, speed_bins
     from service.calibration.report import budget_lines
     from service.calibration.vehicle import full_vehicle, position_sides
+    from service.commands.outputs import check_output_file
     from service.config import load_config
     from service.errors import InputError
 
     config = load_config(args.config)
+    check_output_file("--out", args.out)  # before seconds of commissioning
     lo, hi = args.speed_range or (config.quality.speed_min_kmh, config.quality.speed_max_kmh)
     alarm_range = (config.alarms.zeta2_low / 2, config.alarms.zeta2_high * 2)
     setup = Setup(speeds_kmh=speed_bins(lo, hi), alarm_range=alarm_range,

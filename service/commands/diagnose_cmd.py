@@ -25,31 +25,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "a calibration for estimate.calibration")
 
 
-def _writable_place(path: Path, *, parents_made: bool) -> bool:
-    """Can ``path`` be created (or written) where it is? (``parents_made``: missing folders
-    on the way are created, as ``--report DIR`` does.)"""
-    folder = path if path.is_dir() else path.parent
-    while parents_made and not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    return folder.is_dir() and os.access(folder, os.W_OK)
-
-
 def main(args: argparse.Namespace) -> int:
     # One BLAS thread: the fits are many small dense problems, where OpenBLAS threads only
     # contend (takes effect only if numpy is not loaded yet, as in the CLI).
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import json
 
+    from service.commands.outputs import check_output_file, check_output_folder
     from service.config import load_config
     from service.diagnose import diagnose_recording
     from service.errors import InputError
 
     config = load_config(args.config)
-    outputs = (("--json", args.json, False), ("--report", args.report, True),
-               ("--calibration", args.calibration, False))
-    for flag, out, made in outputs:  # before the fits
-        if out is not None and not _writable_place(out, parents_made=made):
-            raise InputError(f"{flag} {out}: its folder does not exist or is not writable")
+    for flag, out in (("--json", args.json), ("--calibration", args.calibration)):  # before the fits
+        if out is not None:
+            check_output_file(flag, out)
+    if args.report is not None:
+        check_output_folder("--report", args.report)
     diagnosis = diagnose_recording(args.log, config, position=args.position)
     print(diagnosis.summary())
     if args.json is not None:

@@ -221,3 +221,21 @@ def test_diagnose_calibration_writes_a_calibration_of_the_fitted_car(
         est = estimate_window(_aligned(bogie, body), 0.0, s, position="1", speed_kmh=140.0)
         assert est.zeta2 == pytest.approx(car.zeta2("front"), abs=0.02)
         assert quality.mismatch_reasons(est.model_misfit) == []
+
+
+@pytest.mark.parametrize("where", ["folder", "no_parent"])
+def test_commission_refuses_an_out_it_cannot_write_before_commissioning(
+        tmp_path: Path, where: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--out`` an existing folder, or in a folder that does not exist, failed at the write,
+    after the whole commissioning (about 13 s under the fuzz bench's load)."""
+    import service.calibration.commission as commission
+
+    def must_not_run(*_: object, **__: object) -> None:
+        raise AssertionError("commissioned before --out was checked")
+
+    monkeypatch.setattr(commission, "commission_vehicle", must_not_run)
+    out = tmp_path if where == "folder" else tmp_path / "no" / "such" / "cal.yaml"
+    assert cli_main(["commission", "--config", str(_config(tmp_path)), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"--out {out}: " + ("is a folder, not a file" if where == "folder"
+                               else f"its folder does not exist ({out.parent})") in err

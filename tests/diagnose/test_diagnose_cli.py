@@ -89,3 +89,16 @@ def test_a_corrupt_stamp_years_ahead_leaves_the_recording_as_it_was(log: Path, t
     assert b.info["input"]["skipped"] == {"time_outlier": 1}
     assert a.info["used_samples"] == b.info["used_samples"] > 0
     assert len(a.body) == len(b.body) and float(abs(a.body - b.body).max()) < 0.05 * float(a.body.std())
+
+
+@pytest.mark.parametrize(("flag", "kind"), [("--json", "folder"), ("--calibration", "folder"), ("--report", "file")])
+def test_cli_refuses_an_output_of_the_wrong_kind_before_the_fits(
+        log: Path, tmp_path: Path, flag: str, kind: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """A folder for ``--json``/``--calibration``, or a file for ``--report``, passed the
+    check (its folder was writable) and failed at the write, after the fits."""
+    out = tmp_path if kind == "folder" else log
+    assert main(["diagnose", str(log), flag, str(out)]) == 2
+    captured = capsys.readouterr()
+    assert f"{flag} {out}: " + ("is a folder, not a file" if kind == "folder" else "exists and is not a folder") \
+        in captured.err
+    assert "effect:" not in captured.out  # refused before any work was printed

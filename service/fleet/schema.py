@@ -100,6 +100,21 @@ def _ms(x: object, what: str) -> int:
     return round(f * 1000.0)
 
 
+def _check_interval(rec: Mapping[str, object]) -> None:
+    """InputError for a window whose interval is inverted (``zeta2_low`` > ``zeta2_high``) or
+    whose ζ2 lies outside it: the monitor never writes one (its interval always holds its
+    point), and the report and the trends would draw and fit it as a reading. Only numbers
+    are compared: ``None`` (an invalid window; a non-finite number is written so) at any of
+    the three stays legal."""
+    z, lo, hi = (_number(rec.get(k)) for k in ("zeta2", "zeta2_low", "zeta2_high"))
+    if lo is not None and hi is not None and lo > hi:
+        raise InputError(f"a windows record with an inverted interval (zeta2_low {lo:g} > zeta2_high {hi:g}): "
+                         f"{str(dict(rec))[:200]}")
+    if z is not None and ((lo is not None and z < lo) or (hi is not None and z > hi)):
+        raise InputError(f"a windows record whose zeta2 {z:g} lies outside its interval [zeta2_low, zeta2_high] "
+                         f"[{lo}, {hi}]: {str(dict(rec))[:200]}")
+
+
 @dataclass(frozen=True)
 class Rows:
     """Rows of one table, ready for ``FleetDataset.commit`` (all columns of its schema)."""
@@ -118,7 +133,8 @@ def _column(name: str, values: list[object], type_: pa.DataType) -> pa.Array:
 def make_rows(kind: TableKind, records: Iterable[Mapping[str, object]], *, vehicle_id: str,
               source: str) -> Rows:
     """Rows of ``kind`` from JSON-lines dicts (``to_json_dict()``, a ``--health`` line, an
-    uplink payload; the ``type`` key is dropped). InputError names a record without its time.
+    uplink payload; the ``type`` key is dropped). InputError names a record without its time,
+    and a window whose interval is inverted or does not hold its ζ2 (``_check_interval``).
     Health records: the contract's counters become columns, the whole record ``payload``."""
     check_vehicle_id(vehicle_id)
     schema = SCHEMAS[kind]
@@ -135,6 +151,7 @@ def make_rows(kind: TableKind, records: Iterable[Mapping[str, object]], *, vehic
                              f"{str(dict(rec))[:200]}")
         row: dict[str, object] = {"vehicle_id": vehicle_id, "source": source, "date": None}
         if kind == "windows":
+            _check_interval(rec)
             row["window_end_ms"] = _ms(t, "window_end")
         else:
             row["at_ms"] = _ms(t, time_key)

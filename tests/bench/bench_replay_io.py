@@ -181,7 +181,7 @@ def main() -> int:
                 if i % 10 == 0:
                     out.write(b"(1700000000.000000) can0 20000080#0000000000000000\n")
         w, c, k = timed(lambda: reader_only(mixed), args.repeat)
-        assert k == m, (k, m)
+        assert k == 2 * m, (k, m)  # the classic frames and the CAN FD ones (read since FD is decoded)
         lines = m * 2 + (m + 9) // 10
         rows.append(("  reader alone, FD-heavy log (lines, not frames)", lines, w, c))
         size_mb = log.stat().st_size / 1e6

@@ -34,15 +34,16 @@ STAGES: tuple[tuple[int, str, str], ...] = (
     (0, "clock recovery, per node", "NodeClock.update"),
     (1, "frames placed and classified", "NodeClock._place"),
     (1, "bin edges of closed bins", "bin_edges"),
-    (1, "refits (envelope, Theil-Sen, line)", "NodeClock._refit"),
-    (1, "receiver checks (poll slips, lattice)", "NodeClock._note_receiver"),
-    (1, "suspect envelope (step watch)", "NodeClock._suspect_clean"),
+    (1, "refits (envelope, Theil-Sen, line)", "SegmentClock._refit"),
+    (1, "receiver checks (poll slips, lattice, shared stamps)", "StampWatch.update"),
+    (1, "suspect envelope (step watch)", "SuspectWatch.judge_clean"),
     (1, "release of held samples", "NodeClock._emit"),
     (0, "rings (append)", "ChannelRing.append"),
     (0, "rings (extract a window)", "ChannelRing.extract"),
     (0, "window evaluation", "WindowEvaluator.evaluate"),
-    (1, "align bogie + body, axle coverage", "align_window"),
-    (1, "eq. 17 + Bartlett error + envelope + eq. 18", "estimate_damping"),
+    (1, "gate: alignment (blocks) and input checks", "gate_window"),
+    (2, "alignment through the block memo", "BlockMemo.aligned"),
+    (1, "eq. 17 + band-pass + Bartlett error + envelope", "band_correlation"),
     (1, "H1, coherence (batched Welch)", "band_transfer"),
     (1, "coherent share (from H1)", "coherent_share"),
     (1, "weighted-model reading", "_readings"),
@@ -54,14 +55,15 @@ def _key(frame) -> str:  # type: ignore[no-untyped-def]
 
 
 def stage_times(root) -> dict[str, float]:  # type: ignore[no-untyped-def]
-    """Seconds per stage key: the outermost frames carrying that key."""
+    """Seconds per stage key: the outermost frames carrying that key; a key absent from the
+    profile (renamed, or not called) is absent here."""
     wanted = {key for _, _, key in STAGES}
-    out = dict.fromkeys(wanted, 0.0)
+    out: dict[str, float] = {}  # only the keys the profile holds
 
     def walk(frame, open_keys: frozenset[str]) -> None:  # type: ignore[no-untyped-def]
         key = _key(frame)
         if key in wanted and key not in open_keys:
-            out[key] += frame.time
+            out[key] = out.get(key, 0.0) + frame.time
             open_keys = open_keys | {key}
         for child in frame.children:
             walk(child, open_keys)
@@ -112,9 +114,12 @@ def main() -> int:
           f"sampled replay {total:.2f} s\n")
     print("| stage | s (sampled) | share of replay |\n|---|---|---|")
     for depth, label, key in STAGES:
-        t = times.get(key, 0.0)
+        if key not in times:  # renamed or no longer called: say so rather than print a zero
+            print(f"| {'  ' * depth}{label} (`{key}`) | not in the profile | – |")
+            continue
+        t = times[key]
         print(f"| {'  ' * depth}{label} (`{key}`) | {t:.3f} | {100 * t / total:.0f} % |")
-    top = sum(times[key] for depth, _, key in STAGES if depth == 0)
+    top = sum(times.get(key, 0.0) for depth, _, key in STAGES if depth == 0)
     print(f"| the rest (slicing, bookkeeping, sinks, pipeline set-up) | {total - top:.3f} | "
           f"{100 * (total - top) / total:.0f} % |")
     if args.text is not None:

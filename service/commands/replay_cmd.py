@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def layout_notes(config: Config, h: InputHealth) -> list[str]:
     """What the input says of the configured layout: CAN FD frames of configured messages
     (named, so that a user sees which messages arrived as FD), nodes sampling at another
-    rate than configured, nodes without a counter."""
+    rate than configured, samples received twice, nodes without a counter."""
     from service.canio.decode import DbcDecoder
 
     notes = []
@@ -60,6 +60,10 @@ def layout_notes(config: Config, h: InputHealth) -> list[str]:
         if n.rate_mismatch_hz is not None:
             notes.append(f"node {node} sends {n.rate_mismatch_hz:g} samples/s but can.sample_rate_hz is {fs:g}: "
                          f"its windows are invalid (rate_mismatch)")
+    twice = {node: n.clock["duplicates"] for node, n in h.nodes.items() if n.clock and n.clock.get("duplicates")}
+    if twice:  # a merged or bridged capture: the clocks kept the first copy of each sample
+        notes.append("samples received twice, the later copy dropped: "
+                     + ", ".join(f"{node} {k}" for node, k in sorted(twice.items())))
     stamped = [node for node, n in h.nodes.items() if n.index_from_stamps]
     if stamped:
         notes.append(f"nodes without a counter, samples numbered from their stamps: {', '.join(stamped)}")

@@ -135,23 +135,36 @@ class NodeStats:
     last_index: int | None = None  # of the newest sample
     last_segment: int | None = None  # clock segment of the newest sample
     index_from_stamps: bool = False  # the node sends no counter: samples numbered from their stamps
-    rate_frames: int = 0  # frame intervals measured ...
+    rate_frames: int = 0  # frames that the measured intervals advanced ...
     rate_span_s: float = 0.0  # ... and the time they span
     samples_per_frame: int = 1
     last_stamp: float | None = None  # of the newest frame
+    last_counter: int = 0  # ... and its counter as sent
 
-    def note_frames(self, ts: np.ndarray, samples_per_frame: int, fs: float) -> None:
+    def note_frames(self, ts: np.ndarray, counter: np.ndarray, modulus: int, samples_per_frame: int,
+                    fs: float) -> None:
         """Measure the frame rate on the intervals between consecutive frames (reception
         order) that are shorter than ``RATE_MAX_STEP`` nominal frame periods: losses and
-        gaps are left out, frames that share a poll's stamp are not (their spans add up)."""
+        gaps are left out, frames that share a poll's stamp are not (their spans add up).
+        With a counter (``modulus`` > 0) an interval counts the frames its counter advanced
+        (signed, mod ``modulus``), so a frame received twice (a log merged from two loggers,
+        a bridged bus: 0 frames), one lost on the way (2) or two received in swapped order
+        (+2, then −1) leave the rate as sent; without one, every frame counts one."""
         self.samples_per_frame = samples_per_frame
-        seq = ts if self.last_stamp is None else np.concatenate([[self.last_stamp], ts])
+        first = self.last_stamp is None
+        seq = ts if first else np.concatenate([[self.last_stamp], ts])
         d = np.diff(seq)
         ok = (d >= 0) & (d < RATE_MAX_STEP * samples_per_frame / fs)
-        self.rate_frames += int(ok.sum())
+        if modulus > 0:
+            c = counter if first else np.concatenate([[self.last_counter], counter])
+            step = (np.diff(c) + modulus // 2) % modulus - modulus // 2  # signed: a reordered pair cancels
+            self.rate_frames += int(step[ok].sum())
+        else:
+            self.rate_frames += int(ok.sum())
         self.rate_span_s += float(d[ok].sum())
         if ts.shape[0]:
             self.last_stamp = float(ts[-1])
+            self.last_counter = int(counter[-1])
 
     @property
     def rate_hz(self) -> float | None:
@@ -228,7 +241,7 @@ class Ingest:
                 self.unmapped += len(sb)
                 continue
             node = self.nodes[message]
-            node.note_frames(sb.timestamp, sb.samples_per_frame, self.fs)
+            node.note_frames(sb.timestamp, sb.counter, sb.counter_modulus, sb.samples_per_frame, self.fs)
             node.index_from_stamps = sb.counter_modulus == 0
             clock = self._clocks.get(message)
             if clock is None:

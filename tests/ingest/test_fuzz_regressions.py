@@ -13,7 +13,7 @@ from service.canio.logs import write_candump
 from service.cli import main as cli_main
 from service.config import load_config
 from service.ingest import Ingest
-from service.ingest.stage import NON_FINITE_REASON, OUT_OF_RANGE_REASON
+from service.ingest.stage import NON_FINITE_REASON, OUT_OF_RANGE_REASON, NodeStats
 from service.monitor.replay import replay
 from service.sim.recording import RecordingRun, Scenario
 from service.sinks.base import MemorySink
@@ -78,3 +78,49 @@ def test_a_log_of_which_no_frame_passes_the_time_screen_is_refused_naming_the_sc
     summary = replay([good, far], CONFIG, MemorySink(), sort=sort)
     assert [v.path for v in summary.refused] == ([] if sort else [str(far)])
     assert dict(summary.health.skipped) == {OUT_OF_RANGE_REASON: len(frames)}
+
+
+def test_a_frame_received_twice_does_not_count_as_a_second_sample_in_the_rate() -> None:
+    """The rate check counts the frames the counter advanced: a copy (0) or a loss (2)
+    leaves the measured rate as sent, so a merged or bridged capture is not a rate mismatch."""
+    fs = 200.0
+    ts = np.arange(1000) / fs
+    counter = np.arange(1000) % 256
+    twice = NodeStats()
+    twice.note_frames(np.repeat(ts, 2) + np.tile([0.0, 3e-4], 1000), np.repeat(counter, 2), 256, 1, fs)
+    assert twice.rate_hz == pytest.approx(fs, rel=1e-3) and not twice.rate_mismatch(fs)
+    lossy = NodeStats()
+    keep = np.arange(1000) % 10 != 5  # every tenth frame lost
+    lossy.note_frames(ts[keep], counter[keep], 256, 1, fs)
+    assert lossy.rate_hz == pytest.approx(fs, rel=1e-9)
+    swapped = NodeStats()  # frames received out of their order (long reception delays): +2, then -1
+    order = np.arange(1000)
+    order[3::7], order[4::7] = order[4::7].copy(), order[3::7].copy()
+    swapped.note_frames(ts, counter[order], 256, 1, fs)
+    assert swapped.rate_hz == pytest.approx(fs, rel=1e-9)
+    stamped = NodeStats()  # without a counter a copy cannot be told from a sample: every frame counts
+    stamped.note_frames(np.repeat(ts, 2) + np.tile([0.0, 3e-4], 1000), np.zeros(2000, np.int64), 0, 1, fs)
+    assert stamped.rate_mismatch(fs)
+
+
+def test_a_log_with_every_frame_twice_gives_the_windows_of_the_log_once(tmp_path: Path) -> None:
+    """Every frame followed by its copy 0.3 ms later (a capture of two bridged interfaces):
+    all windows were invalid (``rate_mismatch``: 400 samples/s); now the clocks drop the
+    copies (counted as duplicates) and the windows are those of the single log, ζ2 within
+    0.001 (the copies' later stamps only touch the clocks' fits: 1e-5 on a 200 s log)."""
+    frames = _frames(130.0)
+    n = len(frames)
+    doubled = frames.take(np.repeat(np.arange(n), 2))
+    doubled = doubled.with_timestamps(doubled.timestamp + np.tile([0.0, 3e-4], n))
+    write_candump(tmp_path / "once.log", frames)
+    write_candump(tmp_path / "twice.log", doubled)
+    once, twice = MemorySink(), MemorySink()
+    replay([tmp_path / "once.log"], CONFIG, once)
+    summary = replay([tmp_path / "twice.log"], CONFIG, twice)
+    assert [w.status for w in twice.windows] == [w.status for w in once.windows] and len(once.windows) >= 2
+    assert all(w.status != "invalid" for w in twice.windows)
+    for a, b in zip(once.windows, twice.windows, strict=True):
+        assert b.zeta2 == pytest.approx(a.zeta2, abs=1e-3)
+    nodes = summary.health.nodes
+    assert all(node.rate_mismatch_hz is None for node in nodes.values())
+    assert all(node.clock is not None and node.clock["duplicates"] >= 0.99 * node.samples for node in nodes.values())

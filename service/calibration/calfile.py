@@ -163,11 +163,31 @@ def write_calibration(cal: Calibration, path: Path) -> None:
 
 
 def read_calibration(path: Path) -> Calibration:
-    """ConfigError (exit status 2) for a missing, unreadable or malformed file."""
+    """ConfigError (exit status 2) for a missing, unreadable or malformed file; every
+    message names the file."""
     try:
         data = yaml.load(path.read_text(encoding="utf-8"), Loader=_LOADER)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"cannot read calibration {path}: {exc}") from exc
+    try:
+        return _parse(data, path)
+    except ConfigError as exc:
+        raise _naming(exc, path) from exc
+
+
+def _naming(exc: ConfigError, path: Path) -> ConfigError:
+    """``exc`` with the calibration file named (the tables' own checks do not know it)."""
+    msg = str(exc)
+    if str(path) in msg:
+        return exc
+    for lead in ("calibration of ", "calibration: ", "the calibration's ", "the calibration "):
+        if msg.startswith(lead):
+            msg = msg[len(lead):]
+            break
+    return ConfigError(f"calibration {path}: {msg}")
+
+
+def _parse(data: Any, path: Path) -> Calibration:
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ConfigError(f"{path} is not a {FORMAT} file")
     positions = data.get("positions")
@@ -200,7 +220,10 @@ def calibration_from_config(config: Config) -> Calibration | None:
         return None
     cal = read_calibration(path)
     for p in config.can.positions:
-        cal.position(p.name)
+        try:
+            cal.position(p.name)
+        except ConfigError as exc:
+            raise _naming(exc, path) from exc
     fs = config.can.sample_rate_hz
     for t in cal.positions.values():
         if not t.band_hz[1] < fs / 2:

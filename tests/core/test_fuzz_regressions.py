@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -116,3 +117,27 @@ def test_a_calibration_band_just_below_half_the_sample_rate_loads(tmp_path: Path
     config = Config.model_validate({"estimate": {"calibration": cal}})
     loaded = calibration_from_config(config)
     assert loaded is not None and loaded.position("4").band_hz == (3.0, 99.9)
+
+
+@pytest.mark.parametrize(("edit", "says"), [
+    (("band_hz: [3.0", "band_hz: [30.0"), "position 1: band must satisfy 0 < low < high"),
+    (("zeta2: [", "zeta2: [.nan, "), "position 1: the ρ table must be speeds × ζ2"),
+    (("speeds_kmh: [", "speeds_kmh: [x, "), "speeds_kmh must be a list of numbers"),
+])
+def test_a_malformed_calibration_names_its_file(tmp_path: Path, edit: tuple[str, str], says: str) -> None:
+    """The tables' own checks said "calibration of position 1: ..." without the file; a
+    config naming several calibrations over a fleet left the user to guess which."""
+    cal = tmp_path / "cal.yaml"
+    write_calibration(Calibration(positions={n: _table(name=n) for n in "1234"}, vehicle={}), cal)
+    text = cal.read_text(encoding="utf-8")
+    assert edit[0] in text
+    cal.write_text(text.replace(edit[0], edit[1], 1), encoding="utf-8")
+    with pytest.raises(ConfigError, match=rf"^calibration {re.escape(str(cal))}: .*{re.escape(says)}"):
+        read_calibration(cal)
+
+
+def test_a_calibration_without_a_configured_position_names_its_file(tmp_path: Path) -> None:
+    cal = tmp_path / "cal.yaml"
+    write_calibration(Calibration(positions={"1": _table(name="1")}, vehicle={}), cal)
+    with pytest.raises(ConfigError, match=rf"^calibration {re.escape(str(cal))}: has no position '2'"):
+        calibration_from_config(Config.model_validate({"estimate": {"calibration": cal}}))

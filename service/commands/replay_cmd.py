@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def layout_notes(config: Config, h: InputHealth) -> list[str]:
     """What the input says of the configured layout: CAN FD frames of configured messages
     (named, so that a user sees which messages arrived as FD), nodes sampling at another
-    rate than configured, samples received twice, nodes without a counter."""
+    rate than configured, samples numbered twice, nodes without a counter."""
     from service.canio.decode import DbcDecoder
 
     notes = []
@@ -61,8 +61,9 @@ def layout_notes(config: Config, h: InputHealth) -> list[str]:
             notes.append(f"node {node} sends {n.rate_mismatch_hz:g} samples/s but can.sample_rate_hz is {fs:g}: "
                          f"its windows are invalid (rate_mismatch)")
     twice = {node: n.clock["duplicates"] for node, n in h.nodes.items() if n.clock and n.clock.get("duplicates")}
-    if twice:  # a merged or bridged capture: the clocks kept the first copy of each sample
-        notes.append("samples received twice, the later copy dropped: "
+    if twice:  # the clocks kept the first of each number: a copy, or another sender's frame
+        notes.append("samples numbered twice (a frame received twice, or two senders of one ID: "
+                     "a log of several buses), the later dropped: "
                      + ", ".join(f"{node} {k}" for node, k in sorted(twice.items())))
     stamped = [node for node, n in h.nodes.items() if n.index_from_stamps]
     if stamped:

@@ -24,7 +24,9 @@ so ``lines == frames + skipped_total`` always holds.
 ``truncated`` and ``overlong``. Comments, ``DROPCOUNT``, blank lines, error/remote/XL frames
 are legitimate parts of real logs and are skipped and counted in both modes.
 
-All channels are accepted (a ``FrameBatch`` has no channel column).
+A ``FrameBatch`` has no channel column: every interface's frames are read as one bus
+(``stats.channels`` counts them by interface), unless ``channel`` selects one; the
+frames of the others are then skipped as ``other_channel``.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.canio.candump_columns import ChunkColumns, parse_fixed_width
+from service.canio.candump_columns import OTHER_CHANNEL, ChunkColumns, parse_fixed_width
 from service.canio.frames import FrameBatch, InputStats
 from service.errors import InputError, LogFormatError
 
@@ -65,6 +67,7 @@ class ParsedFrame:
     is_extended: bool
     data: bytes
     is_fd: bool = False
+    channel: bytes = b""  # the interface it was captured on, as the line names it
 
 
 def _timestamp(ip: bytes, fp: bytes | None) -> float:
@@ -91,7 +94,7 @@ def classify_line(line: bytes) -> ParsedFrame | str:
     m = _LINE.fullmatch(text)
     if m is None:
         return "malformed"
-    ip, fp, _channel, frame = m.groups()
+    ip, fp, channel, frame = m.groups()
     if _XL.fullmatch(frame):
         return "canxl"
     id_s, sep, rest = frame.partition(b"#")
@@ -109,7 +112,7 @@ def classify_line(line: bytes) -> ParsedFrame | str:
         payload = bytes.fromhex(fd.group(1).replace(b".", b"").decode())
         if len(payload) > 64:
             return "malformed"
-        return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload, is_fd=True)
+        return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload, is_fd=True, channel=channel)
     if rest[:1] in (b"R", b"r"):
         return "remote" if _RTR.fullmatch(rest) else "malformed"
     d = _DATA.fullmatch(rest)
@@ -118,7 +121,7 @@ def classify_line(line: bytes) -> ParsedFrame | str:
     payload = bytes.fromhex(d.group(1).replace(b".", b"").decode())
     if len(payload) > 8 or (b"_" in rest and len(payload) != 8):
         return "malformed"
-    return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload)
+    return ParsedFrame(_timestamp(ip, fp), can_id, len(id_s) == 8, payload, channel=channel)
 
 
 def _line_number_error(path: Path, lineno: int, reason: str, line: bytes) -> LogFormatError:
@@ -132,9 +135,12 @@ def iter_candump(
     *,
     strict: bool = False,
     chunk_bytes: int = DEFAULT_CHUNK_BYTES,
+    channel: str | None = None,
 ) -> Iterator[FrameBatch]:
     """Yield the data frames (classic and CAN FD) of a ``candump -l`` log, one ``FrameBatch``
-    per chunk; the IDs of FD frames are counted in ``stats.fd_ids``.
+    per chunk; the IDs of FD frames are counted in ``stats.fd_ids``, the data frames of
+    each interface in ``stats.channels``. ``channel``: only that interface's frames are
+    yielded, the others skipped as ``other_channel``.
 
     Memory stays bounded by ``chunk_bytes`` (plus one line). Everything that is not a
     data frame is skipped and counted in ``stats.skipped`` (module docstring);
@@ -145,6 +151,7 @@ def iter_candump(
         fh = gzip.open(path, "rb") if path.suffix.lower() == ".gz" else open(path, "rb")  # noqa: SIM115
     except OSError as exc:
         raise InputError(f"cannot open log {path}: {exc.strerror or exc}") from exc
+    wanted = None if channel is None else channel.encode("utf-8", "replace")
     try:
         carry = b""
         discarding = False  # inside an overlong line, dropping bytes until its newline
@@ -180,7 +187,7 @@ def iter_candump(
                 continue
             unterminated = eof and raw[end - 1] != 10
             n_nl = raw.count(b"\n", 0, end)
-            yield from _parse_chunk(path, raw, end, n_nl, unterminated, lineno, stats, strict)
+            yield from _parse_chunk(path, raw, end, n_nl, unterminated, lineno, stats, strict, wanted)
             lineno += n_nl + unterminated
             if eof:
                 return
@@ -190,7 +197,7 @@ def iter_candump(
 
 def _parse_chunk(
     path: Path, body: bytes, end: int, n_nl: int, last_unterminated: bool, lineno0: int, stats: InputStats,
-    strict: bool,
+    strict: bool, channel: bytes | None,
 ) -> Iterator[FrameBatch]:
     """Parse the whole lines in ``body[:end]`` (no copy), which holds ``n_nl`` newlines; the
     final line lacks its newline iff ``last_unterminated``."""
@@ -206,7 +213,7 @@ def _parse_chunk(
     starts = np.concatenate(([0], nl[:-1] + 1))
     lengths = nl - starts
     n = nl.shape[0]
-    out = ChunkColumns(n)
+    out = ChunkColumns(n, channel)
     if last_unterminated:  # the cut line goes to the per-line parser, never the fast path
         slow = np.append(parse_fixed_width(buf, starts[:-1], lengths[:-1], out), n - 1)
     else:
@@ -218,6 +225,8 @@ def _parse_chunk(
         res = classify_line(line)
         if last_unterminated and i == n - 1 and (res == "malformed" or not isinstance(res, str)):
             res = "truncated"  # cut mid-write: even a line that still parses may have lost bytes
+        if not isinstance(res, str) and not out.wants(res.channel, 1):
+            res = OTHER_CHANNEL
         if isinstance(res, str):
             if strict and res in STRICT_REFUSED:
                 first_bad = (i, res)
@@ -236,6 +245,8 @@ def _parse_chunk(
         stats.note_fd(batch.arbitration_id[batch.is_fd], batch.is_extended[batch.is_fd])
     stats.lines += upto + (first_bad is not None)
     stats.frames += len(batch)
+    for name, k in out.channels.items():  # a strict stop leaves the lines after it uncounted anyway
+        stats.channels[name.decode("utf-8", "replace")] += k
     for reason, k in reasons.items():
         stats.skip(reason, k)
     if first_bad is not None:

@@ -25,6 +25,7 @@ from service.canio.frames import FrameBatch
 
 MIN_RUN = 64  # consecutive equal-length lines parsed as a zero-copy 2-D view
 MIN_GROUP = 16  # fewer lines of one length than this go straight to the per-line parser
+OTHER_CHANNEL = "other_channel"  # skip reason: a data frame of an interface not selected
 
 _HEAD = rb"\((\d{1,15})\.(\d{1,8})\) +\S+ ([0-9A-Fa-f]{3}|[0-9A-Fa-f]{8})"
 _TAIL = rb"(?: [RT])?\r?"
@@ -97,6 +98,7 @@ class _Template:
     extended: bool
     n_bytes: int
     fd: bool = False  # a CAN FD line shape
+    channel: bytes = b""  # the interface name of the shape (one of its fixed characters)
 
     @property
     def payload_width(self) -> int:
@@ -131,6 +133,7 @@ class _Template:
             extended=db - da == 8,
             n_bytes=(pb - pa) // 2,
             fd=fd,
+            channel=line[fb + 1 : da].strip(),
         )
 
 
@@ -175,6 +178,10 @@ def _parse_block(block: np.ndarray, t: _Template, out: ChunkColumns, rows: slice
     ok &= ~err & (aid <= (0x1FFFFFFF if t.extended else 0x7FF))
     if err.any():
         out.skip("error_frame", _rows_of(rows, err))
+    if not out.wants(t.channel, int(np.count_nonzero(ok))):
+        out.skip(OTHER_CHANNEL, _rows_of(rows, ok))
+        other: np.ndarray = ~(ok | err)
+        return other
     dv = _parse8(d.view("<u8"))
     whole = dv[:, 0].astype(np.int64) * 100_000_000 + dv[:, 1].astype(np.int64)
     ts = whole.astype(np.float64) + dv[:, 2].astype(np.float64) / 1e8
@@ -200,10 +207,14 @@ class ChunkColumns:
     """Per-line output columns of one chunk; rows that are frames are marked.
 
     The usual chunk is one valid run: its parsed columns are then kept as they are
-    (no copy); the per-line arrays are only built when a second piece arrives."""
+    (no copy); the per-line arrays are only built when a second piece arrives.
+    ``channel``: only data frames of this interface are kept, the others are skipped as
+    ``other_channel``; ``channels`` counts the data frames of every interface seen."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int, channel: bytes | None = None) -> None:
         self.n = n
+        self.channel = channel
+        self.channels: dict[bytes, int] = {}
         self.is_frame = np.zeros(n, bool)
         self._skipped: dict[str, list[np.ndarray]] = {}  # line indices classified as skips
         self._fd: list[_Rows] = []  # line indices of CAN FD frames
@@ -224,6 +235,12 @@ class ChunkColumns:
 
     def skip(self, reason: str, lines: np.ndarray) -> None:
         self._skipped.setdefault(reason, []).append(lines)
+
+    def wants(self, channel: bytes, frames: int) -> bool:
+        """Count ``frames`` data frames of ``channel``; whether they are kept."""
+        if frames:
+            self.channels[channel] = self.channels.get(channel, 0) + frames
+        return self.channel is None or channel == self.channel
 
     def skipped_before(self, upto: int) -> dict[str, int]:
         """Counts by reason of the lines before ``upto`` that this pass classified as skips."""

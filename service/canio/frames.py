@@ -146,6 +146,9 @@ class InputStats:
     # CAN FD frames (read and decoded like classic ones) by ID, 29-bit IDs with bit 31 set as
     # in a DBC: the replay names the configured messages among them
     fd_ids: Counter[int] = field(default_factory=Counter)
+    # data frames by the interface (channel) a log names, before any channel selection: a
+    # log of several buses whose IDs collide reads as one confused bus unless one is chosen
+    channels: Counter[str] = field(default_factory=Counter)
 
     def note_fd(self, ids: np.ndarray, extended: np.ndarray | bool) -> None:
         keys = np.asarray(ids, np.int64) | np.where(np.asarray(extended, bool), EXTENDED_FLAG, 0)

@@ -30,6 +30,7 @@ import numpy as np
 
 from service.canio.asc_classic import asc_reader
 from service.canio.candump import STRICT_REFUSED, iter_candump
+from service.canio.candump_columns import OTHER_CHANNEL
 from service.canio.frames import FrameBatch, InputStats, frame_skip_reason
 from service.errors import InputError, LogFormatError
 
@@ -50,18 +51,22 @@ def is_candump(path: str | Path) -> bool:
     return _suffix(Path(path)) in CANDUMP_SUFFIXES
 
 
-def iter_log(path: str | Path, stats: InputStats, *, strict: bool = False) -> Iterator[FrameBatch]:
-    """Yield the classic data frames of any log python-can can read (candump natively)."""
+def iter_log(path: str | Path, stats: InputStats, *, strict: bool = False,
+             channel: str | None = None) -> Iterator[FrameBatch]:
+    """Yield the data frames of any log python-can can read (candump natively); the data
+    frames of each interface are counted in ``stats.channels`` (by the name the log gives,
+    as its reader reads it: python-can numbers an ``.asc``'s channel 1 as 0). ``channel``:
+    only that interface's frames, the others skipped as ``other_channel``."""
     path = Path(path)
     if not path.is_file():
         raise InputError(f"log file {path} does not exist or is not a regular file")
     if is_candump(path):
-        yield from iter_candump(path, stats, strict=strict)
+        yield from iter_candump(path, stats, strict=strict, channel=channel)
         return
-    yield from _iter_python_can(path, stats, strict=strict)
+    yield from _iter_python_can(path, stats, strict=strict, channel=channel)
 
 
-def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator[FrameBatch]:
+def _iter_python_can(path: Path, stats: InputStats, *, strict: bool, channel: str | None) -> Iterator[FrameBatch]:
     import can  # heavy import, only for foreign formats
 
     # ASC: absolute times (header date + offsets) so that windows carry epoch times as for
@@ -106,6 +111,11 @@ def _iter_python_can(path: Path, stats: InputStats, *, strict: bool) -> Iterator
                 break
             stats.lines += 1
             reason = frame_skip_reason(msg)
+            if reason is None:
+                name = "" if msg.channel is None else str(msg.channel)
+                stats.channels[name] += 1
+                if channel is not None and name != channel:
+                    reason = OTHER_CHANNEL
             if reason is not None:
                 stats.skip(reason)
                 continue

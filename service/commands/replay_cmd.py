@@ -34,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sort", action="store_true",
                         help="read all logs first and replay their frames in time order (logs not in time order)")
     parser.add_argument("--health", action="store_true", help="also print health lines")
+    parser.add_argument("--channel", default=None, metavar="NAME",
+                        help="replay only the frames of this interface (a log of several buses; the summary "
+                             "names the channels a log has)")
 
 
 def layout_notes(config: Config, h: InputHealth) -> list[str]:
@@ -92,7 +95,8 @@ def main(args: argparse.Namespace) -> int:
     sink = meter.wrap(opened.fanout, erase_before_records=sys.stdout.isatty()) if meter else opened.fanout
     try:
         summary = replay(args.logs, config, sink, realtime=args.realtime, strict=args.strict, sort=args.sort,
-                         alarm_state=opened.initial_alarm_state, progress=meter.update if meter else None)
+                         alarm_state=opened.initial_alarm_state, progress=meter.update if meter else None,
+                         channel=args.channel)
     finally:
         if meter is not None:
             meter.clear()
@@ -123,6 +127,10 @@ def main(args: argparse.Namespace) -> int:
                    f"{h.unknown_ids}, short frames {h.short_frames}"
                    + "".join(f", {r} {n}" for r, n in screened.items()) + ")")
         print(f"dampwatch replay: no window was complete: {why}", file=sys.stderr)
+    if len(summary.channels) > 1 and args.channel is None:  # colliding IDs would read as one confused bus
+        print("dampwatch replay: frames of several channels, read as one bus: "
+              + ", ".join(f"{name!r} {k}" for name, k in summary.channels.items())
+              + "; --channel NAME replays one", file=sys.stderr)
     for line in layout_notes(config, h):
         print(f"dampwatch replay: {line}", file=sys.stderr)
     invalid = dict(h.invalid_reasons)

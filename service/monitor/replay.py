@@ -12,7 +12,7 @@ import itertools
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +55,7 @@ class ReplaySummary:
     elapsed_s: float
     health: InputHealth
     verdicts: tuple[LogVerdict, ...] = ()
+    channels: Mapping[str, int] = field(default_factory=dict)  # data frames by interface, all logs
 
     @property
     def refused(self) -> tuple[LogVerdict, ...]:
@@ -108,12 +109,15 @@ def replay(
     clock: Callable[[], float] = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
     progress: Callable[[InputStats], None] | None = None,
+    channel: str | None = None,
 ) -> ReplaySummary:
     """Feed every log in order into one pipeline, flush at the end; the sink is not closed.
 
     ``sort``: read everything first and replay it in time order (stable), for logs that are
     not (written node by node, or concatenated): memory grows with the log. ``progress`` is
-    called with the input counts after every batch fed (a progress display)."""
+    called with the input counts after every batch fed (a progress display). ``channel``:
+    only the frames of that interface (a log of several buses), the others skipped as
+    ``other_channel``; a log without one is refused."""
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("replay needs at least one log file")
@@ -134,12 +138,13 @@ def replay(
         for p in paths:
             lines, frames, skipped = stats.lines, stats.frames, stats.skipped.copy()
             stops = len(stats.reader_errors)
+            channels = stats.channels.copy()
             mark = _Mark(p, _screen_counts(stats))
             marks.append(mark)
-            yield from iter_log(p, stats, strict=strict)
+            yield from iter_log(p, stats, strict=strict, channel=channel)
             mark.frames = stats.frames - frames
             v = _verdict(p, stats.lines - lines, mark.frames, stats.skipped - skipped,
-                         stats.reader_errors[stops:])
+                         stats.reader_errors[stops:], (stats.channels - channels, channel))
             if v is not None:
                 verdicts.append(v)
                 mark.judged = True
@@ -164,6 +169,7 @@ def replay(
         elapsed_s=time.perf_counter() - t0,
         health=h,
         verdicts=tuple(sorted(verdicts, key=lambda v: order[v.path])),
+        channels=dict(sorted(stats.channels.items())),
     )
 
 
@@ -210,14 +216,20 @@ def _screen_message(frames: int, screened: Counter[str], whose: str) -> str:
             "stamps not a number, outside 1970-2106, or far ahead of the frames before them")
 
 
-def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str]) -> LogVerdict | None:
-    """Judge one log on what it gave (see ``LogVerdict``); None when it gave frames in full."""
+def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str],
+             channels: tuple[Counter[str], str | None]) -> LogVerdict | None:
+    """Judge one log on what it gave (see ``LogVerdict``); None when it gave frames in full.
+    ``channels``: the log's data frames by interface, and the interface selected (or None)."""
     what = "lines" if is_candump(path) else "records"
     if stops:  # python-can readers cannot resume: what came after is lost
         return LogVerdict(str(path), f"the reader stopped at {stops[0]}; the rest of the "
                           f"file was not read ({frames} frames before it were replayed)", True)
     if frames:
         return None
+    seen, wanted = channels
+    if wanted is not None and seen:
+        return LogVerdict(str(path), f"not one data frame on channel {wanted!r} (--channel); the log has "
+                          + ", ".join(f"{name!r} {k}" for name, k in sorted(seen.items())), True)
     if REFUSED & skipped.keys() or (lines == 0 and path.stat().st_size > 0):
         hint = ("candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
                 "formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line"

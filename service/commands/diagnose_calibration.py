@@ -23,7 +23,7 @@ from service.errors import InputError
 from service.physics.fullcar_model import Side
 
 
-def calibrate_from_log(log: Path, config: Config, out: Path) -> list[str]:
+def calibrate_from_log(log: Path, config: Config, out: Path, *, channel: str | None = None) -> list[str]:
     """Fit, commission and write ``out``; the lines to print. ConfigError without a full
     vehicle or when commissioning refuses; InputError when a bogie has no usable position."""
     from service.diagnose.load import load_recording
@@ -35,7 +35,7 @@ def calibrate_from_log(log: Path, config: Config, out: Path) -> list[str]:
     for name, side in sides.items():
         if side in data:
             continue
-        rec = load_recording(log, config, position=name)
+        rec = load_recording(log, config, position=name, channel=channel)
         data[side] = measured_transfer(rec.bogie, rec.body, rec.fs)
         if rec.speed_kmh is not None:
             speeds.append(rec.speed_kmh)

@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calibration", type=Path, default=None, metavar="OUT",
                         help="fit the full vehicle (vehicle.model: full) to this healthy recording and write "
                              "a calibration for estimate.calibration")
+    parser.add_argument("--channel", default=None, metavar="NAME",
+                        help="read only the frames of this interface (a log of several buses), as replay does")
 
 
 def main(args: argparse.Namespace) -> int:
@@ -42,7 +44,7 @@ def main(args: argparse.Namespace) -> int:
             check_output_file(flag, out)
     if args.report is not None:
         check_output_folder("--report", args.report)
-    diagnosis = diagnose_recording(args.log, config, position=args.position)
+    diagnosis = diagnose_recording(args.log, config, position=args.position, channel=args.channel)
     print(diagnosis.summary())
     if args.json is not None:
         try:
@@ -57,6 +59,6 @@ def main(args: argparse.Namespace) -> int:
     if args.calibration is not None:
         from service.commands.diagnose_calibration import calibrate_from_log
 
-        for line in calibrate_from_log(args.log, config, args.calibration):
+        for line in calibrate_from_log(args.log, config, args.calibration, channel=args.channel):
             print(line)
     return 0

@@ -72,8 +72,10 @@ def _longest_run(mask: np.ndarray) -> tuple[int, int]:
     return int(starts[k]), int(stops[k])
 
 
-def load_recording(path: str | Path, config: Config, *, position: str | None = None) -> Recording:
-    """Read, decode, re-clock and align one position of a recorded log."""
+def load_recording(path: str | Path, config: Config, *, position: str | None = None,
+                   channel: str | None = None) -> Recording:
+    """Read, decode, re-clock and align one position of a recorded log (``channel``: only
+    that interface's frames, as ``replay --channel``)."""
     wanted = {p.name: p for p in config.can.positions}
     if position is not None and position not in wanted:
         raise InputError(f"position {position!r} is not configured (have {sorted(wanted)})")
@@ -90,7 +92,7 @@ def load_recording(path: str | Path, config: Config, *, position: str | None = N
             speed_t.append(got.speed.timestamp)
             speed_v.append(got.speed.speed_kmh)
 
-    for raw in iter_log(path, stats):
+    for raw in iter_log(path, stats, channel=channel):
         collect(ingest.feed(raw))
     collect(ingest.flush())
     if stats.reader_errors:  # a diagnosis of part of the record would not say it is one
@@ -154,14 +156,17 @@ def _pick_position(wanted: dict[str, PositionConfig], timed: dict[str, list[Chan
             return p
     raise InputError(f"{path}: no configured position has axle, bogie and body samples (read {stats.lines} lines: "
                      f"{stats.frames} frames, skipped {dict(stats.skipped)}, unknown ids {stats.unknown_ids}, "
-                     f"frames shorter than their DBC message {stats.short_frames})")
+                     f"frames shorter than their DBC message {stats.short_frames}"
+                     + (f", data frames by channel {dict(sorted(stats.channels.items()))}" if len(stats.channels) > 1
+                        or stats.skipped.get("other_channel") else "") + ")")
 
 
-def diagnose_recording(path: str | Path, config: Config, *, position: str | None = None, settings: Any = None) -> Any:
+def diagnose_recording(path: str | Path, config: Config, *, position: str | None = None, settings: Any = None,
+                       channel: str | None = None) -> Any:
     """Load ``path`` and diagnose one position (the first complete one unless told)."""
     from service.diagnose.analysis import diagnose_arrays
 
-    rec = load_recording(path, config, position=position)
+    rec = load_recording(path, config, position=position, channel=channel)
     return diagnose_arrays(rec.axle, rec.bogie, rec.body, rec.fs, config, speed_kmh=rec.speed_kmh, settings=settings,
                            info=rec.info)
 

@@ -106,3 +106,23 @@ def test_replay_of_two_buses_with_one_id_plan_reads_one_with_channel(tmp_path: P
     assert "frames of several channels, read as one bus: 'can0'" in capsys.readouterr().err
     assert cli_main(["replay", str(log), "--channel", "can7"]) == 2
     assert "not one data frame on channel 'can7' (--channel); the log has 'can0'" in capsys.readouterr().err
+
+
+def test_diagnose_reads_one_channel_of_a_log_of_several_buses(tmp_path: Path) -> None:
+    """``diagnose --channel`` loads what the single bus's log gives; a channel the log lacks
+    is an InputError naming the channels it has."""
+    from service.diagnose.load import load_recording
+    from service.errors import InputError
+
+    config = load_config()
+    batches = {ch: FrameBatch.concat(list(RecordingRun(Scenario(positions=("1",), duration_s=20.0, seed=k)).batches()))
+               for k, ch in enumerate(("can0", "can1"))}
+    merged = sorted(b"".join(format_candump(b, channel=ch) for ch, b in batches.items()).splitlines(keepends=True),
+                    key=lambda line: float(line[1:line.index(b")")]))
+    log, alone = tmp_path / "two.log", tmp_path / "can1.log"
+    log.write_bytes(b"".join(merged))
+    alone.write_bytes(format_candump(batches["can1"], channel="can1"))
+    picked, single = load_recording(log, config, channel="can1"), load_recording(alone, config)
+    np.testing.assert_allclose(picked.body, single.body, atol=1e-9)
+    with pytest.raises(InputError, match=r"data frames by channel \{'can0': \d+, 'can1': \d+\}"):
+        load_recording(log, config, channel="can7")

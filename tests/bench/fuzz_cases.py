@@ -211,12 +211,15 @@ def build_cases(work: Path) -> list[Case]:
 
     cases = [Case("replay/base", ("replay", "base.log"), expect_status=0)]
     same = {"crlf", "error_frames", "remote_frames", "comments_dropcount", "lowercase_hex", "other_channel",
-            "tabs", "interleaved_interfaces"}
+            "tabs", "interleaved_interfaces", "duplicate_lines"}
     cases += [Case(f"replay/{name}", ("replay", path.name), same_as="replay/base" if name in same else None)
               for name, path in logs.items() if name != "ts_reversed"]  # replayed sorted below
     cases += [
         Case("replay/strict_flip", ("replay", "--strict", "flip_20.log"), expect_status=2),
         Case("replay/sort_reversed", ("replay", "--sort", "ts_reversed.log"), same_as="replay/base"),
+        Case("replay/channel_picked", ("replay", "--channel", "can0", "interleaved_interfaces.log"),
+             same_as="replay/base"),
+        Case("replay/channel_absent", ("replay", "--channel", "can9", "base.log"), expect_status=2),
         Case("replay/gz", ("replay", "base.log.gz"), same_as="replay/base"),
         Case("replay/gz_cut", ("replay", "cut.log.gz")),
         Case("replay/not_gzip", ("replay", "not_gzip.log.gz"), expect_status=2),

@@ -245,7 +245,7 @@ def _parse_chunk(
         stats.note_fd(batch.arbitration_id[batch.is_fd], batch.is_extended[batch.is_fd])
     stats.lines += upto + (first_bad is not None)
     stats.frames += len(batch)
-    for name, k in out.channels.items():  # a strict stop leaves the lines after it uncounted anyway
+    for name, k in out.channels.items():  # (after a strict stop, also rows past it: the replay ends there)
         stats.channels[name.decode("utf-8", "replace")] += k
     for reason, k in reasons.items():
         stats.skip(reason, k)

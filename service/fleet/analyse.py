@@ -122,7 +122,7 @@ def analyse_log(task: LogTask, default_config: Path | None = None) -> LogResult:
 
     sink = MemorySink()
     try:
-        summary = replay([task.log], task_config(task, default_config), sink)
+        summary = replay([task.log], task_config(task, default_config), sink, channel=task.channel)
     except DampwatchError as exc:
         return _result(task, sink, InputHealth(), str(exc))
     return _result(task, sink, summary.health, "; ".join(v.message for v in summary.refused) or None)

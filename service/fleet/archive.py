@@ -6,18 +6,22 @@ Two forms (``discover``):
   every file below it whose name ends in a suffix the log readers take
   (``service.canio.logs``) is one log; other files, and files directly in ``ARCHIVE``, are
   skipped and listed so the command can say how many it passed over;
-- a manifest, ``.csv`` (header ``log,vehicle_id[,config][,calibration]``) or ``.yaml`` /
-  ``.yml`` (a list of mappings with the same keys): relative paths resolve against the
-  manifest's folder, which is then the archive root.
+- a manifest, ``.csv`` (header ``log,vehicle_id[,config][,calibration][,channel]``) or
+  ``.yaml`` / ``.yml`` (a list of mappings with the same keys): relative paths resolve
+  against the manifest's folder, which is then the archive root. ``channel`` names the
+  interface of a log of several buses that is the vehicle's (``replay --channel``): one log
+  can then be listed once per channel, for as many vehicles.
 
 Every path in a ``LogTask`` is absolute (a worker on another machine, or in another working
 directory, opens the same path). ``source`` is the log's path relative to the archive root
-in POSIX form (absolute when a manifest names a log outside its folder): it is the
-dataset's ``source`` column, so a re-run of the same archive replaces its own rows.
+in POSIX form (absolute when a manifest names a log outside its folder), with ``#channel``
+after it when a channel is named: it is the dataset's ``source`` column, so a re-run of the
+same archive replaces its own rows.
 
 Bad input is refused before any log is read (``InputError`` naming the line or entry): a
 vehicle id outside ``check_vehicle_id``'s character set, a missing file, a log given twice,
-an unknown or missing column, an archive without one log.
+an unknown or missing column, an archive without one log (a log given twice: the same
+file with the same channel, or once without one).
 """
 
 from __future__ import annotations
@@ -37,7 +41,8 @@ from service.fleet.schema import check_vehicle_id
 
 MANIFEST_SUFFIXES = (".csv", ".yaml", ".yml")
 REQUIRED_COLUMNS = ("log", "vehicle_id")
-OPTIONAL_COLUMNS = ("config", "calibration")
+PATH_COLUMNS = ("config", "calibration")
+OPTIONAL_COLUMNS = (*PATH_COLUMNS, "channel")
 
 
 @dataclass(frozen=True)
@@ -45,13 +50,15 @@ class LogTask:
     """One log to analyse: which vehicle it belongs to and how to configure its replay.
 
     ``config`` None: the command's default config; ``calibration`` None: the config's own
-    ``estimate.calibration``. Paths are absolute; ``source`` is the dataset's name of it."""
+    ``estimate.calibration``; ``channel`` None: every interface of the log. Paths are
+    absolute; ``source`` is the dataset's name of it."""
 
     vehicle_id: str
     log: Path
     config: Path | None
     calibration: Path | None
     source: str
+    channel: str | None = None
 
 
 @dataclass(frozen=True)
@@ -106,13 +113,15 @@ def _from_folder(root: Path) -> Archive:
 def _from_manifest(manifest: Path) -> Archive:
     base = manifest.parent
     tasks: list[LogTask] = []
-    first_seen: dict[Path, str] = {}
+    seen: dict[Path, list[tuple[str | None, str]]] = {}  # channels of each log so far, and where
     for where, entry in _manifest_entries(manifest):
         task = _task(entry, base, where)
-        log = task.log.resolve()  # the same file by two names is given twice too
-        if log in first_seen:
-            raise InputError(f"{where}: log {entry['log']} is given twice (also at {first_seen[log]})")
-        first_seen[log] = where
+        before = seen.setdefault(task.log.resolve(), [])  # the same file by two names is given twice too
+        also = next((w for ch, w in before if None in (ch, task.channel) or ch == task.channel), None)
+        if also is not None:
+            raise InputError(f"{where}: log {entry['log']} is given twice (also at {also}); a log of several "
+                             f"buses is listed once per channel")
+        before.append((task.channel, where))
         tasks.append(task)
     return Archive(base, tuple(tasks))
 
@@ -172,12 +181,13 @@ def _task(entry: Mapping[str, str], base: Path, where: str) -> LogTask:
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from exc
     log = _existing(entry["log"], base, where, "log")
-    config, calibration = (_existing(entry[k], base, where, k) if k in entry else None for k in OPTIONAL_COLUMNS)
+    config, calibration = (_existing(entry[k], base, where, k) if k in entry else None for k in PATH_COLUMNS)
+    channel = entry.get("channel")
     try:
         source = log.relative_to(base).as_posix()
     except ValueError:
         source = log.as_posix()
-    return LogTask(vehicle, log, config, calibration, source)
+    return LogTask(vehicle, log, config, calibration, source if channel is None else f"{source}#{channel}", channel)
 
 
 def _existing(value: str, base: Path, where: str, what: str) -> Path:

@@ -264,3 +264,21 @@ def test_cluster_options_are_refused(tmp_path: Path, archive_root: Path, capsys:
     rc = cli_main(["fleet", "analyse", str(archive_root), "--out", str(tmp_path / "d"), *options])
     assert rc == 2
     assert message in capsys.readouterr().err
+
+
+def test_analyse_log_reads_the_tasks_channel(tmp_path: Path) -> None:
+    """A task naming a channel replays only that interface, as ``replay --channel`` does."""
+    from service.canio.frames import FrameBatch
+    from service.canio.logs import format_candump
+    from service.sim.recording import RecordingRun
+
+    run = FrameBatch.concat(list(RecordingRun(Scenario(positions=("1",), duration_s=80.0, seed=4)).batches()))
+    log = tmp_path / "unit.log"
+    log.write_bytes(format_candump(run, channel="can1"))
+    picked = analyse_log(LogTask("C2", log, None, None, "unit.log#can1", "can1"))
+    assert picked.error is None and picked.windows
+    sink = MemorySink()
+    replay([log], load_config(None), sink)
+    assert list(picked.windows) == [w.to_json_dict() for w in sink.windows]
+    absent = analyse_log(LogTask("C1", log, None, None, "unit.log#can0", "can0"))
+    assert absent.error is not None and "not one data frame on channel 'can0'" in absent.error and not absent.windows

@@ -158,3 +158,26 @@ def test_csv_manifest_refusals(tmp_path: Path, text: str, message: str) -> None:
 def test_yaml_manifest_refusals(tmp_path: Path, text: str, message: str) -> None:
     with pytest.raises(InputError, match=message):
         discover(_yaml(tmp_path, text))
+
+
+def test_a_log_of_several_buses_is_listed_once_per_channel(tmp_path: Path) -> None:
+    """Two cars on one gateway's ``candump -l any``: one task per channel, each its own
+    source (``#channel``), so a re-run replaces each car's rows and not the other's."""
+    log = _touch(tmp_path / "unit.log")
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("log,vehicle_id,channel\nunit.log,C1,can0\nunit.log,C2,can1\n")
+    assert discover(manifest).tasks == (
+        LogTask("C1", log, None, None, "unit.log#can0", "can0"),
+        LogTask("C2", log, None, None, "unit.log#can1", "can1"),
+    )
+
+
+@pytest.mark.parametrize("rows", ["unit.log,C1,can0\nunit.log,C2,can0\n", "unit.log,C1,\nunit.log,C2,can1\n",
+                                  "unit.log,C1,can1\nunit.log,C2,\n"])
+def test_a_log_given_twice_on_one_channel_or_once_without_is_refused(tmp_path: Path, rows: str) -> None:
+    _touch(tmp_path / "unit.log")
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("log,vehicle_id,channel\n" + rows)
+    with pytest.raises(InputError, match=r"m.csv line 3: log unit.log is given twice \(also at .*line 2\); a log "
+                                         r"of several buses is listed once per channel"):
+        discover(manifest)

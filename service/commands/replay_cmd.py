@@ -118,7 +118,9 @@ def main(args: argparse.Namespace) -> int:
     if summary.windows == 0 and summary.frames:
         decoded = sum(n.samples for n in h.nodes.values())
         screened = {r: n for r, n in sorted(h.skipped.items()) if r in SCREEN_REASONS}
-        if decoded:
+        if decoded and 2 * late > summary.frames:  # a log written backwards, or node by node
+            why = f"{late} of the {summary.frames} frames came over 1 s behind earlier ones: --sort"
+        elif decoded:
             why = f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)"
         elif sum(screened.values()) >= summary.frames:  # nothing reached the decoder: do not blame it
             why = f"not one of the {summary.frames} frames passed the time screen (skipped {screened})"

@@ -124,3 +124,17 @@ def test_a_log_with_every_frame_twice_gives_the_windows_of_the_log_once(tmp_path
     nodes = summary.health.nodes
     assert all(node.rate_mismatch_hz is None for node in nodes.values())
     assert all(node.clock is not None and node.clock["duplicates"] >= 0.99 * node.samples for node in nodes.values())
+
+
+def test_a_log_written_backwards_says_it_is_not_in_time_order_not_too_short(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A 100 s log with its lines reversed gave no window, and the note asked for 60 s of
+    samples, which it had; the note now says the frames came out of order (``--sort``)."""
+    frames = _frames(100.0)
+    log = tmp_path / "backwards.log"
+    write_candump(log, frames.take(np.arange(len(frames))[::-1]))
+    assert cli_main(["replay", str(log)]) == 0
+    err = capsys.readouterr().err
+    assert "frames came over 1 s behind earlier ones: --sort" in err and "one needs 60 s" not in err
+    assert cli_main(["replay", "--sort", str(log)]) == 0
+    assert "no window was complete" not in capsys.readouterr().err

@@ -201,7 +201,7 @@ def test_diagnose_calibration_writes_a_calibration_of_the_fitted_car(
     truth = replace(full_vehicle(config.vehicle), bending=Bending(10.0, 0.02, 30000.0, -0.6))
     sides = position_sides(config.can)
     monkeypatch.setattr(load, "load_recording",
-                        lambda log, cfg, position: _recording_of(truth, sides[position], position))
+                        lambda log, cfg, position, channel=None: _recording_of(truth, sides[position], position))
     quick = config.model_copy(update={"quality": config.quality.model_copy(
         update={"speed_min_kmh": 120.0, "speed_max_kmh": 160.0})})
     lines = calibrate_from_log(tmp_path / "healthy.log", quick, tmp_path / "cal.yaml")

@@ -123,7 +123,7 @@ def main(args: argparse.Namespace) -> int:
         elif decoded:
             why = f"one needs {config.window.length_s:g} s of bogie and body samples (window.length_s)"
         elif sum(screened.values()) >= summary.frames:  # nothing reached the decoder: do not blame it
-            why = f"not one of the {summary.frames} frames passed the time screen (skipped {screened})"
+            why = f"not one of the {summary.frames} frames passed the ingest's screen (skipped {screened})"
         else:
             why = (f"not one accelerometer sample of a configured position (can.positions) was decoded (unknown ids "
                    f"{h.unknown_ids}, short frames {h.short_frames}"

@@ -3,8 +3,9 @@
 Per batch of frames, in reception order:
 
 1. **Screen** (``Ingest.screen``): stamps far ahead of the stream (``ForwardJumpFilter``)
-   are held or dropped, and frames with a non-finite stamp, or one outside [0,
-   ``MAX_EPOCH_S``], are dropped; all counted in ``stats.skipped``. A caller that must see
+   are held or dropped, frames with a non-finite stamp, or one outside [0,
+   ``MAX_EPOCH_S``], are dropped, and so are frames read twice (``RepeatScreen``: the same
+   stamp, ID and payload as one before); all counted in ``stats.skipped``. A caller that must see
    the screened frames before they are decoded (a realtime replay paces on them) screens
    first and hands them to ``feed_screened``; everyone else calls ``feed``. Either way each
    frame is screened once.
@@ -35,6 +36,8 @@ from service.canio.decode import DbcDecoder, Decoded
 from service.canio.frames import MAX_EPOCH_S, FrameBatch, InputStats, SampleBatch, SpeedBatch
 from service.config import Config
 from service.ingest.numbering import NodeNumbering
+from service.ingest.repeats import SKIP_REASON as REPEAT_REASON
+from service.ingest.repeats import RepeatScreen
 from service.ingest.time_outliers import SKIP_REASON as TIME_OUTLIER_REASON
 from service.ingest.time_outliers import ForwardJumpFilter
 from service.timing.factory import clock_factory
@@ -42,7 +45,7 @@ from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
 OUT_OF_RANGE_REASON = "timestamp_out_of_range"  # below 0 or past MAX_EPOCH_S
-SCREEN_REASONS = frozenset({NON_FINITE_REASON, OUT_OF_RANGE_REASON, TIME_OUTLIER_REASON})  # ``screen``'s skips
+SCREEN_REASONS = frozenset({NON_FINITE_REASON, OUT_OF_RANGE_REASON, TIME_OUTLIER_REASON, REPEAT_REASON})  # ``screen``'s
 
 
 class DecoderLike(Protocol):
@@ -196,6 +199,7 @@ class Ingest:
         self._decoder = decoder
         self._source: ClockSource = clocks if clocks is not None else clock_factory(config)
         self._jumps = ForwardJumpFilter(stats)  # a stamp years ahead would close every window
+        self._repeats = RepeatScreen(stats)  # a frame read twice would step the clocks back
         self._clocks: dict[str, NodeClockLike] = {}
         self._numbering: dict[str, NodeNumbering] = {}
         self.nodes: dict[str, NodeStats] = {m: NodeStats() for m in channels}
@@ -215,13 +219,13 @@ class Ingest:
         batch = self._jumps.push(batch)
         ts = batch.timestamp
         usable = (ts >= 0.0) & (ts <= MAX_EPOCH_S)  # False for NaN too
-        if usable.all():
-            return batch
-        finite = np.isfinite(ts)
-        for reason, bad in ((NON_FINITE_REASON, ~finite), (OUT_OF_RANGE_REASON, finite & ~usable)):
-            if bad.any():
-                self.stats.skip(reason, int(bad.sum()))
-        return batch.take(usable)
+        if not usable.all():
+            finite = np.isfinite(ts)
+            for reason, bad in ((NON_FINITE_REASON, ~finite), (OUT_OF_RANGE_REASON, finite & ~usable)):
+                if bad.any():
+                    self.stats.skip(reason, int(bad.sum()))
+            batch = batch.take(usable)
+        return self._repeats.push(batch)
 
     def feed(self, batch: FrameBatch) -> TimedBatch:
         """Screen, decode and re-clock ``batch`` (any size, reception order)."""

@@ -21,6 +21,7 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import REFUSED, is_candump, iter_log
 from service.config import Config
 from service.errors import InputError
+from service.ingest.repeats import SKIP_REASON as REPEAT_REASON
 from service.ingest.stage import SCREEN_REASONS
 from service.input_health import InputHealth
 from service.monitor.pipeline import Pipeline
@@ -212,8 +213,13 @@ def _screen_verdicts(marks: list[_Mark], end: Counter[str], *, together: bool) -
 
 
 def _screen_message(frames: int, screened: Counter[str], whose: str) -> str:
-    return (f"not one of {whose}{frames} frames passed the time screen (skipped {dict(sorted(screened.items()))}): "
-            "stamps not a number, outside 1970-2106, or far ahead of the frames before them")
+    why = []
+    if screened.keys() - {REPEAT_REASON}:
+        why.append("stamps not a number, outside 1970-2106, or far ahead of the frames before them")
+    if screened[REPEAT_REASON]:
+        why.append("frames read before, the same stamp, ID and payload (a copy of a log already given?)")
+    return (f"not one of {whose}{frames} frames passed the ingest's screen (skipped {dict(sorted(screened.items()))}): "
+            + "; ".join(why))
 
 
 def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str],

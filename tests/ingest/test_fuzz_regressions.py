@@ -68,11 +68,11 @@ def test_a_log_of_which_no_frame_passes_the_time_screen_is_refused_naming_the_sc
     write_candump(far, frames.with_timestamps(frames.timestamp - frames.timestamp[0] + 1e10))
     summary = replay([far], CONFIG, MemorySink(), sort=sort)
     (v,) = summary.refused
-    assert v.path == str(far) and f"{len(frames)} frames passed the time screen" in v.message
+    assert v.path == str(far) and f"{len(frames)} frames passed the ingest's screen" in v.message
     assert f"'{OUT_OF_RANGE_REASON}': {len(frames)}" in v.message
     assert cli_main(["replay", str(far), *(["--sort"] if sort else [])]) == 2
     err = capsys.readouterr().err
-    assert f"no window was complete: not one of the {len(frames)} frames passed the time screen" in err
+    assert f"no window was complete: not one of the {len(frames)} frames passed the ingest's screen" in err
     assert "was decoded" not in err
     # beside a log with frames that pass, only the screened-out one is refused (sorted, one input: none)
     summary = replay([good, far], CONFIG, MemorySink(), sort=sort)

@@ -73,8 +73,9 @@ class RepeatScreen:
         self.stats = stats
         self.horizon_s = float(horizon_s)
         self._newest = -math.inf
-        # the frames passed, in blocks of (stamps, keys, newest stamp): appended without copies
-        self._blocks: deque[tuple[np.ndarray, np.ndarray, float]] = deque()
+        # the batches passed, with their newest stamp: kept as they are (keys are made only
+        # for the few frames a suspect's stamp selects), dropped once past the horizon
+        self._blocks: deque[tuple[FrameBatch, float]] = deque()
 
     def push(self, batch: FrameBatch) -> FrameBatch:
         """``batch`` without its repeats, reception order kept."""
@@ -84,32 +85,32 @@ class RepeatScreen:
         ts = batch.timestamp
         before = np.maximum.accumulate(np.concatenate([[self._newest], ts[:-1]]))
         suspect = ts <= before
-        keys = frame_keys(batch)
-        drop = self._repeats(ts, keys, suspect) if suspect.any() else None
-        if drop is not None and drop.any():
-            self.stats.skip(SKIP_REASON, int(drop.sum()))
-            batch, ts, keys = batch.take(~drop), ts[~drop], keys[~drop]
-        newest = float(ts.max()) if len(ts) else self._newest
-        self._newest = max(self._newest, newest)
-        if len(ts):
-            self._blocks.append((ts, keys, newest))
-        while self._blocks and self._blocks[0][2] < self._newest - self.horizon_s:
+        if suspect.any():
+            drop = self._repeats(batch, suspect)
+            if drop.any():
+                self.stats.skip(SKIP_REASON, int(drop.sum()))
+                batch = batch.take(~drop)
+        if len(batch):
+            newest = float(batch.timestamp.max())
+            self._newest = max(self._newest, newest)
+            self._blocks.append((batch, newest))
+        while self._blocks and self._blocks[0][1] < self._newest - self.horizon_s:
             self._blocks.popleft()
         return batch
 
-    def _repeats(self, ts: np.ndarray, keys: np.ndarray, suspect: np.ndarray) -> np.ndarray:
-        """Which frames of the batch are later copies of a frame passed before or of an
-        earlier one of the batch; only rows sharing a suspect's stamp are compared."""
+    def _repeats(self, batch: FrameBatch, suspect: np.ndarray) -> np.ndarray:
+        """Which frames of ``batch`` are later copies of a frame passed before or of an
+        earlier one of the batch; only frames sharing a suspect's stamp are compared."""
+        ts = batch.timestamp
         stamps = np.unique(ts[suspect])
-        lo = float(stamps[0])
-        old = [(t, k) for t, k, top in self._blocks if top >= lo]
-        old_ts = np.concatenate([t for t, _ in old]) if old else np.empty(0)
-        old_keys = np.concatenate([k for _, k in old]) if old else np.empty((0, keys.shape[1]), np.uint64)
-        width = max(keys.shape[1], old_keys.shape[1])
+        since = self._newest - self.horizon_s  # blocks are trimmed as a whole: older frames remain
+        theirs = [b.take(np.isin(b.timestamp, stamps) & (b.timestamp >= since))
+                  for b, top in self._blocks if top >= stamps[0]]
         mine = np.flatnonzero(np.isin(ts, stamps))
-        theirs = np.isin(old_ts, stamps) & (old_ts >= self._newest - self.horizon_s)  # blocks trim as a whole
-        pool = np.concatenate([_widen(old_keys[theirs], width), _widen(keys[mine], width)])
-        copies = later_copies(pool)[int(theirs.sum()):]
+        pool = [frame_keys(b) for b in theirs if len(b)] + [frame_keys(batch.take(mine))]
+        width = max(k.shape[1] for k in pool)
+        keys = np.concatenate([_widen(k, width) for k in pool])
+        copies = later_copies(keys)[keys.shape[0] - mine.shape[0]:]
         drop = np.zeros(ts.shape[0], bool)
         drop[mine[copies]] = True
         return drop

@@ -45,7 +45,8 @@ from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
 OUT_OF_RANGE_REASON = "timestamp_out_of_range"  # below 0 or past MAX_EPOCH_S
-SCREEN_REASONS = frozenset({NON_FINITE_REASON, OUT_OF_RANGE_REASON, TIME_OUTLIER_REASON, REPEAT_REASON})  # ``screen``'s
+# the skips of ``screen``
+SCREEN_REASONS = frozenset({NON_FINITE_REASON, OUT_OF_RANGE_REASON, TIME_OUTLIER_REASON, REPEAT_REASON})
 
 
 class DecoderLike(Protocol):

@@ -217,7 +217,10 @@ class Ingest:
 
     def screen(self, batch: FrameBatch) -> FrameBatch:
         """The frames of ``batch`` (and of any held before) that may go on now; see step 1."""
-        batch = self._jumps.push(batch)
+        return self._past_jumps(self._jumps.push(batch))
+
+    def _past_jumps(self, batch: FrameBatch) -> FrameBatch:
+        """Step 1 after the jump filter: stamps outside [0, ``MAX_EPOCH_S``] and repeats."""
         ts = batch.timestamp
         usable = (ts >= 0.0) & (ts <= MAX_EPOCH_S)  # False for NaN too
         if not usable.all():
@@ -259,7 +262,7 @@ class Ingest:
     def flush(self) -> TimedBatch:
         """End of input: decode what the time screen still held and may pass (a held run of
         far-ahead frames is dropped, counted), and return every sample the clocks still hold."""
-        released = self.feed_screened(self._jumps.flush())
+        released = self.feed_screened(self._past_jumps(self._jumps.flush()))
         channels: dict[str, ChannelSamples] = {}
         for message, clock in self._clocks.items():
             self._collect(channels, message, clock.flush())

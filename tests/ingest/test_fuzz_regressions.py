@@ -138,3 +138,16 @@ def test_a_log_written_backwards_says_it_is_not_in_time_order_not_too_short(
     assert "frames came over 1 s behind earlier ones: --sort" in err and "one needs 60 s" not in err
     assert cli_main(["replay", "--sort", str(log)]) == 0
     assert "no window was complete" not in capsys.readouterr().err
+
+
+def test_frames_the_jump_filter_releases_at_the_end_are_screened_too(tmp_path: Path) -> None:
+    """A log of a few frames is held by the jump filter to its end (nothing before them to
+    jump from); released at the flush, they went to the clocks unscreened: three frames at
+    1e15 s were not counted as out of range, and a repeat among them not as a repeat."""
+    frames = _frames(1.0).take(slice(0, 3))
+    log = tmp_path / "short.log"
+    write_candump(log, frames.with_timestamps(frames.timestamp - frames.timestamp[0] + 1e15))
+    summary = replay([log], CONFIG, MemorySink())
+    assert dict(summary.health.skipped) == {OUT_OF_RANGE_REASON: 3} and summary.refused
+    write_candump(log, frames.take(np.array([0, 1, 1])))
+    assert dict(replay([log], CONFIG, MemorySink()).health.skipped) == {"repeated_frame": 1}

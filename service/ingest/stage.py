@@ -40,6 +40,7 @@ from service.ingest.repeats import SKIP_REASON as REPEAT_REASON
 from service.ingest.repeats import RepeatScreen
 from service.ingest.time_outliers import SKIP_REASON as TIME_OUTLIER_REASON
 from service.ingest.time_outliers import ForwardJumpFilter
+from service.timing.counter import nearest_congruent
 from service.timing.factory import clock_factory
 from service.timing.samples import TimedSamples
 
@@ -151,9 +152,11 @@ class NodeStats:
         order) that are shorter than ``RATE_MAX_STEP`` nominal frame periods: losses and
         gaps are left out, frames that share a poll's stamp are not (their spans add up).
         With a counter (``modulus`` > 0) an interval counts the frames its counter advanced
-        (signed, mod ``modulus``), so a frame received twice (a log merged from two loggers,
-        a bridged bus: 0 frames), one lost on the way (2) or two received in swapped order
-        (+2, then −1) leave the rate as sent; without one, every frame counts one."""
+        (the step ≡ Δcounter mod ``modulus`` nearest to the interval at the nominal rate), so
+        a frame received twice (a log merged from two loggers, a bridged bus: 0 frames), one
+        lost on the way (2) or two received in swapped order (+2, then −1) leave the rate as
+        sent; without one, every frame counts one. A node far off the nominal rate with a
+        counter of a few bits may be measured at another wrong rate (still a mismatch)."""
         self.samples_per_frame = samples_per_frame
         first = self.last_stamp is None
         seq = ts if first else np.concatenate([[self.last_stamp], ts])
@@ -161,7 +164,9 @@ class NodeStats:
         ok = (d >= 0) & (d < RATE_MAX_STEP * samples_per_frame / fs)
         if modulus > 0:
             c = counter if first else np.concatenate([[self.last_counter], counter])
-            step = (np.diff(c) + modulus // 2) % modulus - modulus // 2  # signed: a reordered pair cancels
+            # frames advanced: the value ≡ Δcounter nearest to what the interval holds at the
+            # nominal rate (a small counter wraps within RATE_MAX_STEP periods)
+            step = nearest_congruent(d * fs / samples_per_frame, np.diff(c), modulus=modulus)
             self.rate_frames += int(step[ok].sum())
         else:
             self.rate_frames += int(ok.sum())

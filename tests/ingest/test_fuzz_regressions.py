@@ -98,6 +98,11 @@ def test_a_frame_received_twice_does_not_count_as_a_second_sample_in_the_rate() 
     order[3::7], order[4::7] = order[4::7].copy(), order[3::7].copy()
     swapped.note_frames(ts, counter[order], 256, 1, fs)
     assert swapped.rate_hz == pytest.approx(fs, rel=1e-9)
+    small = NodeStats()  # a 2-bit counter wraps within a loss of three frames: the interval tells
+    keep4 = np.ones(1000, bool)
+    keep4[10::20] = keep4[11::20] = keep4[12::20] = False
+    small.note_frames(ts[keep4], (np.arange(1000) % 4)[keep4], 4, 1, fs)
+    assert small.rate_hz == pytest.approx(fs, rel=1e-9)
     stamped = NodeStats()  # without a counter a copy cannot be told from a sample: every frame counts
     stamped.note_frames(np.repeat(ts, 2) + np.tile([0.0, 3e-4], 1000), np.zeros(2000, np.int64), 0, 1, fs)
     assert stamped.rate_mismatch(fs)

@@ -38,7 +38,7 @@ NO_USE = frozenset({"canxl"})  # log content, but frames dampwatch cannot decode
 class LogVerdict:
     """What one log gave, when it gave less than it held. ``refused``: another format
     (lines that are not log content and not one frame, or a file a reader found nothing
-    in), only CAN FD/XL frames, frames of which not one passed the ingest's time screen,
+    in), only CAN FD/XL frames, frames of which not one passed the ingest's screen,
     or a reader that stopped before the end: the CLI names the log and exits 2 after the
     others. Otherwise a note: a log of only comments, error or
     remote frames, or an empty file, is an empty recording, not an error."""
@@ -145,7 +145,7 @@ def replay(
             yield from iter_log(p, stats, strict=strict, channel=channel)
             mark.frames = stats.frames - frames
             v = _verdict(p, stats.lines - lines, mark.frames, stats.skipped - skipped,
-                         stats.reader_errors[stops:], (stats.channels - channels, channel))
+                         stats.reader_errors[stops:], stats.channels - channels, channel)
             if v is not None:
                 verdicts.append(v)
                 mark.judged = True
@@ -176,7 +176,7 @@ def replay(
 
 @dataclass
 class _Mark:
-    """One log as it was read: the time screen's counts when its first frame was read, its
+    """One log as it was read: the ingest screen's counts when its first frame was read, its
     frames, and whether its reading was already judged (``_verdict``)."""
 
     path: Path
@@ -223,19 +223,18 @@ def _screen_message(frames: int, screened: Counter[str], whose: str) -> str:
 
 
 def _verdict(path: Path, lines: int, frames: int, skipped: Counter[str], stops: list[str],
-             channels: tuple[Counter[str], str | None]) -> LogVerdict | None:
+             channels: Counter[str], channel: str | None) -> LogVerdict | None:
     """Judge one log on what it gave (see ``LogVerdict``); None when it gave frames in full.
-    ``channels``: the log's data frames by interface, and the interface selected (or None)."""
+    ``channels``: the log's data frames by interface; ``channel``: the one selected, if any."""
     what = "lines" if is_candump(path) else "records"
     if stops:  # python-can readers cannot resume: what came after is lost
         return LogVerdict(str(path), f"the reader stopped at {stops[0]}; the rest of the "
                           f"file was not read ({frames} frames before it were replayed)", True)
     if frames:
         return None
-    seen, wanted = channels
-    if wanted is not None and seen:
-        return LogVerdict(str(path), f"not one data frame on channel {wanted!r} (--channel); the log has "
-                          + ", ".join(f"{name!r} {k}" for name, k in sorted(seen.items())), True)
+    if channel is not None and channels:
+        return LogVerdict(str(path), f"not one data frame on channel {channel!r} (--channel); the log has "
+                          + ", ".join(f"{name!r} {k}" for name, k in sorted(channels.items())), True)
     if REFUSED & skipped.keys() or (lines == 0 and path.stat().st_size > 0):
         hint = ("candump logs must be written by 'candump -l' ('(1700000000.000000) can0 110#0102...'), other "
                 "formats need their suffix (.asc .blf .trc .csv .mf4); --strict names the first bad line"

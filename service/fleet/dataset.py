@@ -276,7 +276,6 @@ class FleetDataset:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
-
 def _row_count(path: Path) -> int:
     """The rows of a stored file, from its footer (a file cut short or corrupt has none)."""
     try:

@@ -3,6 +3,7 @@ messages and their layouts (README "Your own sensor nodes")."""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -75,7 +76,14 @@ class RoleLayout(_Section):
 
 
 def _role_layout(spec: str | RoleLayout) -> RoleLayout:
-    return RoleLayout(message=spec) if isinstance(spec, str) else spec
+    return _named_layout(spec) if isinstance(spec, str) else spec
+
+
+@lru_cache(maxsize=256)
+def _named_layout(message: str) -> RoleLayout:
+    """A bare message name's layout, made once (the models are frozen: safe to share; every
+    window asks for its roles' nodes)."""
+    return RoleLayout(message=message)
 
 
 class PositionConfig(_Section):

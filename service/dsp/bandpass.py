@@ -79,6 +79,7 @@ def _power_response_of(f_bytes: bytes, low_hz: float, high_hz: float, fs: float,
     return g
 
 
+@lru_cache(maxsize=64)  # (a loop in Python, asked for the same few lengths every window)
 def fast_len(n: int) -> int:
     """Smallest 2^a·3^b·5^c >= n (pocketfft is fastest on such lengths)."""
     best = 1 << max(0, (n - 1).bit_length())

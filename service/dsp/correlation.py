@@ -69,7 +69,10 @@ class Interval:
 
 def _clean(x: np.ndarray, valid: np.ndarray, name: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
-    bad = ~np.isfinite(arr)
+    finite = np.isfinite(arr)
+    if finite.all():  # (the usual case: aligned channels are filled, never NaN)
+        return arr
+    bad = ~finite
     if np.any(bad & valid):
         raise EstimationError(f"{name} has NaN/inf at {int(np.sum(bad & valid))} samples marked valid")
     return np.where(bad, 0.0, arr)  # invalid samples only feed the filter, never the sums
@@ -96,21 +99,32 @@ def _lagged_sums(rows: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: 
 
 def _one_run(valid: np.ndarray) -> bool:
     """Whether the true samples of ``valid`` form one unbroken run."""
-    idx = np.flatnonzero(valid)
-    return bool(idx.size) and int(idx[-1]) - int(idx[0]) + 1 == idx.size
+    return _run(valid) is not None
+
+
+def _run(valid: np.ndarray) -> slice | None:
+    """The true samples of ``valid`` as one slice when they form one unbroken run (the usual
+    window: its edges and nothing else masked), else None. Sums over the slice's view are
+    sums over the masked samples without gathering them."""
+    if valid.shape[0] == 0 or not valid.any():
+        return None
+    a = int(valid.argmax())
+    b = valid.shape[0] - int(valid[::-1].argmax())
+    return slice(a, b) if int(np.count_nonzero(valid)) == b - a else None
 
 
 def correlation_stderr(
     x1: np.ndarray, x2: np.ndarray, rho: float, valid: np.ndarray, max_lag: int
 ) -> float:
     """Bartlett standard error of ρ̂ for filtered signals x1, x2 (zero where invalid)."""
-    m = valid.astype(float)
-    n = int(valid.sum())
-    if _one_run(valid):  # the usual window: pairs per lag are n − |k|, no transform needed
-        c = _lagged_sums(np.stack([x1 * m, x2 * m]), ((0, 0), (1, 1), (0, 1)), max_lag)
-        pairs = np.maximum(float(n) - np.abs(np.arange(-max_lag, max_lag + 1, dtype=float)), 1.0)
+    run = _run(valid)
+    n = int(np.count_nonzero(valid))
+    if run is not None:  # the usual window: the run alone, pairs per lag are n − |k|
+        c = _lagged_sums(np.stack([x1[run], x2[run]]), ((0, 0), (1, 1), (0, 1)), max_lag)
+        pairs = _run_pairs(n, max_lag)
         s11, s22, s12 = c[0] / pairs, c[1] / pairs, c[2] / pairs
     else:
+        m = valid.astype(float)
         c = _lagged_sums(np.stack([m, x1 * m, x2 * m]), ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
         pairs = np.maximum(np.rint(c[0]), 1.0)
         s11, s22, s12 = c[1] / pairs, c[2] / pairs, c[3] / pairs  # s12[k] = E[x1(t) x2(t+k)]
@@ -127,6 +141,15 @@ def correlation_stderr(
     # The sum can be tiny (body an exact filter of bogie: ρ̂ fluctuates far less than for
     # independent samples), never negative in theory; guard rounding only.
     return math.sqrt(max(var, 1e-12 * (1.0 - rho**2) ** 2 / n))
+
+
+@lru_cache(maxsize=8)
+def _run_pairs(n: int, max_lag: int) -> np.ndarray:
+    """Sample pairs at lags −max_lag..max_lag in one unbroken run of ``n`` (at least 1;
+    the same every window: read-only)."""
+    pairs = np.maximum(float(n) - np.abs(np.arange(-max_lag, max_lag + 1, dtype=float)), 1.0)
+    pairs.setflags(write=False)
+    return pairs
 
 
 def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
@@ -155,10 +178,18 @@ def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: i
     normalised, smoothed over ``smooth`` samples (long against the band's correlation time,
     so a stationary window gives ≈ 1 + 1/(B·T_smooth)).
     """
+    box = max(1, smooth)
+    run = _run(valid)
+    if run is not None:  # one run: its boxes end at its ends, their counts are their widths
+        a, b = x1[run], x2[run]
+        n = float(a.shape[0])
+        power = a * a * (n / float(a @ a)) + b * b * (n / float(b @ b))
+        lo, hi = _box_bounds(a.shape[0], box)
+        p = _centred_sum(power, box) / (hi - lo)
+        return max(1.0, float(n * float(p @ p) / float(np.sum(p)) ** 2))
     m = valid.astype(float)
     n = float(m.sum())
     power = (x1**2 / (np.sum(m * x1**2) / n) + x2**2 / (np.sum(m * x2**2) / n)) * m
-    box = max(1, smooth)
     local = _centred_sum(power, box)
     count = _centred_sum(m, box)
     p = np.where(valid & (count > 0.5), local / np.maximum(count, 1.0), 0.0)
@@ -195,11 +226,13 @@ def band_correlation(
     if n < _MIN_SAMPLES:
         raise EstimationError(f"only {n} valid samples; need at least {_MIN_SAMPLES}")
     f1, f2 = bandpass_zero_phase(np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")]), fs, band, order)
-    s11 = float(np.sum(f1[mask] ** 2))
-    s22 = float(np.sum(f2[mask] ** 2))
+    run = _run(mask)
+    used = (f1[run], f2[run]) if run is not None else (f1[mask], f2[mask])  # (views of one run)
+    s11 = float(used[0] @ used[0])
+    s22 = float(used[1] @ used[1])
     if s11 <= 0 or s22 <= 0:
         raise EstimationError("no signal in the band on the valid samples (all zero)")
-    rho = float(np.sum(f1[mask] * f2[mask]) / math.sqrt(s11 * s22))
+    rho = float(used[0] @ used[1]) / math.sqrt(s11 * s22)
     lag = default_max_lag(fs, band) if max_lag is None else int(max_lag)
     lag = min(lag, x1.size - 1)
     stderr = correlation_stderr(f1, f2, rho, mask, lag)

@@ -111,7 +111,12 @@ def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, nove
                   window: str = "hann") -> WelchSpectra:
     """Auto and cross spectra of x and y from one batched FFT of all their segments."""
     step = nperseg - noverlap
-    segs = np.lib.stride_tricks.sliding_window_view(np.stack([x, y]), nperseg, axis=-1)[:, ::step]
+    both = np.stack([x, y])
+    if step == nperseg:  # segments side by side: a reshape of the same samples
+        k = (both.shape[-1] - nperseg) // step + 1
+        segs = both[:, :k * nperseg].reshape(2, k, nperseg)
+    else:
+        segs = np.lib.stride_tricks.sliding_window_view(both, nperseg, axis=-1)[:, ::step]
     w = segment_window(window, nperseg)
     spec = np.fft.rfft((segs - segs.mean(axis=-1, keepdims=True)) * w, axis=-1)
     sx, sy = spec[0], spec[1]
@@ -150,7 +155,7 @@ def frf_h1(
     n_eff = equivalent_averages(n_seg, nperseg, nov, window)
     with np.errstate(divide="ignore", invalid="ignore"):
         h = gxy / gxx
-        coh = np.clip(np.abs(gxy) ** 2 / (gxx * gyy), 0.0, 1.0)
+        coh = np.minimum(np.maximum(np.abs(gxy) ** 2 / (gxx * gyy), 0.0), 1.0)  # (np.clip, unwrapped)
         err = np.sqrt((1.0 - coh) / (2.0 * coh * n_eff))
     return FrfEstimate(
         f=f, h=h, coherence=coh, gxx=gxx, gyy=gyy, gxy=gxy, n_averages=int(n_seg),

@@ -57,7 +57,7 @@ def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order
         sigma2 = window_kernel_variance(window, int(round(fs / df)), fs)
         slope2 = _log_slope_squared(frf.f[keep], frf.h[keep], w[keep] * g[keep])
         g[keep] = g[keep] / np.maximum(1.0 - sigma2 * slope2, 0.5)
-    g = np.clip(g - (1.0 - np.clip(g, 0.0, 1.0)) ** 2 / n, 0.0, 1.0)
+    g = np.minimum(np.maximum(g - (1.0 - np.minimum(np.maximum(g, 0.0), 1.0)) ** 2 / n, 0.0), 1.0)  # (np.clip)
     se = math.sqrt(2.0 / n) * np.sqrt(g) * (1.0 - g)
     return CoherentShare(float(np.sum(w * g)) / total, float(np.sum(w * se)) / total)
 

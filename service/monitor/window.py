@@ -130,10 +130,11 @@ def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets
     # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
     # a binary search per point; the two corrections undo its rounding at sample instants.
     inside = (grid_t >= t[0]) & (grid_t < t[-1])
-    ic = np.clip(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0, n - 2)
+    # (np.minimum/np.maximum: np.clip's result without its Python wrappers)
+    ic = np.minimum(np.maximum(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0), n - 2)
     ic += inside & (t[np.minimum(ic + 1, n - 1)] <= grid_t)
     ic -= inside & (t[ic] > grid_t)
-    np.clip(ic, 0, n - 2, out=ic)
+    np.minimum(np.maximum(ic, 0, out=ic), n - 2, out=ic)
     return _Brackets(ic=ic, covered=inside & pair_ok[ic], pair_ok=pair_ok, unit=same & (step == 1))
 
 
@@ -168,7 +169,7 @@ def interpolate_channel(
     dt = t[ic + 1] - t0
     dv = v[ic + 1] - v0
     u = np.where(dt > 0, (grid_t - t0) / np.where(dt > 0, dt, 1.0), 0.0)
-    np.clip(u, 0.0, 1.0, out=u)
+    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
     out = v0 + u * dv
     if method == "cubic" and n >= 4:
         # pair j takes a cubic if its neighbours j-1, j and j+1, j+2 are contiguous: the

@@ -185,9 +185,11 @@ def test_stderr_coverage_monte_carlo(zeta2: float, noise_rms: float, bogie_noise
     assert 0.8 < mean_err / spread < 1.25
 
 
-def test_stderr_and_envelope_equal_their_direct_definitions() -> None:
+@pytest.mark.parametrize("gap", [True, False], ids=["with_gap", "one_run"])
+def test_stderr_and_envelope_equal_their_direct_definitions(gap: bool) -> None:
     """The batched-FFT lagged sums and the cumulative-sum box against np.correlate and
-    scipy's fftconvolve, on a short record with a gap (exact up to rounding)."""
+    scipy's fftconvolve, on a short record with its edges masked, with and without a gap
+    (one run of valid samples takes the shortcut over its slice; exact up to rounding)."""
     rng = np.random.default_rng(12)
     n, lag = 1500, 40
     x1 = scipy.signal.sosfiltfilt(scipy.signal.butter(4, [5.0, 12.0], btype="bandpass", fs=FS, output="sos"),
@@ -195,7 +197,8 @@ def test_stderr_and_envelope_equal_their_direct_definitions() -> None:
     x2 = np.convolve(x1, [0.4, 0.3, -0.2], "same") + 0.2 * rng.standard_normal(n)
     valid = np.ones(n, bool)
     valid[:30] = valid[-30:] = False
-    valid[700:760] = False
+    if gap:
+        valid[700:760] = False
     m = valid.astype(float)
     a, b = x1 * m, x2 * m
     rho = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))

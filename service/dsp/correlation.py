@@ -147,7 +147,7 @@ def correlation_stderr(
 def _run_pairs(n: int, max_lag: int) -> np.ndarray:
     """Sample pairs at lags −max_lag..max_lag in one unbroken run of ``n`` (at least 1;
     the same every window: read-only)."""
-    pairs = np.maximum(float(n) - np.abs(np.arange(-max_lag, max_lag + 1, dtype=float)), 1.0)
+    pairs: np.ndarray = np.maximum(float(n) - np.abs(np.arange(-max_lag, max_lag + 1, dtype=float)), 1.0)
     pairs.setflags(write=False)
     return pairs
 

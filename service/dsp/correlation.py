@@ -245,6 +245,12 @@ def band_correlation(
     )
 
 
+@lru_cache(maxsize=8)
+def _normal_quantile(p: float) -> float:
+    """The standard normal quantile (the same few confidences every window)."""
+    return NormalDist().inv_cdf(p)
+
+
 def rho_interval(rho: float, stderr: float, confidence: float = 0.90) -> Interval:
     """Two-sided interval for ρ via Fisher's z (keeps it inside (-1, 1), asymmetric near ±1).
 
@@ -256,7 +262,7 @@ def rho_interval(rho: float, stderr: float, confidence: float = 0.90) -> Interva
     if not (math.isfinite(rho) and math.isfinite(stderr)) or stderr < 0:
         raise EstimationError(f"need finite rho and stderr >= 0, got {rho}, {stderr}")
     r = min(max(rho, -1 + 1e-12), 1 - 1e-12)
-    q = NormalDist().inv_cdf(0.5 + confidence / 2)
+    q = _normal_quantile(0.5 + confidence / 2)
     z = math.atanh(r)
     dz = q * stderr / (1.0 - r * r)
     return Interval(low=math.tanh(z - dz), high=math.tanh(z + dz))

@@ -42,6 +42,12 @@ class FrfEstimate:
     phase_error_rad: np.ndarray
 
 
+def as_finite(x: np.ndarray) -> np.ndarray:
+    """``x`` itself when every value is finite (the usual spectrum), else ``np.nan_to_num(x)``
+    (a copy): the same values without nan_to_num's cost on every window's spectra."""
+    return x if bool(np.isfinite(x).all()) else np.nan_to_num(x)
+
+
 def _check(x: np.ndarray, y: np.ndarray, fs: float, nperseg: int) -> tuple[np.ndarray, np.ndarray]:
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if a.ndim != 1 or a.shape != b.shape:
@@ -174,6 +180,6 @@ def band_coherence(x: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, f
 
 
 __all__ = [
-    "FrfEstimate", "WelchSpectra", "band_coherence", "equivalent_averages", "frf_h1", "segment_window", "welch_spectra",
-    "window_kernel_variance", "window_lag_factor",
+    "FrfEstimate", "WelchSpectra", "as_finite", "band_coherence", "equivalent_averages", "frf_h1", "segment_window",
+    "welch_spectra", "window_kernel_variance", "window_lag_factor",
 ]

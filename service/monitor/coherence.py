@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.dsp.bandpass import power_response
-from service.dsp.spectra import FrfEstimate, window_kernel_variance
+from service.dsp.spectra import FrfEstimate, as_finite, window_kernel_variance
 
 
 @dataclass(frozen=True)
@@ -45,12 +45,12 @@ def coherent_share(frf: FrfEstimate, band: tuple[float, float], fs: float, order
     The per-bin standard errors sqrt(2/n_d)·γ·(1 − γ²) are added as if fully correlated (Hann
     bins overlap), an upper bound.
     """
-    w = power_response(frf.f, band[0], band[1], fs, order) * np.nan_to_num(frf.gyy)
+    w = power_response(frf.f, band[0], band[1], fs, order) * as_finite(frf.gyy)
     total = float(np.sum(w))
     if not total > 0 or frf.f.size < 2:
         return CoherentShare(float("nan"), float("nan"))
     n = max(float(frf.n_effective), 1.0)
-    g = np.nan_to_num(frf.coherence)  # a copy: corrected in place below
+    g = np.array(as_finite(frf.coherence))  # a copy: corrected in place below
     keep = np.flatnonzero((w > 1e-3 * w.max()) & np.isfinite(frf.h) & (np.abs(frf.h) > 0))
     if keep.size >= 3 and np.all(np.diff(keep) == 1):
         df = float(frf.f[1] - frf.f[0])

@@ -58,7 +58,7 @@ import numpy as np
 from service.config import Config
 from service.dsp.bandpass import power_response
 from service.dsp.correlation import BandCorrelation, band_correlation, rho_interval
-from service.dsp.spectra import FrfEstimate, frf_h1
+from service.dsp.spectra import FrfEstimate, as_finite, frf_h1
 from service.monitor import quality
 from service.monitor.coherence import CoherentShare, coherent_share
 from service.monitor.noise_floor import band_snr
@@ -159,7 +159,7 @@ def rho_skew_slope(frf: FrfEstimate, band: tuple[float, float], fs: float, order
     """|dρ/dτ| (1/s): how fast eq. 17's ρ moves with a skew τ between body and bogie."""
     w = power_response(frf.f, band[0], band[1], fs, order)
     gxy = np.where(np.isfinite(frf.gxy), frf.gxy, 0.0)
-    norm = math.sqrt(float(np.sum(np.nan_to_num(frf.gxx) * w)) * float(np.sum(np.nan_to_num(frf.gyy) * w)))
+    norm = math.sqrt(float(np.sum(as_finite(frf.gxx) * w)) * float(np.sum(as_finite(frf.gyy) * w)))
     if not norm > 0:
         return 0.0
     return abs(float(np.sum(2.0 * math.pi * frf.f * gxy.imag * w)) / norm)
@@ -216,8 +216,7 @@ def damping_from_correlation(
         rho = coherent_rho(rho_measured, coherent.fraction)
         sd = math.hypot(sd * (1.0 / math.sqrt(coherent.fraction)), 0.5 * abs(rho) * coherent.stderr / coherent.fraction)
     iv = rho_interval(rho, sd, confidence)
-    z = float(mapping.zeta2(rho))
-    za, zb = float(mapping.zeta2(iv.low)), float(mapping.zeta2(iv.high))
+    z, za, zb = (float(v) for v in np.asarray(mapping.zeta2(np.array([rho, iv.low, iv.high]))))
     return DampingEstimate(
         rho=rho_measured,
         id=abs(rho_measured),

@@ -115,11 +115,11 @@ def saturated_fraction(value: np.ndarray, status: np.ndarray, limits: tuple[floa
         span = hi - lo
         eps = 1e-6 * span if span > 0 else 0.0
         sat |= (value <= lo + eps) | (value >= hi - eps)
-    return float(sat.mean())
+    return int(np.count_nonzero(sat)) / int(n)
 
 
 def self_test_fraction(status: np.ndarray) -> float:
-    return float(((status & 2) != 0).mean()) if status.shape[0] else 0.0
+    return int(np.count_nonzero(status & 2)) / status.shape[0] if status.shape[0] else 0.0
 
 
 def excitation_reasons(bogie_band_rms: float, cfg: QualityConfig) -> list[str]:

@@ -123,17 +123,29 @@ def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, nove
         segs = both[:, :k * nperseg].reshape(2, k, nperseg)
     else:
         segs = np.lib.stride_tricks.sliding_window_view(both, nperseg, axis=-1)[:, ::step]
-    w = segment_window(window, nperseg)
-    spec = np.fft.rfft((segs - segs.mean(axis=-1, keepdims=True)) * w, axis=-1)
+    w, scale, f = _segment_constants(window, nperseg, float(fs))
+    k = segs.shape[1]
+    # (np.mean is the sum over the axis divided by the count: the same values without its wrappers)
+    spec = np.fft.rfft((segs - np.add.reduce(segs, axis=-1, keepdims=True) / nperseg) * w, axis=-1)
     sx, sy = spec[0], spec[1]
+    power = np.add.reduce(spec.real**2 + spec.imag**2, axis=1) / k
+    gxy = np.add.reduce(np.conj(sx) * sy, axis=0) / k * scale
+    return WelchSpectra(f, power[0] * scale, power[1] * scale, gxy, int(k))
+
+
+@lru_cache(maxsize=16)
+def _segment_constants(window: str, nperseg: int, fs: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The segment window, the one-sided density scale per bin and the bin frequencies (the
+    same every window: shared, read-only)."""
+    w = segment_window(window, nperseg)
     scale = np.full(nperseg // 2 + 1, 2.0 / (fs * float(np.sum(w * w))))
     scale[0] /= 2.0
     if nperseg % 2 == 0:
         scale[-1] /= 2.0  # DC and Nyquist are not doubled
-    gxx = np.mean(sx.real**2 + sx.imag**2, axis=0) * scale
-    gyy = np.mean(sy.real**2 + sy.imag**2, axis=0) * scale
-    gxy = np.mean(np.conj(sx) * sy, axis=0) * scale
-    return WelchSpectra(np.fft.rfftfreq(nperseg, 1.0 / fs), gxx, gyy, gxy, int(segs.shape[1]))
+    f = np.fft.rfftfreq(nperseg, 1.0 / fs)
+    for a in (w, scale, f):
+        a.setflags(write=False)
+    return w, scale, f
 
 
 def equivalent_averages(n_segments: int, nperseg: int, noverlap: int, window: str) -> float:

@@ -274,7 +274,7 @@ class Pipeline:
         length = self.config.window.length_s
         start = end - length
         slices = {role: ring.extract(start, end, pad=2) for role, ring in st.rings.items()}
-        empty = all(not np.any((s.t >= start) & (s.t <= end)) for s in slices.values())
+        empty = not any(_holds_instant(s.t, start, end) for s in slices.values())
         if empty and self._bus_silent(start, end):
             self._windows_skipped += 1
             st.next_end = None
@@ -362,6 +362,12 @@ class Pipeline:
             alarm_state=self.alarm_state(),
             receiver=self.ingest.receiver.as_dict(),
         )
+
+
+def _holds_instant(t: np.ndarray, start: float, end: float) -> bool:
+    """Whether the ascending instants ``t`` hold one in ``[start, end]``."""
+    i = int(np.searchsorted(t, start, "left"))
+    return i < t.shape[0] and bool(t[i] <= end)
 
 
 def _joint_step(config: Config, evaluator: WindowEvaluator) -> JointStep | None:

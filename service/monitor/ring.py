@@ -149,14 +149,12 @@ class ChannelRing:
                 a[-self.capacity :] for a in (index, t, value, status, segment, use, se)
             )
             n = self.capacity
-        pos = (self._head + np.arange(n)) % self.capacity
-        self._index[pos] = index
-        self._t[pos] = t
-        self._value[pos] = value
-        self._status[pos] = status
-        self._segment[pos] = segment
-        self._usable[pos] = use
-        self._t_stderr[pos] = se
+        # The n slots from the head on, as at most two slices (the second past the wrap).
+        first = min(n, self.capacity - self._head)
+        for arr, new in ((self._index, index), (self._t, t), (self._value, value), (self._status, status),
+                         (self._segment, segment), (self._usable, use), (self._t_stderr, se)):
+            arr[self._head:self._head + first] = new[:first]
+            arr[:n - first] = new[first:]
         self._head = int((self._head + n) % self.capacity)
         self._size = min(self.capacity, self._size + n)
 

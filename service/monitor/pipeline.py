@@ -273,7 +273,8 @@ class Pipeline:
         it (skipped: the position restarts after the gap)."""
         length = self.config.window.length_s
         start = end - length
-        slices = {role: ring.extract(start, end, pad=2) for role, ring in st.rings.items()}
+        # (views: the window is evaluated before anything more is stored)
+        slices = {role: ring.extract(start, end, pad=2, copy=False) for role, ring in st.rings.items()}
         empty = not any(_holds_instant(s.t, start, end) for s in slices.values())
         if empty and self._bus_silent(start, end):
             self._windows_skipped += 1

@@ -22,7 +22,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class RingSlice:
-    """Samples of one channel in time order (copies, safe to keep)."""
+    """Samples of one channel in time order (copies, safe to keep; read-only views of the
+    ring when extracted with ``copy=False``)."""
 
     index: np.ndarray  # int64 absolute sample number
     t: np.ndarray  # float64 recovered sampling instant, s
@@ -176,18 +177,26 @@ class ChannelRing:
             return i
         return n_first + int(np.searchsorted(self._t[second], t, side))
 
-    def _take(self, arr: np.ndarray, lo: int, hi: int) -> np.ndarray:
-        """Copy of the samples at time-ordered positions ``[lo, hi)`` of one stored array."""
+    def _take(self, arr: np.ndarray, lo: int, hi: int, copy: bool = True) -> np.ndarray:
+        """The samples at time-ordered positions ``[lo, hi)`` of one stored array: a copy, or
+        with ``copy=False`` a read-only view where they lie in one piece."""
         start = (self._head - self._size) % self.capacity
         a, b = start + lo, start + hi
-        if b <= self.capacity:
-            return arr[a:b].copy()
-        if a >= self.capacity:
-            return arr[a - self.capacity:b - self.capacity].copy()
-        return np.concatenate([arr[a:], arr[:b - self.capacity]])
+        if b > self.capacity and a < self.capacity:
+            return np.concatenate([arr[a:], arr[:b - self.capacity]])
+        piece = arr[a:b] if b <= self.capacity else arr[a - self.capacity:b - self.capacity]
+        if copy:
+            return piece.copy()
+        view = piece.view()
+        view.flags.writeable = False
+        return view
 
-    def extract(self, t0: float, t1: float, *, pad: int = 0) -> RingSlice:
-        """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (for interpolation)."""
+    def extract(self, t0: float, t1: float, *, pad: int = 0, copy: bool = True) -> RingSlice:
+        """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (for interpolation).
+
+        ``copy=False``: read-only views into the ring where possible (no copy of a window's
+        samples), valid only until the next ``append``: for a caller that is done with them
+        before it stores more (the pipeline's window evaluation)."""
         if self._size == 0:
             e = np.empty(0)
             return RingSlice(e.astype(np.int64), e, e.copy(), e.astype(np.uint8), e.astype(np.int64),
@@ -195,13 +204,13 @@ class ChannelRing:
         lo = max(0, self._search(t0, "left") - pad)
         hi = min(self._size, self._search(t1, "right") + pad)
         return RingSlice(
-            index=self._take(self._index, lo, hi),
-            t=self._take(self._t, lo, hi),
-            value=self._take(self._value, lo, hi),
-            status=self._take(self._status, lo, hi),
-            segment=self._take(self._segment, lo, hi),
-            usable=self._take(self._usable, lo, hi),
-            t_stderr=self._take(self._t_stderr, lo, hi),
+            index=self._take(self._index, lo, hi, copy),
+            t=self._take(self._t, lo, hi, copy),
+            value=self._take(self._value, lo, hi, copy),
+            status=self._take(self._status, lo, hi, copy),
+            segment=self._take(self._segment, lo, hi, copy),
+            usable=self._take(self._usable, lo, hi, copy),
+            t_stderr=self._take(self._t_stderr, lo, hi, copy),
         )
 
     def first_t_after(self, t0: float, *, usable_only: bool = True) -> float | None:

@@ -101,11 +101,11 @@ def test_extract_without_copy_gives_the_same_samples_read_only() -> None:
     ring = ChannelRing(100)
     for k in range(3):  # 111 samples: the newest 100 wrap around the buffer's end
         _append(ring, np.arange(k * 37, (k + 1) * 37))
-    for t0, t1 in ((0.3, 0.5), (0.0, 1e9)):  # one piece; across the wrap
+    for t0, t1 in ((0.1, 0.2), (0.0, 1e9)):  # one piece; across the wrap
         copied, viewed = ring.extract(t0, t1, pad=2), ring.extract(t0, t1, pad=2, copy=False)
         for name in ("index", "t", "value", "status", "segment", "usable", "t_stderr"):
             np.testing.assert_array_equal(getattr(viewed, name), getattr(copied, name))
-    one_piece = ring.extract(0.3, 0.5, copy=False)
+    one_piece = ring.extract(0.1, 0.2, copy=False)
     assert not one_piece.value.flags.writeable
     with pytest.raises(ValueError):
         one_piece.value[0] = 0.0

@@ -8,7 +8,10 @@ the coherence and wiring gates and the weighted-model reading, and the whole
 ``WindowEvaluator.evaluate``. Baseline: the same eq. 17, Bartlett error and Welch spectra
 the straightforward scipy way (``sosfiltfilt`` per channel, four ``scipy.signal.correlate``,
 ``welch`` x2 + ``csd``), which is what the monitor did before (11 ms per window).
-Target: <= 5 ms.
+Two more rows: the real FFTs of one window's estimate alone, of the sizes it makes them (a
+floor under the estimator as defined: the 1 ms replay target has to hold them and every
+other step), and the whole evaluation as replay makes it (blocks from the position's memo,
+the newest one new).
 """
 
 from __future__ import annotations
@@ -19,7 +22,8 @@ import time
 import numpy as np
 
 from service.config import load_config
-from service.dsp.correlation import band_correlation
+from service.dsp.bandpass import fast_len
+from service.dsp.correlation import band_correlation, default_max_lag
 from service.monitor.estimate import band_transfer
 from service.monitor.evaluate import WindowEvaluator
 from service.monitor.pipeline import Pipeline
@@ -59,6 +63,27 @@ def scipy_reference(bogie: np.ndarray, body: np.ndarray, valid: np.ndarray, fs: 
     return rho
 
 
+def transforms(bogie: np.ndarray, body: np.ndarray, valid: np.ndarray, fs: float, settle: int):  # type: ignore[no-untyped-def]
+    """The real FFTs one window's estimate makes, of the sizes it makes them, and nothing else:
+    the band-pass (forward and inverse, two rows), the Bartlett error's lagged sums (two rows
+    forward, three back) and the Welch segments: a floor under the estimator as defined."""
+    n = bogie.shape[0]
+    bp = fast_len(n + 2 * settle + settle)
+    run = int(valid.sum())
+    lag = default_max_lag(fs, (5.0, 12.0))
+    lagged = fast_len(run + lag)
+    both = np.stack([bogie, body])
+    segs = both[:, : (n // 256) * 256].reshape(2, -1, 256)
+
+    def run_all() -> None:
+        np.fft.irfft(np.fft.rfft(both, bp, axis=-1), bp, axis=-1)
+        spec = np.fft.rfft(both, lagged, axis=-1)
+        np.fft.irfft(np.stack([spec[0], spec[1], spec[0]]), lagged, axis=-1)
+        np.fft.rfft(segs, axis=-1)
+
+    return run_all
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=30)
@@ -90,8 +115,14 @@ def main() -> int:
                 memo._spans.pop((newest, role), None)  # bench instrumentation
         return memo.aligned(lat_slices, lat_end - 60.0, 60.0, settle=ev.gates.settle)
 
+    def window_in_pipeline() -> object:  # as replay evaluates one: the memo lacks the newest block
+        for role in lat_slices:
+            memo._spans.pop((newest, role), None)  # bench instrumentation
+        return ev.evaluate(st.cfg, lat_slices, lat_end - 60.0, lat_end, speed, lat_end + 1.0, (), memo).result
+
     rows = [
         ("baseline: scipy eq.17+sums+Welch", lambda: scipy_reference(bogie, body, aligned.valid, fs)),
+        ("the window's transforms alone", transforms(bogie, body, aligned.valid, fs, ev.gates.settle)),
         ("ours: same work (dsp/)", lambda: (band_correlation(bogie, body, fs, valid=aligned.valid),
                                             band_transfer(bogie, body, fs, band=(5.0, 12.0), nperseg=256))),
         ("align bogie+body (cubic), axle coverage",
@@ -103,15 +134,16 @@ def main() -> int:
         ("whole window evaluate", lambda: ev.evaluate(st.cfg, slices, start, end, speed, end + 1.0).result),
         ("align through the memo, one new block", lambda: memo_window(new_block=True)),
         ("memo, every block cached", lambda: memo_window(new_block=False)),
+        ("whole window evaluate, through the memo", window_in_pipeline),
     ]
     print(f"# bench_window: one position, 60 s window at {fs:.0f} Hz, {args.repeat} repeats")
-    print(f"{'stage':>34} {'wall ms':>8} {'cpu ms':>8}")
+    print(f"{'stage':>40} {'wall ms':>8} {'cpu ms':>8}")
     base = None
     for name, fn in rows:
         wall, cpu = timed(fn, args.repeat)
         if name.startswith("baseline"):
             base = cpu
-        print(f"{name:>34} {wall:8.2f} {cpu:8.2f}" + (f"   x{cpu / base:.1f} baseline (cpu)" if base else ""))
+        print(f"{name:>40} {wall:8.2f} {cpu:8.2f}" + (f"   x{cpu / base:.1f} baseline (cpu)" if base else ""))
     return 0
 
 

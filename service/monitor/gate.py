@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.calibration.calfile import calibration_from_config
 from service.canio.decode import DbcDecoder
 from service.config import ROLES, Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
@@ -72,7 +71,14 @@ class GateSettings:
         calibration, the settling time is the longest of its positions' bands."""
         b = config.band
         fs = config.can.sample_rate_hz
-        cal = calibration_from_config(config)
+        cal = None
+        if config.estimate.calibration is not None:
+            # Imported only when a calibration is named: calfile pulls in the full vehicle
+            # model (a dozen dataclasses, ~3 % of a short replay's start-up CPU) that a replay
+            # without a calibration never uses.
+            from service.calibration.calfile import calibration_from_config
+
+            cal = calibration_from_config(config)
         bands = [(b.low_hz, b.high_hz)] if cal is None else [t.band_hz for t in cal.positions.values()]
         return cls(
             fs=fs,

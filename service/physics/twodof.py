@@ -25,7 +25,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from service.errors import EstimationError
-from service.physics.lti import DiscreteSystem, LtiState, StateSpace, discretise, simulate_discrete
+
+if TYPE_CHECKING:
+    from service.physics.lti import DiscreteSystem, LtiState, StateSpace
 
 PAPER_M1_KG = 485.0
 PAPER_M2_KG = 9000.0
@@ -161,6 +163,10 @@ def frf_x2x0(p: TwoDof, omega: np.ndarray) -> np.ndarray:
 
 def state_space(p: TwoDof) -> StateSpace:
     """States [y1, y2, y1', y2'] (y1 = x1 - x0, y2 = x2 - x1), input x0'', outputs [x1'', x2'']."""
+    # lti is imported by the functions that simulate: the monitor uses only the FRFs, and
+    # lti's import (its equaliser design, four dataclasses) is ~1 % of a replay's start-up CPU
+    from service.physics.lti import StateSpace
+
     w1s, w2s = p.omega1**2, p.omega2**2
     d1, d2 = 2 * p.zeta1 * p.omega1, 2 * p.zeta2 * p.omega2
     mu = p.mu
@@ -182,11 +188,15 @@ def state_space(p: TwoDof) -> StateSpace:
 def sampled(p: TwoDof, fs: float, *, method: str = "foh_eq") -> DiscreteSystem:
     """The 2DOF sampled at ``fs`` (Hz): the costly step (a matrix exponential), so a caller
     simulating many chunks with unchanged parameters keeps it and uses :func:`simulate_sampled`."""
+    from service.physics.lti import discretise  # see state_space
+
     return discretise(state_space(p), fs, method=method)
 
 
 def simulate_sampled(dsys: DiscreteSystem, x0dd: np.ndarray, *, state: LtiState | None = None) -> Simulation:
     """Bogie and body accelerations through a system from :func:`sampled`, axle input at its fs."""
+    from service.physics.lti import simulate_discrete  # see state_space
+
     res = simulate_discrete(dsys, np.asarray(x0dd, dtype=float).reshape(-1, 1), state=state)
     return Simulation(x1dd=res.y[:, 0], x2dd=res.y[:, 1], state=res.state)
 

@@ -196,8 +196,11 @@ class Ingest:
                  clocks: ClockSource | None = None) -> None:
         self.stats = stats
         channels = config.can.node_messages()
+        # The configured DBC's decoder when it is made here, None when one was given: the
+        # pipeline's gate takes its value limits from it rather than read the DBC again.
+        self.dbc: DbcDecoder | None = None
         if decoder is None:
-            decoder = DbcDecoder.for_config(config.can)  # checks the configured messages itself
+            decoder = self.dbc = DbcDecoder.for_config(config.can)  # checks the configured messages itself
         else:  # fail at start, naming the message, not at the first frame
             speed = config.can.speed_message
             decoder.require([*channels, *([] if speed is None else [speed])])

@@ -22,6 +22,7 @@ from typing import Literal
 
 import numpy as np
 
+from service.canio.decode import DbcDecoder
 from service.config import AlarmConfig, Config, PositionConfig, QualityConfig
 from service.dsp.spectra import FrfEstimate
 from service.errors import EstimationError
@@ -132,10 +133,10 @@ class EvaluatedWindow:
 class WindowEvaluator:
     """The three stages' settings, fixed for a run; ``evaluate`` is a function of one
     window's data. Reads the DBC named in the config once (the value ranges behind
-    ``saturated:<role>``)."""
+    ``saturated:<role>``), or takes ``decoder``, that DBC's decoder made already."""
 
-    def __init__(self, config: Config) -> None:
-        self.gates = GateSettings.from_config(config)
+    def __init__(self, config: Config, *, decoder: DbcDecoder | None = None) -> None:
+        self.gates = GateSettings.from_config(config, decoder=decoder)
         self.estimate = EstimateSettings.from_config(config)
         self.quality = config.quality
         self.alarms = config.alarms

@@ -29,11 +29,12 @@ MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estima
 SHORT_GAP_PERIODS = 0.3
 
 
-def value_limits(config: Config) -> dict[str, tuple[float, float]]:
+def value_limits(config: Config, decoder: DbcDecoder | None = None) -> dict[str, tuple[float, float]]:
     """Per configured node, the sample values at which it saturates: the configured
     ``limits``, else the range of the node's own value signal in the DBC (a sample at a
-    limit is saturated)."""
-    return DbcDecoder.for_config(config.can).value_limits()
+    limit is saturated). ``decoder``: the configured DBC's, if one was made already (the
+    ingest's); else the DBC is read here."""
+    return (DbcDecoder.for_config(config.can) if decoder is None else decoder).value_limits()
 
 
 @dataclass(frozen=True)
@@ -66,8 +67,9 @@ class GateSettings:
         return BlockMemo(self.block, self.fs, method=self.interpolation, max_gap=self.max_gaps(pos))
 
     @classmethod
-    def from_config(cls, config: Config) -> GateSettings:
-        """Reads the DBC once, for the value ranges of every configured message. With a
+    def from_config(cls, config: Config, *, decoder: DbcDecoder | None = None) -> GateSettings:
+        """Reads the DBC once, for the value ranges of every configured message, unless
+        ``decoder`` (``DbcDecoder.for_config`` of this config, made already) is given. With a
         calibration, the settling time is the longest of its positions' bands."""
         b = config.band
         fs = config.can.sample_rate_hz
@@ -88,7 +90,7 @@ class GateSettings:
             hop_s=config.window.hop_s,
             block=block_length(config.window.length_s, config.window.hop_s, fs),
             quality=config.quality,
-            value_limits=value_limits(config),
+            value_limits=value_limits(config, decoder),
             frame_samples={p.node(role): len(p.layout(role).values) for p in config.can.positions for role in ROLES},
             short_gap=max(1, int(SHORT_GAP_PERIODS * fs / max(hi for _, hi in bands))),
         )

@@ -85,7 +85,7 @@ class Pipeline:
         self._hold_s = 2.0 * w.hop_s + 5.0
         cap = ring_capacity(self.fs, w.buffer_s, hold_s=self._hold_s, max_ppm=config.clock.max_ppm)
         self._slice_s = max(0.5, min(w.hop_s, self._hold_s / 2.0))
-        self._evaluator = WindowEvaluator(config)
+        self._evaluator = WindowEvaluator(config, decoder=self.ingest.dbc)  # the DBC read once
         self._joint = _joint_step(config, self._evaluator)
         self._channel: dict[str, tuple[str, str]] = {}
         self._positions: dict[str, _PositionState] = {}

@@ -1,7 +1,8 @@
 """What ``dampwatch replay`` imports and how it ends: start-up and teardown are part of every
 replay's time, so the replay must not pull in what it does not use (plots, MQTT, metrics, the
-fleet's Dask and Arrow, scipy, pydantic-settings) nor, with the DBC cache warm, cantools and
-python-can; and its quick exit (``service.cli.run``) must lose no output and keep the status."""
+fleet's Dask and Arrow, scipy, pydantic-settings, what only an option needs) nor, with the
+DBC cache warm, cantools and python-can; and its quick exit (``service.cli.run``) must lose
+no output and keep the status."""
 
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ from service.config import REPO_ROOT
 
 HEAVY = frozenset({"cantools", "can", "pydantic_settings", "matplotlib", "paho", "dask", "distributed", "scipy",
                    "prometheus_client", "pyarrow", "duckdb", "asyncio"})
+# Imported only when an option or another log format needs them: a calibration file
+# (estimate.calibration), the simulator's LTI code, python-can's formats (and logging with them).
+NOT_BY_DEFAULT = frozenset({"service.calibration.calfile", "service.physics.fullcar_model", "service.physics.lti",
+                            "service.canio.foreign_logs", "logging"})
 
 
 def _replay_modules(log: Path, cache: Path) -> set[str]:
@@ -35,6 +40,7 @@ def test_replay_imports_no_heavy_dependency_and_no_other_command(tmp_path: Path)
     loaded = _replay_modules(log, tmp_path / "xdg")
     assert {"service.commands.replay_cmd", "numpy"} <= loaded
     assert {m.split(".")[0] for m in loaded} & HEAVY == set()
+    assert loaded & NOT_BY_DEFAULT == set()
     assert {m for m in loaded if m.endswith("_cmd")} == {"service.commands.replay_cmd"}
 
 

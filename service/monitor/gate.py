@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.calibration.calfile import calibration_from_config
 from service.canio.decode import DbcDecoder
 from service.config import ROLES, Config, PositionConfig, QualityConfig
 from service.dsp.bandpass import settling_samples
@@ -30,11 +29,12 @@ MIN_VALID_FRACTION = 0.25  # fewer valid bogie/body samples than this: no estima
 SHORT_GAP_PERIODS = 0.3
 
 
-def value_limits(config: Config) -> dict[str, tuple[float, float]]:
+def value_limits(config: Config, decoder: DbcDecoder | None = None) -> dict[str, tuple[float, float]]:
     """Per configured node, the sample values at which it saturates: the configured
     ``limits``, else the range of the node's own value signal in the DBC (a sample at a
-    limit is saturated)."""
-    return DbcDecoder.for_config(config.can).value_limits()
+    limit is saturated). ``decoder``: the configured DBC's, if one was made already (the
+    ingest's); else the DBC is read here."""
+    return (DbcDecoder.for_config(config.can) if decoder is None else decoder).value_limits()
 
 
 @dataclass(frozen=True)
@@ -67,12 +67,20 @@ class GateSettings:
         return BlockMemo(self.block, self.fs, method=self.interpolation, max_gap=self.max_gaps(pos))
 
     @classmethod
-    def from_config(cls, config: Config) -> GateSettings:
-        """Reads the DBC once, for the value ranges of every configured message. With a
+    def from_config(cls, config: Config, *, decoder: DbcDecoder | None = None) -> GateSettings:
+        """Reads the DBC once, for the value ranges of every configured message, unless
+        ``decoder`` (``DbcDecoder.for_config`` of this config, made already) is given. With a
         calibration, the settling time is the longest of its positions' bands."""
         b = config.band
         fs = config.can.sample_rate_hz
-        cal = calibration_from_config(config)
+        cal = None
+        if config.estimate.calibration is not None:
+            # Imported only when a calibration is named: calfile pulls in the full vehicle
+            # model (a dozen dataclasses, ~3 % of a short replay's start-up CPU) that a replay
+            # without a calibration never uses.
+            from service.calibration.calfile import calibration_from_config
+
+            cal = calibration_from_config(config)
         bands = [(b.low_hz, b.high_hz)] if cal is None else [t.band_hz for t in cal.positions.values()]
         return cls(
             fs=fs,
@@ -82,7 +90,7 @@ class GateSettings:
             hop_s=config.window.hop_s,
             block=block_length(config.window.length_s, config.window.hop_s, fs),
             quality=config.quality,
-            value_limits=value_limits(config),
+            value_limits=value_limits(config, decoder),
             frame_samples={p.node(role): len(p.layout(role).values) for p in config.can.positions for role in ROLES},
             short_gap=max(1, int(SHORT_GAP_PERIODS * fs / max(hi for _, hi in bands))),
         )

@@ -140,7 +140,7 @@ class SignedMapping:
             lo, hi = blend_rho
             if not -1.0 < lo < hi <= model_rho[-1]:
                 raise EstimationError(f"blend_rho must satisfy -1 < low < high, got {blend_rho}")
-            # np.union1d's values, without the numpy.ma import it costs at start-up
+            # np.union1d's values (sorted, unique)
             rho_grid = np.unique(np.concatenate([np.linspace(-1.0, hi, 2000), model_rho[model_rho > -1.0]]))
             paper = np.asarray(eq18.zeta2(-np.minimum(rho_grid, 0.0)))
             model = np.interp(rho_grid, model_rho, zs)  # clamps below the curve (w = 0 there)

@@ -12,11 +12,12 @@ estimators judge the law's shape and serve quantised stamps.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+
+from service.timing.masks import every, some
 
 _MIN_EDGE_POINTS = 6  # fewer points in a bin: the edge is the bin minimum
 
@@ -68,6 +69,16 @@ class BinEdges:
             cols[f] = cols[f] + shift
         return BinEdges(**cols, t_origin=t_origin)
 
+    def extend(self, new: BinEdges) -> BinEdges:
+        """``concat([self, new], self.t_origin)`` for a table that came out of ``concat`` (or
+        of this, ``take`` or ``tail`` of one): only ``new``'s times are shifted, not the whole
+        table again (a second shift of 0.0 changes no bit; the first turned -0.0 into 0.0)."""
+        if new.t_origin != self.t_origin:
+            return BinEdges.concat([self, new], self.t_origin)
+        times = {f: getattr(new, f) + 0.0 for f in _TIME_COLUMNS}  # (concat's shift, one origin: a scalar)
+        return BinEdges(**{f: np.concatenate([getattr(self, f), times.get(f, getattr(new, f))])
+                           for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+
     def take(self, keep: np.ndarray) -> BinEdges:
         return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
 
@@ -116,16 +127,31 @@ def _sums_of(m: np.ndarray) -> tuple[np.ndarray, ...]:
     return out
 
 
-@lru_cache(maxsize=4096)
-def _order_positions(count: int) -> tuple[int, ...]:
-    """Positions in a sorted bin of ``count`` points of: the median, the 99th percentile,
-    the end of the low spacings, the start and end of the mid spacings, the 10 % and 90 %
-    quantiles and the last point of the low mean."""
+@lru_cache(maxsize=8)
+def _position_table(size: int) -> np.ndarray:
+    """Positions in a sorted bin of each count below ``size`` (one row per count, read-only)
+    of: the median, the 99th percentile, the end of the low spacings, the start and end of
+    the mid spacings, the 10 % and 90 % quantiles and the last point of the low mean. A
+    bin's positions are one row of it, rather than a tuple per bin made into an array per
+    call (the products are the float64 ones of ``math.floor(0.99 * count)`` and the like)."""
+    c = np.arange(size, dtype=np.int64)
+    cf, last = c.astype(np.float64), c - 1
     g = _SPACINGS
-    mid = min(math.floor(0.25 * count), max(count - 1 - g, 0))
-    return ((count - 1) // 2, min(count - 1, math.floor(0.99 * count)), min(count - 1, g), mid,
-            min(mid + g, count - 1), math.floor(0.1 * (count - 1)), math.ceil(0.9 * (count - 1)),
-            max(math.ceil(_LOW_MEAN_FRACTION * count), 1) - 1)
+
+    def floor(x: np.ndarray) -> np.ndarray:
+        out: np.ndarray = np.floor(x).astype(np.int64)
+        return out
+
+    def ceil(x: np.ndarray) -> np.ndarray:
+        out: np.ndarray = np.ceil(x).astype(np.int64)
+        return out
+
+    mid = np.minimum(floor(0.25 * cf), np.maximum(last - g, 0))
+    table = np.stack([last // 2, np.minimum(last, floor(0.99 * cf)), np.minimum(last, g), mid,
+                      np.minimum(mid + g, last), floor(0.1 * last), ceil(0.9 * last),
+                      np.maximum(ceil(_LOW_MEAN_FRACTION * cf), 1) - 1], axis=1)
+    table.flags.writeable = False
+    return table
 
 
 def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: float
@@ -138,12 +164,12 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     use, u, uu, s1, s2, s3, s4, a, det, usable = _plotting_sums(m)
     y = rows[:, :use.shape[1]]
     y0 = np.where(use, y - y[:, :1], 0.0)  # relative to the minimum: well conditioned
-    t0, t1, t2 = y0.sum(1), (u * y0).sum(1), (uu * y0).sum(1)
+    t0, t1, t2 = np.add.reduce(y0, 1), np.add.reduce(u * y0, 1), np.add.reduce(uu * y0, 1)  # (the sum(1)s)
     # Cramer's rule for [[s0 s1 s2] [s1 s2 s3] [s2 s3 s4]] c = [t0 t1 t2], c0 only.
     num = t0 * a - s1 * (t1 * s4 - s3 * t2) + s2 * (t1 * s3 - s2 * t2)
     lowest = rows[:, 0]
     edge = lowest + np.divide(num, det, out=np.zeros(nb), where=usable)
-    at = np.array([_order_positions(c) for c in count.tolist()], np.int64).T
+    at = _position_table(1 << rows.shape[1].bit_length())[count].T  # (rows: as wide as the largest count)
     med, q99, lo, mid0, mid1, q10, q90, low_end = rows[np.arange(nb), at]
     g = _SPACINGS
     enough = count > 2 * g + 10
@@ -157,8 +183,8 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     # (sorted rows: when each one's first and last value of the mean are finite, so is all
     # between; accumulated down the transposed rows, the same sums, in the order they are kept)
     last = at[7]
-    head = rows[:, :int(last.max()) + 1]
-    if not (np.isfinite(lowest).all() and np.isfinite(low_end).all()):
+    head = rows[:, :int(np.maximum.reduce(last)) + 1]
+    if not (every(np.isfinite(lowest)) and every(np.isfinite(low_end))):
         head = np.where(np.isfinite(head), head, 0.0)
     mean = np.add.accumulate(head.T, axis=0)[last, np.arange(nb)] / (last + 1)
     return edge, med - edge, q99 - edge, spacing_low, spacing_mid, med, skew_q, spread, mean
@@ -176,12 +202,12 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     if n == 0:
         return BinEdges.concat([], t_origin)
     raw = np.asarray(bin_id, np.int64)
-    raw = raw - raw.min()
+    raw = raw - np.minimum.reduce(raw)
     full = np.bincount(raw)
-    present = full > 0
-    if present.all():  # consecutive bins, the usual case: the ids are the rows
+    if np.count_nonzero(full) == full.shape[0]:  # consecutive bins, the usual case: the ids are the rows
         b, count = raw, full
     else:
+        present = full > 0
         b = (np.cumsum(present) - 1)[raw]
         count = full[present]
     nb = count.shape[0]
@@ -189,12 +215,13 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     centre = np.bincount(b, weights=k, minlength=nb) / count
     r = (timestamp - t_origin) - period * (k - centre[b])
     # Residuals of each bin in one padded row, sorted along the row (+inf pads the end).
-    if n > 1 and (b[1:] < b[:-1]).any():
+    if n > 1 and some(b[1:] < b[:-1]):
         order = np.argsort(b, kind="stable")
         b, r = b[order], r[order]
-    width = int(count.max())
+    width = int(np.maximum.reduce(count))
     row_start = np.arange(0, nb * width, width) - (np.cumsum(count) - count)  # flat offset of each bin's points
-    rows = np.full((nb, width), np.inf)
+    rows = np.empty((nb, width))
+    rows.fill(np.inf)  # (np.full, without its Python wrapper)
     rows.ravel()[np.arange(n) + row_start[b]] = r
     rows.sort(axis=1)
     edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.timing.bins import BinEdges, bin_edges
+from service.timing.masks import every, some
 from service.timing.poll_history import PolledHistory
 
 
@@ -59,27 +60,32 @@ class SegmentBins:
             lo_k, hi_k = k0 + self.closed_upto * size, k0 + closable * size
             raw_k = np.concatenate([p[0] for p in self._raw])
             raw_t = np.concatenate([p[1] for p in self._raw])
-            sel = (raw_k >= lo_k) & (raw_k < hi_k)
-            if sel.any():
-                k_sel, t_sel = raw_k[sel], raw_t[sel]
+            sel: slice | np.ndarray
+            keep: slice | np.ndarray
+            if raw_k.size > 1 and some(raw_k[1:] < raw_k[:-1]):
+                sel, keep = (raw_k >= lo_k) & (raw_k < hi_k), raw_k >= hi_k
+            else:  # in index order, the usual case: the bins closing and those left open are slices
+                lo, hi = raw_k.searchsorted((lo_k, hi_k)).tolist()
+                sel, keep = slice(lo, hi), slice(hi, None)
+            k_sel, t_sel = raw_k[sel], raw_t[sel]
+            if k_sel.size:
                 bno = (k_sel - k0) // size
                 new = bin_edges(k_sel, t_sel, period=period, bin_id=bno, t_origin=self.ref_t,
                                 edge_fraction=self.edge_fraction)
                 enough = new.count >= min_count
-                if not enough.all():
+                if not every(enough):
                     new = new.take(enough)
                 if poll_s > 0:
                     polled.add(k_sel, t_sel - self.ref_t, bno, poll_s)
-                self.bins = BinEdges.concat([self.bins, new], self.ref_t)
+                self.bins = self.bins.extend(new)
                 closed_any = len(new) > 0
             self.closed_upto = int(closable)
-            keep = raw_k >= hi_k
             self._raw = [(raw_k[keep], raw_t[keep])]
             if len(self.bins) > self.min_fit_bins:
                 stale = self.bins.centre < last_index - span
                 stale[-self.min_fit_bins:] = False
                 n_stale = int(np.count_nonzero(stale))
-                if n_stale and stale[:n_stale].all():  # the oldest bins (centres increase): a slice
+                if n_stale and every(stale[:n_stale]):  # the oldest bins (centres increase): a slice
                     self.bins = self.bins.tail(n_stale)
                 elif n_stale:
                     self.bins = self.bins.take(~stale)

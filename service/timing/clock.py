@@ -135,18 +135,18 @@ class NodeClock:
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
         # (copies: the batch's arrays stay the caller's)
         if every(good):
-            ts, counter = ts.copy(), counter.copy()
+            ts, counter = ts.copy(), counter.astype(np.int64)  # (astype: a copy)
             value, status = np.array(batch.value, np.float64), np.array(batch.status, np.uint8)
             fit = None if queued is None else ~np.asarray(queued, bool)
         else:
             self.stats.bad += int(n - good.sum())
-            ts, counter = ts[good], counter[good]
+            ts, counter = ts[good], counter[good].astype(np.int64)
             value, status = np.asarray(batch.value, np.float64)[good], np.asarray(batch.status, np.uint8)[good]
             fit = None if queued is None else ~np.asarray(queued, bool)[good]
         self._stamps.update(ts, counter, last_index=self._last_index)
         if queued is not None and not self._masked and some(np.asarray(queued)):
             self._masked = True
-        frames = RawFrames(ts, counter.astype(np.int64), value, status, fit)
+        frames = RawFrames(ts, counter, value, status, fit)
         outs: list[TimedSamples] = []
         step = self._cfg.chunk_frames
         if 0 < len(frames) <= step:  # (one part: the frames themselves)
@@ -238,16 +238,18 @@ class NodeClock:
                     outs.append(self._emit(everything=True))
                 self._restart_next = False
                 self._start_segment(float(fr.ts[0]), int(fr.counter[0]))
-            pl = self._place(fr)
+            pl, bounds = self._place(fr)
             cut, reset_at, pend = self._scan(fr, pl, final)
-            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4)
+            whole = bounds if cut == len(fr) else None  # (min, max) of the indices committed, if known
+            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4, bounds=whole)
             if gap is not None:  # commit up to a long gap, emit, then go on after it
-                cut, reset_at, pend = gap, None, None
+                cut, reset_at, pend, whole = gap, None, None, None
             if (cut > 0 and self._last_index is not None and len(self._held)
-                    and int(np.minimum.reduce(pl.index[:cut])) > self._last_index + self._hold):
+                    and (whole[0] if whole else int(np.minimum.reduce(pl.index[:cut])))
+                    > self._last_index + self._hold):
                 outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
-                self._commit(fr, pl, cut)
+                self._commit(fr, pl, cut, whole)
             if self._sc.step_sign:
                 # The envelope stepped: frames after the step that are still held go
                 # back to be placed again, under a fresh clock.
@@ -286,8 +288,9 @@ class NodeClock:
         counter = (back.index - self._sc.cshift) % COUNTER_MODULUS
         return RawFrames(back.stamp[order], counter[order], back.value[order], back.status[order])
 
-    def _place(self, fr: RawFrames) -> Placement:
-        """Number the frames by time (nearest congruent index) and test their consistency."""
+    def _place(self, fr: RawFrames) -> tuple[Placement, tuple[int, int]]:
+        """Number the frames by time (nearest congruent index) and test their consistency;
+        also (min, max) of the indices."""
         w = self.max_jitter_s
         ts = fr.ts
         fit = self._sc.fit
@@ -302,7 +305,8 @@ class NodeClock:
         lo, hi = consistency_bounds(fit, kmin, kmax, max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
                                     ref_index=self._sc.ref_index, lattice_s=lattice)
-        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
+        return (classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder),
+                (kmin, kmax))
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
@@ -313,13 +317,15 @@ class NodeClock:
                              period=self.period_nominal, spread_s=spread, max_ppm=self.max_ppm,
                              max_reorder=self._cfg.max_reorder)
 
-    def _commit(self, fr: RawFrames, pl: Placement, cut: int) -> None:
-        """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the consistent."""
+    def _commit(self, fr: RawFrames, pl: Placement, cut: int, bounds: tuple[int, int] | None) -> None:
+        """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the
+        consistent. ``bounds``: (min, max) of their indices, if the caller has them."""
         res, ok = pl.residual[:cut], pl.ok[:cut]
         clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts, v, st, early = pl.index[:cut], fr.ts[:cut], fr.value[:cut], fr.status[:cut], pl.early[:cut]
         fitted = ok & clean
         if not every(ok):  # (all consistent, the usual case: every frame is kept as it is)
+            bounds = None
             keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
             nkeep = int(keep.sum())
             self.stats.unplaceable += cut - nkeep
@@ -329,7 +335,9 @@ class NodeClock:
         sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
-        if self._last_emitted is not None and k.size and np.minimum.reduce(k) <= self._last_emitted:
+        if (self._last_emitted is not None and k.size
+                and (bounds[0] if bounds else np.minimum.reduce(k)) <= self._last_emitted):
+            bounds = None
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
             self.stats.duplicates += int(dup.sum())
@@ -339,9 +347,12 @@ class NodeClock:
             return
         fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
         self.stats.duplicates += duplicates
-        top = int(np.maximum.reduce(k))
+        top = bounds[1] if bounds else int(np.maximum.reduce(k))
         self._last_index = top if self._last_index is None else max(self._last_index, top)
-        self._add_fit_points(k[fitted], ts[fitted])
+        if every(fitted):  # (the usual case: every frame is fitted, as it is)
+            self._add_fit_points(k, ts)
+        else:
+            self._add_fit_points(k[fitted], ts[fitted])
 
     def _add_fit_points(self, k: np.ndarray, ts: np.ndarray) -> None:
         """Collect points, close bins whose reorder window has passed, slide, refit."""
@@ -378,7 +389,8 @@ class NodeClock:
         if n:
             self._cause = verdict.cause
             self._last_emitted = int(k[-1])
-            self._recent = np.concatenate([self._recent, k])[-COUNTER_MODULUS:]
+            recent = k if n >= COUNTER_MODULUS else np.concatenate([self._recent, k])  # (the newest ones)
+            self._recent = recent[-COUNTER_MODULUS:].copy()
             self.stats.emitted += n
         segment = np.empty(n, np.int64)
         segment.fill(self._seg)  # (np.full, without its Python wrapper)

@@ -239,6 +239,8 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
     size = np.abs(off)
     tight = consecutive & (size < tol_s)
+    if not _has_run(tight, run):  # no anchor, no stretch to judge (exact stamps: the usual case)
+        return PollSlips(0, _tight_tail(tight, run))
     # anchors: tight runs at least ``run`` long
     padded = np.concatenate([[0], tight.astype(np.int8), [0]])
     d = padded[1:] - padded[:-1]
@@ -262,20 +264,37 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     return PollSlips(int(slips), carry)
 
 
+def _has_run(mask: np.ndarray, run: int) -> bool:
+    """Does ``mask`` hold ``run`` (>= 1) consecutive set values? (ANDs of doubling
+    shifts: a few operations, where finding every run takes a dozen.)"""
+    if mask.size < run:
+        return False
+    m, span = mask, 1
+    while 2 * span <= run:
+        m = m[:-span] & m[span:]  # m[i]: mask[i .. i + 2·span − 1] all set
+        span *= 2
+    if span < run:
+        m = m[:-(run - span)] & m[run - span:]
+    return some(m)
+
+
 def _tight_tail(tight: np.ndarray, run: int) -> int:
     """Where the steps' tight tail starts (only it can start the next anchor), at most
     ``run`` steps from the end."""
-    trail = np.flatnonzero(~tight)
-    carry = int(trail[-1]) + 1 if trail.size else 0
-    return max(carry, tight.size - run)
+    start = max(tight.size - run, 0)  # (a loose step before that is no later than it)
+    trail = np.flatnonzero(~tight[start:])
+    return start + int(trail[-1]) + 1 if trail.size else start
 
 
-def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | None:
+def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int, *,
+                   bounds: tuple[int, int] | None = None) -> int | None:
     """Position of the first usable frame that jumps more than ``gap`` samples past every
-    usable frame before it (where a sliding fit would lose its past), or None."""
+    usable frame before it (where a sliding fit would lose its past), or None. ``bounds``:
+    (min, max) of ``index``, if the caller has them."""
     if index.shape[0] < 2:
         return None
-    if int(np.maximum.reduce(index)) - int(np.minimum.reduce(index)) <= gap:
+    lo, hi = bounds if bounds is not None else (int(np.minimum.reduce(index)), int(np.maximum.reduce(index)))
+    if hi - lo <= gap:
         return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)
@@ -318,15 +337,20 @@ def trailing_min(x: np.ndarray, window: int) -> np.ndarray:
     padded = np.empty(window - 1 + x.shape[0], x.dtype)
     padded[:window - 1] = x[0]
     padded[window - 1:] = x
-    # doubling: m[i] = min(padded[i .. i + span - 1]) with span 1, 2, 4, ... then one last
+    return _window_min(padded, window)
+
+
+def _window_min(x: np.ndarray, window: int) -> np.ndarray:
+    """min(x[i .. i + window - 1]) for each i up to len(x) − window (len(x) >= window)."""
+    # doubling: m[i] = min(x[i .. i + span - 1]) with span 1, 2, 4, ... then one last
     # overlapping step to reach ``window`` exactly (min is idempotent): O(n log window)
-    m, span = padded, 1
+    m, span = x, 1
     while 2 * span <= window:
         m = np.minimum(m[:-span], m[span:])
         span *= 2
     if span < window:
         m = np.minimum(m[:-(window - span)], m[window - span:])
-    return m[: x.shape[0]]
+    return m
 
 
 _GATHERED_MAX = 128  # frames judged at once up to which ``trailing_min_from`` gathers the windows
@@ -344,8 +368,11 @@ def _window_rows(start: int, n: int, window: int) -> np.ndarray:
 def trailing_min_from(x: np.ndarray, window: int, start: int) -> np.ndarray:
     """``trailing_min(x, window)[start:]``, the same values (a minimum is exact whatever the
     order it is taken in): for a few positions one gather of their windows, cheaper than
-    the doubling's dozen array operations."""
+    the doubling's dozen array operations; past the first window, the doubling on ``x``
+    itself (nothing to pad)."""
     n = x.shape[0]
+    if 1 < window <= start + 1 and n - start > _GATHERED_MAX:
+        return _window_min(x[start - window + 1:], window)  # (windows in x: nothing to pad)
     if n - start > _GATHERED_MAX or start >= n:
         return trailing_min(x, window)[start:]
     out: np.ndarray = np.minimum.reduce(x[_window_rows(start, n, window)], axis=1)
@@ -358,11 +385,11 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
     lifted = trailing_min_from(residual, window, history) > lifted_s
-    i = np.arange(history, n)
     if history + 1 < window:  # the first frames: fewer than ``window`` behind them
-        lifted &= i + 1 >= window
+        lifted &= np.arange(history, n) + 1 >= window
     if not some(early):
         return lifted
+    i = np.arange(history, n)
     ce = np.concatenate([[0], np.cumsum(early.astype(np.int64))])
     n_early = ce[i + 1] - ce[np.maximum(i + 1 - window, 0)]
     return np.asarray(lifted | (n_early > 0))

@@ -42,6 +42,7 @@ from service.ingest.time_outliers import SKIP_REASON as TIME_OUTLIER_REASON
 from service.ingest.time_outliers import ForwardJumpFilter
 from service.timing.counter import nearest_congruent
 from service.timing.factory import clock_factory
+from service.timing.masks import steps_after
 from service.timing.samples import TimedSamples
 
 NON_FINITE_REASON = "non_finite_timestamp"
@@ -158,15 +159,13 @@ class NodeStats:
         sent; without one, every frame counts one. A node far off the nominal rate with a
         counter of a few bits may be measured at another wrong rate (still a mismatch)."""
         self.samples_per_frame = samples_per_frame
-        first = self.last_stamp is None
-        seq = ts if first else np.concatenate([[self.last_stamp], ts])
-        d = np.diff(seq)
+        d = steps_after(ts, self.last_stamp)
         ok = (d >= 0) & (d < RATE_MAX_STEP * samples_per_frame / fs)
         if modulus > 0:
-            c = counter if first else np.concatenate([[self.last_counter], counter])
             # frames advanced: the value ≡ Δcounter nearest to what the interval holds at the
             # nominal rate (a small counter wraps within RATE_MAX_STEP periods)
-            step = nearest_congruent(d * fs / samples_per_frame, np.diff(c), modulus=modulus)
+            dc = steps_after(counter, None if self.last_stamp is None else self.last_counter)
+            step = nearest_congruent(d * fs / samples_per_frame, dc, modulus=modulus)
             self.rate_frames += int(step[ok].sum())
         else:
             self.rate_frames += int(ok.sum())
@@ -283,15 +282,13 @@ class Ingest:
         if idx.shape[0] == 0:
             return
         node = self.nodes[message]
-        prev = node.last_index
-        steps = np.diff(idx if prev is None else np.concatenate([[prev], idx]))
-        node.lost += int(np.clip(steps - 1, 0, None).sum())
+        steps = steps_after(idx, node.last_index)
+        node.lost += int(np.add.reduce(np.maximum(steps - 1, 0)))  # (np.clip's, without its wrapper)
         node.samples += int(idx.shape[0])
         node.resets += int(timed.resets)
         node.last_index = int(idx[-1])
         seg = np.asarray(timed.segment, np.int64)
-        prev_seg = seg[0] if node.last_segment is None else node.last_segment
-        breaks = np.diff(np.concatenate([[prev_seg], seg])) != 0
+        breaks = steps_after(seg, int(seg[0]) if node.last_segment is None else node.last_segment) != 0
         node.last_segment = int(seg[-1])
         t_stderr = np.where(np.isfinite(timed.t_stderr), timed.t_stderr, 0.0)  # inf before a fit exists
         into[message] = ChannelSamples(idx, timed.t, timed.value, timed.status, seg, breaks, timed.settled, t_stderr)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK
+from service.timing.masks import steps_after
 from service.timing.order_stats import quantile
 
 
@@ -81,20 +82,18 @@ class LatticeWatch:
         """Take one node's next frames (reception order); returns ``spacing_s``."""
         if self.spacing_s or not ts.size:
             return self.spacing_s
-        if self._prev is not None:
-            ts = np.concatenate([[self._prev[0]], ts])
-            counter = np.concatenate([[self._prev[1]], counter])
-        self._prev = (float(ts[-1]), int(counter[-1]))
-        return self.judge(step_offsets(ts, np.asarray(counter, np.int64), self.period), quantum_s=quantum_s)
+        prev, self._prev = self._prev, (float(ts[-1]), int(counter[-1]))
+        dt = steps_after(ts, None if prev is None else prev[0])
+        dc = steps_after(np.asarray(counter, np.int64), None if prev is None else prev[1])
+        # (``step_offsets`` of the frames after the previous one)
+        return self.judge(np.asarray((dt - self.period)[(dc & COUNTER_MASK) == 1]), quantum_s=quantum_s)
 
     def update_stream(self, ts: np.ndarray, *, quantum_s: float = 0.0) -> float:
         """Take the receiver's next stamps, every frame (reception order); returns ``spacing_s``."""
         if self.spacing_s or not ts.size:
             return self.spacing_s
-        if self._prev is not None:
-            ts = np.concatenate([[self._prev[0]], ts])
-        self._prev = (float(ts[-1]), 0)
-        return self.judge(ts[1:] - ts[:-1], quantum_s=quantum_s)
+        prev, self._prev = self._prev, (float(ts[-1]), 0)
+        return self.judge(steps_after(ts, None if prev is None else prev[0]), quantum_s=quantum_s)
 
     def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
         """Count steps (offsets from the expected step) against the lattice they suggest."""

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from service.timing.masks import steps_after
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
 
@@ -56,17 +57,19 @@ class SerialBus:
         if ts.size == 0:
             return np.zeros(0, bool)
         ids = np.asarray(ids, np.int64)
-        every = np.diff(np.concatenate([[self._last], ts]))  # NaN first when nothing came before
+        every = steps_after(ts, self._last)  # NaN first when nothing came before
         start = 0 if math.isfinite(self._last) else 1
         gaps = every[start:]
-        pairs = (np.concatenate([[self._last_id], ids[:-1]]) << 32 | ids)[start:]
         self.intervals += gaps.size
         self.close += int(np.count_nonzero(gaps < self.tuning.serial_floor_s))
         wide = gaps[gaps >= self.tuning.serial_floor_s]
         if wide.size:
-            self.frame_s = float(wide.min()) if self.frame_s == 0.0 else min(self.frame_s, float(wide.min()))
+            shortest = float(np.minimum.reduce(wide))
+            self.frame_s = shortest if self.frame_s == 0.0 else min(self.frame_s, shortest)
+        last_id = self._last_id
         self._last, self._last_id = float(ts[-1]), int(ids[-1])
-        if not self._loaded and self._learn is not None:
+        if not self._loaded and self._learn is not None:  # (the pairs only matter until then)
+            pairs = (np.concatenate([[last_id], ids[:-1]]) << 32 | ids)[start:]
             self._judge_load(gaps, pairs)
         if not self.serial:
             return np.zeros(ts.size, bool)

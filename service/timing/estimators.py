@@ -91,7 +91,7 @@ class EnvelopeFit:
     def estimate(self, data: FitInput) -> ClockEstimate:
         bins = data.bins
         quantised = self.quantum_s > self.negligible_s
-        index_first = int(bins.centre.min())
+        index_first = int(np.minimum.reduce(bins.centre))  # (.min(), without its wrapper)
         env = bin_envelope(bins, previous_mode=data.previous_mode, quantised=quantised)
         fit = fit_bin_edges(bins, period_guess=data.period_guess, period_prior=data.period_prior,
                             index_first=index_first, index_last=data.index_last, envelope=env)
@@ -111,7 +111,7 @@ class QuantisedMeans:
         bins = data.bins
         fit = fit_quantised_means(bins, period_guess=data.period_guess, quantum=self.quantum_s,
                                   bin_samples=data.bin_samples, period_prior=data.period_prior,
-                                  index_first=int(bins.centre.min()), index_last=data.index_last)
+                                  index_first=int(np.minimum.reduce(bins.centre)), index_last=data.index_last)
         return ClockEstimate(fit=fit, base=fit,
                              envelope=Envelope(bins.mean, fit.edge_mode, float("nan"), fit.mode_uncertainty_s))
 

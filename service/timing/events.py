@@ -308,10 +308,10 @@ def envelope_step(envelope: np.ndarray, predicted: np.ndarray, *, up_s: float, d
     d = envelope - predicted
     if not d.size:
         return 0, 0.0
-    size = float(np.abs(d).min())
-    if (d > up_s).all():
+    size = float(np.minimum.reduce(np.abs(d)))
+    if every(d > up_s):
         return 1, size
-    if (d < -down_s).all():
+    if every(d < -down_s):
         return -1, size
     return 0, size
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from service.errors import EstimationError
 from service.timing.bins import BinEdges, bin_edges
+from service.timing.masks import every
 from service.timing.order_stats import median as _median
 
 _REJECT_SIGMAS = 4.0
@@ -112,7 +113,7 @@ def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     i, j = _pairs(k.shape[0])
     dk, de = k[j] - k[i], e[j] - e[i]
     ok = dk != 0
-    if not ok.all():  # equal centres have no slope between them
+    if not every(ok):  # equal centres have no slope between them
         dk, de = dk[ok], de[ok]
     slope = _median(de / dk) if dk.size else 0.0
     res = e - slope * k
@@ -172,7 +173,12 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     """
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
-    d_lo = n1[ok] * lo[ok]
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok == ok.size:  # every bin has its spacings, the usual case: nothing to gather
+        n1_ok = n1
+    else:
+        lo, mid, n1_ok = lo[ok], mid[ok], n1[ok]
+    d_lo = n1_ok * lo
     d_lo_median = _median(d_lo) if d_lo.size else 0.0
     if quantised:
         shape = _tail_ratio(bins)
@@ -181,17 +187,19 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)  # no spread: minimum = median = edge
         sharpness, below, above = _median(shape), _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE
         doubt = 1.0 / np.sqrt(shape.size)
-    elif np.count_nonzero(ok) < 3:
+    elif n_ok < 3:
+        lo, mid = bins.spacing_low, bins.spacing_mid
         if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
             # Every delay the same (stamps on the sampling grid): minimum = median = edge.
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
     else:
-        sharpness = d_lo_median / max(_median(n1[ok] * mid[ok]), 1e-300)
+        sharpness = d_lo_median / max(_median(n1_ok * mid), 1e-300)
         below, above = _EDGE_BELOW, _NO_EDGE_ABOVE
-        doubt = 1.0 / math.sqrt(np.count_nonzero(ok))
+        doubt = 1.0 / math.sqrt(n_ok)
     typical = d_lo[d_lo <= 5.0 * d_lo_median] if d_lo.size else d_lo  # congested bins out
-    by_minimum = bins.minimum - (float(typical.mean()) if typical.size else 0.0) / n1
+    # (typical.mean() is this sum over the size, without np.mean's wrapper)
+    by_minimum = bins.minimum - (float(np.add.reduce(typical)) / typical.size if typical.size else 0.0) / n1
     # The ratio scatters (gaps: ~70 %/sqrt(bins)): decide only when its whole band agrees.
     if sharpness * (1.0 + doubt) < below:
         return Envelope(by_minimum, "minimum", sharpness, 0.0)
@@ -231,17 +239,19 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     for _ in range(5):
         nk = int(np.count_nonzero(keep))
         ww, kk, ee = (w, kc, e) if nk == nb else (w[keep], kc[keep], e[keep])
-        w_sum = ww.sum()
-        kbar = float((ww * kk).sum() / w_sum)
-        a = float((ww * ee).sum() / w_sum)
+        # (np.add.reduce: the sums of .sum(), without its wrapper)
+        w_sum = np.add.reduce(ww)
+        kbar = float(np.add.reduce(ww * kk) / w_sum)
+        a = float(np.add.reduce(ww * ee) / w_sum)
         dx = kk - kbar
         wdx = ww * dx
-        sxx = float((wdx * dx).sum())
+        sxx = float(np.add.reduce(wdx * dx))
         s2 = np.inf
         if nk >= 2 and sxx > 0:
-            slope_ls = float((wdx * (ee - a)).sum() / sxx)
+            ea = ee - a
+            slope_ls = float(np.add.reduce(wdx * ea) / sxx)
             if nk >= 4:
-                s2 = max(float((ww * (ee - a - slope_ls * dx) ** 2).sum() / (nk - 2)), 1e-18)
+                s2 = max(float(np.add.reduce(ww * (ea - slope_ls * dx) ** 2) / (nk - 2)), 1e-18)
             if period_prior is None:
                 slope = slope_ls
             elif nk >= 4:
@@ -259,13 +269,13 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         mad = _median(np.abs(res_kept - _median(res_kept)))
         lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
         new = np.abs(res) <= lim
-        if np.count_nonzero(new) < 4 or (new == keep).all():
+        if np.count_nonzero(new) < 4 or every(new == keep):
             break
         keep = new
     nk = int(np.count_nonzero(keep))
     ww = w[keep]
     if nk >= 4 and np.isfinite(s2):
-        w_total = ww.sum()
+        w_total = np.add.reduce(ww)
         var_a = s2 / w_total
         prec = sxx / s2 + (1.0 / period_prior[1] ** 2 if period_prior else 0.0)
         var_p = 1.0 / prec
@@ -286,7 +296,7 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     last = int(np.ceil(kc.max())) if index_last is None else index_last
     return ClockFit(
         offset=float(offset), period=float(slope), index_ref=kref, index_first=first, index_last=last,
-        n_used=int(bins.count[keep].sum()), n_bins=nk, n_rejected=nb - nk, scatter_s=scatter,
+        n_used=int(np.add.reduce(bins.count[keep])), n_bins=nk, n_rejected=nb - nk, scatter_s=scatter,
         reject_limit_s=float(lim),
         offset_stderr=float(np.sqrt(var_a)), period_stderr=float(np.sqrt(var_p)),
         residual_median=_median(bins.q50[keep]), residual_p99=_median(bins.q99[keep]),

@@ -109,8 +109,11 @@ class StampWatch:
         self._detect_n += ts.size
         if self._detect_n < self.tuning.detect_frames and not final:
             return
-        ts = np.concatenate([t for t, _ in self._detect])
-        counter = np.concatenate([c for _, c in self._detect])
+        if len(self._detect) == 1:  # (one batch gathered, as in a replay: its arrays as they are)
+            ts, counter = self._detect[0]
+        else:
+            ts = np.concatenate([t for t, _ in self._detect])
+            counter = np.concatenate([c for _, c in self._detect])
         self._detect, self._detect_n = [], 0
         self._note_poll_slips(ts, counter)
         self._note_lattice(ts, counter)
@@ -118,7 +121,7 @@ class StampWatch:
     def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray) -> None:
         """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
         ts = np.concatenate([self._slip_tail[0], ts])
-        counter = np.concatenate([self._slip_tail[1], counter.astype(np.int64)])
+        counter = np.concatenate([self._slip_tail[1], counter])  # (int64, as gathered)
         found = poll_slips(ts, counter, period=self.period, tol_s=self.tuning.slip_tol_s,
                            run=self.tuning.slip_run)
         self.stats.poll_slips += found.slips

@@ -161,15 +161,18 @@ class NodeStats:
         self.samples_per_frame = samples_per_frame
         d = steps_after(ts, self.last_stamp)
         ok = (d >= 0) & (d < RATE_MAX_STEP * samples_per_frame / fs)
+        n_ok = int(np.count_nonzero(ok))
+        every_ok = n_ok == ok.size  # (the usual case: the sums need no gathers)
         if modulus > 0:
             # frames advanced: the value ≡ Δcounter nearest to what the interval holds at the
             # nominal rate (a small counter wraps within RATE_MAX_STEP periods)
             dc = steps_after(counter, None if self.last_stamp is None else self.last_counter)
-            step = nearest_congruent(d * fs / samples_per_frame, dc, modulus=modulus)
-            self.rate_frames += int(step[ok].sum())
+            frames = d * fs if samples_per_frame == 1 else d * fs / samples_per_frame  # (x / 1 is x)
+            step = nearest_congruent(frames, dc, modulus=modulus)
+            self.rate_frames += int(np.add.reduce(step if every_ok else step[ok]))
         else:
-            self.rate_frames += int(ok.sum())
-        self.rate_span_s += float(d[ok].sum())
+            self.rate_frames += n_ok
+        self.rate_span_s += float(np.add.reduce(d if every_ok else d[ok]))
         if ts.shape[0]:
             self.last_stamp = float(ts[-1])
             self.last_counter = int(counter[-1])

@@ -20,10 +20,16 @@ def nearest_congruent(target: np.ndarray, residue: np.ndarray, *, lowest: np.nda
                       modulus: int = COUNTER_MODULUS) -> np.ndarray:
     """The integer ≡ ``residue`` (mod ``modulus``) nearest to ``target`` (float), or, with
     ``lowest``, the nearest that is not below ``lowest``. Vectorised; int64 out."""
-    t = np.minimum(np.maximum(np.asarray(target, np.float64), -1e15), 1e15)
+    t = np.maximum(np.asarray(target, np.float64), -1e15)
+    t = np.minimum(t, 1e15, out=t) if isinstance(t, np.ndarray) else np.minimum(t, 1e15)
     r = np.asarray(residue, np.int64)
     r = r & (modulus - 1) if modulus & (modulus - 1) == 0 else r % modulus  # (a power of two: the same, quicker)
-    k = r + modulus * ((t - r) / modulus).round().astype(np.int64)  # (np.round is this method, wrapped)
+    # r + modulus·round((t − r) / modulus), each step in place (np.round is the method, wrapped)
+    x = np.asarray(t - r, np.float64)
+    np.divide(x, modulus, out=x)
+    k = x.round(out=x).astype(np.int64)
+    k *= modulus
+    k += r
     if lowest is not None:
         lo = np.asarray(lowest, np.int64)
         short = k < lo

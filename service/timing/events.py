@@ -75,12 +75,16 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     numbering that never runs back more than ``max_reorder`` behind the newest
     consistent frame so far (``last_index`` from before the stretch)."""
     in_time = (residual >= lo_s) & (residual <= hi_s)
+    all_in_time = every(in_time)  # (the usual case: none early or late by its residual)
     prev0 = last_index if last_index is not None else _NEVER
-    run = np.maximum.accumulate(np.where(in_time, index, _NEVER))
+    run = np.maximum.accumulate(index if all_in_time else np.where(in_time, index, _NEVER))
     prev = np.empty_like(index)
     prev[0] = prev0
     np.maximum(run[:-1], prev0, out=prev[1:])
     forward = index >= prev - max_reorder
+    if all_in_time:
+        return Placement(index=index, residual=residual, ok=forward, early=~forward, forward=forward,
+                         late=np.zeros(index.shape, bool))
     return Placement(index=index, residual=residual, ok=in_time & forward, early=(residual < lo_s) | ~forward,
                      forward=forward, late=(residual > hi_s) & forward)
 

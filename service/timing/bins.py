@@ -219,10 +219,9 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
         order = np.argsort(b, kind="stable")
         b, r = b[order], r[order]
     width = int(np.maximum.reduce(count))
-    row_start = np.arange(0, nb * width, width) - (np.cumsum(count) - count)  # flat offset of each bin's points
     rows = np.empty((nb, width))
     rows.fill(np.inf)  # (np.full, without its Python wrapper)
-    rows.ravel()[np.arange(n) + row_start[b]] = r
+    rows[np.arange(width) < count[:, None]] = r  # each bin's points at the start of its row, in order
     rows.sort(axis=1)
     edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)
     return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,

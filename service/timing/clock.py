@@ -383,8 +383,8 @@ class NodeClock:
             n = int(self._held.index.searchsorted(self._last_index - self._hold, "right"))
         out = self._held.take(slice(0, n))
         k, v, s, q = out.index, out.value, out.status, out.suspect
-        t = self._sc.time(k)
-        verdict = trust(self._trust_evidence(k, q))
+        t, stderr = self._sc.time_and_stderr(k)
+        verdict = trust(self._trust_evidence(k, q, stderr))
         se, settled = verdict.stderr_s, verdict.settled
         if n:
             self._cause = verdict.cause
@@ -397,14 +397,14 @@ class NodeClock:
         return TimedSamples(index=k, t=t, value=v, status=s, resets=0, segment=segment, t_stderr=se,
                             settled=settled)
 
-    def _trust_evidence(self, k: np.ndarray, suspect: np.ndarray) -> TrustEvidence:
+    def _trust_evidence(self, k: np.ndarray, suspect: np.ndarray, stderr: np.ndarray) -> TrustEvidence:
         fit, profile, on_line = self._sc.fit, self.profile(), self._sc.on_line()
         phase = coarse.phase_walk_cause(fit, self.quantum_s, on_line=on_line, span=self._span, bin_samples=self._bin,
                                         tuning=self.tuning)
         # (a node on the grid of a receiver known to quantise with weak dither is a phase
         # standing inside the quantum, a quantum off the line's convention: not the grid)
         return TrustEvidence(
-            index=k, stderr_s=self._sc.stderr(k), suspect=suspect, has_fit=fit is not None,
+            index=k, stderr_s=stderr, suspect=suspect, has_fit=fit is not None,
             fit_bins=0 if fit is None else fit.n_bins, settle_bins=self.tuning.settle_bins,
             failed_refits=self._sc.failed_refits, stale_refits=self.tuning.stale_refits,
             threshold_s=self._settle_threshold(), shared_fraction=self._stamps.shared_fraction,

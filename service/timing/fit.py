@@ -67,16 +67,31 @@ class ClockFit:
 
     def time(self, index: np.ndarray) -> np.ndarray:
         """Recovered sampling instants of ``index`` (int array)."""
-        d = (np.asarray(index, np.int64) - self.index_ref).astype(np.float64)
-        return self.offset + self.period * d
+        return self._time_of(self._steps(index))
 
     def stderr(self, index: np.ndarray) -> np.ndarray:
         """Standard error (s) of ``time(index)``; inf when the fit cannot say."""
-        d = (np.asarray(index, np.int64) - self.index_ref).astype(np.float64)
+        return self._stderr_of(self._steps(index))
+
+    def time_and_stderr(self, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(time(index), stderr(index))``, from one set of steps from ``index_ref``."""
+        d = self._steps(index)
+        return self._time_of(d), self._stderr_of(d)
+
+    def _steps(self, index: np.ndarray) -> np.ndarray:
+        d: np.ndarray = (np.asarray(index, np.int64) - self.index_ref).astype(np.float64)
+        return d
+
+    def _time_of(self, d: np.ndarray) -> np.ndarray:
+        t: np.ndarray = self.offset + self.period * d
+        return t
+
+    def _stderr_of(self, d: np.ndarray) -> np.ndarray:
         if not (math.isfinite(self.offset_stderr) and math.isfinite(self.period_stderr)
                 and math.isfinite(self.mode_uncertainty_s)):
             return np.full(d.shape, np.inf)
-        return np.sqrt(self.offset_stderr**2 + (d * self.period_stderr) ** 2 + self.mode_uncertainty_s**2)
+        se: np.ndarray = np.sqrt(self.offset_stderr**2 + (d * self.period_stderr) ** 2 + self.mode_uncertainty_s**2)
+        return se
 
     def stderr_at(self, index: int) -> float:
         """``stderr`` of one index, in scalars: the same operations in the same order (the

@@ -54,6 +54,12 @@ class SegmentClock:
             return self.fit.time(k)
         return np.asarray(self.ref_t + self.cfg.period * (k - self.ref_index).astype(np.float64))
 
+    def time_and_stderr(self, k: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(time(k), stderr(k))``, the fit's from one set of steps."""
+        if self.fit is not None:
+            return self.fit.time_and_stderr(k)
+        return self.time(k), self.stderr(k)
+
     def stderr(self, k: np.ndarray) -> np.ndarray:
         """Quantisation is in the scatter of the bin means, or the fit's mode_uncertainty_s."""
         return self.fit.stderr(k) if self.fit is not None else np.full(k.shape, np.inf)

@@ -70,6 +70,12 @@ def _build(only: str | None = None) -> tuple[argparse.ArgumentParser, dict[str, 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    # One BLAS thread for every command (the service runs on one core): its matrices and
+    # vectors are small, where OpenBLAS's threads only contend and spin on the other core
+    # (charged to this process: a window's dot products cost twice the CPU with two threads;
+    # the simulator's 4 x n blocks 10x on a busy machine); starting their pool also costs
+    # start-up. Effective only before numpy loads: the commands import it in their ``main``.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser, commands = _build(named_command(argv))
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # the command's usage and name, not the top level's

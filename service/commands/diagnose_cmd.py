@@ -9,7 +9,6 @@ Prints a short verdict in words; ``--json`` writes the machine-readable result
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 
@@ -28,9 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    # One BLAS thread: the fits are many small dense problems, where OpenBLAS threads only
-    # contend (takes effect only if numpy is not loaded yet, as in the CLI).
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     import json
 
     from service.commands.outputs import check_output_file, check_output_folder

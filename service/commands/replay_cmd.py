@@ -14,7 +14,6 @@ after the other logs were replayed; an empty recording is named in a note.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -75,10 +74,6 @@ def layout_notes(config: Config, h: InputHealth) -> list[str]:
 
 
 def main(args: argparse.Namespace) -> int:
-    # One BLAS thread, as `simulate` and `diagnose` have: the monitor's matrices are small,
-    # and starting OpenBLAS's thread pool when numpy loads costs start-up CPU that a short
-    # replay notices. Effective only before numpy loads (the CLI defers it to here).
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from service.commands.progress import ProgressLine
     from service.config import load_config
     from service.errors import InputError

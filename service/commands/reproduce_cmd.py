@@ -3,13 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import os
 
 from service.commands import argtypes
-
-# The integrator multiplies small blocks; BLAS threads only cost on a busy machine
-# (same reasoning as `dampwatch simulate`). Effective only before numpy loads.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 # Each input is (duration + 10 s) at 200 Hz, simulated for 3 x 8 (ζ1, ζ2) pairs: time and memory
 # grow linearly (4 h measured 100 s and 0.8 GB peak on 2 cores; 1e12 s was a MemoryError).

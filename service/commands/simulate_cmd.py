@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -120,10 +119,6 @@ def _check_out(out: str) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    # The integrator multiplies 4 x n blocks; OpenBLAS threads on them cost 10x on a busy
-    # 2-core machine (measured: 600 s of one position 0.35 s single-threaded, 3.3 s with
-    # threads under load). Only effective before numpy loads, which the CLI defers.
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from service.sim.recording import simulate_recording
 
     _check_out(args.out)

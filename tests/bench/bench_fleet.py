@@ -23,10 +23,6 @@ Exits 1 when a check fails, 2 when a command fails. Not collected by pytest (no 
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy; inherited by the generator's workers
-
 import argparse
 import json
 import resource

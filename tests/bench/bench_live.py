@@ -32,9 +32,6 @@ import time
 import uuid
 from dataclasses import dataclass
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-
 import numpy as np
 
 from service.canio.frames import FrameBatch, InputStats

@@ -15,10 +15,7 @@ Three tables, each with its baseline in the same run:
 from __future__ import annotations
 
 import argparse
-import os
 import time
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 import scipy.signal

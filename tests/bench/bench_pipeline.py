@@ -40,9 +40,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the target says
-
-
 import numpy as np
 
 from tests.bench.bench_inputs import CountingSink, peak_rss_mb, rss_mb, simulated_batches, time_evaluations, wide_config

@@ -19,9 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one core, as the targets say
-
-
 from tests.bench.bench_pipeline import baseline
 
 # (depth, label, frame key): a frame key is "Class.function" or "function"; a stage's time

@@ -12,12 +12,9 @@ four positions well under a minute) and with real time.
 from __future__ import annotations
 
 import argparse
-import os
 import tempfile
 import time
 from pathlib import Path
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as `dampwatch simulate` does (see there)
 
 import numpy as np
 

@@ -238,18 +238,16 @@ class NodeClock:
                     outs.append(self._emit(everything=True))
                 self._restart_next = False
                 self._start_segment(float(fr.ts[0]), int(fr.counter[0]))
-            pl, bounds = self._place(fr)
+            pl = self._place(fr)
             cut, reset_at, pend = self._scan(fr, pl, final)
-            whole = bounds if cut == len(fr) else None  # (min, max) of the indices committed, if known
-            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4, bounds=whole)
+            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4)
             if gap is not None:  # commit up to a long gap, emit, then go on after it
-                cut, reset_at, pend, whole = gap, None, None, None
+                cut, reset_at, pend = gap, None, None
             if (cut > 0 and self._last_index is not None and len(self._held)
-                    and (whole[0] if whole else int(np.minimum.reduce(pl.index[:cut])))
-                    > self._last_index + self._hold):
+                    and int(np.minimum.reduce(pl.index[:cut])) > self._last_index + self._hold):
                 outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
-                self._commit(fr, pl, cut, whole)
+                self._commit(fr, pl, cut)
             if self._sc.step_sign:
                 # The envelope stepped: frames after the step that are still held go
                 # back to be placed again, under a fresh clock.
@@ -288,9 +286,8 @@ class NodeClock:
         counter = (back.index - self._sc.cshift) % COUNTER_MODULUS
         return RawFrames(back.stamp[order], counter[order], back.value[order], back.status[order])
 
-    def _place(self, fr: RawFrames) -> tuple[Placement, tuple[int, int]]:
-        """Number the frames by time (nearest congruent index) and test their consistency;
-        also (min, max) of the indices."""
+    def _place(self, fr: RawFrames) -> Placement:
+        """Number the frames by time (nearest congruent index) and test their consistency."""
         w = self.max_jitter_s
         ts = fr.ts
         fit = self._sc.fit
@@ -305,8 +302,7 @@ class NodeClock:
         lo, hi = consistency_bounds(fit, kmin, kmax, max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
                                     ref_index=self._sc.ref_index, lattice_s=lattice)
-        return (classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder),
-                (kmin, kmax))
+        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
@@ -317,15 +313,13 @@ class NodeClock:
                              period=self.period_nominal, spread_s=spread, max_ppm=self.max_ppm,
                              max_reorder=self._cfg.max_reorder)
 
-    def _commit(self, fr: RawFrames, pl: Placement, cut: int, bounds: tuple[int, int] | None) -> None:
-        """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the
-        consistent. ``bounds``: (min, max) of their indices, if the caller has them."""
+    def _commit(self, fr: RawFrames, pl: Placement, cut: int) -> None:
+        """Accept frames [0, cut): drop duplicates and late ones, hold the rest, fit the consistent."""
         res, ok = pl.residual[:cut], pl.ok[:cut]
         clean = fr.fittable()[:cut]  # did not wait for the bus
         k, ts, v, st, early = pl.index[:cut], fr.ts[:cut], fr.value[:cut], fr.status[:cut], pl.early[:cut]
         fitted = ok & clean
         if not every(ok):  # (all consistent, the usual case: every frame is kept as it is)
-            bounds = None
             keep = ok | ((np.abs(res) < self.tuning.placeable_s) & pl.forward[:cut])
             nkeep = int(keep.sum())
             self.stats.unplaceable += cut - nkeep
@@ -335,9 +329,7 @@ class NodeClock:
         sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
-        if (self._last_emitted is not None and k.size
-                and (bounds[0] if bounds else np.minimum.reduce(k)) <= self._last_emitted):
-            bounds = None
+        if self._last_emitted is not None and k.size and np.minimum.reduce(k) <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
             self.stats.duplicates += int(dup.sum())
@@ -347,7 +339,7 @@ class NodeClock:
             return
         fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
         self.stats.duplicates += duplicates
-        top = bounds[1] if bounds else int(np.maximum.reduce(k))
+        top = int(np.maximum.reduce(k))
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         if every(fitted):  # (the usual case: every frame is fitted, as it is)
             self._add_fit_points(k, ts)

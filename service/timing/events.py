@@ -290,15 +290,12 @@ def _tight_tail(tight: np.ndarray, run: int) -> int:
     return start + int(trail[-1]) + 1 if trail.size else start
 
 
-def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int, *,
-                   bounds: tuple[int, int] | None = None) -> int | None:
+def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | None:
     """Position of the first usable frame that jumps more than ``gap`` samples past every
-    usable frame before it (where a sliding fit would lose its past), or None. ``bounds``:
-    (min, max) of ``index``, if the caller has them."""
+    usable frame before it (where a sliding fit would lose its past), or None."""
     if index.shape[0] < 2:
         return None
-    lo, hi = bounds if bounds is not None else (int(np.minimum.reduce(index)), int(np.maximum.reduce(index)))
-    if hi - lo <= gap:
+    if int(np.maximum.reduce(index)) - int(np.minimum.reduce(index)) <= gap:
         return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)

@@ -97,11 +97,6 @@ def _lagged_sums(rows: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: 
     return np.concatenate([full[:, nfft - max_lag:], full[:, :max_lag + 1]], axis=-1)
 
 
-def _one_run(valid: np.ndarray) -> bool:
-    """Whether the true samples of ``valid`` form one unbroken run."""
-    return _run(valid) is not None
-
-
 def _run(valid: np.ndarray) -> slice | None:
     """The true samples of ``valid`` as one slice when they form one unbroken run (the usual
     window: its edges and nothing else masked), else None. Sums over the slice's view are

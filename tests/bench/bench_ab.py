@@ -11,7 +11,9 @@ prints each run's CPU seconds and the median of the per-round ratios B/A (B = th
 a ratio below 1 means this tree is faster. Each round also replays the log in process in a
 child per tree (imports excluded), with the CPU of every window evaluation: the in-process
 and per-window ratios. The replays' stdout must be identical (the same windows), or the
-table says so.
+table says so. ``--instructions`` adds what does not drift with the machine: the instructions
+(valgrind's cachegrind, "I refs") of each tree's whole replay of the log and of a one-frame log
+(start-up), bytecode and DBC cache warm, hash seed fixed, one BLAS thread.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from __future__ import annotations
 import argparse
 import hashlib
 import os
+import re
+import shutil
 import statistics
 import subprocess
 import sys
@@ -65,12 +69,45 @@ def _in_process(tree: Path, log: Path) -> tuple[float, float]:
     return float(total), float(per_window)
 
 
+def _instructions(tree: Path, log: Path, cache: Path) -> int:
+    """Instructions of ``tree``'s whole ``python -m service replay log`` under cachegrind, after
+    a run that fills its bytecode and DBC caches (in ``cache``, one per tree)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env |= {"PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1", "PYTHONHASHSEED": "0",
+            "PYTHONPYCACHEPREFIX": str(cache / "pyc"), "XDG_CACHE_HOME": str(cache / "xdg")}
+    cmd = [sys.executable, "-m", "service", "replay", str(log)]
+    subprocess.run(cmd, cwd=tree, env=env, capture_output=True, check=True)
+    out = subprocess.run(["valgrind", "--tool=cachegrind", "--cache-sim=no", "--cachegrind-out-file=/dev/null", *cmd],
+                         cwd=tree, env=env, capture_output=True, text=True, check=True).stderr
+    found = re.search(r"I\s+refs:\s+([\d,]+)", out)
+    if found is None:
+        raise SystemExit(f"bench_ab: no instruction count in valgrind's output:\n{out[-500:]}")
+    return int(found.group(1).replace(",", ""))
+
+
+def _instruction_rows(trees: dict[str, Path], log: Path, tmp: Path) -> list[str]:
+    """Table rows of instructions (G) per tree: start-up (a one-frame log), the whole replay."""
+    one = tmp / "one_frame.log"
+    with log.open() as f:
+        one.write_text(f.readline())
+    counts = {name: (_instructions(tree, one, tmp / f"cache_{name}"), _instructions(tree, log, tmp / f"cache_{name}"))
+              for name, tree in trees.items()}
+    (sa, ra), (sb, rb) = counts["A"], counts["B"]
+    return [f"| start-up (one-frame log) | {sa / 1e9:.3f} | {sb / 1e9:.3f} | {sb / sa:.3f} |",
+            f"| whole replay | {ra / 1e9:.3f} | {rb / 1e9:.3f} | {rb / ra:.3f} |",
+            f"| replay less start-up | {(ra - sa) / 1e9:.3f} | {(rb - sb) / 1e9:.3f} | {(rb - sb) / (ra - sa):.3f} |"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ref", required=True, help="commit to compare against (A); this tree is B")
     ap.add_argument("--minutes", type=float, default=20.0, help="length of the simulated log")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--instructions", action="store_true",
+                    help="also count each tree's instructions (valgrind's cachegrind; ~50x a replay's time)")
     args = ap.parse_args()
+    if args.instructions and shutil.which("valgrind") is None:
+        ap.error("--instructions needs valgrind on PATH")
     with tempfile.TemporaryDirectory() as tmp_s:
         tmp = Path(tmp_s)
         other = tmp / "ref"
@@ -90,6 +127,7 @@ def main() -> int:
                 digests.add((da, db))
                 rows.append(f"| {k + 1:5d} | {a:8.2f} | {b:8.2f} | {b / a:6.3f} | {ia:8.2f} | {ib:8.2f} | "
                             f"{wa:8.2f} | {wb:8.2f} |")
+            counted = _instruction_rows({"A": other, "B": REPO}, log, tmp) if args.instructions else []
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(other)], check=False)
     print(f"A = {args.ref}, B = this tree; whole replay process of a {args.minutes:g} min one-position log, CPU s\n")
@@ -98,6 +136,9 @@ def main() -> int:
     print("\n".join(rows))
     print(f"\nin process: median B/A {statistics.median(r for r, _ in inner):.3f}; "
           f"per window: median B/A {statistics.median(w for _, w in inner):.3f}")
+    if counted:
+        print("\n| instructions, G | A | B | B/A |\n|---|---|---|---|")
+        print("\n".join(counted))
     same = all(da == db for da, db in digests)
     print(f"\nmedian B/A {statistics.median(ratios):.3f} (range {min(ratios):.3f}-{max(ratios):.3f}); "
           f"outputs {'identical' if same else 'DIFFER'}")

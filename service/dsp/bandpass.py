@@ -132,18 +132,27 @@ def bandpass_zero_phase(x: np.ndarray, fs: float, band: tuple[float, float], ord
     arr = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise EstimationError("signal contains NaN or inf; fill gaps before filtering")
+    return zero_phase_checked(arr, float(fs), low, high, int(order))
+
+
+def zero_phase_checked(arr: np.ndarray, fs: float, low: float, high: float, order: int) -> np.ndarray:
+    """:func:`bandpass_zero_phase` of a float array already known finite, with a band already
+    checked (a caller that checked both spares the second pass over the samples)."""
     n = arr.shape[-1]
-    pad = min(settling_samples(low, high, float(fs), int(order)), n - 1)
+    pad = min(settling_samples(low, high, fs, order), n - 1)
     if n < 8 or pad < 1:
         raise EstimationError(f"cannot band-pass a signal of shape {arr.shape}: too short (need >= 8 samples)")
-    # odd extension (as sosfiltfilt's padding): continues the signal's level and slope
-    left = 2.0 * arr[..., :1] - arr[..., pad:0:-1]
-    right = 2.0 * arr[..., -1:] - arr[..., -2:-pad - 2:-1]
-    ext = np.concatenate([left, arr, right], axis=-1)
-    m = ext.shape[-1]
+    m = n + 2 * pad
     nfft = fast_len(m + pad)  # zero-padded: the convolution does not wrap around
-    g = _spectral_gain(nfft, low, high, float(fs), int(order))
-    y = np.fft.irfft(np.fft.rfft(ext, nfft, axis=-1) * g, nfft, axis=-1)
+    # The odd extension (as sosfiltfilt's padding: it continues the signal's level and slope)
+    # written straight into the zero-padded transform buffer: the same values as
+    # concatenating and padding, one copy instead of three.
+    ext = np.zeros((*arr.shape[:-1], nfft))
+    np.subtract(2.0 * arr[..., :1], arr[..., pad:0:-1], out=ext[..., :pad])
+    ext[..., pad:pad + n] = arr
+    np.subtract(2.0 * arr[..., -1:], arr[..., -2:-pad - 2:-1], out=ext[..., pad + n:m])
+    g = _spectral_gain(nfft, low, high, fs, order)
+    y = np.fft.irfft(np.fft.rfft(ext, axis=-1) * g, nfft, axis=-1)
     return y[..., pad:pad + n]
 
 
@@ -154,4 +163,5 @@ __all__ = [
     "fast_len",
     "power_response",
     "settling_samples",
+    "zero_phase_checked",
 ]

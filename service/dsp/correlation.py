@@ -43,7 +43,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from service.dsp.bandpass import bandpass_zero_phase, fast_len
+from service.dsp.bandpass import check_band, fast_len, zero_phase_checked
 from service.errors import EstimationError
 
 _MIN_SAMPLES = 16
@@ -83,16 +83,23 @@ def default_max_lag(fs: float, band: tuple[float, float]) -> int:
     return max(4, int(math.ceil(24.0 * fs / (band[1] - band[0]))))
 
 
-def _lagged_sums(rows: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: int) -> np.ndarray:
-    """c[j, k] = Σ_t p[t] q[t+k] for each (p, q) row pair, k = -max_lag..max_lag.
+def _padded(rows: int, n: int, max_lag: int) -> np.ndarray:
+    """Zeros for ``rows`` series of ``n`` samples, long enough that lags up to ``max_lag`` do
+    not wrap around in :func:`_lagged_sums`; the caller writes the series into ``[:, :n]``."""
+    return np.zeros((rows, fast_len(n + max_lag)))
 
-    One batched real FFT of the rows, zero-padded so that lags up to ``max_lag`` do not
-    wrap around, then one batched inverse transform of the pair products.
+
+def _lagged_sums(padded: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: int) -> np.ndarray:
+    """c[j, k] = Σ_t p[t] q[t+k] for each (p, q) row pair of ``padded`` (from :func:`_padded`),
+    k = -max_lag..max_lag.
+
+    One batched real FFT of the rows, then one batched inverse transform of the pair products.
     """
-    n = rows.shape[-1]
-    nfft = fast_len(n + max_lag)
-    spec = np.fft.rfft(rows, nfft, axis=-1)
-    prod = np.stack([np.conj(spec[i]) * spec[j] for i, j in pairs])
+    nfft = padded.shape[-1]
+    spec = np.fft.rfft(padded, axis=-1)
+    prod = np.empty((len(pairs), spec.shape[-1]), spec.dtype)
+    for r, (i, j) in enumerate(pairs):
+        np.multiply(np.conj(spec[i]), spec[j], out=prod[r])
     full = np.fft.irfft(prod, nfft, axis=-1)
     return np.concatenate([full[:, nfft - max_lag:], full[:, :max_lag + 1]], axis=-1)
 
@@ -112,15 +119,26 @@ def correlation_stderr(
     x1: np.ndarray, x2: np.ndarray, rho: float, valid: np.ndarray, max_lag: int
 ) -> float:
     """Bartlett standard error of ρ̂ for filtered signals x1, x2 (zero where invalid)."""
-    run = _run(valid)
-    n = int(np.count_nonzero(valid))
+    return _stderr(x1, x2, rho, valid, _run(valid), max_lag)
+
+
+def _stderr(x1: np.ndarray, x2: np.ndarray, rho: float, valid: np.ndarray, run: slice | None, max_lag: int) -> float:
+    """:func:`correlation_stderr` given ``run = _run(valid)``."""
+    n = int(np.count_nonzero(valid)) if run is None else run.stop - run.start
     if run is not None:  # the usual window: the run alone, pairs per lag are n − |k|
-        c = _lagged_sums(np.stack([x1[run], x2[run]]), ((0, 0), (1, 1), (0, 1)), max_lag)
+        rows = _padded(2, n, max_lag)
+        rows[0, :n], rows[1, :n] = x1[run], x2[run]
+        c = _lagged_sums(rows, ((0, 0), (1, 1), (0, 1)), max_lag)
         pairs = _run_pairs(n, max_lag)
         s11, s22, s12 = c[0] / pairs, c[1] / pairs, c[2] / pairs
     else:
-        m = valid.astype(float)
-        c = _lagged_sums(np.stack([m, x1 * m, x2 * m]), ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
+        size = valid.shape[0]
+        rows = _padded(3, size, max_lag)  # the mask, and each signal times the mask
+        m = rows[0, :size]
+        m[:] = valid
+        np.multiply(x1, m, out=rows[1, :size])
+        np.multiply(x2, m, out=rows[2, :size])
+        c = _lagged_sums(rows, ((0, 0), (1, 1), (2, 2), (1, 2)), max_lag)
         pairs = np.maximum(np.rint(c[0]), 1.0)
         s11, s22, s12 = c[1] / pairs, c[2] / pairs, c[3] / pairs  # s12[k] = E[x1(t) x2(t+k)]
     r11, r22 = s11 / s11[max_lag], s22 / s22[max_lag]
@@ -148,21 +166,29 @@ def _run_pairs(n: int, max_lag: int) -> np.ndarray:
 
 
 def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
-    """Sum over a box of ``width`` samples around each sample (zeros outside): [i - w//2, i + (w-1)//2]."""
-    c = np.concatenate([[0.0], np.cumsum(x)])
-    lo, hi = _box_bounds(x.shape[0], width)
-    result: np.ndarray = c[hi] - c[lo]
+    """Sum over a box of ``width`` samples around each sample (zeros outside): [i - w//2, i + (w-1)//2].
+
+    The difference of the cumulative sum c at the box's ends, c[min(i + b, n)] − c[max(i − a, 0)]
+    (a = w//2, b = (w-1)//2 + 1), read as two slices of c padded with its end values on both
+    sides: the same differences as gathering the clipped ends, without the gathers."""
+    n = x.shape[0]
+    a, b = width // 2, (width - 1) // 2 + 1
+    cp = np.empty(a + n + 1 + b)
+    cp[:a + 1] = 0.0
+    np.cumsum(x, out=cp[a + 1:a + 1 + n])
+    cp[a + 1 + n:] = cp[a + n]
+    result: np.ndarray = cp[a + b:a + b + n] - cp[:n]
     return result
 
 
 @lru_cache(maxsize=8)
-def _box_bounds(n: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cumulative-sum positions of ``_centred_sum``'s boxes (the same every window; read-only)."""
+def _box_counts(n: int, width: int) -> np.ndarray:
+    """Samples inside each of ``_centred_sum``'s boxes on a run of ``n`` (the same every
+    window; read-only)."""
     i = np.arange(n)
-    lo, hi = np.maximum(i - width // 2, 0), np.minimum(i + (width - 1) // 2 + 1, n)
-    lo.setflags(write=False)
-    hi.setflags(write=False)
-    return lo, hi
+    counts = (np.minimum(i + (width - 1) // 2 + 1, n) - np.maximum(i - width // 2, 0)).astype(float)
+    counts.setflags(write=False)
+    return counts
 
 
 def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: int) -> float:
@@ -173,18 +199,22 @@ def envelope_factor(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, smooth: i
     normalised, smoothed over ``smooth`` samples (long against the band's correlation time,
     so a stationary window gives ≈ 1 + 1/(B·T_smooth)).
     """
+    return _envelope(x1, x2, valid, _run(valid), smooth)
+
+
+def _envelope(x1: np.ndarray, x2: np.ndarray, valid: np.ndarray, run: slice | None, smooth: int) -> float:
+    """:func:`envelope_factor` given ``run = _run(valid)``."""
     box = max(1, smooth)
-    run = _run(valid)
     if run is not None:  # one run: its boxes end at its ends, their counts are their widths
         a, b = x1[run], x2[run]
         n = float(a.shape[0])
         power = a * a * (n / float(a @ a)) + b * b * (n / float(b @ b))
-        lo, hi = _box_bounds(a.shape[0], box)
-        p = _centred_sum(power, box) / (hi - lo)
+        p = _centred_sum(power, box) / _box_counts(a.shape[0], box)
         return max(1.0, float(n * float(p @ p) / float(np.sum(p)) ** 2))
     m = valid.astype(float)
     n = float(m.sum())
-    power = (x1**2 / (np.sum(m * x1**2) / n) + x2**2 / (np.sum(m * x2**2) / n)) * m
+    q1, q2 = x1**2, x2**2
+    power = (q1 / (np.sum(m * q1) / n) + q2 / (np.sum(m * q2) / n)) * m
     local = _centred_sum(power, box)
     count = _centred_sum(m, box)
     p = np.where(valid & (count > 0.5), local / np.maximum(count, 1.0), 0.0)
@@ -220,7 +250,9 @@ def band_correlation(
     n = int(mask.sum())
     if n < _MIN_SAMPLES:
         raise EstimationError(f"only {n} valid samples; need at least {_MIN_SAMPLES}")
-    f1, f2 = bandpass_zero_phase(np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")]), fs, band, order)
+    check_band(float(band[0]), float(band[1]), fs, order)
+    both = np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")])  # (finite: _clean)
+    f1, f2 = zero_phase_checked(both, float(fs), float(band[0]), float(band[1]), int(order))
     run = _run(mask)
     used = (f1[run], f2[run]) if run is not None else (f1[mask], f2[mask])  # (views of one run)
     s11 = float(used[0] @ used[0])
@@ -230,9 +262,9 @@ def band_correlation(
     rho = float(used[0] @ used[1]) / math.sqrt(s11 * s22)
     lag = default_max_lag(fs, band) if max_lag is None else int(max_lag)
     lag = min(lag, x1.size - 1)
-    stderr = correlation_stderr(f1, f2, rho, mask, lag)
+    stderr = _stderr(f1, f2, rho, mask, run, lag)
     if envelope_s is not None:
-        stderr *= math.sqrt(envelope_factor(f1, f2, mask, int(round(envelope_s * fs))))
+        stderr *= math.sqrt(_envelope(f1, f2, mask, run, int(round(envelope_s * fs))))
     n_eff = (1.0 - rho**2) ** 2 / stderr**2 if stderr > 0 else float(n)
     return BandCorrelation(
         rho=rho, n_used=n, n_eff=float(n_eff),

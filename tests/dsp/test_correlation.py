@@ -227,11 +227,13 @@ def test_stderr_and_envelope_equal_their_direct_definitions(gap: bool) -> None:
 def test_pairs_per_lag_of_one_unbroken_run_are_n_minus_lag() -> None:
     """The shortcut correlation_stderr takes for the usual window (one run of valid samples):
     the transform of the mask it skips gives exactly n - |k| pairs at every lag."""
-    from service.dsp.correlation import _lagged_sums, _run
+    from service.dsp.correlation import _lagged_sums, _padded, _run
 
     valid = np.zeros(5000, bool)
     valid[89:-89] = True
     assert _run(valid) == slice(89, 5000 - 89) and _run(np.r_[valid, False, True]) is None
-    c = _lagged_sums(valid.astype(float)[None, :], ((0, 0),), 686)[0]
+    rows = _padded(1, valid.shape[0], 686)
+    rows[0, :valid.shape[0]] = valid
+    c = _lagged_sums(rows, ((0, 0),), 686)[0]
     n = int(valid.sum())
     np.testing.assert_array_equal(np.rint(c), n - np.abs(np.arange(-686, 687)))

@@ -74,10 +74,14 @@ def transforms(bogie: np.ndarray, body: np.ndarray, valid: np.ndarray, fs: float
     lagged = fast_len(run + lag)
     both = np.stack([bogie, body])
     segs = both[:, : (n // 256) * 256].reshape(2, -1, 256)
+    # zero-padded rows, as the estimator hands them to the transforms (numpy transforms a
+    # batch of full-length rows two at a time; rows it has to pad itself, one at a time)
+    padded_bp, padded_lag = np.zeros((2, bp)), np.zeros((2, lagged))
+    padded_bp[:, :n], padded_lag[:, :run] = both, both[:, :run]
 
     def run_all() -> None:
-        np.fft.irfft(np.fft.rfft(both, bp, axis=-1), bp, axis=-1)
-        spec = np.fft.rfft(both, lagged, axis=-1)
+        np.fft.irfft(np.fft.rfft(padded_bp, axis=-1), bp, axis=-1)
+        spec = np.fft.rfft(padded_lag, axis=-1)
         np.fft.irfft(np.stack([spec[0], spec[1], spec[0]]), lagged, axis=-1)
         np.fft.rfft(segs, axis=-1)
 

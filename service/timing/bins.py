@@ -222,6 +222,47 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     rows = np.empty((nb, width))
     rows.fill(np.inf)  # (np.full, without its Python wrapper)
     rows[np.arange(width) < count[:, None]] = r  # each bin's points at the start of its row, in order
+    return _table(rows, centre, count, t_origin, edge_fraction)
+
+
+_EXACT_SUM = 2**53  # integers up to this are exact floats, and so is every partial sum of them below it
+
+
+def bin_edges_of_runs(index: np.ndarray, timestamp: np.ndarray, *, period: float, count: np.ndarray,
+                      t_origin: float, edge_fraction: float = 0.25) -> BinEdges:
+    """``bin_edges`` of points already in bin order, ``count[i]`` (> 0) consecutive points
+    per bin (``index`` int64, non-decreasing): the same floats, without numbering the points by bin.
+
+    The points of a closing stretch of a stream come in index order, so the bins are runs:
+    their sums are sums of integers (exact in any order while they stay below 2**53, so the
+    float sums ``bin_edges`` takes point by point), the centres are spread back by run, and
+    bins of one size are a reshape rather than a padded scatter."""
+    n, nb = index.shape[0], count.shape[0]
+    if n == 0:
+        return BinEdges.concat([], t_origin)
+    k = index.astype(np.float64)
+    if max(abs(int(index[0])), abs(int(index[-1]))) * n < _EXACT_SUM:  # (sorted: the ends bound |k|)
+        starts = np.empty(nb, np.int64)
+        starts[0] = 0
+        np.cumsum(count[:-1], out=starts[1:])
+        sums: np.ndarray = np.add.reduceat(index, starts).astype(np.float64)
+    else:
+        sums = np.bincount(np.repeat(np.arange(nb), count), weights=k, minlength=nb)
+    centre = sums / count
+    r = (timestamp - t_origin) - period * (k - np.repeat(centre, count))
+    width = int(np.maximum.reduce(count))
+    if n == nb * width:  # every bin full, the usual case: the rows are the points as they come
+        rows = r.reshape(nb, width)
+    else:
+        rows = np.empty((nb, width))
+        rows.fill(np.inf)
+        rows[np.arange(width) < count[:, None]] = r
+    return _table(rows, centre, count, t_origin, edge_fraction)
+
+
+def _table(rows: np.ndarray, centre: np.ndarray, count: np.ndarray, t_origin: float,
+           edge_fraction: float) -> BinEdges:
+    """The table of bins whose residuals are ``rows`` (unsorted; sorted here, in place)."""
     rows.sort(axis=1)
     edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)
     return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
@@ -230,4 +271,4 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
                     t_origin=t_origin)
 
 
-__all__ = ["BinEdges", "bin_edges"]
+__all__ = ["BinEdges", "bin_edges", "bin_edges_of_runs"]

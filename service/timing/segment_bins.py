@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.timing.bins import BinEdges, bin_edges
-from service.timing.masks import every, some
+from service.timing.bins import BinEdges, bin_edges, bin_edges_of_runs
+from service.timing.masks import every, some, steps_after
 from service.timing.poll_history import PolledHistory
 
 
@@ -69,14 +69,20 @@ class SegmentBins:
                 sel, keep = slice(lo, hi), slice(hi, None)
             k_sel, t_sel = raw_k[sel], raw_t[sel]
             if k_sel.size:
-                bno = (k_sel - k0) // size
-                new = bin_edges(k_sel, t_sel, period=period, bin_id=bno, t_origin=self.ref_t,
-                                edge_fraction=self.edge_fraction)
+                if isinstance(sel, slice) and poll_s <= 0:  # (in index order: each bin's points are a run)
+                    ends = k_sel.searchsorted(lo_k + size * np.arange(1, closable - self.closed_upto + 1))
+                    runs = steps_after(ends, 0)
+                    new = bin_edges_of_runs(k_sel, t_sel, period=period, count=runs[runs > 0],
+                                            t_origin=self.ref_t, edge_fraction=self.edge_fraction)
+                else:
+                    bno = (k_sel - k0) // size
+                    new = bin_edges(k_sel, t_sel, period=period, bin_id=bno, t_origin=self.ref_t,
+                                    edge_fraction=self.edge_fraction)
+                    if poll_s > 0:
+                        polled.add(k_sel, t_sel - self.ref_t, bno, poll_s)
                 enough = new.count >= min_count
                 if not every(enough):
                     new = new.take(enough)
-                if poll_s > 0:
-                    polled.add(k_sel, t_sel - self.ref_t, bno, poll_s)
                 self.bins = self.bins.extend(new)
                 closed_any = len(new) > 0
             self.closed_upto = int(closable)

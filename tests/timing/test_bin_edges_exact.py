@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.timing.bins import BinEdges, bin_edges
+from service.timing.bins import BinEdges, bin_edges, bin_edges_of_runs
 
 _G = 6  # spacings, as in service.timing.bins
 
@@ -89,3 +89,28 @@ def test_bin_edges_equal_the_straightforward_form() -> None:
             want = _reference(k[order], ts[order], period=0.005, bin_id=bid[order], t_origin=0.3,
                               edge_fraction=0.25)
         assert _same(got, want) == [], t
+
+
+def test_bin_edges_of_runs_equal_bin_edges() -> None:
+    """Points in index order, each bin a run (full bins, bins with losses, huge indices
+    whose sums leave the exact integers): the same table as ``bin_edges`` numbering them."""
+    rng = np.random.default_rng(5)
+    for t in range(400):
+        nb = int(rng.integers(1, 12))
+        size = int(rng.integers(8, 240))
+        k0 = int(rng.integers(0, 10**6)) if t % 5 else int(2**52 // 3)  # (t % 5 == 0: sums past 2**53)
+        k = k0 + np.arange(nb * size, dtype=np.int64)
+        if t % 2:  # losses: some bins short
+            k = k[rng.random(k.size) > 0.1]
+        ts = k * 0.005 + rng.exponential(1e-3, k.size)
+        if t % 7 == 0:
+            ts = np.round(ts, 4)  # ties
+        bid = (k - k0) // size
+        count = np.bincount(bid)
+        count = count[count > 0]
+        with np.errstate(all="ignore"):
+            got = bin_edges_of_runs(k, ts, period=0.005, count=count, t_origin=0.3, edge_fraction=0.25)
+            want = bin_edges(k, ts, period=0.005, bin_id=bid, t_origin=0.3, edge_fraction=0.25)
+        assert [f for f in ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low",
+                            "spacing_mid", "count", "q50", "q99")
+                if getattr(got, f).tobytes() != getattr(want, f).tobytes()] == [], t

@@ -220,8 +220,18 @@ class PollSlips:
     carry_from: int
 
 
+StampSteps = tuple[np.ndarray, np.ndarray, np.ndarray]  # (off, consecutive, |off|): see ``stamp_steps``
+
+
+def stamp_steps(ts: np.ndarray, counter: np.ndarray, period: float) -> StampSteps:
+    """Per step between consecutive frames: the stamp step minus one period, whether the
+    counter stepped by one, and the offset's size (what the slip and lattice checks read)."""
+    off = (ts[1:] - ts[:-1]) - period
+    return off, ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1, np.abs(off)
+
+
 def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: float, run: int,
-               max_stretch: int = 12_000) -> PollSlips:
+               max_stretch: int = 12_000, steps: StampSteps | None = None) -> PollSlips:
     """Slips of a coarse poll lattice: between two runs of ``run`` consecutive-sample steps
     of one period (to within ``tol_s``), a stretch of consecutive samples whose steps are
     each one period or 1/2 to 2 periods, and which moves the stamps by 1/2 to 1 period.
@@ -234,14 +244,13 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
     Finer lattices (a 1 ms poll) step by whole poll periods: ``lattice``. A caller
     that passes the frames from ``carry_from`` on at the head of the next call counts each
-    slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
+    slip once; stretches longer than ``max_stretch`` steps are not a lattice's. ``steps``:
+    ``stamp_steps`` of these frames, if the caller has them.
     """
     n = ts.size
     if n < 2:
         return PollSlips(0, 0)
-    off = (ts[1:] - ts[:-1]) - period
-    consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
-    size = np.abs(off)
+    off, consecutive, size = stamp_steps(ts, counter, period) if steps is None else steps
     tight = consecutive & (size < tol_s)
     if not _has_run(tight, run):  # no anchor, no stretch to judge (exact stamps: the usual case)
         return PollSlips(0, _tight_tail(tight, run))
@@ -410,6 +419,7 @@ __all__ = [
     "reset_candidates",
     "restart_index",
     "segment_start",
+    "stamp_steps",
     "timestamp_quantum",
     "trailing_min",
     "trailing_min_from",

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK
-from service.timing.masks import steps_after
+from service.timing.masks import some, steps_after
 from service.timing.order_stats import quantile
 
 
@@ -48,6 +48,17 @@ def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> La
     r = offsets - np.rint(offsets / spacing) * spacing
     on = np.abs(r) < tol_s
     return LatticeCount(int(np.count_nonzero(on & (np.abs(offsets) >= tol_s))), int(np.count_nonzero(~on)))
+
+
+def newest_selected(values: np.ndarray, mask: np.ndarray, count: int) -> np.ndarray:
+    """At least the newest ``count`` of ``values[mask]`` (all if fewer), in order: looked for
+    in a growing tail, not gathered from the whole stretch."""
+    n = mask.shape[0]
+    w = 4 * count
+    while w < n and np.count_nonzero(mask[-w:]) < count:
+        w *= 4
+    out: np.ndarray = values[mask] if w >= n else values[-w:][mask[-w:]]
+    return out
 
 
 class LatticeWatch:
@@ -95,6 +106,26 @@ class LatticeWatch:
         prev, self._prev = self._prev, (float(ts[-1]), 0)
         return self.judge(steps_after(ts, None if prev is None else prev[0]), quantum_s=quantum_s)
 
+    def judge_steps(self, off: np.ndarray, consecutive: np.ndarray, size: np.ndarray, *,
+                    quantum_s: float = 0.0) -> float:
+        """``judge(off[consecutive])`` (``size``: ``|off|``), for a caller that has every step
+        of a stretch (``events.stamp_steps``): the same counts, without gathering the steps
+        unless a lattice is tested, nor more jumps than are remembered."""
+        if self.spacing_s:
+            return self.spacing_s
+        n_steps = int(np.count_nonzero(consecutive))
+        if not n_steps:
+            return self.spacing_s
+        a = math.exp(-n_steps / self.memory)
+        self._on *= a
+        self._off *= a
+        is_jump = consecutive & (size >= self.tol_s)
+        if not some(is_jump):
+            return 0.0
+        self._jumps = np.concatenate([self._jumps, newest_selected(size, is_jump, self._jump_memory)]
+                                     )[-self._jump_memory:]
+        return self._test(off[consecutive], n_steps, quantum_s)
+
     def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
         """Count steps (offsets from the expected step) against the lattice they suggest."""
         if self.spacing_s or not off.size:
@@ -106,10 +137,14 @@ class LatticeWatch:
         jumps = size[size >= self.tol_s]
         if not jumps.size:  # steps of one period: on any lattice, and no jump to count
             return 0.0
-        self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
+        self._jumps = np.concatenate([self._jumps, jumps[-self._jump_memory:]])[-self._jump_memory:]
+        return self._test(off, off.size, quantum_s)
+
+    def _test(self, off: np.ndarray, n_steps: int, quantum_s: float) -> float:
+        """Count the steps ``off`` against the lattice the remembered jumps suggest."""
         spacing = quantile(self._jumps, self.spacing_quantile)
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
-            self._off += off.size  # no resolvable lattice: these steps count against one
+            self._off += n_steps  # no resolvable lattice: these steps count against one
             return 0.0
         c = count_lattice_steps(off, spacing, self.tol_s)
         self._on += c.on_lattice_jumps
@@ -119,4 +154,4 @@ class LatticeWatch:
         return self.spacing_s
 
 
-__all__ = ["LatticeCount", "LatticeWatch", "count_lattice_steps", "step_offsets"]
+__all__ = ["LatticeCount", "LatticeWatch", "count_lattice_steps", "newest_selected", "step_offsets"]

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from service.timing.events import poll_slips, refine_quantum, timestamp_quantum
+from service.timing.events import StampSteps, poll_slips, refine_quantum, stamp_steps, timestamp_quantum
 from service.timing.lattice import LatticeWatch
 from service.timing.receiver import ReceiverEvidence
 from service.timing.samples import ClockStats
@@ -115,22 +115,28 @@ class StampWatch:
             ts = np.concatenate([t for t, _ in self._detect])
             counter = np.concatenate([c for _, c in self._detect])
         self._detect, self._detect_n = [], 0
-        self._note_poll_slips(ts, counter)
-        self._note_lattice(ts, counter)
+        # Both checks read the steps of these frames: those after the frames carried into
+        # the slip check, whose last is the last frame before these (one pass over them).
+        tail_ts, tail_counter = self._slip_tail
+        all_ts, all_counter = np.concatenate([tail_ts, ts]), np.concatenate([tail_counter, counter])
+        steps = stamp_steps(all_ts, all_counter, self.period)
+        self._note_poll_slips(all_ts, all_counter, steps)
+        if ts.size:
+            new = slice(max(tail_ts.size - 1, 0), None)  # (the steps from the last frame before on)
+            self._note_lattice(steps[0][new], steps[1][new], steps[2][new])
 
-    def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """Count slips of a poll lattice (``poll_slips``), carrying the frames a slip spans."""
-        ts = np.concatenate([self._slip_tail[0], ts])
-        counter = np.concatenate([self._slip_tail[1], counter])  # (int64, as gathered)
+    def _note_poll_slips(self, ts: np.ndarray, counter: np.ndarray, steps: StampSteps) -> None:
+        """Count slips of a poll lattice (``poll_slips``) on the carried frames and the new
+        ones, carrying the frames a slip spans."""
         found = poll_slips(ts, counter, period=self.period, tol_s=self.tuning.slip_tol_s,
-                           run=self.tuning.slip_run)
+                           run=self.tuning.slip_run, steps=steps)
         self.stats.poll_slips += found.slips
         self.receiver.poll_slips += found.slips
         self._slip_tail = (ts[found.carry_from:], counter[found.carry_from:])
 
-    def _note_lattice(self, ts: np.ndarray, counter: np.ndarray) -> None:
-        """A poll lattice finer than the period (``lattice``), found on this node."""
-        q = self._lattice.update(ts, counter, quantum_s=self._grid_quantum or self._quantum)
+    def _note_lattice(self, off: np.ndarray, consecutive: np.ndarray, size: np.ndarray) -> None:
+        """A poll lattice finer than the period (``lattice``), found on this node's steps."""
+        q = self._lattice.judge_steps(off, consecutive, size, quantum_s=self._grid_quantum or self._quantum)
         if q and not self.stats.poll_lattice_us:
             self.stats.poll_lattice_us = max(1, int(round(q * 1e6)))
             self.receiver.lattice_s = max(self.receiver.lattice_s, q)

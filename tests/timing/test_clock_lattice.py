@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from service.timing.clock import NodeClock, ReceiverEvidence
-from service.timing.lattice import LatticeWatch
+from service.timing.events import stamp_steps
+from service.timing.lattice import LatticeWatch, newest_selected
 
 from .test_clock_synth import FS, NodeSpec, Synth, polled, synthesise
 
@@ -153,3 +154,39 @@ def test_stamps_in_a_known_quantum_are_no_stream_lattice() -> None:
     ts = np.round(_merged(syns), 3)
     assert _stream(ts).spacing_s == pytest.approx(1e-3, abs=TOL)
     assert _stream(ts, quantum_s=1e-3).spacing_s == 0.0
+
+
+def test_judge_steps_counts_as_judge_of_the_consecutive_steps() -> None:
+    """``judge_steps`` on every step of a stretch keeps the state ``judge`` keeps on its
+    consecutive ones (jumps remembered, decayed counts, the spacing found), batch by batch,
+    on poll lattices and on continuous jitter with lost frames."""
+    rng = np.random.default_rng(4)
+    for trial in range(60):
+        n = int(rng.integers(2, 3000))
+        t = np.arange(n) * T
+        poll = np.ceil((t + rng.uniform(0, 2e-3, n)) / 1e-3) * 1e-3  # a 1 ms poll
+        t = poll if trial % 3 else t + rng.exponential(3e-4, n)
+        counter = np.arange(n, dtype=np.int64) & 255
+        keep = rng.random(n) > 0.05
+        t, counter = t[keep], counter[keep]
+        a, b = LatticeWatch(T, tol_s=TOL, min_jumps=40), LatticeWatch(T, tol_s=TOL, min_jumps=40)
+        step = int(rng.integers(50, 900))
+        for lo in range(0, t.size, step):
+            part = slice(max(lo - 1, 0), lo + step)  # (each batch's steps from the frame before it on)
+            off, consecutive, size = stamp_steps(t[part], counter[part], T)
+            sa = a.judge(off[consecutive])
+            sb = b.judge_steps(off, consecutive, size)
+            assert sa == sb and a._on == b._on and a._off == b._off, trial
+            assert a._jumps.tobytes() == b._jumps.tobytes(), trial
+
+
+def test_newest_selected_holds_the_newest_of_the_selection() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        n = int(rng.integers(0, 5000))
+        values, mask = rng.random(n), rng.random(n) < rng.uniform(0, 0.2)
+        count = int(rng.integers(1, 100))
+        got = newest_selected(values, mask, count)
+        want = values[mask]
+        assert got.size >= min(count, want.size)
+        assert got.tobytes() == want[want.size - got.size:].tobytes()

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.timing.masks import steps_after
+from service.timing.masks import some, steps_after
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
 
@@ -62,9 +62,9 @@ class SerialBus:
         gaps = every[start:]
         self.intervals += gaps.size
         self.close += int(np.count_nonzero(gaps < self.tuning.serial_floor_s))
-        wide = gaps[gaps >= self.tuning.serial_floor_s]
-        if wide.size:
-            shortest = float(np.minimum.reduce(wide))
+        wide = gaps >= self.tuning.serial_floor_s
+        if some(wide):  # (their minimum where the mask holds, not a gather of them)
+            shortest = float(np.minimum.reduce(gaps, where=wide, initial=math.inf))
             self.frame_s = shortest if self.frame_s == 0.0 else min(self.frame_s, shortest)
         last_id = self._last_id
         self._last, self._last_id = float(ts[-1]), int(ids[-1])

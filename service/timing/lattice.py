@@ -134,10 +134,10 @@ class LatticeWatch:
         self._on *= a
         self._off *= a
         size = np.abs(off)
-        jumps = size[size >= self.tol_s]
+        jumps = newest_selected(size, size >= self.tol_s, self._jump_memory)  # (only they are remembered)
         if not jumps.size:  # steps of one period: on any lattice, and no jump to count
             return 0.0
-        self._jumps = np.concatenate([self._jumps, jumps[-self._jump_memory:]])[-self._jump_memory:]
+        self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
         return self._test(off, off.size, quantum_s)
 
     def _test(self, off: np.ndarray, n_steps: int, quantum_s: float) -> float:

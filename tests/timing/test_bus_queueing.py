@@ -80,3 +80,21 @@ def test_independent_or_polled_stamps_are_not_a_serial_bus() -> None:
     ts = np.array(sorted(r for r, _, _ in no_jitter))
     bus, marks = _judged(ts, np.full(ts.size, 0x111))
     assert not bus.serial and not marks.any()
+
+
+def test_frame_time_is_the_shortest_interval_at_or_above_the_floor() -> None:
+    """``frame_s``: the minimum of every interval at or above ``serial_floor_s`` seen so far
+    (batch by batch, intervals under the floor and batches without one included)."""
+    rng = np.random.default_rng(2)
+    floor = DEFAULT_TUNING.serial_floor_s
+    for _ in range(100):
+        gaps = rng.choice([1e-5, 2e-5, 1.3e-4, 2.5e-4, 1e-3], 400) * rng.uniform(1.0, 1.2, 400)
+        ts = 100.0 + np.cumsum(gaps)
+        bus, want = SerialBus(), 0.0
+        step = int(rng.integers(1, 60))
+        for lo in range(0, ts.size, step):
+            bus.update(ts[lo:lo + step], np.full(ts[lo:lo + step].size, 0x100))
+            seen = np.diff(ts[:lo + step])
+            wide = seen[seen >= floor]
+            want = float(wide.min()) if wide.size else 0.0
+            assert bus.frame_s == want

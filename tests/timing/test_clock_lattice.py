@@ -190,3 +190,18 @@ def test_newest_selected_holds_the_newest_of_the_selection() -> None:
         want = values[mask]
         assert got.size >= min(count, want.size)
         assert got.tobytes() == want[want.size - got.size:].tobytes()
+
+
+def test_judge_remembers_the_newest_jumps() -> None:
+    """The jumps ``judge`` remembers are the newest ``jump_memory`` of every step at least
+    ``tol_s`` off one period, over all batches (those it does not gather are never read)."""
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        off = rng.choice([0.0, 1e-3, -1e-3, 2e-3], 5000, p=[0.9, 0.04, 0.04, 0.02]) + rng.normal(0, 2e-5, 5000)
+        w, seen = LatticeWatch(T, tol_s=TOL, min_jumps=10**9), []
+        step = int(rng.integers(10, 3000))
+        for lo in range(0, off.size, step):
+            w.judge(off[lo:lo + step])
+            seen.append(np.abs(off[lo:lo + step]))
+            everything = np.concatenate(seen)
+            assert w._jumps.tobytes() == everything[everything >= TOL][-64:].tobytes()

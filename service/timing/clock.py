@@ -133,10 +133,11 @@ class NodeClock:
             raise EstimationError(f"NodeClock: batch {batch.message!r} has columns of unequal length")
         good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
-        # (copies: the batch's arrays stay the caller's)
+        # (the batch's arrays stay the caller's: what is kept past this call is a copy; the
+        # values and statuses are kept only as held (joined: copies) or pending (copied))
         if every(good):
             ts, counter = ts.copy(), counter.astype(np.int64)  # (astype: a copy)
-            value, status = np.array(batch.value, np.float64), np.array(batch.status, np.uint8)
+            value, status = np.asarray(batch.value, np.float64), np.asarray(batch.status, np.uint8)
             fit = None if queued is None else ~np.asarray(queued, bool)
         else:
             self.stats.bad += int(n - good.sum())
@@ -266,7 +267,7 @@ class NodeClock:
                 fr = fr.part(slice(gap, None))
                 continue
             if pend is not None:
-                self._pending = fr.part(slice(pend, None))
+                self._pending = fr.part(slice(pend, None)).copy()  # (kept: not the caller's arrays)
             break
         outs.append(self._emit(everything=final))
         return outs

@@ -45,6 +45,10 @@ class RawFrames:
         return RawFrames(self.ts[s], self.counter[s], self.value[s], self.status[s],
                          None if self.fit is None else self.fit[s])
 
+    def copy(self) -> RawFrames:
+        return RawFrames(self.ts.copy(), self.counter.copy(), self.value.copy(), self.status.copy(),
+                         None if self.fit is None else self.fit.copy())
+
     @staticmethod
     def join(a: RawFrames, b: RawFrames) -> RawFrames:
         if len(a) == 0:

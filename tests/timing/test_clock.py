@@ -220,3 +220,29 @@ def test_reordered_and_duplicated_frames_are_not_taken_for_polling() -> None:
     out = run_clock(clock, syn, 500)
     assert 0 < clock.stats.shared_stamps < 0.02 * clock.stats.frames
     assert out.settled[syn.t_true[out.value.astype(np.int64)] - T_START > 20.0].mean() > 0.9
+
+
+def test_the_batch_arrays_stay_the_callers() -> None:
+    """A caller that reuses its buffers after each update (overwriting stamps, counters,
+    values and statuses) gets what a caller with fresh arrays gets: what the clock keeps
+    past a call (held samples, frames left pending across a reset's evidence, fitted points,
+    frames gathered for the stamp checks) is its own."""
+    a, _, _ = SCENARIOS["exponential_5ms_heavy_tail"]  # (late runs cut short by a batch's end: pending)
+    syn = synthesise(a, 60.0, rng=np.random.default_rng(5))
+    fresh, reused = _clock(), _clock()
+    outs: tuple[list[TimedSamples], list[TimedSamples]] = ([], [])
+    pended = 0
+    for lo in range(0, syn.timestamp.shape[0], 37):
+        b = syn.batch(lo, lo + 37)
+        outs[0].append(fresh.update(b))
+        bufs = [np.array(b.timestamp), np.array(b.counter), np.array(b.value), np.array(b.status)]
+        outs[1].append(reused.update(SampleBatch(b.message, *bufs)))
+        pended += len(reused._pending) > 0
+        for x in bufs:
+            x[...] = x[::-1]  # (the caller's next use of its buffers)
+    outs[0].append(fresh.flush())
+    outs[1].append(reused.flush())
+    assert pended > 0  # (the case where frames wait for more evidence was taken)
+    for f in ("index", "t", "value", "status", "segment", "t_stderr", "settled"):
+        want, got = (np.concatenate([getattr(o, f) for o in out]) for out in outs)
+        assert want.tobytes() == got.tobytes(), f

@@ -39,7 +39,7 @@ import numpy as np
 from service.canio.frames import SampleBatch
 from service.errors import EstimationError
 from service.timing import coarse
-from service.timing.counter import COUNTER_MODULUS, nearest_congruent
+from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.events import (
     EMPTY_FRAMES,
     Placement,
@@ -64,6 +64,16 @@ from service.timing.stamp_watch import StampWatch
 from service.timing.steps import SuspectWatch
 from service.timing.trust import TrustEvidence, trust
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
+
+
+def _all_valid(ts: np.ndarray, counter: np.ndarray) -> bool:
+    """Are all stamps finite and all (integer) counters in 0..255? Told without a mask per
+    frame and check: a count of the finite stamps, and the bits the counters set together
+    (a negative one sets the sign; one above 255 a higher bit). False: judge them one by one."""
+    if counter.dtype.kind not in "iu":
+        return False
+    return (int(np.count_nonzero(np.isfinite(ts))) == ts.shape[0]
+            and int(np.bitwise_or.reduce(counter)) & ~COUNTER_MASK == 0)
 
 
 class NodeClock:
@@ -131,11 +141,11 @@ class NodeClock:
         self.stats.frames += n
         if counter.shape != ts.shape or np.shape(batch.value) != ts.shape or np.shape(batch.status) != ts.shape:
             raise EstimationError(f"NodeClock: batch {batch.message!r} has columns of unequal length")
-        good = np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
+        good = None if _all_valid(ts, counter) else np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
         # (the batch's arrays stay the caller's: what is kept past this call is a copy; the
         # values and statuses are kept only as held (joined: copies) or pending (copied))
-        if every(good):
+        if good is None or every(good):
             ts, counter = ts.copy(), counter.astype(np.int64)  # (astype: a copy)
             value, status = np.asarray(batch.value, np.float64), np.asarray(batch.status, np.uint8)
             fit = None if queued is None else ~np.asarray(queued, bool)

@@ -127,8 +127,8 @@ def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Bins within 4 robust sigmas of the Theil-Sen line (median of pairwise slopes)."""
     i, j = _pairs(k.shape[0])
     dk, de = k[j] - k[i], e[j] - e[i]
-    ok = dk != 0
-    if not every(ok):  # equal centres have no slope between them
+    if not every(k[1:] > k[:-1]):  # (increasing centres, the usual case: no two are equal)
+        ok = dk != 0  # equal centres have no slope between them
         dk, de = dk[ok], de[ok]
     slope = _median(de / dk) if dk.size else 0.0
     res = e - slope * k

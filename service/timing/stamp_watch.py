@@ -92,7 +92,8 @@ class StampWatch:
         prev, self._prev_frame = self._prev_frame, (float(ts[-1]), int(counter[-1]))
         distinct = counter[1:] != counter[:-1]
         n = int(np.count_nonzero(distinct))
-        shared = int(np.count_nonzero((np.abs(ts[1:] - ts[:-1]) < tol) & distinct)) if n else 0
+        close = np.abs(ts[1:] - ts[:-1]) < tol if n else distinct
+        shared = int(np.count_nonzero(close if n == distinct.size else close & distinct))  # (all distinct: usual)
         if prev is not None and int(counter[0]) != prev[1]:  # the step from the last frame before
             n += 1
             shared += abs(float(ts[0]) - prev[0]) < tol

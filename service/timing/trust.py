@@ -79,7 +79,7 @@ def trust(e: TrustEvidence) -> TrustVerdict:
                    or ("shared_stamps" if e.shared_fraction > e.shared_fraction_max else "")
                    or e.phase_cause)
     below = se <= e.threshold_s
-    settled = below & ~e.suspect & (not clock_cause)
+    settled = below & ~e.suspect if not clock_cause else np.zeros(n, bool)
     cause = clock_cause
     if e.grid_left_at is not None:
         after_grid = e.index > e.grid_left_at + e.span

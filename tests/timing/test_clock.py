@@ -246,3 +246,18 @@ def test_the_batch_arrays_stay_the_callers() -> None:
     for f in ("index", "t", "value", "status", "segment", "t_stderr", "settled"):
         want, got = (np.concatenate([getattr(o, f) for o in out]) for out in outs)
         assert want.tobytes() == got.tobytes(), f
+
+
+def test_frames_with_a_bad_stamp_or_counter_are_counted_wherever_they_are() -> None:
+    """The validity check (a count of finite stamps, the counters' bits together): a NaN or
+    infinite stamp, or a counter out of 0..255 (negative, 256, far above, of any integer or
+    float type), is bad; huge finite stamps and every counter in range are good."""
+    for ts, counter, bad in (
+            (np.full(4, 1e308), np.arange(4), 0), (np.array([1.0, np.nan, 2.0]), np.arange(3), 1),
+            (np.array([1.0, np.inf, -np.inf]), np.arange(3), 2), (np.arange(3.0), np.array([0, 256, -1]), 2),
+            (np.arange(3.0), np.array([255, 0, 2**40]), 1), (np.arange(3.0), np.array([3, 255, 7], np.uint8), 0),
+            (np.arange(3.0), np.array([3.0, 255.0, 256.0]), 1), (np.arange(4.0), np.array([-2**63, 1, 2, 3]), 1)):
+        clock = _clock()
+        n = ts.size
+        clock.update(SampleBatch("N", ts, counter, np.zeros(n), np.zeros(n, np.uint8)))
+        assert clock.stats.bad == bad and clock.stats.frames == n

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from service.errors import EstimationError
 from service.timing.counter import nearest_congruent, unwrap_counter
-from service.timing.fit import fit_sample_clock
+from service.timing.fit import _theil_sen_inliers, fit_sample_clock
 
 FS = 200.0
 
@@ -179,3 +179,31 @@ def test_fit_refuses_too_little_data() -> None:
         fit_sample_clock(np.array([5, 5]), np.array([1.0, 1.1]))
     with pytest.raises(EstimationError):
         fit_sample_clock(np.array([1, 2, 3]), np.array([1.0, 2.0]))
+
+
+def _theil_sen_reference(k: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The inliers of the Theil-Sen line as first written: every pair, equal centres dropped."""
+    i, j = np.triu_indices(k.shape[0], 1)
+    dk, de = k[j] - k[i], e[j] - e[i]
+    ok = dk != 0
+    slope = float(np.median(de[ok] / dk[ok])) if ok.any() else 0.0
+    res = e - slope * k
+    res -= np.median(res)
+    lim = max(4.0 * 1.4826 * float(np.median(np.abs(res))), 1e-6)
+    keep = np.abs(res) <= lim
+    return keep if keep.sum() >= 4 else np.ones(k.shape[0], bool)
+
+
+def test_theil_sen_inliers_with_equal_and_increasing_centres() -> None:
+    """Increasing centres (no pair left out without comparing them), equal ones and any
+    order: the inliers of the straightforward form."""
+    rng = np.random.default_rng(9)
+    for t in range(300):
+        n = int(rng.integers(5, 70))
+        k = np.sort(rng.integers(0, 10**6, n)).astype(np.float64) + 0.5
+        if t % 3 == 0:
+            k[rng.integers(1, n)] = k[0]  # equal centres
+        if t % 5 == 0:
+            k = rng.permutation(k)
+        e = 1e-3 * rng.standard_normal(n) + (rng.random(n) < 0.2) * 0.01
+        assert _theil_sen_inliers(k, e).tobytes() == _theil_sen_reference(k, e).tobytes(), t

@@ -170,23 +170,30 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     lowest = rows[:, 0]
     edge = lowest + np.divide(num, det, out=np.zeros(nb), where=usable)
     at = _position_table(1 << rows.shape[1].bit_length())[count].T  # (rows: as wide as the largest count)
-    med, q99, lo, mid0, mid1, q10, q90, low_end = rows[np.arange(nb), at]
+    ar = np.arange(nb)
+    picked = rows[ar, at]
+    med, q99, lo, mid0, mid1, q10, q90, _ = picked  # (and the low mean's end)
     g = _SPACINGS
     enough = count > 2 * g + 10
-    spacing_low = np.where(enough, (lo - lowest) / g, np.nan)
-    spacing_mid = np.where(enough, (mid1 - mid0) / g, np.nan)
+    spacing_low, spacing_mid = (lo - lowest) / g, (mid1 - mid0) / g
+    if not every(enough):  # (bins of a few points)
+        spacing_low = np.where(enough, spacing_low, np.nan)
+        spacing_mid = np.where(enough, spacing_mid, np.nan)
     spread = q90 - q10
-    skew_q = np.divide(q90 + q10 - 2.0 * med, spread, out=np.full(nb, np.nan), where=spread > 0)
+    skew_q = np.empty(nb)
+    skew_q.fill(np.nan)  # (np.full, without its Python wrapper)
+    np.divide(q90 + q10 - 2.0 * med, spread, out=skew_q, where=spread > 0)
     # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
     # its variance, not its information): for exponential delays 0.81x the plain mean's
     # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
     # (sorted rows: when each one's first and last value of the mean are finite, so is all
-    # between; accumulated down the transposed rows, the same sums, in the order they are kept)
+    # between, as the positions picked, all finite, say; accumulated down the transposed
+    # rows, the same sums, in the order they are kept)
     last = at[7]
     head = rows[:, :int(np.maximum.reduce(last)) + 1]
-    if not (every(np.isfinite(lowest)) and every(np.isfinite(low_end))):
+    if not (every(np.isfinite(lowest)) and every(np.isfinite(picked))):
         head = np.where(np.isfinite(head), head, 0.0)
-    mean = np.add.accumulate(head.T, axis=0)[last, np.arange(nb)] / (last + 1)
+    mean = np.add.accumulate(head.T, axis=0)[last, ar] / (last + 1)
     return edge, med - edge, q99 - edge, spacing_low, spacing_mid, med, skew_q, spread, mean
 
 

@@ -398,9 +398,14 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lifted = trailing_min_from(residual, window, history) > lifted_s
-    if history + 1 < window:  # the first frames: fewer than ``window`` behind them
-        lifted &= np.arange(history, n) + 1 >= window
+    if np.count_nonzero(residual[max(history - window + 1, 0):] > lifted_s) < window:
+        # Fewer frames later than that than a window holds, among all the windows read (the
+        # usual case, outside congestion): none of them can be lifted.
+        lifted = np.zeros(max(n - history, 0), bool)
+    else:
+        lifted = trailing_min_from(residual, window, history) > lifted_s
+        if history + 1 < window:  # the first frames: fewer than ``window`` behind them
+            lifted &= np.arange(history, n) + 1 >= window
     if not some(early):
         return lifted
     i = np.arange(history, n)

@@ -36,3 +36,22 @@ def test_envelope_moved_needs_a_whole_window_lifted_or_one_early_frame() -> None
     early[20] = True
     moved = envelope_moved(r, early, history=0, window=10, lifted_s=0.5)
     assert moved[20:30].all() and not moved[30:69].any()
+
+
+def test_envelope_moved_equals_its_definition_frame_by_frame() -> None:
+    """Per frame after ``history``: the last ``window`` frames (as many as there are) all
+    later than ``lifted_s`` with a whole window behind it, or any of them early; whether
+    few frames (the usual case) or runs of them (congestion, NaN among them) are late."""
+    rng = np.random.default_rng(12)
+    for t in range(400):
+        n, window = int(rng.integers(1, 400)), int(rng.integers(1, 60))
+        history = int(rng.integers(0, min(n, window + 3)))
+        late = rng.random(n) < (0.02 if t % 2 else 0.8)
+        r = np.where(late, 1.0, 0.0) + rng.uniform(0, 0.1, n)
+        if t % 7 == 0:
+            r[rng.integers(n)] = np.nan
+        early = rng.random(n) < (0.01 if t % 3 == 0 else 0.0)
+        want = np.array([(i + 1 >= window and bool(np.all(r[i - window + 1:i + 1] > 0.5)))
+                         or bool(early[max(i - window + 1, 0):i + 1].any()) for i in range(history, n)], bool)
+        got = envelope_moved(r, early, history=history, window=window, lifted_s=0.5)
+        assert got.tobytes() == want.tobytes(), t

@@ -81,6 +81,11 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     in_time = (residual >= lo_s) & (residual <= hi_s)
     all_in_time = every(in_time)  # (the usual case: none early or late by its residual)
     prev0 = last_index if last_index is not None else _NEVER
+    if all_in_time and index.shape[0] and int(index[0]) >= prev0 - max_reorder and every(index[1:] > index[:-1]):
+        # (in time and in order, the usual case: each frame is past all before it)
+        forward = np.ones(index.shape, bool)
+        return Placement(index=index, residual=residual, ok=forward, early=np.zeros(index.shape, bool),
+                         forward=forward, late=np.zeros(index.shape, bool))
     run = np.maximum.accumulate(index if all_in_time else np.where(in_time, index, _NEVER))
     prev = np.empty_like(index)
     prev[0] = prev0

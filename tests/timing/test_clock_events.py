@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import minimum_filter1d
 
-from service.timing.events import envelope_moved, trailing_min, trailing_min_from
+from service.timing.events import classify, envelope_moved, trailing_min, trailing_min_from
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 39, 40, 41, 500])
@@ -55,3 +55,32 @@ def test_envelope_moved_equals_its_definition_frame_by_frame() -> None:
                          or bool(early[max(i - window + 1, 0):i + 1].any()) for i in range(history, n)], bool)
         got = envelope_moved(r, early, history=history, window=window, lifted_s=0.5)
         assert got.tobytes() == want.tobytes(), t
+
+
+def _classify_reference(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: float,
+                        last_index: int | None, max_reorder: int) -> tuple[np.ndarray, ...]:
+    """``classify`` as first written: the newest in-time index so far, frame by frame."""
+    in_time = (residual >= lo_s) & (residual <= hi_s)
+    newest = last_index if last_index is not None else -(2**62)
+    forward = np.zeros(index.size, bool)
+    for n, (k, ok) in enumerate(zip(index.tolist(), in_time.tolist())):
+        forward[n] = k >= newest - max_reorder
+        if ok:
+            newest = max(newest, k)
+    return in_time & forward, (residual < lo_s) | ~forward, forward, (residual > hi_s) & forward
+
+
+def test_classify_equals_its_frame_by_frame_form() -> None:
+    """In order and in time (the usual case, told at once) or not: the same flags."""
+    rng = np.random.default_rng(13)
+    for t in range(400):
+        n = int(rng.integers(1, 80))
+        index = 1000 + np.cumsum(rng.integers(1, 3, n))
+        if t % 3 == 0:
+            index = index + rng.integers(-12, 12, n) * (rng.random(n) < 0.1)
+        residual = rng.uniform(-1.0, 1.0, n) * (0.5 if t % 2 else 1.5)
+        last = None if t % 5 == 0 else int(index[0]) + int(rng.integers(-20, 20))
+        pl = classify(index, residual, lo_s=-0.8, hi_s=0.8, last_index=last, max_reorder=6)
+        want = _classify_reference(index, residual, lo_s=-0.8, hi_s=0.8, last_index=last, max_reorder=6)
+        got = (pl.ok, pl.early, pl.forward, pl.late)
+        assert [g.tobytes() for g in got] == [w.tobytes() for w in want], t

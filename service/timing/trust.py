@@ -79,14 +79,15 @@ def trust(e: TrustEvidence) -> TrustVerdict:
                    or ("shared_stamps" if e.shared_fraction > e.shared_fraction_max else "")
                    or e.phase_cause)
     below = se <= e.threshold_s
-    settled = below & ~e.suspect if not clock_cause else np.zeros(n, bool)
+    suspected = some(e.suspect)
+    settled = np.zeros(n, bool) if clock_cause else below & ~e.suspect if suspected else below
     cause = clock_cause
     if e.grid_left_at is not None:
         after_grid = e.index > e.grid_left_at + e.span
-        settled &= after_grid
+        settled = settled & after_grid  # (not in place: it may be ``below``)
         cause = cause or ("left_grid" if not every(after_grid) else "")
     error_cause = "" if every(below) else "poll_line" if e.on_line else "stderr"
-    cause = cause or ("step_suspected" if some(e.suspect) else "") or error_cause
+    cause = cause or ("step_suspected" if suspected else "") or error_cause
     if e.grid_quantum_s > 0:
         # Stamps on a lattice that sits on a quantum: where inside it the node samples is
         # unknown (uniform), which the error says and the interval then carries.

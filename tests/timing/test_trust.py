@@ -104,3 +104,22 @@ def test_a_clock_names_why_it_is_unsettled_until_it_settles() -> None:
     rest = NodeClock(FS, max_ppm=200.0, max_jitter_s=5e-3, fit_span_s=60.0)
     out = run_clock(rest, syn, 200)
     assert out.settled[-200:].all() and rest.unsettled_cause == ""
+
+
+def test_settled_is_below_the_threshold_unsuspected_and_past_the_grid() -> None:
+    """Per sample, whether or not any is suspect, a clock-wide cause holds or the stamps
+    left the grid: settled = error within the threshold, not suspect, no clock-wide cause,
+    past the grid's span; the stated errors are never changed by it."""
+    rng = np.random.default_rng(14)
+    for t in range(200):
+        n = int(rng.integers(1, 50))
+        stderr = rng.uniform(0, 100e-6, n)
+        e = replace(_good(n), stderr_s=stderr, suspect=rng.random(n) < (0.2 if t % 2 else 0.0),
+                    grid_left_at=None if t % 3 else 1000 - 200 + int(rng.integers(0, n)),
+                    fit_bins=20 if t % 7 else 5)
+        v = trust(e)
+        want = (stderr <= e.threshold_s) & ~e.suspect & (e.fit_bins >= e.settle_bins)
+        if e.grid_left_at is not None:
+            want &= e.index > e.grid_left_at + e.span
+        assert v.settled.tobytes() == want.tobytes(), t
+        assert e.stderr_s.tobytes() == stderr.tobytes()

@@ -16,7 +16,7 @@ import numpy as np
 from service.timing.bins import BinEdges
 from service.timing.events import envelope_moved, envelope_step
 from service.timing.fit import ClockFit
-from service.timing.masks import every
+from service.timing.masks import every, some
 
 
 class SuspectWatch:
@@ -49,9 +49,13 @@ class SuspectWatch:
 
     def _judge(self, res: np.ndarray, early: np.ndarray, *, fit: ClockFit | None, settle_bins: int,
                bin_samples: int, step_floor_s: float, max_jitter_s: float) -> np.ndarray:
-        history = self._tail_res.size
-        all_r, all_e = np.concatenate([self._tail_res, res]), np.concatenate([self._tail_early, early])
-        self._tail_res, self._tail_early = all_r[-(self.window - 1):], all_e[-(self.window - 1):]
+        tail_r, tail_e = self._tail_res, self._tail_early
+        history, keep = tail_r.size, self.window - 1
+        if 0 < keep <= res.size:  # (the frames kept are this batch's: nothing to join for them)
+            self._tail_res, self._tail_early = res[-keep:], early[-keep:]
+        else:
+            all_r, all_e = np.concatenate([tail_r, res]), np.concatenate([tail_e, early])
+            self._tail_res, self._tail_early = all_r[-keep:], all_e[-keep:]
         if fit is None or res.size == 0 or fit.n_bins < settle_bins:
             return np.zeros(res.size, bool)
         inv_f0 = 2 * fit.residual_median
@@ -59,9 +63,15 @@ class SuspectWatch:
             inv_f0 = max(fit.min_excess_s, 0.0) * (bin_samples + 1)
         # Congestion also lifts every delay for a while: below half the jitter bound a
         # lifted minimum is left to the bin detector rather than flagged here.
-        lifted = 7.0 * inv_f0 / (self.window + 1) + max(1.25 * fit.reject_limit_s, step_floor_s)
-        return envelope_moved(all_r, all_e, history=history, window=self.window,
-                              lifted_s=max(lifted, 0.5 * max_jitter_s))
+        lifted = max(7.0 * inv_f0 / (self.window + 1) + max(1.25 * fit.reject_limit_s, step_floor_s),
+                     0.5 * max_jitter_s)
+        late = np.count_nonzero(tail_r[max(history - keep, 0):] > lifted) + np.count_nonzero(res > lifted)
+        if not (some(early) or some(tail_e)) and late < self.window:
+            # (``envelope_moved``'s usual case, told on the frames before and these apart: no
+            # frame early, fewer later than the lift than a window holds: none moved)
+            return np.zeros(res.size, bool)
+        all_r, all_e = np.concatenate([tail_r, res]), np.concatenate([tail_e, early])
+        return envelope_moved(all_r, all_e, history=history, window=self.window, lifted_s=lifted)
 
 
 def newest_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, step_bins: int,

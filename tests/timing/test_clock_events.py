@@ -7,6 +7,8 @@ import pytest
 from scipy.ndimage import minimum_filter1d
 
 from service.timing.events import classify, envelope_moved, trailing_min, trailing_min_from
+from service.timing.fit import ClockFit
+from service.timing.steps import SuspectWatch
 
 
 @pytest.mark.parametrize("n", [0, 1, 5, 39, 40, 41, 500])
@@ -84,3 +86,27 @@ def test_classify_equals_its_frame_by_frame_form() -> None:
         want = _classify_reference(index, residual, lo_s=-0.8, hi_s=0.8, last_index=last, max_reorder=6)
         got = (pl.ok, pl.early, pl.forward, pl.late)
         assert [g.tobytes() for g in got] == [w.tobytes() for w in want], t
+
+
+def test_suspect_watch_flags_as_envelope_moved_on_the_joined_frames() -> None:
+    """Batch by batch (shorter and longer than the window, late runs, early frames), the
+    flags are ``envelope_moved`` of the frames before and these joined, as first written."""
+    fit = ClockFit(offset=0.0, period=0.005, index_ref=0, index_first=0, index_last=10**6, n_used=10**4,
+                   n_bins=20, n_rejected=0, scatter_s=1e-5, reject_limit_s=1e-4, offset_stderr=1e-6,
+                   period_stderr=1e-12, residual_median=1e-3, residual_p99=4e-3, edge_mode="minimum",
+                   min_excess_s=1e-5)
+    kw = {"fit": fit, "settle_bins": 10, "bin_samples": 200, "step_floor_s": 2e-4, "max_jitter_s": 5e-3}
+    lifted = max(7.0 * max(fit.min_excess_s, 0.0) * 201 / 41 + max(1.25 * fit.reject_limit_s, 2e-4), 2.5e-3)
+    rng = np.random.default_rng(15)
+    for t in range(40):
+        watch, tail_r, tail_e = SuspectWatch(40), np.empty(0), np.empty(0, bool)
+        for _ in range(30):
+            n = int(rng.integers(1, 120))
+            res = rng.exponential(1e-3, n) + (rng.random() < 0.3) * 4e-3  # (a congested batch, all late)
+            early = rng.random(n) < (0.02 if t % 2 else 0.0)
+            clean = np.ones(n, bool)
+            got = watch.judge_clean(res, early, clean, **kw)
+            all_r, all_e = np.concatenate([tail_r, res]), np.concatenate([tail_e, early])
+            want = envelope_moved(all_r, all_e, history=tail_r.size, window=40, lifted_s=lifted) | early
+            tail_r, tail_e = all_r[-39:], all_e[-39:]
+            assert got.tobytes() == want.tobytes(), t

@@ -170,23 +170,30 @@ def _edges_of_sorted_rows(rows: np.ndarray, count: np.ndarray, edge_fraction: fl
     lowest = rows[:, 0]
     edge = lowest + np.divide(num, det, out=np.zeros(nb), where=usable)
     at = _position_table(1 << rows.shape[1].bit_length())[count].T  # (rows: as wide as the largest count)
-    med, q99, lo, mid0, mid1, q10, q90, low_end = rows[np.arange(nb), at]
+    ar = np.arange(nb)
+    picked = rows[ar, at]
+    med, q99, lo, mid0, mid1, q10, q90, _ = picked  # (and the low mean's end)
     g = _SPACINGS
     enough = count > 2 * g + 10
-    spacing_low = np.where(enough, (lo - lowest) / g, np.nan)
-    spacing_mid = np.where(enough, (mid1 - mid0) / g, np.nan)
+    spacing_low, spacing_mid = (lo - lowest) / g, (mid1 - mid0) / g
+    if not every(enough):  # (bins of a few points)
+        spacing_low = np.where(enough, spacing_low, np.nan)
+        spacing_mid = np.where(enough, spacing_mid, np.nan)
     spread = q90 - q10
-    skew_q = np.divide(q90 + q10 - 2.0 * med, spread, out=np.full(nb, np.nan), where=spread > 0)
+    skew_q = np.empty(nb)
+    skew_q.fill(np.nan)  # (np.full, without its Python wrapper)
+    np.divide(q90 + q10 - 2.0 * med, spread, out=skew_q, where=spread > 0)
     # Mean of the lowest 90 % (the upper tail of a one-sided delay law is mostly congestion:
     # its variance, not its information): for exponential delays 0.81x the plain mean's
     # noise, for uniform ones 1.05x; 75 % would be 0.66x / 1.15x.
     # (sorted rows: when each one's first and last value of the mean are finite, so is all
-    # between; accumulated down the transposed rows, the same sums, in the order they are kept)
+    # between, as the positions picked, all finite, say; accumulated down the transposed
+    # rows, the same sums, in the order they are kept)
     last = at[7]
     head = rows[:, :int(np.maximum.reduce(last)) + 1]
-    if not (every(np.isfinite(lowest)) and every(np.isfinite(low_end))):
+    if not (every(np.isfinite(lowest)) and every(np.isfinite(picked))):
         head = np.where(np.isfinite(head), head, 0.0)
-    mean = np.add.accumulate(head.T, axis=0)[last, np.arange(nb)] / (last + 1)
+    mean = np.add.accumulate(head.T, axis=0)[last, ar] / (last + 1)
     return edge, med - edge, q99 - edge, spacing_low, spacing_mid, med, skew_q, spread, mean
 
 
@@ -222,6 +229,47 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
     rows = np.empty((nb, width))
     rows.fill(np.inf)  # (np.full, without its Python wrapper)
     rows[np.arange(width) < count[:, None]] = r  # each bin's points at the start of its row, in order
+    return _table(rows, centre, count, t_origin, edge_fraction)
+
+
+_EXACT_SUM = 2**53  # integers up to this are exact floats, and so is every partial sum of them below it
+
+
+def bin_edges_of_runs(index: np.ndarray, timestamp: np.ndarray, *, period: float, count: np.ndarray,
+                      t_origin: float, edge_fraction: float = 0.25) -> BinEdges:
+    """``bin_edges`` of points already in bin order, ``count[i]`` (> 0) consecutive points
+    per bin (``index`` int64, non-decreasing): the same floats, without numbering the points by bin.
+
+    The points of a closing stretch of a stream come in index order, so the bins are runs:
+    their sums are sums of integers (exact in any order while they stay below 2**53, so the
+    float sums ``bin_edges`` takes point by point), the centres are spread back by run, and
+    bins of one size are a reshape rather than a padded scatter."""
+    n, nb = index.shape[0], count.shape[0]
+    if n == 0:
+        return BinEdges.concat([], t_origin)
+    k = index.astype(np.float64)
+    if max(abs(int(index[0])), abs(int(index[-1]))) * n < _EXACT_SUM:  # (sorted: the ends bound |k|)
+        starts = np.empty(nb, np.int64)
+        starts[0] = 0
+        np.cumsum(count[:-1], out=starts[1:])
+        sums: np.ndarray = np.add.reduceat(index, starts).astype(np.float64)
+    else:
+        sums = np.bincount(np.repeat(np.arange(nb), count), weights=k, minlength=nb)
+    centre = sums / count
+    r = (timestamp - t_origin) - period * (k - np.repeat(centre, count))
+    width = int(np.maximum.reduce(count))
+    if n == nb * width:  # every bin full, the usual case: the rows are the points as they come
+        rows = r.reshape(nb, width)
+    else:
+        rows = np.empty((nb, width))
+        rows.fill(np.inf)
+        rows[np.arange(width) < count[:, None]] = r
+    return _table(rows, centre, count, t_origin, edge_fraction)
+
+
+def _table(rows: np.ndarray, centre: np.ndarray, count: np.ndarray, t_origin: float,
+           edge_fraction: float) -> BinEdges:
+    """The table of bins whose residuals are ``rows`` (unsorted; sorted here, in place)."""
     rows.sort(axis=1)
     edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)
     return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
@@ -230,4 +278,4 @@ def bin_edges(index: np.ndarray, timestamp: np.ndarray, *, period: float, bin_id
                     t_origin=t_origin)
 
 
-__all__ = ["BinEdges", "bin_edges"]
+__all__ = ["BinEdges", "bin_edges", "bin_edges_of_runs"]

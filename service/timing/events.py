@@ -45,6 +45,10 @@ class RawFrames:
         return RawFrames(self.ts[s], self.counter[s], self.value[s], self.status[s],
                          None if self.fit is None else self.fit[s])
 
+    def copy(self) -> RawFrames:
+        return RawFrames(self.ts.copy(), self.counter.copy(), self.value.copy(), self.status.copy(),
+                         None if self.fit is None else self.fit.copy())
+
     @staticmethod
     def join(a: RawFrames, b: RawFrames) -> RawFrames:
         if len(a) == 0:
@@ -77,6 +81,11 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     in_time = (residual >= lo_s) & (residual <= hi_s)
     all_in_time = every(in_time)  # (the usual case: none early or late by its residual)
     prev0 = last_index if last_index is not None else _NEVER
+    if all_in_time and index.shape[0] and int(index[0]) >= prev0 - max_reorder and every(index[1:] > index[:-1]):
+        # (in time and in order, the usual case: each frame is past all before it)
+        forward = np.ones(index.shape, bool)
+        return Placement(index=index, residual=residual, ok=forward, early=np.zeros(index.shape, bool),
+                         forward=forward, late=np.zeros(index.shape, bool))
     run = np.maximum.accumulate(index if all_in_time else np.where(in_time, index, _NEVER))
     prev = np.empty_like(index)
     prev[0] = prev0
@@ -220,8 +229,18 @@ class PollSlips:
     carry_from: int
 
 
+StampSteps = tuple[np.ndarray, np.ndarray, np.ndarray]  # (off, consecutive, |off|): see ``stamp_steps``
+
+
+def stamp_steps(ts: np.ndarray, counter: np.ndarray, period: float) -> StampSteps:
+    """Per step between consecutive frames: the stamp step minus one period, whether the
+    counter stepped by one, and the offset's size (what the slip and lattice checks read)."""
+    off = (ts[1:] - ts[:-1]) - period
+    return off, ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1, np.abs(off)
+
+
 def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: float, run: int,
-               max_stretch: int = 12_000) -> PollSlips:
+               max_stretch: int = 12_000, steps: StampSteps | None = None) -> PollSlips:
     """Slips of a coarse poll lattice: between two runs of ``run`` consecutive-sample steps
     of one period (to within ``tol_s``), a stretch of consecutive samples whose steps are
     each one period or 1/2 to 2 periods, and which moves the stamps by 1/2 to 1 period.
@@ -234,14 +253,13 @@ def poll_slips(ts: np.ndarray, counter: np.ndarray, *, period: float, tol_s: flo
     (the stretch moves nothing), a lost frame skips a counter, jitter is not a lattice.
     Finer lattices (a 1 ms poll) step by whole poll periods: ``lattice``. A caller
     that passes the frames from ``carry_from`` on at the head of the next call counts each
-    slip once; stretches longer than ``max_stretch`` steps are not a lattice's.
+    slip once; stretches longer than ``max_stretch`` steps are not a lattice's. ``steps``:
+    ``stamp_steps`` of these frames, if the caller has them.
     """
     n = ts.size
     if n < 2:
         return PollSlips(0, 0)
-    off = (ts[1:] - ts[:-1]) - period
-    consecutive = ((counter[1:] - counter[:-1]) & COUNTER_MASK) == 1
-    size = np.abs(off)
+    off, consecutive, size = stamp_steps(ts, counter, period) if steps is None else steps
     tight = consecutive & (size < tol_s)
     if not _has_run(tight, run):  # no anchor, no stretch to judge (exact stamps: the usual case)
         return PollSlips(0, _tight_tail(tight, run))
@@ -385,9 +403,14 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    lifted = trailing_min_from(residual, window, history) > lifted_s
-    if history + 1 < window:  # the first frames: fewer than ``window`` behind them
-        lifted &= np.arange(history, n) + 1 >= window
+    if np.count_nonzero(residual[max(history - window + 1, 0):] > lifted_s) < window:
+        # Fewer frames later than that than a window holds, among all the windows read (the
+        # usual case, outside congestion): none of them can be lifted.
+        lifted = np.zeros(max(n - history, 0), bool)
+    else:
+        lifted = trailing_min_from(residual, window, history) > lifted_s
+        if history + 1 < window:  # the first frames: fewer than ``window`` behind them
+            lifted &= np.arange(history, n) + 1 >= window
     if not some(early):
         return lifted
     i = np.arange(history, n)
@@ -410,6 +433,7 @@ __all__ = [
     "reset_candidates",
     "restart_index",
     "segment_start",
+    "stamp_steps",
     "timestamp_quantum",
     "trailing_min",
     "trailing_min_from",

@@ -116,12 +116,29 @@ class WindowInputs:
     estimable: bool
 
 
-def _mean_square_stderr(s: RingSlice, inside: slice) -> float:
-    """Mean square standard error of the trusted sample instants of one channel in the window."""
+def _mean_square_stderr(s: RingSlice, inside: slice, n_unusable: int) -> float:
+    """Mean square standard error of the trusted sample instants of one channel in the window
+    (``n_unusable``: how many of them are not usable; none: no boolean selection)."""
     if s.t_stderr is None:
         return 0.0
-    se = s.t_stderr[inside] if s.usable is None else s.t_stderr[inside][s.usable[inside]]
-    return float(np.mean(np.square(se, dtype=np.float64))) if se.size else 0.0
+    se = s.t_stderr[inside] if s.usable is None or not n_unusable else s.t_stderr[inside][s.usable[inside]]
+    # (np.mean's sum and division without its wrapper: the same float64)
+    return float(np.add.reduce(np.square(se, dtype=np.float64))) / se.shape[0] if se.size else 0.0
+
+
+def _std(v: np.ndarray) -> float:
+    """``np.std(v)`` of a 1-D float64 array: its passes (sum, deviations, sum of their
+    squares) without its wrappers, hence the same float64."""
+    n = v.shape[0]
+    d = v - np.add.reduce(v) / n
+    np.multiply(d, d, out=d)
+    return float(np.sqrt(np.add.reduce(d) / n))
+
+
+def _share(mask: np.ndarray) -> float:
+    """``mask.mean()`` of a bool array (NaN when empty): a count, not a float sum."""
+    n = mask.shape[0]
+    return int(np.count_nonzero(mask)) / n if n else float("nan")
 
 
 def _inside(s: RingSlice, start: float, end: float) -> slice:
@@ -162,10 +179,12 @@ def gate_window(
     timing_var = 0.0  # variance of the bogie/body skew: the two clocks' errors add
     for role, s in slices.items():
         inside = _inside(s, start, end)
+        usable = None if s.usable is None else s.usable[inside]
+        n_unusable = 0 if usable is None else usable.shape[0] - int(np.count_nonzero(usable))
         if role in ("bogie", "body"):
-            timing_var += _mean_square_stderr(s, inside)
+            timing_var += _mean_square_stderr(s, inside, n_unusable)
         v, st = s.value[inside], s.status[inside]
-        missing = 1.0 - float(aligned.covered[role].mean())
+        missing = 1.0 - _share(aligned.covered[role])
         worst_missing = max(worst_missing, missing)
         recent = v.shape[0] > 0 and float(s.t[inside][-1]) >= end - settings.hop_s
         silent[role] = not recent and bus_time >= end
@@ -173,14 +192,13 @@ def gate_window(
             reasons.append(f"rate_mismatch:{role}")
             continue
         unsettled = 0.0
-        if s.usable is not None and aligned.n:
-            usable = s.usable[inside]
-            unsettled = min(missing, float(usable.shape[0] - np.count_nonzero(usable)) / aligned.n)
+        if usable is not None and aligned.n:
+            unsettled = min(missing, float(n_unusable) / aligned.n)
         reasons += quality.channel_reasons(
             role,
             missing_fraction=missing,
             unsettled_fraction=unsettled,
-            std=float(np.std(v)) if v.shape[0] > 1 else float("nan"),
+            std=_std(v) if v.shape[0] > 1 else float("nan"),
             saturated_fraction=quality.saturated_fraction(v, st, settings.value_limits.get(pos.node(role))),
             self_test_fraction=quality.self_test_fraction(st),
             silent=silent[role],
@@ -188,7 +206,7 @@ def gate_window(
         )
     speed = float(np.median(speed_kmh)) if speed_kmh.shape[0] else None
     reasons += quality.speed_reasons(speed, q)
-    n_valid = int(aligned.valid.sum())
+    n_valid = int(np.count_nonzero(aligned.valid))
     estimable = (not (silent.get("bogie") or silent.get("body")) and n_valid >= MIN_VALID_FRACTION * aligned.n
                  and not {"bogie", "body"} & set(rate_mismatch))
     if not estimable and not any(r.endswith((":bogie", ":body")) for r in reasons):

@@ -109,13 +109,17 @@ def saturated_fraction(value: np.ndarray, status: np.ndarray, limits: tuple[floa
     n = value.shape[0]
     if n == 0:
         return 0.0
-    sat = (status & 1) != 0
+    flagged = status & 1
     if limits is not None:
         lo, hi = limits
         span = hi - lo
         eps = 1e-6 * span if span > 0 else 0.0
-        sat |= (value <= lo + eps) | (value >= hi - eps)
-    return int(np.count_nonzero(sat)) / int(n)
+        # Two reductions tell that no sample reaches a limit (the usual case; a NaN fails
+        # them too), so that the per-sample test and its union with the flags are skipped.
+        if not (float(value.min()) > lo + eps and float(value.max()) < hi - eps):
+            sat = (flagged != 0) | (value <= lo + eps) | (value >= hi - eps)
+            return int(np.count_nonzero(sat)) / int(n)
+    return int(np.count_nonzero(flagged)) / int(n)
 
 
 def self_test_fraction(status: np.ndarray) -> float:

@@ -61,6 +61,33 @@ def test_gate_says_insufficient_data_when_no_channel_fault_explains_it() -> None
     assert g.speed_kmh is None
 
 
+def test_the_gates_reductions_are_numpys_to_the_last_bit() -> None:
+    """The gate's own std and share are np.std and mean without the wrappers: same floats."""
+    from service.monitor.gate import _share, _std
+
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 9, 127, 128, 129, 4096, 11930, 12001):
+        v = rng.normal(size=n) * 10.0 ** rng.uniform(-3, 3) + rng.uniform(-100, 100)
+        assert _std(v) == float(np.std(v))
+        mask = rng.random(n) < 0.9
+        assert _share(mask) == float(mask.mean())
+
+
+def test_a_partly_unsettled_channel_has_its_timing_error_from_the_usable_samples() -> None:
+    """Unusable instants are left out of the timing error, and count as unsettled."""
+    slices = _noise_slices(0.0, 60.0)
+    n = slices["body"].t.shape[0]
+    usable = np.ones(n, bool)
+    usable[1000:1100] = False
+    se = np.full(n, 1e-5, np.float32)
+    se[1000:1100] = 1.0  # would dominate the error if it were counted
+    slices["body"] = replace(slices["body"], usable=usable, t_stderr=se)
+    g = gate_window(GATES, POS, slices, 0.0, 60.0, np.full(10, 80.0), bus_time=61.0)
+    inside = slice(10, 12010)  # the samples in [0, 60): the slices start 0.05 s early
+    assert g.timing_stderr_s == np.sqrt(np.mean(np.square(se[inside][usable[inside]], dtype=np.float64)))
+    assert g.missing_fraction > 0.0
+
+
 def _aligned(zeta2: float, seconds: float = 60.0) -> AlignedWindow:
     rng = np.random.default_rng(0)
     n = int(seconds * FS) + 2000

@@ -37,6 +37,28 @@ def test_saturation_from_status_bit_and_dbc_limits() -> None:
     assert quality.self_test_fraction(np.array([0, 2, 3, 1], np.uint8)) == 0.5
 
 
+def _saturated_every_sample(value: np.ndarray, status: np.ndarray, limits: tuple[float, float]) -> float:
+    """The per-sample definition, without the min/max shortcut."""
+    lo, hi = limits
+    eps = 1e-6 * (hi - lo)
+    return float(np.count_nonzero(((status & 1) != 0) | (value <= lo + eps) | (value >= hi - eps))) / value.shape[0]
+
+
+def test_saturation_shortcut_counts_flags_and_limits_once() -> None:
+    limits = (-16.384, 16.3835)
+    v = np.linspace(-1, 1, 1000)
+    st = np.zeros(1000, np.uint8)
+    st[:5] = 1
+    cases = [v.copy() for _ in range(4)]
+    cases[1][:3] = -16.384  # at the lower limit, on flagged samples: counted once
+    cases[2][500] = 16.3835 - 1e-7  # within the tolerance of the upper limit
+    cases[3][7] = np.nan  # NaN: not at a limit, but the shortcut must not decide
+    for c in cases:
+        assert quality.saturated_fraction(c, st, limits) == _saturated_every_sample(c, st, limits)
+    assert quality.saturated_fraction(cases[1], st, limits) == 0.005
+    assert quality.saturated_fraction(cases[2], st, limits) == 0.006
+
+
 def test_conditions() -> None:
     assert quality.excitation_reasons(0.01, Q) == ["low_excitation"]
     assert quality.excitation_reasons(float("nan"), Q) == ["low_excitation"]

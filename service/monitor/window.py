@@ -84,11 +84,12 @@ def _lagrange4(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray, u
     Lagrange's is a small fraction of it.
     """
     um, u1, u2 = u + 1.0, u - 1.0, u - 2.0
+    w = um * u  # the first product of the last two weights (the same in both)
     return np.asarray(
         -u * u1 * u2 / 6.0 * p0
         + um * u1 * u2 / 2.0 * p1
-        - um * u * u2 / 2.0 * p2
-        + um * u * u1 / 6.0 * p3
+        - w * u2 / 2.0 * p2
+        + w * u1 / 6.0 * p3
     )
 
 
@@ -98,11 +99,13 @@ def _lagrange_gap(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
     between the middle two), evaluated at x ∈ [0, g]; ``_lagrange4`` is the case g = 1."""
     xm, xg, xg1 = x + 1.0, x - g, x - g - 1.0
     g1 = g + 1.0
+    outer, inner = g1 * (g + 2.0), g * g1  # the denominators, each shared by two weights
+    w = xm * x
     return np.asarray(
-        -x * xg * xg1 / (g1 * (g + 2.0)) * p0
-        + xm * xg * xg1 / (g * g1) * p1
-        - xm * x * xg1 / (g * g1) * p2
-        + xm * x * xg / (g1 * (g + 2.0)) * p3
+        -x * xg * xg1 / outer * p0
+        + xm * xg * xg1 / inner * p1
+        - w * xg1 / inner * p2
+        + w * xg / outer * p3
     )
 
 
@@ -111,31 +114,45 @@ class _Brackets:
     """Per grid point, the sample pair (ic, ic + 1) around it and whether it may be bridged."""
 
     ic: np.ndarray  # int64, the sample at or before each grid point (clipped to [0, n - 2])
+    inside: np.ndarray | None  # bool: t[0] <= grid point < t[-1]; None: every point is
     covered: np.ndarray  # bool
     pair_ok: np.ndarray  # bool per sample pair: contiguous enough to interpolate
     unit: np.ndarray  # bool per sample pair: consecutive sample numbers of one segment
 
+    def among(self, pairs: np.ndarray) -> np.ndarray:
+        """The grid points inside the samples whose pair is one of ``pairs`` (bool per pair)."""
+        at: np.ndarray = pairs[self.ic]
+        return at if self.inside is None else at & self.inside
+
 
 def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets:
     """What may be interpolated is decided once per sample pair (j, j+1), then gathered per
-    grid point: far fewer gathers than testing every grid point's neighbours."""
+    grid point: far fewer gathers than testing every grid point's neighbours. ``grid_t``
+    ascending (a window's grid)."""
     t, idx, seg = samples.t, samples.index, samples.segment
     n = t.shape[0]
-    step = np.diff(idx)
+    step = idx[1:] - idx[:-1]
     same = seg[1:] == seg[:-1]
     pair_ok = same & (step >= 1) & (step <= max_gap)
     if samples.usable is not None:
         pair_ok &= samples.usable[:-1] & samples.usable[1:]
     # ic: the sample at or before each grid point (searchsorted(t, grid, "right") - 1), from
     # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
-    # a binary search per point; the two corrections undo its rounding at sample instants.
-    inside = (grid_t >= t[0]) & (grid_t < t[-1])
+    # a binary search per point; the two corrections undo its rounding at sample instants
+    # (t[1:][ic] is t[ic + 1]: ic <= n - 2). A block's grid usually lies inside its samples
+    # (two each side): then no point needs the inside test.
+    inside = None if t[0] <= grid_t[0] and grid_t[-1] < t[-1] else (grid_t >= t[0]) & (grid_t < t[-1])
     # (np.minimum/np.maximum: np.clip's result without its Python wrappers)
     ic = np.minimum(np.maximum(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0), n - 2)
-    ic += inside & (t[np.minimum(ic + 1, n - 1)] <= grid_t)
-    ic -= inside & (t[ic] > grid_t)
+    up, down = t[1:][ic] <= grid_t, t[ic] > grid_t
+    if inside is not None:
+        up &= inside
+        down &= inside
+    ic += up
+    ic -= down
     np.minimum(np.maximum(ic, 0, out=ic), n - 2, out=ic)
-    return _Brackets(ic=ic, covered=inside & pair_ok[ic], pair_ok=pair_ok, unit=same & (step == 1))
+    covered = pair_ok[ic] if inside is None else inside & pair_ok[ic]
+    return _Brackets(ic=ic, inside=inside, covered=covered, pair_ok=pair_ok, unit=same & (step == 1))
 
 
 def grid_coverage(samples: RingSlice, grid_t: np.ndarray, *, max_gap: int = 2) -> np.ndarray:
@@ -156,7 +173,8 @@ def interpolate_channel(
     """``align_channel`` without the fill: uncovered points hold whatever the interpolation
     gave (finite, meaningless). A grid point's value and coverage depend only on the samples
     around it (two on each side), so stretches of one grid may be interpolated separately
-    and joined (``join_spans``) with the same result as interpolating the whole grid."""
+    and joined (``join_spans``) with the same result as interpolating the whole grid.
+    ``grid_t`` ascending (a window's grid)."""
     n = len(samples)
     m = grid_t.shape[0]
     if n < 2:
@@ -166,25 +184,29 @@ def interpolate_channel(
     br = _brackets(samples, grid_t, max_gap)
     t, v, ic, covered = samples.t, samples.value, br.ic, br.covered
     t0, v0 = t[ic], v[ic]
-    dt = t[ic + 1] - t0
-    dv = v[ic + 1] - v0
-    u = np.where(dt > 0, (grid_t - t0) / np.where(dt > 0, dt, 1.0), 0.0)
+    dt = t[1:][ic] - t0  # (t[1:][ic] is t[ic + 1]: ic <= n - 2)
+    dv = v[1:][ic] - v0
+    if float(dt.min()) > 0.0:  # instants strictly increasing (a ring's): no guard needed
+        u = grid_t - t0
+        u /= dt
+    else:
+        u = np.where(dt > 0, (grid_t - t0) / np.where(dt > 0, dt, 1.0), 0.0)
     np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
     out = v0 + u * dv
     if method == "cubic" and n >= 4:
         # pair j takes a cubic if its neighbours j-1, j and j+1, j+2 are contiguous: the
         # uniform one if j, j+1 are too, else the one across the bridged gap between them
-        # (lost samples, or a lost frame of packed samples)
+        # (lost samples, or a lost frame of packed samples). A flanked pair is ok itself,
+        # so a grid point inside the samples at such a pair is covered.
         unit = br.unit
         flanked = np.zeros(n - 1, bool)
         flanked[1:-1] = br.pair_ok[1:-1] & unit[:-2] & unit[2:]
-        cubic_ok = covered & (flanked & unit)[ic]
+        cubic_ok = br.among(flanked & unit)
         if cubic_ok.any():
-            im = np.maximum(ic - 1, 0)
-            ip = np.minimum(ic + 2, n - 1)
-            c = _lagrange4(v[im], v0, v0 + dv, v[ip], u)
+            # v[max(ic - 1, 0)] and v[min(ic + 2, n - 1)], as clipped takes
+            c = _lagrange4(v.take(ic - 1, mode="clip"), v0, v0 + dv, v[2:].take(ic, mode="clip"), u)
             out = np.where(cubic_ok, c, out)
-        at = np.flatnonzero(covered & (flanked & ~unit)[ic])
+        at = np.flatnonzero(br.among(flanked & ~unit))
         if at.size:
             j = ic[at]
             g = (samples.index[j + 1] - samples.index[j]).astype(np.float64)
@@ -221,8 +243,14 @@ def fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
         return values
     if not covered.any():
         return np.zeros_like(values)
-    k = np.arange(values.shape[0])
-    return np.where(covered, values, np.interp(k, k[covered], values[covered]))
+    known = np.flatnonzero(covered)
+    gaps = np.flatnonzero(~covered)
+    out = values.copy()
+    out[gaps] = np.interp(gaps, known, values[known])  # (each point on its own: only the gaps)
+    return out
+
+
+_FEW_INVALID = 32  # up to this many invalid points, ``dilate_invalid`` clears around each
 
 
 def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:
@@ -233,6 +261,13 @@ def dilate_invalid(valid: np.ndarray, half_width: int) -> np.ndarray:
     n = valid.shape[0]
     if half_width <= 0 or n == 0:
         return valid.copy()
+    invalid = np.flatnonzero(~valid)
+    if invalid.size <= _FEW_INVALID:  # the usual window: its edges and a few lost samples
+        out = np.zeros(n, bool)
+        out[half_width:n - half_width] = True
+        for i in invalid.tolist():
+            out[max(i - half_width, 0):i + half_width + 1] = False
+        return out
     bad = np.concatenate([np.ones(half_width, bool), ~valid, np.ones(half_width, bool)])
     c = np.concatenate([[0], np.cumsum(bad, dtype=np.int64)])
     w = 2 * half_width + 1

@@ -79,6 +79,34 @@ def test_dilation_shrinks_valid_around_gaps_and_edges() -> None:
     assert not d[45:56].any() and d[44] and d[56] and d[5] and d[94]
 
 
+def _dilated_by_counting(valid: np.ndarray, half_width: int) -> np.ndarray:
+    """The definition: no invalid point (window edges included) within ``half_width``."""
+    n = valid.shape[0]
+    padded = np.r_[np.zeros(half_width, bool), valid, np.zeros(half_width, bool)]
+    return np.array([padded[k:k + 2 * half_width + 1].all() for k in range(n)], bool)
+
+
+def test_dilation_is_the_same_for_few_and_many_invalid_points() -> None:
+    rng = np.random.default_rng(5)
+    for n, bad, half in [(500, 0, 20), (500, 3, 20), (500, 31, 7), (500, 33, 7), (500, 200, 3), (30, 2, 20),
+                         (41, 0, 20), (40, 0, 20)]:
+        valid = np.ones(n, bool)
+        valid[rng.choice(n, bad, replace=False)] = False
+        np.testing.assert_array_equal(dilate_invalid(valid, half), _dilated_by_counting(valid, half))
+
+
+def test_fill_is_the_line_between_covered_neighbours_and_keeps_the_rest() -> None:
+    from service.monitor.window import fill_uncovered
+
+    rng = np.random.default_rng(6)
+    values = rng.normal(size=300)
+    covered = rng.random(300) < 0.8
+    covered[[0, -1]] = False  # before the first and after the last covered point: held
+    k = np.arange(300)
+    expect = np.where(covered, values, np.interp(k, k[covered], values[covered]))
+    np.testing.assert_array_equal(fill_uncovered(values, covered), expect)
+
+
 def test_align_window_joint_mask_ignores_axle_gaps() -> None:
     idx = np.arange(0, 2400)
     t = idx / FS

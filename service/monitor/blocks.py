@@ -42,7 +42,7 @@ def block_length(length_s: float, hop_s: float, fs: float) -> int | None:
 
 def _final(s: RingSlice, last_t: float) -> bool:
     """At least ``_PAD`` samples after ``last_t`` (instants ascending: one binary search)."""
-    return len(s) - int(np.searchsorted(s.t, last_t, "right")) >= _PAD
+    return len(s) - int(s.t.searchsorted(last_t, "right")) >= _PAD
 
 
 class BlockMemo:

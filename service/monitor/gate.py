@@ -143,7 +143,7 @@ def _share(mask: np.ndarray) -> float:
 
 def _inside(s: RingSlice, start: float, end: float) -> slice:
     """The samples with ``start <= t < end`` (instants are strictly increasing: one range)."""
-    return slice(int(np.searchsorted(s.t, start, "left")), int(np.searchsorted(s.t, end, "left")))
+    return slice(int(s.t.searchsorted(start, "left")), int(s.t.searchsorted(end, "left")))
 
 
 def gate_window(

@@ -39,8 +39,8 @@ class RingSlice:
     def around(self, t0: float, t1: float, *, pad: int = 0) -> RingSlice:
         """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (views), as
         ``ChannelRing.extract`` would have cut them from the ring."""
-        lo = max(0, int(np.searchsorted(self.t, t0, "left")) - pad)
-        hi = min(len(self), int(np.searchsorted(self.t, t1, "right")) + pad)
+        lo = max(0, int(self.t.searchsorted(t0, "left")) - pad)
+        hi = min(len(self), int(self.t.searchsorted(t1, "right")) + pad)
         sel = slice(lo, hi)
         return RingSlice(
             index=self.index[sel], t=self.t[sel], value=self.value[sel], status=self.status[sel],
@@ -171,11 +171,11 @@ class ChannelRing:
     def _search(self, t: float, side: Literal["left", "right"]) -> int:
         """``np.searchsorted`` of ``t`` on the stored instants in time order."""
         first, second = self._pieces()
-        i = int(np.searchsorted(self._t[first], t, side))
+        i = int(self._t[first].searchsorted(t, side))
         n_first = int(first.stop) - int(first.start)
         if i < n_first or second.stop == 0:
             return i
-        return n_first + int(np.searchsorted(self._t[second], t, side))
+        return n_first + int(self._t[second].searchsorted(t, side))
 
     def _take(self, arr: np.ndarray, lo: int, hi: int, copy: bool = True) -> np.ndarray:
         """The samples at time-ordered positions ``[lo, hi)`` of one stored array: a copy, or

@@ -109,6 +109,9 @@ def _lagrange_gap(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, p3: np.ndarray
     )
 
 
+_FEW_PAIRS = 32  # up to this many sample pairs not ok, ``grid_coverage`` cuts their stretches out
+
+
 @dataclass(frozen=True)
 class _Brackets:
     """Per grid point, the sample pair (ic, ic + 1) around it and whether it may be bridged."""
@@ -125,17 +128,25 @@ class _Brackets:
         return at if self.inside is None else at & self.inside
 
 
-def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets:
-    """What may be interpolated is decided once per sample pair (j, j+1), then gathered per
-    grid point: far fewer gathers than testing every grid point's neighbours. ``grid_t``
-    ascending (a window's grid)."""
-    t, idx, seg = samples.t, samples.index, samples.segment
-    n = t.shape[0]
+def _pairs(samples: RingSlice, max_gap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per sample pair (j, j + 1): its index step, whether both are of one segment, and
+    whether the pair may be interpolated across (contiguous enough, both usable)."""
+    idx, seg = samples.index, samples.segment
     step = idx[1:] - idx[:-1]
     same = seg[1:] == seg[:-1]
     pair_ok = same & (step >= 1) & (step <= max_gap)
     if samples.usable is not None:
         pair_ok &= samples.usable[:-1] & samples.usable[1:]
+    return step, same, pair_ok
+
+
+def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets:
+    """What may be interpolated is decided once per sample pair (j, j+1), then gathered per
+    grid point: far fewer gathers than testing every grid point's neighbours. ``grid_t``
+    ascending (a window's grid)."""
+    t = samples.t
+    n = t.shape[0]
+    step, same, pair_ok = _pairs(samples, max_gap)
     # ic: the sample at or before each grid point (searchsorted(t, grid, "right") - 1), from
     # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
     # a binary search per point; the two corrections undo its rounding at sample instants
@@ -160,7 +171,19 @@ def grid_coverage(samples: RingSlice, grid_t: np.ndarray, *, max_gap: int = 2) -
     (channels that only feed the quality gates)."""
     if len(samples) < 2:
         return np.zeros(grid_t.shape[0], bool)
-    return _brackets(samples, grid_t, max_gap).covered
+    _, _, pair_ok = _pairs(samples, max_gap)
+    bad = np.flatnonzero(~pair_ok)
+    if bad.size > _FEW_PAIRS:
+        return _brackets(samples, grid_t, max_gap).covered
+    # A grid point is covered when t[0] <= it < t[-1] and its pair (j: t[j] <= it < t[j + 1])
+    # is ok: with few pairs not ok, the grid stretch inside the samples minus each such
+    # pair's stretch (one binary search per end), not a bracket per grid point.
+    t = samples.t
+    covered = np.zeros(grid_t.shape[0], bool)
+    covered[grid_t.searchsorted(t[0], "left"):grid_t.searchsorted(t[-1], "left")] = True
+    for j in bad.tolist():
+        covered[grid_t.searchsorted(t[j], "left"):grid_t.searchsorted(t[j + 1], "left")] = False
+    return covered
 
 
 def interpolate_channel(

@@ -139,14 +139,16 @@ def test_grid_points_on_sample_instants_take_the_sample(method: str) -> None:
     np.testing.assert_allclose(a.value[1:-2], v[5:-5:7], rtol=0, atol=1e-12)
 
 
-def test_grid_coverage_is_the_aligned_coverage() -> None:
+@pytest.mark.parametrize("unusable", [0.0, 0.002, 0.01])
+def test_grid_coverage_is_the_aligned_coverage(unusable: float) -> None:
     """The axle's coverage (no values interpolated) is what ``align_channel`` covers, on
-    irregular instants with lost samples, a new segment and unsettled samples."""
+    irregular instants with lost samples, a new segment and unsettled samples (few pairs
+    not ok: their stretches cut out; many: a bracket per grid point)."""
     rng = np.random.default_rng(11)
     idx = np.delete(np.arange(3000), [100, 500, 501, 502, 1700])
     t = (idx + rng.uniform(-0.3, 0.3, idx.size)) / FS
     seg = (idx >= 2000).astype(np.int64)
-    usable = rng.random(idx.size) > 0.01
+    usable = rng.random(idx.size) >= unusable
     n = idx.size
     s = RingSlice(idx, t, rng.standard_normal(n), np.zeros(n, np.uint8), seg, usable)
     grid = window_grid(t[0] - 0.5, 16.0, FS)

@@ -25,7 +25,7 @@ from service.monitor.window import (
     align_span,
     block_grid,
     block_number,
-    join_spans,
+    join_parts,
 )
 
 _PAD = 2  # samples each side the interpolation reads (the cubic's four neighbours)
@@ -70,9 +70,11 @@ class BlockMemo:
         first = block_number(start, self.fs, self.block)
         numbers = range(first, first + int(round(length_s * self.fs)) // self.block)
         grids: dict[int, np.ndarray] = {}
-        per_block: dict[int, tuple[dict[str, np.ndarray], dict[str, np.ndarray]]] = {n: ({}, {}) for n in numbers}
+        values: dict[str, list[np.ndarray]] = {}  # per joint role, its blocks' values in order
+        covered: dict[str, list[np.ndarray]] = {}  # per role, its blocks' coverage in order
         for role, s in slices.items():
-            missing = [n for n in numbers if (n, role) not in self._spans]
+            blocks = [self._spans.get((n, role)) for n in numbers]
+            missing = [n for n, b in zip(numbers, blocks, strict=True) if b is None]
             self.reused += len(numbers) - len(missing)
             for run in _runs(missing):
                 for n in run:
@@ -87,17 +89,14 @@ class BlockMemo:
                                        {r: c[part] for r, c in whole.covered.items()})
                     if _final(around, grids[n][-1]):
                         self._spans[n, role] = span
-                    per_block[n][0].update(span.values)
-                    per_block[n][1].update(span.covered)
-            for n in numbers:
-                kept = self._spans.get((n, role))
-                if kept is not None and role not in per_block[n][1]:
-                    per_block[n][0].update(kept.values)
-                    per_block[n][1].update(kept.covered)
+                    blocks[n - first] = span
+            spans = [b for b in blocks if b is not None]  # all of them, now
+            covered[role] = [b.covered[role] for b in spans]
+            if role in self.joint:
+                values[role] = [b.values[role] for b in spans]
         for key in [k for k in self._spans if k[0] < first]:
             del self._spans[key]
-        spans = [AlignedSpan(*per_block[n]) for n in numbers]
-        return join_spans(spans, start, length_s, self.fs, settle=settle, joint=self.joint)
+        return join_parts(values, covered, start, length_s, self.fs, settle=settle, joint=self.joint)
 
 
 def _runs(numbers: list[int]) -> list[list[int]]:

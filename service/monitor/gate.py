@@ -122,8 +122,13 @@ def _mean_square_stderr(s: RingSlice, inside: slice, n_unusable: int) -> float:
     if s.t_stderr is None:
         return 0.0
     se = s.t_stderr[inside] if s.usable is None or not n_unusable else s.t_stderr[inside][s.usable[inside]]
-    # (np.mean's sum and division without its wrapper: the same float64)
-    return float(np.add.reduce(np.square(se, dtype=np.float64))) / se.shape[0] if se.size else 0.0
+    if not se.size:
+        return 0.0
+    # (np.mean of the float64 squares: its sum and division, without its wrapper or the
+    # buffered cast of np.square(..., dtype=float64); the same float64)
+    sq = se.astype(np.float64)
+    np.multiply(sq, sq, out=sq)
+    return float(np.add.reduce(sq)) / int(se.shape[0])
 
 
 def _std(v: np.ndarray) -> float:

@@ -335,19 +335,28 @@ def join_spans(spans: Sequence[AlignedSpan], start: float, length_s: float, fs: 
                joint: tuple[str, ...] = ("bogie", "body")) -> AlignedWindow:
     """The window made of consecutive ``spans`` (in grid order, covering it exactly): gaps
     filled over the whole window, the valid mask joined and dilated by ``settle``."""
+    return join_parts({role: [sp.values[role] for sp in spans] for role in spans[0].values},
+                      {role: [sp.covered[role] for sp in spans] for role in spans[0].covered},
+                      start, length_s, fs, settle=settle, joint=joint)
 
-    def cat(parts: list[np.ndarray]) -> np.ndarray:
+
+def join_parts(values: Mapping[str, Sequence[np.ndarray]], covered: Mapping[str, Sequence[np.ndarray]],
+               start: float, length_s: float, fs: float, *, settle: int,
+               joint: tuple[str, ...] = ("bogie", "body")) -> AlignedWindow:
+    """``join_spans`` from each role's parts (in grid order): the values of the joint
+    channels, the coverage of every channel."""
+
+    def cat(parts: Sequence[np.ndarray]) -> np.ndarray:
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
-    covered = {role: cat([sp.covered[role] for sp in spans]) for role in spans[0].covered}
-    channels = {role: AlignedChannel(fill_uncovered(cat([sp.values[role] for sp in spans]), covered[role]),
-                                     covered[role])
-                for role in spans[0].values}
+    cov = {role: cat(parts) for role, parts in covered.items()}
+    channels = {role: AlignedChannel(fill_uncovered(cat(parts), cov[role]), cov[role])
+                for role, parts in values.items()}
     both = np.ones(int(round(length_s * fs)), bool)
     for role in joint:
-        if role in covered:
-            both &= covered[role]
-    return AlignedWindow(start=start, end=start + length_s, fs=fs, channels=channels, covered=covered,
+        if role in cov:
+            both &= cov[role]
+    return AlignedWindow(start=start, end=start + length_s, fs=fs, channels=channels, covered=cov,
                          valid=dilate_invalid(both, settle))
 
 

@@ -152,7 +152,8 @@ def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets
     # a binary search per point; the two corrections undo its rounding at sample instants
     # (t[1:][ic] is t[ic + 1]: ic <= n - 2). A block's grid usually lies inside its samples
     # (two each side): then no point needs the inside test.
-    inside = None if t[0] <= grid_t[0] and grid_t[-1] < t[-1] else (grid_t >= t[0]) & (grid_t < t[-1])
+    whole = grid_t.shape[0] > 0 and t[0] <= grid_t[0] and grid_t[-1] < t[-1]
+    inside = None if whole else (grid_t >= t[0]) & (grid_t < t[-1])
     # (np.minimum/np.maximum: np.clip's result without its Python wrappers)
     ic = np.minimum(np.maximum(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0), n - 2)
     up, down = t[1:][ic] <= grid_t, t[ic] > grid_t
@@ -209,7 +210,7 @@ def interpolate_channel(
     t0, v0 = t[ic], v[ic]
     dt = t[1:][ic] - t0  # (t[1:][ic] is t[ic + 1]: ic <= n - 2)
     dv = v[1:][ic] - v0
-    if float(dt.min()) > 0.0:  # instants strictly increasing (a ring's): no guard needed
+    if m and float(dt.min()) > 0.0:  # instants strictly increasing (a ring's): no guard needed
         u = grid_t - t0
         u /= dt
     else:

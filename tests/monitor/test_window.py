@@ -107,6 +107,15 @@ def test_fill_is_the_line_between_covered_neighbours_and_keeps_the_rest() -> Non
     np.testing.assert_array_equal(fill_uncovered(values, covered), expect)
 
 
+@pytest.mark.parametrize("method", ["linear", "cubic"])
+def test_an_empty_grid_aligns_to_nothing(method: str) -> None:
+    idx = np.arange(50)
+    s = _slice(idx, idx / FS, np.sin(idx / FS))
+    a = align_channel(s, np.zeros(0), method=method)  # type: ignore[arg-type]
+    assert a.value.shape == (0,) and a.covered.shape == (0,)
+    assert grid_coverage(s, np.zeros(0)).shape == (0,)
+
+
 def test_align_window_joint_mask_ignores_axle_gaps() -> None:
     idx = np.arange(0, 2400)
     t = idx / FS

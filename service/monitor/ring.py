@@ -50,6 +50,12 @@ class RingSlice:
         )
 
 
+def _readonly(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
 def ring_capacity(fs: float, buffer_s: float, *, hold_s: float, max_ppm: float) -> int:
     """Samples needed to hold ``buffer_s`` plus ``hold_s`` of waiting at the fastest clock."""
     return int(math.ceil((buffer_s + hold_s) * fs * (1.0 + max_ppm * 1e-6))) + 16
@@ -69,6 +75,11 @@ class ChannelRing:
         self._segment = np.zeros(self.capacity, np.int64)
         self._usable = np.ones(self.capacity, bool)
         self._t_stderr = np.zeros(self.capacity, np.float32)
+        # The stored arrays in RingSlice's field order, and read-only views of them: a slice of
+        # one is a read-only view already (``extract(copy=False)``: a slice per field, no flags set).
+        self._fields = (self._index, self._t, self._value, self._status, self._segment, self._usable,
+                        self._t_stderr)
+        self._readonly = tuple(_readonly(a) for a in self._fields)
         self._head = 0  # next write position
         self._size = 0
         self._last_index: int | None = None
@@ -177,19 +188,14 @@ class ChannelRing:
             return i
         return n_first + int(self._t[second].searchsorted(t, side))
 
-    def _take(self, arr: np.ndarray, lo: int, hi: int, copy: bool = True) -> np.ndarray:
-        """The samples at time-ordered positions ``[lo, hi)`` of one stored array: a copy, or
-        with ``copy=False`` a read-only view where they lie in one piece."""
+    def _take(self, arr: np.ndarray, lo: int, hi: int) -> np.ndarray:
+        """A copy of the samples at time-ordered positions ``[lo, hi)`` of one stored array."""
         start = (self._head - self._size) % self.capacity
         a, b = start + lo, start + hi
         if b > self.capacity and a < self.capacity:
             return np.concatenate([arr[a:], arr[:b - self.capacity]])
         piece = arr[a:b] if b <= self.capacity else arr[a - self.capacity:b - self.capacity]
-        if copy:
-            return piece.copy()
-        view = piece.view()
-        view.flags.writeable = False
-        return view
+        return piece.copy()
 
     def extract(self, t0: float, t1: float, *, pad: int = 0, copy: bool = True) -> RingSlice:
         """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (for interpolation).
@@ -203,15 +209,12 @@ class ChannelRing:
                              np.empty(0, bool), np.empty(0, np.float32))
         lo = max(0, self._search(t0, "left") - pad)
         hi = min(self._size, self._search(t1, "right") + pad)
-        return RingSlice(
-            index=self._take(self._index, lo, hi, copy),
-            t=self._take(self._t, lo, hi, copy),
-            value=self._take(self._value, lo, hi, copy),
-            status=self._take(self._status, lo, hi, copy),
-            segment=self._take(self._segment, lo, hi, copy),
-            usable=self._take(self._usable, lo, hi, copy),
-            t_stderr=self._take(self._t_stderr, lo, hi, copy),
-        )
+        start = (self._head - self._size) % self.capacity
+        a, b = start + lo, start + hi
+        if copy or (b > self.capacity and a < self.capacity):  # copies, or across the wrap
+            return RingSlice(*(self._take(arr, lo, hi) for arr in self._fields))
+        sel = slice(a, b) if b <= self.capacity else slice(a - self.capacity, b - self.capacity)
+        return RingSlice(*(view[sel] for view in self._readonly))
 
     def first_t_after(self, t0: float, *, usable_only: bool = True) -> float | None:
         """The earliest stored *usable* instant after ``t0`` (where windows may start:

@@ -101,10 +101,13 @@ def test_extract_without_copy_gives_the_same_samples_read_only() -> None:
     ring = ChannelRing(100)
     for k in range(3):  # 111 samples: the newest 100 wrap around the buffer's end
         _append(ring, np.arange(k * 37, (k + 1) * 37))
-    for t0, t1 in ((0.1, 0.2), (0.0, 1e9)):  # one piece; across the wrap
+    # one piece before the buffer's end; one after it (samples 100..110 sit at slots 0..10); across
+    for t0, t1 in ((0.1, 0.2), (103 / 200.0, 108 / 200.0), (0.0, 1e9)):
         copied, viewed = ring.extract(t0, t1, pad=2), ring.extract(t0, t1, pad=2, copy=False)
         for name in ("index", "t", "value", "status", "segment", "usable", "t_stderr"):
             np.testing.assert_array_equal(getattr(viewed, name), getattr(copied, name))
+            assert not getattr(viewed, name).flags.writeable or (t0, t1) == (0.0, 1e9)
+    assert ring.extract(103 / 200.0, 108 / 200.0, pad=2, copy=False).index.tolist() == list(range(101, 111))
     one_piece = ring.extract(0.1, 0.2, copy=False)
     assert not one_piece.value.flags.writeable
     with pytest.raises(ValueError):

@@ -6,9 +6,12 @@ the value in m/s², the node's status byte and a segment number. The segment num
 up whenever the sample numbering restarts (node reset, index going backwards), so that
 window extraction never interpolates across a discontinuity it cannot see in ``t`` alone.
 
-Memory is allocated once (``capacity`` samples); appending never allocates beyond the
-batch copy. Samples arriving with ``t`` not after the newest stored one are dropped and
-counted (``dropped_non_monotonic``) instead of being inserted out of order.
+Memory is allocated once: every sample is kept twice, at its slot and ``capacity`` slots
+further, so that any stretch of the stored samples in time order is one contiguous slice
+(a window's extraction is views or one copy per field, never a join across the wrap);
+appending never allocates beyond the batch copy. Samples arriving with ``t`` not after the
+newest stored one are dropped and counted (``dropped_non_monotonic``) instead of being
+inserted out of order.
 """
 
 from __future__ import annotations
@@ -68,13 +71,14 @@ class ChannelRing:
         if capacity < 4:
             raise ValueError("ring capacity must be at least 4 samples")
         self.capacity = int(capacity)
-        self._index = np.zeros(self.capacity, np.int64)
-        self._t = np.zeros(self.capacity, np.float64)
-        self._value = np.zeros(self.capacity, np.float64)
-        self._status = np.zeros(self.capacity, np.uint8)
-        self._segment = np.zeros(self.capacity, np.int64)
-        self._usable = np.ones(self.capacity, bool)
-        self._t_stderr = np.zeros(self.capacity, np.float32)
+        slots = 2 * self.capacity  # slot i and its mirror i + capacity hold the same sample
+        self._index = np.zeros(slots, np.int64)
+        self._t = np.zeros(slots, np.float64)
+        self._value = np.zeros(slots, np.float64)
+        self._status = np.zeros(slots, np.uint8)
+        self._segment = np.zeros(slots, np.int64)
+        self._usable = np.ones(slots, bool)
+        self._t_stderr = np.zeros(slots, np.float32)
         # The stored arrays in RingSlice's field order, and read-only views of them: a slice of
         # one is a read-only view already (``extract(copy=False)``: a slice per field, no flags set).
         self._fields = (self._index, self._t, self._value, self._status, self._segment, self._usable,
@@ -161,59 +165,46 @@ class ChannelRing:
                 a[-self.capacity :] for a in (index, t, value, status, segment, use, se)
             )
             n = self.capacity
-        # The n slots from the head on, as at most two slices (the second past the wrap).
+        # The n slots from the head on, as at most two slices (the second past the wrap), and
+        # their mirrors.
         first = min(n, self.capacity - self._head)
+        h, c = self._head, self.capacity
         for arr, new in ((self._index, index), (self._t, t), (self._value, value), (self._status, status),
                          (self._segment, segment), (self._usable, use), (self._t_stderr, se)):
-            arr[self._head:self._head + first] = new[:first]
-            arr[:n - first] = new[first:]
+            arr[h:h + first] = arr[c + h:c + h + first] = new[:first]
+            arr[:n - first] = arr[c:c + n - first] = new[first:]
         self._head = int((self._head + n) % self.capacity)
         self._size = min(self.capacity, self._size + n)
 
-    def _pieces(self) -> tuple[slice, slice]:
-        """The stored samples in time order as two physical slices (the second empty unless
-        the ring has wrapped): no gather of the whole ring per query."""
+    def _span(self, lo: int, hi: int) -> slice:
+        """The physical slots of time-ordered positions ``[lo, hi)``: one slice, through the
+        mirrors past the wrap."""
         start = (self._head - self._size) % self.capacity
-        stop = start + self._size
-        if stop <= self.capacity:
-            return slice(start, stop), slice(0, 0)
-        return slice(start, self.capacity), slice(0, stop - self.capacity)
+        return slice(start + lo, start + hi)
 
     def _search(self, t: float, side: Literal["left", "right"]) -> int:
         """``np.searchsorted`` of ``t`` on the stored instants in time order."""
-        first, second = self._pieces()
-        i = int(self._t[first].searchsorted(t, side))
-        n_first = int(first.stop) - int(first.start)
-        if i < n_first or second.stop == 0:
-            return i
-        return n_first + int(self._t[second].searchsorted(t, side))
+        return int(self._t[self._span(0, self._size)].searchsorted(t, side))
 
     def _take(self, arr: np.ndarray, lo: int, hi: int) -> np.ndarray:
         """A copy of the samples at time-ordered positions ``[lo, hi)`` of one stored array."""
-        start = (self._head - self._size) % self.capacity
-        a, b = start + lo, start + hi
-        if b > self.capacity and a < self.capacity:
-            return np.concatenate([arr[a:], arr[:b - self.capacity]])
-        piece = arr[a:b] if b <= self.capacity else arr[a - self.capacity:b - self.capacity]
-        return piece.copy()
+        return arr[self._span(lo, hi)].copy()
 
     def extract(self, t0: float, t1: float, *, pad: int = 0, copy: bool = True) -> RingSlice:
         """Samples with ``t0 <= t <= t1`` plus ``pad`` neighbours on each side (for interpolation).
 
-        ``copy=False``: read-only views into the ring where possible (no copy of a window's
-        samples), valid only until the next ``append``: for a caller that is done with them
-        before it stores more (the pipeline's window evaluation)."""
+        ``copy=False``: read-only views into the ring (no copy of a window's samples), valid
+        only until the next ``append``: for a caller that is done with them before it stores
+        more (the pipeline's window evaluation)."""
         if self._size == 0:
             e = np.empty(0)
             return RingSlice(e.astype(np.int64), e, e.copy(), e.astype(np.uint8), e.astype(np.int64),
                              np.empty(0, bool), np.empty(0, np.float32))
         lo = max(0, self._search(t0, "left") - pad)
         hi = min(self._size, self._search(t1, "right") + pad)
-        start = (self._head - self._size) % self.capacity
-        a, b = start + lo, start + hi
-        if copy or (b > self.capacity and a < self.capacity):  # copies, or across the wrap
-            return RingSlice(*(self._take(arr, lo, hi) for arr in self._fields))
-        sel = slice(a, b) if b <= self.capacity else slice(a - self.capacity, b - self.capacity)
+        sel = self._span(lo, hi)
+        if copy:
+            return RingSlice(*(arr[sel].copy() for arr in self._fields))
         return RingSlice(*(view[sel] for view in self._readonly))
 
     def first_t_after(self, t0: float, *, usable_only: bool = True) -> float | None:

@@ -96,8 +96,8 @@ def test_extract_and_first_after_match_a_plain_search_across_the_wrap() -> None:
 
 
 def test_extract_without_copy_gives_the_same_samples_read_only() -> None:
-    """``copy=False`` (the pipeline's window evaluation) returns the copy's samples, as
-    read-only views where they lie in one piece, and across the wrap as a joined copy."""
+    """``copy=False`` (the pipeline's window evaluation) returns the copy's samples as
+    read-only views into the ring, across the buffer's end too (through the mirrors)."""
     ring = ChannelRing(100)
     for k in range(3):  # 111 samples: the newest 100 wrap around the buffer's end
         _append(ring, np.arange(k * 37, (k + 1) * 37))
@@ -106,7 +106,8 @@ def test_extract_without_copy_gives_the_same_samples_read_only() -> None:
         copied, viewed = ring.extract(t0, t1, pad=2), ring.extract(t0, t1, pad=2, copy=False)
         for name in ("index", "t", "value", "status", "segment", "usable", "t_stderr"):
             np.testing.assert_array_equal(getattr(viewed, name), getattr(copied, name))
-            assert not getattr(viewed, name).flags.writeable or (t0, t1) == (0.0, 1e9)
+            assert not getattr(viewed, name).flags.writeable
+        assert np.shares_memory(viewed.t, ring._t)  # a view, not a joined copy
     assert ring.extract(103 / 200.0, 108 / 200.0, pad=2, copy=False).index.tolist() == list(range(101, 111))
     one_piece = ring.extract(0.1, 0.2, copy=False)
     assert not one_piece.value.flags.writeable

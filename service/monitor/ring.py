@@ -71,14 +71,16 @@ class ChannelRing:
         if capacity < 4:
             raise ValueError("ring capacity must be at least 4 samples")
         self.capacity = int(capacity)
-        slots = 2 * self.capacity  # slot i and its mirror i + capacity hold the same sample
-        self._index = np.zeros(slots, np.int64)
-        self._t = np.zeros(slots, np.float64)
-        self._value = np.zeros(slots, np.float64)
-        self._status = np.zeros(slots, np.uint8)
-        self._segment = np.zeros(slots, np.int64)
-        self._usable = np.ones(slots, bool)
-        self._t_stderr = np.zeros(slots, np.float32)
+        # Slot i and its mirror i + capacity hold the same sample. Uninitialised: a slot is
+        # read only after a sample was written to it (no start-up fill of the whole buffer).
+        slots = 2 * self.capacity
+        self._index = np.empty(slots, np.int64)
+        self._t = np.empty(slots, np.float64)
+        self._value = np.empty(slots, np.float64)
+        self._status = np.empty(slots, np.uint8)
+        self._segment = np.empty(slots, np.int64)
+        self._usable = np.empty(slots, bool)
+        self._t_stderr = np.empty(slots, np.float32)
         # The stored arrays in RingSlice's field order, and read-only views of them: a slice of
         # one is a read-only view already (``extract(copy=False)``: a slice per field, no flags set).
         self._fields = (self._index, self._t, self._value, self._status, self._segment, self._usable,

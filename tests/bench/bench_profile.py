@@ -30,7 +30,7 @@ STAGES: tuple[tuple[int, str, str], ...] = (
     (0, "decoding (DBC, vectorised)", "DbcDecoder.decode"),
     (0, "clock recovery, per node", "NodeClock.update"),
     (1, "frames placed and classified", "NodeClock._place"),
-    (1, "bin edges of closed bins", "bin_edges"),
+    (1, "bins closed (edges and table)", "SegmentBins.add"),
     (1, "refits (envelope, Theil-Sen, line)", "SegmentClock._refit"),
     (1, "receiver checks (poll slips, lattice, shared stamps)", "StampWatch.update"),
     (1, "suspect envelope (step watch)", "SuspectWatch.judge_clean"),

@@ -185,8 +185,7 @@ def _centred_sum(x: np.ndarray, width: int) -> np.ndarray:
 def _box_counts(n: int, width: int) -> np.ndarray:
     """Samples inside each of ``_centred_sum``'s boxes on a run of ``n`` (the same every
     window; read-only)."""
-    i = np.arange(n)
-    counts = (np.minimum(i + (width - 1) // 2 + 1, n) - np.maximum(i - width // 2, 0)).astype(float)
+    counts = _centred_sum(np.ones(n), width)  # (sums of ones: the exact counts)
     counts.setflags(write=False)
     return counts
 
@@ -250,9 +249,10 @@ def band_correlation(
     n = int(mask.sum())
     if n < _MIN_SAMPLES:
         raise EstimationError(f"only {n} valid samples; need at least {_MIN_SAMPLES}")
-    check_band(float(band[0]), float(band[1]), fs, order)
+    low, high = float(band[0]), float(band[1])
+    check_band(low, high, fs, order)
     both = np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")])  # (finite: _clean)
-    f1, f2 = zero_phase_checked(both, float(fs), float(band[0]), float(band[1]), int(order))
+    f1, f2 = zero_phase_checked(both, float(fs), low, high, int(order))
     run = _run(mask)
     used = (f1[run], f2[run]) if run is not None else (f1[mask], f2[mask])  # (views of one run)
     s11 = float(used[0] @ used[0])

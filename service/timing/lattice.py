@@ -108,9 +108,9 @@ class LatticeWatch:
 
     def judge_steps(self, off: np.ndarray, consecutive: np.ndarray, size: np.ndarray, *,
                     quantum_s: float = 0.0) -> float:
-        """``judge(off[consecutive])`` (``size``: ``|off|``), for a caller that has every step
-        of a stretch (``events.stamp_steps``): the same counts, without gathering the steps
-        unless a lattice is tested, nor more jumps than are remembered."""
+        """Count the steps ``off[consecutive]`` (``size``: ``|off|``) against the lattice they
+        suggest, for a caller that has every step of a stretch (``events.stamp_steps``): the
+        steps are gathered only when a lattice is tested, and no more jumps than are remembered."""
         if self.spacing_s:
             return self.spacing_s
         n_steps = int(np.count_nonzero(consecutive))
@@ -124,34 +124,20 @@ class LatticeWatch:
             return 0.0
         self._jumps = np.concatenate([self._jumps, newest_selected(size, is_jump, self._jump_memory)]
                                      )[-self._jump_memory:]
-        return self._test(off[consecutive], n_steps, quantum_s)
-
-    def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
-        """Count steps (offsets from the expected step) against the lattice they suggest."""
-        if self.spacing_s or not off.size:
-            return self.spacing_s
-        a = math.exp(-off.size / self.memory)
-        self._on *= a
-        self._off *= a
-        size = np.abs(off)
-        jumps = newest_selected(size, size >= self.tol_s, self._jump_memory)  # (only they are remembered)
-        if not jumps.size:  # steps of one period: on any lattice, and no jump to count
-            return 0.0
-        self._jumps = np.concatenate([self._jumps, jumps])[-self._jump_memory:]
-        return self._test(off, off.size, quantum_s)
-
-    def _test(self, off: np.ndarray, n_steps: int, quantum_s: float) -> float:
-        """Count the steps ``off`` against the lattice the remembered jumps suggest."""
         spacing = quantile(self._jumps, self.spacing_quantile)
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += n_steps  # no resolvable lattice: these steps count against one
             return 0.0
-        c = count_lattice_steps(off, spacing, self.tol_s)
+        c = count_lattice_steps(off[consecutive], spacing, self.tol_s)
         self._on += c.on_lattice_jumps
         self._off += c.off_lattice
         if self._on >= self.min_jumps and self._off <= self.max_off_ratio * self._on:
             self.spacing_s = spacing
         return self.spacing_s
+
+    def judge(self, off: np.ndarray, *, quantum_s: float = 0.0) -> float:
+        """Count steps (offsets from the expected step) against the lattice they suggest."""
+        return self.judge_steps(off, np.ones(off.shape, bool), np.abs(off), quantum_s=quantum_s)
 
 
 __all__ = ["LatticeCount", "LatticeWatch", "count_lattice_steps", "newest_selected", "step_offsets"]

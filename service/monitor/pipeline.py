@@ -48,6 +48,7 @@ if TYPE_CHECKING:
 OUT_OF_ORDER_S = 1.0  # a frame stamped this far before one read earlier is out of time order
 BUS_GAP_S = 1.0  # no frame at all for this long is a gap of the whole input
 START_SLACK_S = 0.5  # the first window may start this much before the first sample
+PAST_WINDOWS_REASON = "past_every_window"  # skip reason: stamped too far behind to reach a window
 
 
 @dataclass
@@ -85,6 +86,11 @@ class Pipeline:
         self._hold_s = 2.0 * w.hop_s + 5.0
         cap = ring_capacity(self.fs, w.buffer_s, hold_s=self._hold_s, max_ppm=config.clock.max_ppm)
         self._slice_s = max(0.5, min(w.hop_s, self._hold_s / 2.0))
+        # Windows are forced a hop after their end, so none still to come starts more than a
+        # window and a hop before the newest stamp; a frame stamped further back than that and
+        # the rings' hold can reach no window, and is skipped before its clock has to place it
+        # (a log written backwards starts a clock segment every few frames: minutes per hour).
+        self._past_windows_s = w.length_s + self._hold_s
         self._evaluator = WindowEvaluator(config, decoder=self.ingest.dbc)  # the DBC read once
         self._joint = _joint_step(config, self._evaluator)
         self._channel: dict[str, tuple[str, str]] = {}
@@ -127,12 +133,15 @@ class Pipeline:
             edges = [0, *(np.nonzero(np.diff(k))[0] + 1).tolist()]
         edges.append(n)
         for a, b in itertools.pairwise(edges):
-            part = batch if (a == 0 and b == n) else batch.take(slice(a, b))
-            self._note_bus_time(part.timestamp)
-            self._store(self.ingest.feed_screened(part))
+            part = self._note_bus_time(batch if (a == 0 and b == n) else batch.take(slice(a, b)))
+            if len(part):
+                self._store(self.ingest.feed_screened(part))
             self._process(final=False)
 
-    def _note_bus_time(self, ts: np.ndarray) -> None:
+    def _note_bus_time(self, part: FrameBatch) -> FrameBatch:
+        """Advance the bus time over ``part``, note bus gaps and frames out of time order;
+        return ``part`` without the frames that can reach no window (skipped, counted)."""
+        ts = part.timestamp
         prev = self._bus_time
         seq = np.concatenate([[prev], ts]) if math.isfinite(prev) else ts
         d = np.diff(seq)
@@ -140,12 +149,21 @@ class Pipeline:
             self._bus_gaps.append((float(seq[i]), float(seq[i + 1])))
         # Windows are decided on the newest stamp: frames far behind it (a log written per
         # node, or concatenated out of order) may miss theirs. Counted, so a replay says so.
-        lag = np.maximum.accumulate(seq)[:-1] - seq[1:]
+        before = np.empty_like(ts)  # the newest stamp before each frame (-inf: none yet)
+        before[0] = prev
+        before[1:] = ts[:-1]
+        lag = np.maximum.accumulate(before) - ts
         behind = lag > OUT_OF_ORDER_S
-        if behind.any():
-            self.stats.out_of_order += int(behind.sum())
-            self.stats.out_of_order_max_s = max(self.stats.out_of_order_max_s, float(lag.max()))
         self._bus_time = max(prev, float(ts.max()))
+        if not behind.any():
+            return part
+        self.stats.out_of_order += int(behind.sum())
+        self.stats.out_of_order_max_s = max(self.stats.out_of_order_max_s, float(lag.max()))
+        past = lag > self._past_windows_s
+        if not past.any():
+            return part
+        self.stats.skipped[PAST_WINDOWS_REASON] += int(past.sum())
+        return part.take(~past)
 
     def _store(self, timed: TimedBatch) -> None:
         """Put timed samples into their rings (and the speed into its own)."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from service.config import load_config
-from service.monitor.pipeline import Pipeline
+from service.monitor.pipeline import PAST_WINDOWS_REASON, Pipeline
 from service.sinks.base import MemorySink
 from tests.monitor.monitor_frames import (
     IDS,
@@ -63,6 +63,37 @@ def test_one_huge_batch_gives_the_same_windows_as_small_batches() -> None:
     a, _ = _run([frames])
     b, _ = _run(split(frames, 777))
     assert_same_windows(a.windows, b.windows)
+
+
+def test_frames_stamped_past_every_window_are_skipped_before_the_clocks() -> None:
+    """Copies of frames stamped 200 s back (further behind the newest stamp than a window
+    and the rings' hold) can reach no window: they are skipped and counted, and the windows
+    are those of the log without them, bit for bit."""
+    frames, t0 = simulated(0.3, 180.0)
+    at = int(np.searchsorted(frames.timestamp, t0 + 150.0))
+    old = frames.take(slice(at, at + 40))
+    old = old.with_timestamps(old.timestamp - 200.0)
+    mixed = concat([frames.take(slice(0, at)), old, frames.take(slice(at, None))])
+    clean, _ = _run([frames])
+    sink, pipe = _run([mixed])
+    assert [(w.window_end, w.status, w.zeta2) for w in sink.windows] == [
+        (w.window_end, w.status, w.zeta2) for w in clean.windows] and len(clean.windows) >= 10
+    h = pipe.health()
+    assert h.skipped == {PAST_WINDOWS_REASON: 40} and h.out_of_order == 40
+
+
+def test_a_log_written_backwards_reaches_the_clocks_only_while_a_window_could_hold_it() -> None:
+    """Reversed, every frame is early for its clock, which starts a segment every few frames
+    (a backwards hour took minutes). Only the frames within a window and the rings' hold
+    (60 + 25 s) of the first, newest one are placed; the rest are skipped and counted."""
+    frames, _ = simulated(0.3, 150.0)
+    backwards = frames.take(np.arange(len(frames))[::-1])
+    sink, pipe = _run([backwards])
+    reach = CONFIG.window.length_s + 2.0 * CONFIG.window.hop_s + 5.0
+    far = int(np.count_nonzero(backwards.timestamp[0] - backwards.timestamp > reach))
+    assert far > len(frames) // 3
+    assert pipe.health().skipped == {PAST_WINDOWS_REASON: far}
+    assert sink.windows == [] or all(w.status == "invalid" for w in sink.windows)
 
 
 def test_window_pending_until_the_window_is_out() -> None:

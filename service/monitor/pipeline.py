@@ -143,18 +143,17 @@ class Pipeline:
         return ``part`` without the frames that can reach no window (skipped, counted)."""
         ts = part.timestamp
         prev = self._bus_time
-        seq = np.concatenate([[prev], ts]) if math.isfinite(prev) else ts
-        d = np.diff(seq)
-        for i in np.nonzero(d > BUS_GAP_S)[0]:
-            self._bus_gaps.append((float(seq[i]), float(seq[i + 1])))
+        before = np.empty_like(ts)  # the stamp read before each frame (the very first: its own)
+        before[0] = prev if math.isfinite(prev) else ts[0]
+        before[1:] = ts[:-1]
+        for i in np.nonzero(ts - before > BUS_GAP_S)[0]:
+            self._bus_gaps.append((float(before[i]), float(ts[i])))
         # Windows are decided on the newest stamp: frames far behind it (a log written per
         # node, or concatenated out of order) may miss theirs. Counted, so a replay says so.
-        before = np.empty_like(ts)  # the newest stamp before each frame (-inf: none yet)
-        before[0] = prev
-        before[1:] = ts[:-1]
-        lag = np.maximum.accumulate(before) - ts
+        newest = np.maximum.accumulate(before)  # the newest stamp read before each frame
+        lag = newest - ts
         behind = lag > OUT_OF_ORDER_S
-        self._bus_time = max(prev, float(ts.max()))
+        self._bus_time = max(float(newest[-1]), float(ts[-1]))
         if not behind.any():
             return part
         self.stats.out_of_order += int(behind.sum())

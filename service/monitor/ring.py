@@ -134,15 +134,18 @@ class ChannelRing:
         brk_in = np.zeros(n, bool) if breaks is None else np.asarray(breaks, bool)
         use = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
         se = np.zeros(n, np.float32) if t_stderr is None else np.asarray(t_stderr, np.float32)
-        # Keep only the strictly increasing-in-time part that follows what is stored.
+        # Keep only the strictly increasing-in-time part that follows what is stored. (The
+        # usual batch is that already: strictly increasing, so no NaN inside, with finite
+        # ends after the newest stored; told by one comparison, every sample kept.)
         last = self.latest_t
-        keep = np.isfinite(t)
-        if last is not None:
-            keep &= t > last
-        if n > 1:
-            running = np.maximum.accumulate(np.where(keep, t, -np.inf))
-            keep[1:] &= t[1:] > running[:-1]
-        if not keep.all():
+        ordered = (n == 1 or bool((t[1:] > t[:-1]).all())) and math.isfinite(t[0]) and math.isfinite(t[-1])
+        if not (ordered and (last is None or t[0] > last)):
+            keep = np.isfinite(t)
+            if last is not None:
+                keep &= t > last
+            if n > 1:
+                running = np.maximum.accumulate(np.where(keep, t, -np.inf))
+                keep[1:] &= t[1:] > running[:-1]
             self.dropped_non_monotonic += int(n - keep.sum())
             index, t, value, status = index[keep], t[keep], value[keep], status[keep]
             brk_in, use, se = brk_in[keep], use[keep], se[keep]

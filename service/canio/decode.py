@@ -254,7 +254,7 @@ class DbcDecoder:
             if idx.size == 0:
                 continue
             if name == self.speed_message:
-                vals = self.decode_signals(name, batch.data[idx], stats)
+                vals = self.decode_signals(name, np.take(batch.data, idx, axis=0), stats)
                 if self.speed_signal not in vals:  # a DBC without it: ``require`` names this
                     continue
                 v = vals[self.speed_signal]
@@ -267,7 +267,7 @@ class DbcDecoder:
                 plan = self._plan(name)
             if not plan:
                 continue
-            vals = self.decode_signals(name, batch.data[idx], stats)
+            vals = self.decode_signals(name, np.take(batch.data, idx, axis=0), stats)
             ts, q = batch.timestamp[idx], None if queued is None else queued[idx]
             for spec, contract in plan:
                 if contract is not None:  # the contract on the fast path: the columns as decoded

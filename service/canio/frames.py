@@ -65,9 +65,22 @@ class FrameBatch:
         )
 
     def take(self, sel: np.ndarray | slice) -> FrameBatch:
-        """The frames at ``sel``: a boolean mask, indices or a slice."""
-        return FrameBatch(self.timestamp[sel], self.arbitration_id[sel], self.is_extended[sel],
-                          self.dlc[sel], self.data[sel], None if self.is_fd is None else self.is_fd[sel])
+        """The frames at ``sel``: a boolean mask (one per frame), indices or a slice.
+
+        A slice gives views; a mask or indices copies, through ``np.take`` of the frames'
+        positions (numpy's own boolean and fancy indexing of the (n, 8) payload rows costs
+        several times as much)."""
+        if isinstance(sel, slice):
+            return FrameBatch(self.timestamp[sel], self.arbitration_id[sel], self.is_extended[sel],
+                              self.dlc[sel], self.data[sel], None if self.is_fd is None else self.is_fd[sel])
+        sel = np.asarray(sel)
+        if sel.dtype == bool:
+            if sel.shape != self.timestamp.shape:
+                raise IndexError(f"mask of shape {sel.shape} for {len(self)} frames")
+            sel = np.flatnonzero(sel)
+        return FrameBatch(np.take(self.timestamp, sel), np.take(self.arbitration_id, sel),
+                          np.take(self.is_extended, sel), np.take(self.dlc, sel), np.take(self.data, sel, axis=0),
+                          None if self.is_fd is None else np.take(self.is_fd, sel))
 
     def with_timestamps(self, timestamp: np.ndarray) -> FrameBatch:
         return FrameBatch(np.asarray(timestamp, np.float64), self.arbitration_id, self.is_extended,

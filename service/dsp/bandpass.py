@@ -24,6 +24,7 @@ compares all of this with scipy's ``butter`` + ``sosfiltfilt``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
 
 import numpy as np
@@ -138,19 +139,30 @@ def bandpass_zero_phase(x: np.ndarray, fs: float, band: tuple[float, float], ord
 def zero_phase_checked(arr: np.ndarray, fs: float, low: float, high: float, order: int) -> np.ndarray:
     """:func:`bandpass_zero_phase` of a float array already known finite, with a band already
     checked (a caller that checked both spares the second pass over the samples)."""
-    n = arr.shape[-1]
+    result: np.ndarray = zero_phase_rows([arr], fs, low, high, order)[0]
+    return result
+
+
+def zero_phase_rows(rows: Sequence[np.ndarray], fs: float, low: float, high: float, order: int) -> np.ndarray:
+    """:func:`zero_phase_checked` of equally shaped arrays, stacked: the same values as
+    filtering ``np.stack(rows)``, without the copy that stacking them first would make."""
+    n = rows[0].shape[-1]
     pad = min(settling_samples(low, high, fs, order), n - 1)
     if n < 8 or pad < 1:
-        raise EstimationError(f"cannot band-pass a signal of shape {arr.shape}: too short (need >= 8 samples)")
+        raise EstimationError(f"cannot band-pass a signal of shape {rows[0].shape}: too short (need >= 8 samples)")
     m = n + 2 * pad
     nfft = fast_len(m + pad)  # zero-padded: the convolution does not wrap around
     # The odd extension (as sosfiltfilt's padding: it continues the signal's level and slope)
     # written straight into the zero-padded transform buffer: the same values as
-    # concatenating and padding, one copy instead of three.
-    ext = np.zeros((*arr.shape[:-1], nfft))
-    np.subtract(2.0 * arr[..., :1], arr[..., pad:0:-1], out=ext[..., :pad])
-    ext[..., pad:pad + n] = arr
-    np.subtract(2.0 * arr[..., -1:], arr[..., -2:-pad - 2:-1], out=ext[..., pad + n:m])
+    # concatenating and padding, one copy instead of three. Only the padding is zeroed (not
+    # the whole buffer first); and here, not by the transform: numpy's transform pads a
+    # shorter input to nfft row by row, at more cost than these zeros.
+    ext = np.empty((len(rows), *rows[0].shape[:-1], nfft))
+    ext[..., m:] = 0.0
+    for a, e in zip(rows, ext, strict=True):
+        np.subtract(2.0 * a[..., :1], a[..., pad:0:-1], out=e[..., :pad])
+        e[..., pad:pad + n] = a
+        np.subtract(2.0 * a[..., -1:], a[..., -2:-pad - 2:-1], out=e[..., pad + n:m])
     g = _spectral_gain(nfft, low, high, fs, order)
     y = np.fft.irfft(np.fft.rfft(ext, axis=-1) * g, nfft, axis=-1)
     return y[..., pad:pad + n]
@@ -164,4 +176,5 @@ __all__ = [
     "power_response",
     "settling_samples",
     "zero_phase_checked",
+    "zero_phase_rows",
 ]

@@ -43,7 +43,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from service.dsp.bandpass import check_band, fast_len, zero_phase_checked
+from service.dsp.bandpass import check_band, fast_len, zero_phase_rows
 from service.errors import EstimationError
 
 _MIN_SAMPLES = 16
@@ -84,9 +84,12 @@ def default_max_lag(fs: float, band: tuple[float, float]) -> int:
 
 
 def _padded(rows: int, n: int, max_lag: int) -> np.ndarray:
-    """Zeros for ``rows`` series of ``n`` samples, long enough that lags up to ``max_lag`` do
-    not wrap around in :func:`_lagged_sums`; the caller writes the series into ``[:, :n]``."""
-    return np.zeros((rows, fast_len(n + max_lag)))
+    """A buffer for ``rows`` series of ``n`` samples, long enough that lags up to ``max_lag`` do
+    not wrap around in :func:`_lagged_sums`: zero from ``n`` on, the caller writes the series
+    into ``[:, :n]`` (not zeroed first: a pass over the buffer less)."""
+    buf = np.empty((rows, fast_len(n + max_lag)))
+    buf[:, n:] = 0.0
+    return buf
 
 
 def _lagged_sums(padded: np.ndarray, pairs: tuple[tuple[int, int], ...], max_lag: int) -> np.ndarray:
@@ -246,13 +249,12 @@ def band_correlation(
     mask = np.ones(x1.shape, bool) if valid is None else np.asarray(valid, dtype=bool)
     if mask.shape != x1.shape:
         raise EstimationError(f"valid mask shape {mask.shape} does not match signals {x1.shape}")
-    n = int(mask.sum())
+    n = int(np.count_nonzero(mask))
     if n < _MIN_SAMPLES:
         raise EstimationError(f"only {n} valid samples; need at least {_MIN_SAMPLES}")
     low, high = float(band[0]), float(band[1])
     check_band(low, high, fs, order)
-    both = np.stack([_clean(x1, mask, "bogie"), _clean(x2, mask, "body")])  # (finite: _clean)
-    f1, f2 = zero_phase_checked(both, float(fs), low, high, int(order))
+    f1, f2 = zero_phase_rows((_clean(x1, mask, "bogie"), _clean(x2, mask, "body")), float(fs), low, high, int(order))
     run = _run(mask)
     used = (f1[run], f2[run]) if run is not None else (f1[mask], f2[mask])  # (views of one run)
     s11 = float(used[0] @ used[0])

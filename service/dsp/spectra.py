@@ -117,16 +117,21 @@ def welch_spectra(x: np.ndarray, y: np.ndarray, fs: float, *, nperseg: int, nove
                   window: str = "hann") -> WelchSpectra:
     """Auto and cross spectra of x and y from one batched FFT of all their segments."""
     step = nperseg - noverlap
-    both = np.stack([x, y])
     if step == nperseg:  # segments side by side: a reshape of the same samples
-        k = (both.shape[-1] - nperseg) // step + 1
-        segs = both[:, :k * nperseg].reshape(2, k, nperseg)
+        k = (x.shape[-1] - nperseg) // step + 1
+        segs = [a[:k * nperseg].reshape(k, nperseg) for a in (x, y)]
     else:
-        segs = np.lib.stride_tricks.sliding_window_view(both, nperseg, axis=-1)[:, ::step]
+        segs = [np.lib.stride_tricks.sliding_window_view(a, nperseg)[::step] for a in (x, y)]
     w, scale, f = _segment_constants(window, nperseg, float(fs))
-    k = segs.shape[1]
-    # (np.mean is the sum over the axis divided by the count: the same values without its wrappers)
-    spec = np.fft.rfft((segs - np.add.reduce(segs, axis=-1, keepdims=True) / nperseg) * w, axis=-1)
+    k = segs[0].shape[0]
+    # Each segment less its mean, times the window, written into one array for the batched
+    # transform (no stacked copy of the signals first). (np.mean is the sum over the axis
+    # divided by the count: the same values without its wrappers.)
+    tapered = np.empty((2, k, nperseg))
+    for seg, out in zip(segs, tapered, strict=True):
+        np.subtract(seg, np.add.reduce(seg, axis=-1, keepdims=True) / nperseg, out=out)
+    tapered *= w
+    spec = np.fft.rfft(tapered, axis=-1)
     sx, sy = spec[0], spec[1]
     power = np.add.reduce(spec.real**2 + spec.imag**2, axis=1) / k
     gxy = np.add.reduce(np.conj(sx) * sy, axis=0) / k * scale

@@ -73,6 +73,22 @@ def test_rows_are_filtered_independently() -> None:
     np.testing.assert_allclose(both[1], bandpass_zero_phase(x[1], FS, (5.0, 12.0)), atol=1e-12)
 
 
+def test_rows_filtered_unstacked_equal_the_padded_odd_extension_exactly() -> None:
+    """zero_phase_rows (band_correlation's channels written straight into a transform buffer
+    of which only the padding is zeroed) gives bit for bit the filter of the rows' odd
+    extension concatenated and zero-padded."""
+    from service.dsp.bandpass import _spectral_gain, zero_phase_rows
+
+    rng = np.random.default_rng(5)
+    x = rng.standard_normal((2, 3001))
+    pad = settling_samples(5.0, 12.0, FS, 4)
+    nfft = fast_len(x.shape[1] + 3 * pad)
+    ext = np.concatenate([2.0 * x[:, :1] - x[:, pad:0:-1], x, 2.0 * x[:, -1:] - x[:, -2:-pad - 2:-1]], axis=1)
+    padded = np.concatenate([ext, np.zeros((2, nfft - ext.shape[1]))], axis=1)
+    want = np.fft.irfft(np.fft.rfft(padded, axis=-1) * _spectral_gain(nfft, 5.0, 12.0, FS, 4), nfft, axis=-1)
+    np.testing.assert_array_equal(zero_phase_rows((x[0], x[1]), FS, 5.0, 12.0, 4), want[:, pad:pad + x.shape[1]])
+
+
 def test_settling_time_of_the_5_12_hz_bandpass() -> None:
     m = settling_samples(5.0, 12.0, FS, 4)
     assert 20 < m < 200  # a few periods of 5 Hz: measured value printed on failure

@@ -89,6 +89,23 @@ def test_batched_welch_equals_scipys_welch_and_csd(nperseg: int, noverlap: int) 
     assert w.n_segments == 1 + (x.size - nperseg) // (nperseg - noverlap)
 
 
+def test_welch_of_unstacked_signals_is_the_stacked_formula_exactly() -> None:
+    """welch_spectra tapers each signal's segments straight into the transform's input (no
+    stacked copy of x and y): bit for bit the spectra of the stacked segments."""
+    rng = np.random.default_rng(4)
+    x, y = rng.standard_normal(5000), rng.standard_normal(5000)
+    w = welch_spectra(x, y, FS, nperseg=256, noverlap=0)
+    k = 5000 // 256
+    segs = np.stack([x, y])[:, :k * 256].reshape(2, k, 256)
+    win = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(256) / 256)
+    spec = np.fft.rfft((segs - np.mean(segs, axis=-1, keepdims=True)) * win, axis=-1)
+    scale = np.full(129, 2.0 / (FS * float(np.sum(win * win))))
+    scale[0] /= 2.0
+    scale[-1] /= 2.0
+    np.testing.assert_array_equal(w.gxx, np.sum(spec[0].real**2 + spec[0].imag**2, axis=0) / k * scale)
+    np.testing.assert_array_equal(w.gxy, np.sum(np.conj(spec[0]) * spec[1], axis=0) / k * scale)
+
+
 def test_window_lag_factor_is_the_windows_autocorrelation() -> None:
     # rectangular: Bendat & Piersol's 1 - lag/T exactly, fractional lags included
     for lag in (0.0, 3.0, 10.5, 64.0):

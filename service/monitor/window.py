@@ -117,6 +117,8 @@ class _Brackets:
     """Per grid point, the sample pair (ic, ic + 1) around it and whether it may be bridged."""
 
     ic: np.ndarray  # int64, the sample at or before each grid point (clipped to [0, n - 2])
+    t0: np.ndarray  # t[ic], float64
+    t1: np.ndarray  # t[ic + 1]
     inside: np.ndarray | None  # bool: t[0] <= grid point < t[-1]; None: every point is
     covered: np.ndarray  # bool
     pair_ok: np.ndarray  # bool per sample pair: contiguous enough to interpolate
@@ -150,21 +152,25 @@ def _brackets(samples: RingSlice, grid_t: np.ndarray, max_gap: int) -> _Brackets
     # ic: the sample at or before each grid point (searchsorted(t, grid, "right") - 1), from
     # np.interp's fractional position: it walks the sorted grid with a guess, 3x faster than
     # a binary search per point; the two corrections undo its rounding at sample instants
-    # (t[1:][ic] is t[ic + 1]: ic <= n - 2). A block's grid usually lies inside its samples
-    # (two each side): then no point needs the inside test.
+    # (t[1:][ic] is t[ic + 1]: ic <= n - 2). Their instants, gathered for the test, are the
+    # interpolation's too unless a point moved. A block's grid usually lies inside its
+    # samples (two each side): then no point needs the inside test.
     whole = grid_t.shape[0] > 0 and t[0] <= grid_t[0] and grid_t[-1] < t[-1]
     inside = None if whole else (grid_t >= t[0]) & (grid_t < t[-1])
     # (np.minimum/np.maximum: np.clip's result without its Python wrappers)
     ic = np.minimum(np.maximum(np.interp(grid_t, t, np.arange(n, dtype=float)).astype(np.int64), 0), n - 2)
-    up, down = t[1:][ic] <= grid_t, t[ic] > grid_t
+    t0, t1 = t[ic], t[1:][ic]
+    up, down = t1 <= grid_t, t0 > grid_t
     if inside is not None:
         up &= inside
         down &= inside
-    ic += up
-    ic -= down
-    np.minimum(np.maximum(ic, 0, out=ic), n - 2, out=ic)
+    if up.any() or down.any():
+        ic += up
+        ic -= down
+        np.minimum(np.maximum(ic, 0, out=ic), n - 2, out=ic)
+        t0, t1 = t[ic], t[1:][ic]
     covered = pair_ok[ic] if inside is None else inside & pair_ok[ic]
-    return _Brackets(ic=ic, inside=inside, covered=covered, pair_ok=pair_ok, unit=same & (step == 1))
+    return _Brackets(ic=ic, t0=t0, t1=t1, inside=inside, covered=covered, pair_ok=pair_ok, unit=same & (step == 1))
 
 
 def grid_coverage(samples: RingSlice, grid_t: np.ndarray, *, max_gap: int = 2) -> np.ndarray:
@@ -206,10 +212,10 @@ def interpolate_channel(
     if method not in ("linear", "cubic"):
         raise ValueError(f"unknown interpolation method {method!r}")
     br = _brackets(samples, grid_t, max_gap)
-    t, v, ic, covered = samples.t, samples.value, br.ic, br.covered
-    t0, v0 = t[ic], v[ic]
-    dt = t[1:][ic] - t0  # (t[1:][ic] is t[ic + 1]: ic <= n - 2)
-    dv = v[1:][ic] - v0
+    v, ic, covered = samples.value, br.ic, br.covered
+    t0, v0 = br.t0, v[ic]
+    dt = br.t1 - t0
+    dv = v[1:][ic] - v0  # (v[1:][ic] is v[ic + 1]: ic <= n - 2)
     if m and float(dt.min()) > 0.0:  # instants strictly increasing (a ring's): no guard needed
         u = grid_t - t0
         u /= dt
@@ -267,10 +273,15 @@ def fill_uncovered(values: np.ndarray, covered: np.ndarray) -> np.ndarray:
         return values
     if not covered.any():
         return np.zeros_like(values)
-    known = np.flatnonzero(covered)
     gaps = np.flatnonzero(~covered)
+    # The line across each gap runs between the covered points on either side of it: those
+    # alone are all np.interp reads of the covered points (the same values as handing it
+    # every covered point, without gathering them all). Each point on its own: only the gaps.
+    near = np.union1d(gaps - 1, gaps + 1)
+    near = near[(near >= 0) & (near < values.shape[0])]
+    near = near[covered[near]]
     out = values.copy()
-    out[gaps] = np.interp(gaps, known, values[known])  # (each point on its own: only the gaps)
+    out[gaps] = np.interp(gaps, near, values[near])
     return out
 
 

@@ -107,6 +107,20 @@ def test_fill_is_the_line_between_covered_neighbours_and_keeps_the_rest() -> Non
     np.testing.assert_array_equal(fill_uncovered(values, covered), expect)
 
 
+@pytest.mark.parametrize("uncovered", [[0, 1, 2, 50, 51, 298, 299], [7], [150], list(range(1, 300))])
+def test_fill_of_a_few_gaps_reads_only_their_neighbours_and_is_the_same_line(uncovered: list[int]) -> None:
+    """fill_uncovered hands np.interp only the covered points next to each gap (runs at the
+    edges, a single covered point left): bit for bit the line through every covered point."""
+    from service.monitor.window import fill_uncovered
+
+    values = np.random.default_rng(7).normal(size=300)
+    covered = np.ones(300, bool)
+    covered[uncovered] = False
+    k = np.arange(300)
+    expect = np.where(covered, values, np.interp(k, k[covered], values[covered]))
+    np.testing.assert_array_equal(fill_uncovered(values, covered), expect)
+
+
 @pytest.mark.parametrize("method", ["linear", "cubic"])
 def test_an_empty_grid_aligns_to_nothing(method: str) -> None:
     idx = np.arange(50)

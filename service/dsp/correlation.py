@@ -111,11 +111,11 @@ def _run(valid: np.ndarray) -> slice | None:
     """The true samples of ``valid`` as one slice when they form one unbroken run (the usual
     window: its edges and nothing else masked), else None. Sums over the slice's view are
     sums over the masked samples without gathering them."""
-    if valid.shape[0] == 0 or not valid.any():
+    n = int(np.count_nonzero(valid))
+    if n == 0:
         return None
-    a = int(valid.argmax())
-    b = valid.shape[0] - int(valid[::-1].argmax())
-    return slice(a, b) if int(np.count_nonzero(valid)) == b - a else None
+    a = int(valid.argmax())  # the first true sample: the n true ones are one run iff they follow it
+    return slice(a, a + n) if bool(valid[a:a + n].all()) else None
 
 
 def correlation_stderr(

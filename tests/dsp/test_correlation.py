@@ -232,6 +232,9 @@ def test_pairs_per_lag_of_one_unbroken_run_are_n_minus_lag() -> None:
     valid = np.zeros(5000, bool)
     valid[89:-89] = True
     assert _run(valid) == slice(89, 5000 - 89) and _run(np.r_[valid, False, True]) is None
+    assert _run(np.zeros(0, bool)) is None and _run(np.zeros(7, bool)) is None
+    assert _run(np.r_[False, True, False]) == slice(1, 2) and _run(np.r_[False, False, True, True]) == slice(2, 4)
+    assert _run(np.r_[True, False, True]) is None and _run(np.ones(5, bool)) == slice(0, 5)
     rows = _padded(1, valid.shape[0], 686)
     rows[0, :valid.shape[0]] = valid
     c = _lagged_sums(rows, ((0, 0),), 686)[0]

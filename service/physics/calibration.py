@@ -17,7 +17,7 @@ over the band) near zero and for ρ > 0, joined by a smooth blend over ``blend_r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -116,6 +116,7 @@ class SignedMapping:
     table_zeta2: np.ndarray
     valid_rho: tuple[float, float]
     source: str
+    _lookup: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)  # the tables, for np.interp
 
     def __post_init__(self) -> None:
         r, z = np.asarray(self.table_rho, float), np.asarray(self.table_zeta2, float)
@@ -123,6 +124,10 @@ class SignedMapping:
             raise EstimationError("mapping table must be two 1-D arrays of equal length")
         if np.any(np.diff(r) <= 0) or np.any(np.diff(z) <= 0):
             raise EstimationError(f"mapping {self.source} is not strictly monotone; check its constants")
+        # np.interp copies a read-only table on every call (it asks for writeable inputs):
+        # ~0.1 M instructions a window for these 6000 points. So the public tables are
+        # read-only and the lookups read private writeable twins that nothing else sees.
+        object.__setattr__(self, "_lookup", (r.copy(), z.copy()))
         r.setflags(write=False)
         z.setflags(write=False)
         object.__setattr__(self, "table_rho", r)
@@ -207,13 +212,13 @@ class SignedMapping:
     def zeta2(self, rho: float | np.ndarray) -> float | np.ndarray:
         """ζ2 for a signed ρ; clipped to the valid range (check ``in_range``); NaN stays NaN."""
         r = np.clip(np.asarray(rho, dtype=float), *self.valid_rho)
-        out = np.interp(r, self.table_rho, self.table_zeta2)
+        out = np.interp(r, *self._lookup)
         out = np.where(np.isnan(r), np.nan, out)
         return float(out) if np.ndim(out) == 0 else out
 
     def rho(self, zeta2: float | np.ndarray) -> float | np.ndarray:
         """Inverse (ρ this mapping expects for a ζ2), for plots and alarm thresholds."""
-        out = np.interp(np.asarray(zeta2, dtype=float), self.table_zeta2, self.table_rho)
+        out = np.interp(np.asarray(zeta2, dtype=float), self._lookup[1], self._lookup[0])
         return float(out) if np.ndim(out) == 0 else out
 
     def in_range(self, rho: float | np.ndarray) -> bool | np.ndarray:

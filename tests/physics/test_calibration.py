@@ -75,6 +75,22 @@ def test_mapping_is_monotone_continuous_and_clipped(mapping: SignedMapping) -> N
 
 
 @pytest.mark.parametrize("mapping", [SignedMapping.paper(), SignedMapping.for_vehicle(8.2)], ids=["paper", "model"])
+def test_lookups_read_writeable_twins_of_the_read_only_tables(mapping: SignedMapping) -> None:
+    """np.interp copies a read-only table on every call: the lookups read private writeable
+    copies, the same values, while the public tables stay read-only."""
+    assert not mapping.table_rho.flags.writeable and not mapping.table_zeta2.flags.writeable
+    r, z = mapping._lookup
+    assert r.flags.writeable and z.flags.writeable
+    assert not np.shares_memory(r, mapping.table_rho) and not np.shares_memory(z, mapping.table_zeta2)
+    rho = np.linspace(-1.0, 1.0, 501)
+    lo, hi = mapping.valid_rho
+    np.testing.assert_array_equal(mapping.zeta2(rho),
+                                  np.interp(np.clip(rho, lo, hi), mapping.table_rho, mapping.table_zeta2))
+    zeta = np.linspace(0.01, 2.5, 301)
+    np.testing.assert_array_equal(mapping.rho(zeta), np.interp(zeta, mapping.table_zeta2, mapping.table_rho))
+
+
+@pytest.mark.parametrize("mapping", [SignedMapping.paper(), SignedMapping.for_vehicle(8.2)], ids=["paper", "model"])
 def test_seized_damper_never_reads_healthy(mapping: SignedMapping) -> None:
     for zeta2 in (0.5, 0.6, 0.8, 1.0, 1.5):
         rho = rho_frf(8.2, zeta2)

@@ -116,7 +116,7 @@ class SignedMapping:
     table_zeta2: np.ndarray
     valid_rho: tuple[float, float]
     source: str
-    _lookup: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)  # the tables, for np.interp
+    _lookup: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)  # the tables, for np.interp
 
     def __post_init__(self) -> None:
         r, z = np.asarray(self.table_rho, float), np.asarray(self.table_zeta2, float)

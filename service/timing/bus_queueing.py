@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.timing.masks import some, steps_after
+from service.timing.masks import count, some, steps_after
 from service.timing.tuning import DEFAULT_TUNING, ClockTuning
 
 
@@ -61,7 +61,7 @@ class SerialBus:
         start = 0 if math.isfinite(self._last) else 1
         gaps = every[start:]
         self.intervals += gaps.size
-        self.close += int(np.count_nonzero(gaps < self.tuning.serial_floor_s))
+        self.close += count(gaps < self.tuning.serial_floor_s)
         wide = gaps >= self.tuning.serial_floor_s
         if some(wide):  # (their minimum where the mask holds, not a gather of them)
             shortest = float(np.minimum.reduce(gaps, where=wide, initial=math.inf))

@@ -53,7 +53,7 @@ from service.timing.events import (
 )
 from service.timing.fit import ClockFit
 from service.timing.held import HeldPart, HeldSamples
-from service.timing.masks import every, some
+from service.timing.masks import count, every, some
 from service.timing.poll import POLLED_MODE
 from service.timing.poll_history import PolledHistory
 from service.timing.receiver import ReceiverEvidence, ReceiverProfile, receiver_profile
@@ -72,7 +72,7 @@ def _all_valid(ts: np.ndarray, counter: np.ndarray) -> bool:
     (a negative one sets the sign; one above 255 a higher bit). False: judge them one by one."""
     if counter.dtype.kind not in "iu":
         return False
-    return (int(np.count_nonzero(np.isfinite(ts))) == ts.shape[0]
+    return (count(np.isfinite(ts)) == ts.shape[0]
             and int(np.bitwise_or.reduce(counter)) & ~COUNTER_MASK == 0)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.fit import ClockFit
-from service.timing.masks import every, some
+from service.timing.masks import count, every, some
 
 _NEVER = -(2**62)
 
@@ -403,7 +403,7 @@ def envelope_moved(residual: np.ndarray, early: np.ndarray, *, history: int, win
     """Per frame after the first ``history`` (context from earlier batches): were the last
     ``window`` frames all later than ``lifted_s``, or any of them impossibly early?"""
     n = residual.shape[0]
-    if np.count_nonzero(residual[max(history - window + 1, 0):] > lifted_s) < window:
+    if count(residual[max(history - window + 1, 0):] > lifted_s) < window:
         # Fewer frames later than that than a window holds, among all the windows read (the
         # usual case, outside congestion): none of them can be lifted.
         lifted = np.zeros(max(n - history, 0), bool)

@@ -22,7 +22,7 @@ import numpy as np
 
 from service.errors import EstimationError
 from service.timing.bins import BinEdges, bin_edges
-from service.timing.masks import every
+from service.timing.masks import count, every
 from service.timing.order_stats import median as _median
 
 _REJECT_SIGMAS = 4.0
@@ -136,7 +136,7 @@ def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     mad = _median(np.abs(res))
     lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
     keep = np.abs(res) <= lim
-    return keep if np.count_nonzero(keep) >= 4 else np.ones(k.shape[0], bool)
+    return keep if count(keep) >= 4 else np.ones(k.shape[0], bool)
 
 
 @dataclass(frozen=True)
@@ -188,7 +188,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
     """
     lo, mid, n1 = bins.spacing_low, bins.spacing_mid, bins.count + 1.0
     ok = np.isfinite(lo) & np.isfinite(mid) & (mid > 0)
-    n_ok = int(np.count_nonzero(ok))
+    n_ok = count(ok)
     if n_ok == ok.size:  # every bin has its spacings, the usual case: nothing to gather
         n1_ok = n1
     else:
@@ -204,7 +204,7 @@ def bin_envelope(bins: BinEdges, *, previous_mode: str | None = None, quantised:
         doubt = 1.0 / np.sqrt(shape.size)
     elif n_ok < 3:
         lo, mid = bins.spacing_low, bins.spacing_mid
-        if np.count_nonzero((lo == 0) & (mid == 0)) >= 3:
+        if count((lo == 0) & (mid == 0)) >= 3:
             # Every delay the same (stamps on the sampling grid): minimum = median = edge.
             return Envelope(bins.minimum, "minimum", 0.0, 0.0)
         return Envelope(bins.edge, "extrapolated", float("nan"), float("inf"))
@@ -252,7 +252,7 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
     slope, a, kbar, s2, sxx = period_guess, 0.0, 0.0, np.inf, 0.0
     lim = np.inf
     for _ in range(5):
-        nk = int(np.count_nonzero(keep))
+        nk = count(keep)
         ww, kk, ee = (w, kc, e) if nk == nb else (w[keep], kc[keep], e[keep])
         # (np.add.reduce: the sums of .sum(), without its wrapper)
         w_sum = np.add.reduce(ww)
@@ -284,10 +284,10 @@ def fit_bin_edges(bins: BinEdges, *, period_guess: float, period_prior: tuple[fl
         mad = _median(np.abs(res_kept - _median(res_kept)))
         lim = max(_REJECT_SIGMAS * 1.4826 * mad, _SCATTER_FLOOR_S)
         new = np.abs(res) <= lim
-        if np.count_nonzero(new) < 4 or every(new == keep):
+        if count(new) < 4 or every(new == keep):
             break
         keep = new
-    nk = int(np.count_nonzero(keep))
+    nk = count(keep)
     ww = w[keep]
     if nk >= 4 and np.isfinite(s2):
         w_total = np.add.reduce(ww)

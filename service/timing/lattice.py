@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK
-from service.timing.masks import some, steps_after
+from service.timing.masks import count, some, steps_after
 from service.timing.order_stats import quantile
 
 
@@ -47,7 +47,7 @@ def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> La
     lie between multiples."""
     r = offsets - np.rint(offsets / spacing) * spacing
     on = np.abs(r) < tol_s
-    return LatticeCount(int(np.count_nonzero(on & (np.abs(offsets) >= tol_s))), int(np.count_nonzero(~on)))
+    return LatticeCount(count(on & (np.abs(offsets) >= tol_s)), count(~on))
 
 
 def newest_selected(values: np.ndarray, mask: np.ndarray, count: int) -> np.ndarray:
@@ -113,7 +113,7 @@ class LatticeWatch:
         steps are gathered only when a lattice is tested, and no more jumps than are remembered."""
         if self.spacing_s:
             return self.spacing_s
-        n_steps = int(np.count_nonzero(consecutive))
+        n_steps = count(consecutive)
         if not n_steps:
             return self.spacing_s
         a = math.exp(-n_steps / self.memory)

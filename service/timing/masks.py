@@ -1,25 +1,37 @@
-"""Whether all or any of a mask is set, and steps between consecutive values, for the
-checks a node clock makes on every batch.
+"""Whether all or any of a mask is set, how many are, and steps between consecutive values,
+for the checks a node clock makes on every batch.
 
 ``ndarray.all()`` and ``.any()`` pass through numpy's Python-level reduction wrappers,
-several times the cost of ``np.count_nonzero``, which gives the same answer (nonzero is
-true; an empty mask is all set and none of it is). A clock asks a dozen such questions of
-a few dozen frames per call, so the overhead, not the work, is what they cost.
+several times the cost of counting the nonzero values, which gives the same answer (nonzero
+is true; an empty mask is all set and none of it is). ``np.count_nonzero`` itself is a
+Python wrapper (and an ``__array_function__`` dispatch) around the C count: these call the
+C function directly where numpy keeps it (numpy >= 2). A clock asks a few dozen such
+questions per batch, so the overhead, not the work, is what they cost.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+try:  # (numpy >= 2: what ``np.count_nonzero(a)`` calls for a whole array)
+    from numpy._core.multiarray import count_nonzero as _count_nonzero
+except ImportError:  # pragma: no cover - numpy 1.x: the public function
+    _count_nonzero = np.count_nonzero
+
+
+def count(mask: np.ndarray) -> int:
+    """``int(np.count_nonzero(mask))``."""
+    return int(_count_nonzero(mask))
+
 
 def every(mask: np.ndarray) -> bool:
     """``bool(mask.all())``."""
-    return int(np.count_nonzero(mask)) == mask.size
+    return int(_count_nonzero(mask)) == mask.size
 
 
 def some(mask: np.ndarray) -> bool:
     """``bool(mask.any())``."""
-    return int(np.count_nonzero(mask)) > 0
+    return int(_count_nonzero(mask)) > 0
 
 
 def steps_after(x: np.ndarray, before: float | None) -> np.ndarray:
@@ -33,4 +45,4 @@ def steps_after(x: np.ndarray, before: float | None) -> np.ndarray:
     return out
 
 
-__all__ = ["every", "some", "steps_after"]
+__all__ = ["count", "every", "some", "steps_after"]

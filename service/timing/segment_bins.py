@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from service.timing.bins import BinEdges, bin_edges, bin_edges_of_runs
-from service.timing.masks import every, some, steps_after
+from service.timing.masks import count, every, some, steps_after
 from service.timing.poll_history import PolledHistory
 
 
@@ -90,7 +90,7 @@ class SegmentBins:
             if len(self.bins) > self.min_fit_bins:
                 stale = self.bins.centre < last_index - span
                 stale[-self.min_fit_bins:] = False
-                n_stale = int(np.count_nonzero(stale))
+                n_stale = count(stale)
                 if n_stale and every(stale[:n_stale]):  # the oldest bins (centres increase): a slice
                     self.bins = self.bins.tail(n_stale)
                 elif n_stale:

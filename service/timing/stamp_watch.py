@@ -20,6 +20,7 @@ import numpy as np
 
 from service.timing.events import StampSteps, poll_slips, refine_quantum, stamp_steps, timestamp_quantum
 from service.timing.lattice import LatticeWatch
+from service.timing.masks import count
 from service.timing.receiver import ReceiverEvidence
 from service.timing.samples import ClockStats
 from service.timing.tuning import ClockTuning
@@ -91,9 +92,9 @@ class StampWatch:
         tol = self.tuning.shared_stamp_s
         prev, self._prev_frame = self._prev_frame, (float(ts[-1]), int(counter[-1]))
         distinct = counter[1:] != counter[:-1]
-        n = int(np.count_nonzero(distinct))
+        n = count(distinct)
         close = np.abs(ts[1:] - ts[:-1]) < tol if n else distinct
-        shared = int(np.count_nonzero(close if n == distinct.size else close & distinct))  # (all distinct: usual)
+        shared = count(close if n == distinct.size else close & distinct)  # (all distinct: usual)
         if prev is not None and int(counter[0]) != prev[1]:  # the step from the last frame before
             n += 1
             shared += abs(float(ts[0]) - prev[0]) < tol
@@ -153,7 +154,7 @@ class StampWatch:
         r = (ts - self._grid_t0) * self.fs
         self._grid_seen += ts.size
         off = np.abs(r - np.rint(r)) * self.period > self.tuning.grid_tol_s
-        self._grid_off += int(np.count_nonzero(off))
+        self._grid_off += count(off)
         if self._off_grid():
             if self.stats.grid_stamped:
                 self.stats.grid_stamped = 0

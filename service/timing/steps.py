@@ -16,7 +16,7 @@ import numpy as np
 from service.timing.bins import BinEdges
 from service.timing.events import envelope_moved, envelope_step
 from service.timing.fit import ClockFit
-from service.timing.masks import every, some
+from service.timing.masks import count, every, some
 
 
 class SuspectWatch:
@@ -65,7 +65,7 @@ class SuspectWatch:
         # lifted minimum is left to the bin detector rather than flagged here.
         lifted = max(7.0 * inv_f0 / (self.window + 1) + max(1.25 * fit.reject_limit_s, step_floor_s),
                      0.5 * max_jitter_s)
-        late = np.count_nonzero(tail_r[max(history - keep, 0):] > lifted) + np.count_nonzero(res > lifted)
+        late = count(tail_r[max(history - keep, 0):] > lifted) + count(res > lifted)
         if not (some(early) or some(tail_e)) and late < self.window:
             # (``envelope_moved``'s usual case, told on the frames before and these apart: no
             # frame early, fewer later than the lift than a window holds: none moved)

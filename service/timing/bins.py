@@ -12,7 +12,7 @@ estimators judge the law's shape and serve quantised stamps.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
@@ -35,6 +35,10 @@ class BinEdges:
     skewness of the residuals, ``spacing_low`` the mean gap between the 7 lowest
     residuals, ``spacing_mid`` the mean gap between 7 residuals from the 25 % quantile
     (nan for small bins), ``q50``/``q99`` quantiles above the edge.
+
+    The tables made here keep their float columns as the rows of one ``block`` (in
+    ``_FLOAT_COLUMNS`` order): a fit span's table is extended, slid and filtered once per
+    closed bin, as one array rather than eleven (``block`` None: the columns are their own).
     """
 
     centre: np.ndarray  # float64 mean index of the bin's points (absolute index)
@@ -50,24 +54,36 @@ class BinEdges:
     q50: np.ndarray
     q99: np.ndarray
     t_origin: float
+    block: np.ndarray | None = field(default=None, repr=False, compare=False)  # (11, bins) float64, or None
 
     def __len__(self) -> int:
         return int(self.centre.shape[0])
+
+    @staticmethod
+    def of_block(block: np.ndarray, count: np.ndarray, t_origin: float) -> BinEdges:
+        """The table whose float columns are the rows of ``block`` (``_FLOAT_COLUMNS`` order)."""
+        centre, edge, minimum, median, mean, spread, skew_q, spacing_low, spacing_mid, q50, q99 = block
+        return BinEdges(centre, edge, minimum, median, mean, spread, skew_q, spacing_low, spacing_mid, count, q50,
+                        q99, t_origin, block)
+
+    def rows(self) -> np.ndarray:
+        """The float columns as one (11, bins) array (``block``, or the columns stacked)."""
+        if self.block is not None:
+            return self.block
+        return np.array([getattr(self, f) for f in _FLOAT_COLUMNS], np.float64)
 
     @staticmethod
     def concat(parts: list[BinEdges], t_origin: float) -> BinEdges:
         """Join tables (re-referenced to ``t_origin``)."""
         parts = [p for p in parts if len(p)]
         if not parts:
-            e = np.empty(0)
-            return BinEdges(e, e, e, e, e, e, e, e, e, np.empty(0, np.int64), e, e, t_origin)
-        cols = {f: np.concatenate([getattr(p, f) for p in parts]) for f in _BIN_COLUMNS}
+            return BinEdges.of_block(np.empty((len(_FLOAT_COLUMNS), 0)), np.empty(0, np.int64), t_origin)
+        block = np.concatenate([p.rows() for p in parts], axis=1)
         shifts = {p.t_origin - t_origin for p in parts}
         shift = shifts.pop() if len(shifts) == 1 else np.concatenate(
             [np.full(len(p), p.t_origin - t_origin) for p in parts])  # (one origin: a scalar, the same sums)
-        for f in _TIME_COLUMNS:
-            cols[f] = cols[f] + shift
-        return BinEdges(**cols, t_origin=t_origin)
+        block[_TIME_ROWS] += shift  # (the time columns' rows: each value plus its shift)
+        return BinEdges.of_block(block, np.concatenate([p.count for p in parts]), t_origin)
 
     def extend(self, new: BinEdges) -> BinEdges:
         """``concat([self, new], self.t_origin)`` for a table that came out of ``concat`` (or
@@ -75,21 +91,21 @@ class BinEdges:
         table again (a second shift of 0.0 changes no bit; the first turned -0.0 into 0.0)."""
         if new.t_origin != self.t_origin:
             return BinEdges.concat([self, new], self.t_origin)
-        times = {f: getattr(new, f) + 0.0 for f in _TIME_COLUMNS}  # (concat's shift, one origin: a scalar)
-        return BinEdges(**{f: np.concatenate([getattr(self, f), times.get(f, getattr(new, f))])
-                           for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+        block = np.concatenate([self.rows(), new.rows()], axis=1)
+        block[_TIME_ROWS, len(self):] += 0.0  # (concat's shift of new's times, one origin: a scalar)
+        return BinEdges.of_block(block, np.concatenate([self.count, new.count]), self.t_origin)
 
     def take(self, keep: np.ndarray) -> BinEdges:
-        return BinEdges(**{f: getattr(self, f)[keep] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+        return BinEdges.of_block(self.rows()[:, keep], self.count[keep], self.t_origin)
 
     def tail(self, start: int) -> BinEdges:
         """The bins from ``start`` on (views of these columns)."""
-        return BinEdges(**{f: getattr(self, f)[start:] for f in _BIN_COLUMNS}, t_origin=self.t_origin)
+        return BinEdges.of_block(self.rows()[:, start:], self.count[start:], self.t_origin)
 
 
-_BIN_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid",
-                "count", "q50", "q99")
-_TIME_COLUMNS = ("edge", "minimum", "median", "mean")  # times relative to t_origin (the rest are not)
+_FLOAT_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid",
+                  "q50", "q99")  # (the rows of a table's block)
+_TIME_ROWS = slice(1, 5)  # edge, minimum, median, mean: times relative to t_origin (the rest are not)
 _LOW_MEAN_FRACTION = 0.9  # the "mean" column averages this lowest fraction of a bin
 _SPACINGS = 6  # gaps averaged for the spacing statistics
 
@@ -272,10 +288,8 @@ def _table(rows: np.ndarray, centre: np.ndarray, count: np.ndarray, t_origin: fl
     """The table of bins whose residuals are ``rows`` (unsorted; sorted here, in place)."""
     rows.sort(axis=1)
     edge, q50, q99, sp_lo, sp_mid, med, skew_q, spread, mean = _edges_of_sorted_rows(rows, count, edge_fraction)
-    return BinEdges(centre=centre, edge=edge, minimum=rows[:, 0].copy(), median=med, mean=mean, spread=spread,
-                    skew_q=skew_q,
-                    spacing_low=sp_lo, spacing_mid=sp_mid, count=count.astype(np.int64), q50=q50, q99=q99,
-                    t_origin=t_origin)
+    block = np.concatenate([centre, edge, rows[:, 0], med, mean, spread, skew_q, sp_lo, sp_mid, q50, q99])
+    return BinEdges.of_block(block.reshape(len(_FLOAT_COLUMNS), centre.shape[0]), count.astype(np.int64), t_origin)
 
 
 __all__ = ["BinEdges", "bin_edges", "bin_edges_of_runs"]

@@ -114,3 +114,51 @@ def test_bin_edges_of_runs_equal_bin_edges() -> None:
         assert [f for f in ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low",
                             "spacing_mid", "count", "q50", "q99")
                 if getattr(got, f).tobytes() != getattr(want, f).tobytes()] == [], t
+
+
+_COLUMNS = ("centre", "edge", "minimum", "median", "mean", "spread", "skew_q", "spacing_low", "spacing_mid", "count",
+            "q50", "q99")
+_TIMES = ("edge", "minimum", "median", "mean")
+
+
+def _columns(b: BinEdges) -> dict[str, np.ndarray]:
+    return {f: getattr(b, f) for f in _COLUMNS}
+
+
+def _own_columns(b: BinEdges) -> BinEdges:
+    """The same table with columns of its own (no block), as a caller may make one."""
+    return BinEdges(**{f: getattr(b, f).copy() for f in _COLUMNS}, t_origin=b.t_origin)
+
+
+def test_block_tables_extend_slide_and_filter_as_their_columns() -> None:
+    """``extend``, ``concat``, ``tail`` and ``take`` of tables kept as one block give the
+    floats each column's own concatenation, shift and selection give (-0.0 times shifted
+    to 0.0 as ``+ shift`` does), for tables with a block or without."""
+    rng = np.random.default_rng(11)
+    for t in range(60):
+        parts = []
+        for _ in range(3):
+            nb = int(rng.integers(1, 8))
+            counts = np.full(nb, int(rng.integers(8, 60)))
+            k = int(rng.integers(0, 10**5)) + np.arange(int(counts.sum()), dtype=np.int64)
+            ts = k * 0.005 + rng.exponential(1e-3, k.size)
+            with np.errstate(all="ignore"):
+                part = bin_edges_of_runs(k, ts, period=0.005, count=counts, t_origin=0.25 * int(rng.integers(0, 3)),
+                                         edge_fraction=0.25)
+            parts.append(part if t % 2 else _own_columns(part))
+        parts[0] = BinEdges(**{**_columns(parts[0]), "minimum": -0.0 * np.abs(parts[0].minimum)},
+                            t_origin=parts[0].t_origin)  # (zeros of both signs among the times)
+        a, b = parts[0], BinEdges.concat(parts[1:2], parts[0].t_origin)
+        shift = b.t_origin - a.t_origin  # (0.0: b was re-referenced to a's origin)
+        joined = a.extend(b)
+        want = {f: np.concatenate([getattr(a, f), getattr(b, f) + shift if f in _TIMES else getattr(b, f)])
+                for f in _COLUMNS}
+        assert _same(joined, want) == [], t
+        cat = BinEdges.concat(parts, 0.5)
+        want = {f: np.concatenate([getattr(p, f) + (p.t_origin - 0.5) if f in _TIMES else getattr(p, f)
+                                   for p in parts]) for f in _COLUMNS}
+        assert _same(cat, want) == [] and cat.t_origin == 0.5, t
+        start = int(rng.integers(0, len(joined) + 1))
+        assert _same(joined.tail(start), {f: v[start:] for f, v in _columns(joined).items()}) == [], t
+        keep = rng.random(len(joined)) < 0.6
+        assert _same(joined.take(keep), {f: v[keep] for f, v in _columns(joined).items()}) == [], t

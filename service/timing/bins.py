@@ -12,17 +12,18 @@ estimators judge the law's shape and serve quantised stamps.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 from functools import lru_cache
 
 import numpy as np
 
 from service.timing.masks import every, some
+from service.timing.value import value
 
 _MIN_EDGE_POINTS = 6  # fewer points in a bin: the edge is the bin minimum
 
 
-@dataclass(frozen=True)
+@value
 class BinEdges:
     """Per-bin statistics of the reception delay, taken about a line of the current period
     through the bin's centre (times in s relative to ``t_origin``):

@@ -32,9 +32,10 @@ from service.timing.poll_history import PolledHistory
 from service.timing.quantised import fit_quantised_means, phase_bias_bound
 from service.timing.receiver import ReceiverProfile
 from service.timing.tuning import ClockTuning
+from service.timing.value import value
 
 
-@dataclass(frozen=True)
+@value
 class FitInput:
     """What a strategy may fit: the closed bins (times relative to ``bins.t_origin``) or,
     while warming up, every fitted point so far (``warm_index``, ``warm_t`` absolute)."""
@@ -51,7 +52,7 @@ class FitInput:
     previous_mode: str | None  # the edge mode of the fit this one replaces (hysteresis)
 
 
-@dataclass(frozen=True)
+@value
 class ClockEstimate:
     """A strategy's result: ``fit`` times the node; ``base`` is the fit of the bins'
     statistics before a polled line replaced it (what the weak-dither detector judges);
@@ -80,7 +81,7 @@ class WarmUp:
         return ClockEstimate(fit=fit, base=fit, envelope=None)
 
 
-@dataclass(frozen=True)
+@value
 class EnvelopeFit:
     """The lower envelope of the bins; stamps quantised above ``negligible_s`` also get the
     bias the sampling phase can carry inside the quantum in ``mode_uncertainty_s``."""

@@ -13,7 +13,6 @@ as a long consistent run, and a lifted envelope only once whole bins agree.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -21,11 +20,12 @@ import numpy as np
 from service.timing.counter import COUNTER_MASK, COUNTER_MODULUS, nearest_congruent
 from service.timing.fit import ClockFit
 from service.timing.masks import count, every, some
+from service.timing.value import value
 
 _NEVER = -(2**62)
 
 
-@dataclass(frozen=True)
+@value
 class RawFrames:
     """One node's frames in reception order, as the detectors read them."""
 
@@ -61,7 +61,7 @@ class RawFrames:
 EMPTY_FRAMES = RawFrames(np.empty(0), np.empty(0, np.int64), np.empty(0), np.empty(0, np.uint8))
 
 
-@dataclass(frozen=True)
+@value
 class Placement:
     """Where each frame of a stretch lands under the current clock, and what it says."""
 
@@ -221,7 +221,7 @@ def refine_quantum(quantum: float, checked: int, timestamp: np.ndarray, candidat
     return (q if checked == 0 else min(quantum, q)), checked + timestamp.size
 
 
-@dataclass(frozen=True)
+@value
 class PollSlips:
     """What ``poll_slips`` found, and the first frame the next call must see again."""
 

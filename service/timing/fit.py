@@ -15,7 +15,6 @@ Nodes are put on one time base under the assumption that their minimum delays ar
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -24,6 +23,7 @@ from service.errors import EstimationError
 from service.timing.bins import BinEdges, bin_edges
 from service.timing.masks import count, every
 from service.timing.order_stats import median as _median
+from service.timing.value import value
 
 _REJECT_SIGMAS = 4.0
 _SCATTER_FLOOR_S = 1e-6  # bins this close to the line are never rejected
@@ -33,7 +33,7 @@ _Q_EDGE_BELOW, _Q_NO_EDGE_ABOVE = 0.55, 0.85  # the same by the tail ratio (quan
 _SYMMETRIC_SKEW = 0.1  # |quantile skewness| up to this: symmetric (centre); from twice: skewed
 
 
-@dataclass(frozen=True)
+@value
 class ClockFit:
     """A node's sample clock: ``t(k) = offset + period·(k − index_ref)`` (receiver time).
 
@@ -139,7 +139,7 @@ def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     return keep if count(keep) >= 4 else np.ones(k.shape[0], bool)
 
 
-@dataclass(frozen=True)
+@value
 class Envelope:
     """Envelope value per bin (s, relative to the bins' t_origin) and how it was made."""
 

@@ -6,14 +6,13 @@ Every column has one entry per held sample.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from service.timing.masks import every
+from service.timing.value import value
 
 
-@dataclass(frozen=True)
+@value
 class HeldPart:
     """Samples taken out of the buffer, in index order."""
 

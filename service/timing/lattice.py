@@ -17,16 +17,16 @@ the stamps' own quantum (handled by the quantised fit) are not counted.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK
 from service.timing.masks import count, some, steps_after
 from service.timing.order_stats import quantile
+from service.timing.value import value
 
 
-@dataclass(frozen=True)
+@value
 class LatticeCount:
     """One batch of steps judged against a spacing."""
 

@@ -6,8 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.timing.value import value
 
-@dataclass(frozen=True)
+
+@value
 class TimedSamples:
     """Samples of one node after clock recovery, in index order."""
 

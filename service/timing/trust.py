@@ -30,14 +30,14 @@ below) that left any sample unsettled. Causes:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from service.timing.masks import every, some
+from service.timing.value import value
 
 
-@dataclass(frozen=True)
+@value
 class TrustEvidence:
     """What the verdict rests on, for the samples ``index`` of one emission."""
 
@@ -61,7 +61,7 @@ class TrustEvidence:
     grid_quantum_s: float  # on the sampling grid: the resolution it sits on, s (0: none)
 
 
-@dataclass(frozen=True)
+@value
 class TrustVerdict:
     settled: np.ndarray  # bool per sample
     stderr_s: np.ndarray  # standard error per sample, s

@@ -144,9 +144,10 @@ class NodeClock:
         good = None if _all_valid(ts, counter) else np.isfinite(ts) & (counter >= 0) & (counter < COUNTER_MODULUS)
         queued = getattr(batch, "queued", None)  # frames that waited for the bus: not fitted
         # (the batch's arrays stay the caller's: what is kept past this call is a copy; the
-        # values and statuses are kept only as held (joined: copies) or pending (copied))
+        # frames are kept only as held (joined: copies), pending (copied), fitted points of
+        # open bins and frames gathered for the stamp checks (copied when kept))
         if good is None or every(good):
-            ts, counter = ts.copy(), counter.astype(np.int64)  # (astype: a copy)
+            counter = np.asarray(counter, np.int64)
             value, status = np.asarray(batch.value, np.float64), np.asarray(batch.status, np.uint8)
             fit = None if queued is None else ~np.asarray(queued, bool)
         else:

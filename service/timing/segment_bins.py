@@ -43,8 +43,8 @@ class SegmentBins:
         slide the history to ``span`` samples. A polled node's closed frames also go to
         ``polled`` (lattice ``poll_s`` > 0). Returns whether a refit is due: a bin closed
         (once per bin of data, whatever the batch size), the first points of a fit, or
-        while warming up the points grew by an eighth. ``k`` and ``ts`` are kept as given
-        (handed over, not copied)."""
+        while warming up the points grew by an eighth. ``k`` and ``ts`` are read in this call
+        (what of them stays in open bins is copied)."""
         warm = len(self.bins) < self.min_fit_bins
         if k.size:
             self._raw.append((k, ts))
@@ -95,6 +95,8 @@ class SegmentBins:
                     self.bins = self.bins.tail(n_stale)
                 elif n_stale:
                     self.bins = self.bins.take(~stale)
+        elif k.size:  # the points stay in open bins past this call: copies (the caller's arrays stay its own)
+            self._raw[-1] = (k.copy(), ts.copy())
         if len(self.bins) >= self.min_fit_bins and self.warm_k.size:
             self.warm_k, self.warm_t = np.empty(0, np.int64), np.empty(0)
         due = closed_any or (not has_fit and self.since_fit > 0)

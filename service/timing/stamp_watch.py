@@ -107,10 +107,11 @@ class StampWatch:
     def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
         """Poll slips and lattices, on frames gathered to ``tuning.detect_frames`` (a check
         per live batch would cost more than the rest of the clock's update)."""
-        self._detect.append((ts, np.asarray(counter, np.int64)))
         self._detect_n += ts.size
         if self._detect_n < self.tuning.detect_frames and not final:
+            self._detect.append((ts.copy(), np.array(counter, np.int64)))  # (kept past this call: copies)
             return
+        self._detect.append((ts, np.asarray(counter, np.int64)))
         if len(self._detect) == 1:  # (one batch gathered, as in a replay: its arrays as they are)
             ts, counter = self._detect[0]
         else:

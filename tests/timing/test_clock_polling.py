@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from service.canio.frames import SampleBatch
 from service.timing.clock import NodeClock, ReceiverEvidence
 from service.timing.events import poll_slips
 
@@ -85,3 +86,19 @@ def test_after_the_first_slip_nothing_the_receiver_stamped_is_settled() -> None:
         settled = np.concatenate([o.settled for o in node])
         assert settled[t < first_slip_t - 10.0].any()
         assert not settled[t > first_slip_t].any()
+
+
+def test_slips_are_counted_on_the_frames_as_given_when_the_caller_reuses_its_buffers() -> None:
+    """The frames gathered for the slip and lattice checks across batches of 37 are the
+    clock's own: a caller overwriting its buffers after each update changes no count."""
+    rng = np.random.default_rng(3)
+    syn, truth = polled(synthesise(NodeSpec(ppm=-50.0, offset_s=0.0013), 120.0, rng=rng), T, rng)
+    clock = _clock()
+    for lo in range(0, syn.timestamp.shape[0], 37):
+        b = syn.batch(lo, lo + 37)
+        bufs = [np.array(b.timestamp), np.array(b.counter), np.array(b.value), np.array(b.status)]
+        clock.update(SampleBatch(b.message, *bufs))
+        for x in bufs:
+            x[...] = x[::-1]  # (the caller's next use of its buffers)
+    clock.flush()
+    assert truth >= 1 and clock.stats.poll_slips == truth

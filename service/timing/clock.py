@@ -252,11 +252,11 @@ class NodeClock:
                 self._start_segment(float(fr.ts[0]), int(fr.counter[0]))
             pl = self._place(fr)
             cut, reset_at, pend = self._scan(fr, pl, final)
-            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4)
+            gap = first_long_gap(pl.index[:cut], pl.ok[:cut], self._span // 4, bounds=pl.bounds(cut) if cut else None)
             if gap is not None:  # commit up to a long gap, emit, then go on after it
                 cut, reset_at, pend = gap, None, None
             if (cut > 0 and self._last_index is not None and len(self._held)
-                    and int(np.minimum.reduce(pl.index[:cut])) > self._last_index + self._hold):
+                    and pl.bounds(cut)[0] > self._last_index + self._hold):
                 outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
                 self._commit(fr, pl, cut)
@@ -310,11 +310,16 @@ class NodeClock:
         idx = nearest_congruent(m, fr.counter + self._sc.cshift)
         res = ts - self._sc.time(idx)
         lattice = 0.0 if fit is None or fit.edge_mode == POLLED_MODE else self.profile().lattice_s
-        kmin, kmax = int(np.minimum.reduce(idx)), int(np.maximum.reduce(idx))  # (idx.min(): a wrapper of this)
+        increasing = every(idx[1:] > idx[:-1])  # (in order, the usual case: the ends are the extremes)
+        if increasing:
+            kmin, kmax = int(idx[0]), int(idx[-1])
+        else:
+            kmin, kmax = int(np.minimum.reduce(idx)), int(np.maximum.reduce(idx))  # (idx.min(): a wrapper of this)
         lo, hi = consistency_bounds(fit, kmin, kmax, max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
                                     ref_index=self._sc.ref_index, lattice_s=lattice)
-        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder)
+        return classify(idx, res, lo_s=lo, hi_s=hi, last_index=self._last_index, max_reorder=self._cfg.max_reorder,
+                        increasing=increasing)
 
     def _scan(self, fr: RawFrames, pl: Placement, final: bool) -> tuple[int, int | None, int | None]:
         """(frames to commit, where a new segment starts or None, where undecided frames start)."""
@@ -341,7 +346,9 @@ class NodeClock:
         sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
-        if self._last_emitted is not None and k.size and np.minimum.reduce(k) <= self._last_emitted:
+        # (a part of an increasing index increases: its ends are its extremes)
+        if self._last_emitted is not None and k.size and (
+                int(k[0]) if pl.increasing else np.minimum.reduce(k)) <= self._last_emitted:
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
             self.stats.duplicates += int(dup.sum())
@@ -351,7 +358,7 @@ class NodeClock:
             return
         fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
         self.stats.duplicates += duplicates
-        top = int(np.maximum.reduce(k))
+        top = int(k[-1]) if pl.increasing else int(np.maximum.reduce(k))
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         if every(fitted):  # (the usual case: every frame is fitted, as it is)
             self._add_fit_points(k, ts)

@@ -71,21 +71,33 @@ class Placement:
     early: np.ndarray  # too early (or numbered backwards): evidence of a backward step
     forward: np.ndarray  # numbered no further back than a reorder can explain
     late: np.ndarray  # beyond the delay tolerance: a long consistent run of these is a reset
+    increasing: bool = False  # index strictly increasing (reception order is index order, the usual case)
+
+    def bounds(self, cut: int) -> tuple[int, int]:
+        """(lowest, highest) index of the first ``cut`` (>= 1) frames: their ends when the
+        index increases, without a pass over them."""
+        k = self.index[:cut]
+        if self.increasing:
+            return int(k[0]), int(k[-1])
+        return int(np.minimum.reduce(k)), int(np.maximum.reduce(k))
 
 
 def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: float, last_index: int | None,
-             max_reorder: int) -> Placement:
+             max_reorder: int, increasing: bool | None = None) -> Placement:
     """Consistency of frames (reception order) with residual bounds [lo_s, hi_s] and with a
     numbering that never runs back more than ``max_reorder`` behind the newest
-    consistent frame so far (``last_index`` from before the stretch)."""
+    consistent frame so far (``last_index`` from before the stretch). ``increasing``: whether
+    ``index`` is strictly increasing, if the caller knows (None: told here)."""
+    if increasing is None:
+        increasing = every(index[1:] > index[:-1])
     in_time = (residual >= lo_s) & (residual <= hi_s)
     all_in_time = every(in_time)  # (the usual case: none early or late by its residual)
     prev0 = last_index if last_index is not None else _NEVER
-    if all_in_time and index.shape[0] and int(index[0]) >= prev0 - max_reorder and every(index[1:] > index[:-1]):
+    if all_in_time and index.shape[0] and int(index[0]) >= prev0 - max_reorder and increasing:
         # (in time and in order, the usual case: each frame is past all before it)
         forward = np.ones(index.shape, bool)
         return Placement(index=index, residual=residual, ok=forward, early=np.zeros(index.shape, bool),
-                         forward=forward, late=np.zeros(index.shape, bool))
+                         forward=forward, late=np.zeros(index.shape, bool), increasing=True)
     run = np.maximum.accumulate(index if all_in_time else np.where(in_time, index, _NEVER))
     prev = np.empty_like(index)
     prev[0] = prev0
@@ -93,9 +105,9 @@ def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: floa
     forward = index >= prev - max_reorder
     if all_in_time:
         return Placement(index=index, residual=residual, ok=forward, early=~forward, forward=forward,
-                         late=np.zeros(index.shape, bool))
+                         late=np.zeros(index.shape, bool), increasing=increasing)
     return Placement(index=index, residual=residual, ok=in_time & forward, early=(residual < lo_s) | ~forward,
-                     forward=forward, late=(residual > hi_s) & forward)
+                     forward=forward, late=(residual > hi_s) & forward, increasing=increasing)
 
 
 def consistency_bounds(fit: ClockFit | None, kmin: int, kmax: int, *, max_jitter_s: float, max_ppm: float,
@@ -308,12 +320,15 @@ def _tight_tail(tight: np.ndarray, run: int) -> int:
     return start + int(trail[-1]) + 1 if trail.size else start
 
 
-def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int) -> int | None:
+def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int, *,
+                   bounds: tuple[int, int] | None = None) -> int | None:
     """Position of the first usable frame that jumps more than ``gap`` samples past every
-    usable frame before it (where a sliding fit would lose its past), or None."""
+    usable frame before it (where a sliding fit would lose its past), or None. ``bounds``:
+    the lowest and highest index, if the caller knows them."""
     if index.shape[0] < 2:
         return None
-    if int(np.maximum.reduce(index)) - int(np.minimum.reduce(index)) <= gap:
+    lo, hi = (int(np.minimum.reduce(index)), int(np.maximum.reduce(index))) if bounds is None else bounds
+    if hi - lo <= gap:
         return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
     run = np.maximum.accumulate(k)

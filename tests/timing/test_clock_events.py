@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.ndimage import minimum_filter1d
 
-from service.timing.events import classify, envelope_moved, trailing_min, trailing_min_from
+from service.timing.events import classify, envelope_moved, first_long_gap, trailing_min, trailing_min_from
 from service.timing.fit import ClockFit
 from service.timing.steps import SuspectWatch
 
@@ -73,7 +73,8 @@ def _classify_reference(index: np.ndarray, residual: np.ndarray, *, lo_s: float,
 
 
 def test_classify_equals_its_frame_by_frame_form() -> None:
-    """In order and in time (the usual case, told at once) or not: the same flags."""
+    """In order and in time (the usual case, told at once) or not: the same flags, whether
+    the caller says the index increases or not; the stretch's bounds are its extremes."""
     rng = np.random.default_rng(13)
     for t in range(400):
         n = int(rng.integers(1, 80))
@@ -86,6 +87,16 @@ def test_classify_equals_its_frame_by_frame_form() -> None:
         want = _classify_reference(index, residual, lo_s=-0.8, hi_s=0.8, last_index=last, max_reorder=6)
         got = (pl.ok, pl.early, pl.forward, pl.late)
         assert [g.tobytes() for g in got] == [w.tobytes() for w in want], t
+        increasing = bool(np.all(np.diff(index) > 0))
+        told = classify(index, residual, lo_s=-0.8, hi_s=0.8, last_index=last, max_reorder=6, increasing=increasing)
+        assert pl.increasing is told.increasing is increasing, t
+        assert [g.tobytes() for g in (told.ok, told.early, told.forward, told.late)] == [w.tobytes() for w in want]
+        cut = int(rng.integers(1, n + 1))
+        assert pl.bounds(cut) == (int(index[:cut].min()), int(index[:cut].max())), t
+        usable = rng.random(n) < 0.9
+        for gap in (1, 3, 50):
+            assert (first_long_gap(index, usable, gap, bounds=pl.bounds(n))
+                    == first_long_gap(index, usable, gap)), (t, gap)
 
 
 def test_suspect_watch_flags_as_envelope_moved_on_the_joined_frames() -> None:

@@ -126,7 +126,12 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 def _theil_sen_inliers(k: np.ndarray, e: np.ndarray) -> np.ndarray:
     """Bins within 4 robust sigmas of the Theil-Sen line (median of pairwise slopes)."""
     i, j = _pairs(k.shape[0])
-    dk, de = k[j] - k[i], e[j] - e[i]
+    # Both coordinates of every pair in one gather each way: the centres and values as the
+    # real and imaginary parts of one array (a complex difference is the two real ones).
+    z = np.empty(k.shape[0], np.complex128)
+    z.real, z.imag = k, e
+    dz = z[j] - z[i]
+    dk, de = dz.real, dz.imag
     if not every(k[1:] > k[:-1]):  # (increasing centres, the usual case: no two are equal)
         ok = dk != 0  # equal centres have no slope between them
         dk, de = dk[ok], de[ok]

@@ -119,7 +119,8 @@ class LatticeWatch:
         a = math.exp(-n_steps / self.memory)
         self._on *= a
         self._off *= a
-        is_jump = consecutive & (size >= self.tol_s)
+        every_step = n_steps == consecutive.size  # (no frame lost, or the receiver's stream: nothing to select)
+        is_jump = size >= self.tol_s if every_step else consecutive & (size >= self.tol_s)
         if not some(is_jump):
             return 0.0
         self._jumps = np.concatenate([self._jumps, newest_selected(size, is_jump, self._jump_memory)]
@@ -128,7 +129,7 @@ class LatticeWatch:
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += n_steps  # no resolvable lattice: these steps count against one
             return 0.0
-        c = count_lattice_steps(off[consecutive], spacing, self.tol_s)
+        c = count_lattice_steps(off if every_step else off[consecutive], spacing, self.tol_s)
         self._on += c.on_lattice_jumps
         self._off += c.off_lattice
         if self._on >= self.min_jumps and self._off <= self.max_off_ratio * self._on:

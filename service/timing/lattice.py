@@ -17,16 +17,16 @@ the stamps' own quantum (handled by the quantised fit) are not counted.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from service.timing.counter import COUNTER_MASK
-from service.timing.masks import some, steps_after
+from service.timing.masks import count, some, steps_after
 from service.timing.order_stats import quantile
+from service.timing.value import value
 
 
-@dataclass(frozen=True)
+@value
 class LatticeCount:
     """One batch of steps judged against a spacing."""
 
@@ -47,7 +47,7 @@ def count_lattice_steps(offsets: np.ndarray, spacing: float, tol_s: float) -> La
     lie between multiples."""
     r = offsets - np.rint(offsets / spacing) * spacing
     on = np.abs(r) < tol_s
-    return LatticeCount(int(np.count_nonzero(on & (np.abs(offsets) >= tol_s))), int(np.count_nonzero(~on)))
+    return LatticeCount(count(on & (np.abs(offsets) >= tol_s)), count(~on))
 
 
 def newest_selected(values: np.ndarray, mask: np.ndarray, count: int) -> np.ndarray:
@@ -113,13 +113,14 @@ class LatticeWatch:
         steps are gathered only when a lattice is tested, and no more jumps than are remembered."""
         if self.spacing_s:
             return self.spacing_s
-        n_steps = int(np.count_nonzero(consecutive))
+        n_steps = count(consecutive)
         if not n_steps:
             return self.spacing_s
         a = math.exp(-n_steps / self.memory)
         self._on *= a
         self._off *= a
-        is_jump = consecutive & (size >= self.tol_s)
+        every_step = n_steps == consecutive.size  # (no frame lost, or the receiver's stream: nothing to select)
+        is_jump = size >= self.tol_s if every_step else consecutive & (size >= self.tol_s)
         if not some(is_jump):
             return 0.0
         self._jumps = np.concatenate([self._jumps, newest_selected(size, is_jump, self._jump_memory)]
@@ -128,7 +129,7 @@ class LatticeWatch:
         if not (max(4.0 * self.tol_s, quantum_s + self.tol_s) <= spacing <= self.period + self.tol_s):
             self._off += n_steps  # no resolvable lattice: these steps count against one
             return 0.0
-        c = count_lattice_steps(off[consecutive], spacing, self.tol_s)
+        c = count_lattice_steps(off if every_step else off[consecutive], spacing, self.tol_s)
         self._on += c.on_lattice_jumps
         self._off += c.off_lattice
         if self._on >= self.min_jumps and self._off <= self.max_off_ratio * self._on:

@@ -20,6 +20,7 @@ import numpy as np
 
 from service.timing.events import StampSteps, poll_slips, refine_quantum, stamp_steps, timestamp_quantum
 from service.timing.lattice import LatticeWatch
+from service.timing.masks import count
 from service.timing.receiver import ReceiverEvidence
 from service.timing.samples import ClockStats
 from service.timing.tuning import ClockTuning
@@ -91,9 +92,9 @@ class StampWatch:
         tol = self.tuning.shared_stamp_s
         prev, self._prev_frame = self._prev_frame, (float(ts[-1]), int(counter[-1]))
         distinct = counter[1:] != counter[:-1]
-        n = int(np.count_nonzero(distinct))
+        n = count(distinct)
         close = np.abs(ts[1:] - ts[:-1]) < tol if n else distinct
-        shared = int(np.count_nonzero(close if n == distinct.size else close & distinct))  # (all distinct: usual)
+        shared = count(close if n == distinct.size else close & distinct)  # (all distinct: usual)
         if prev is not None and int(counter[0]) != prev[1]:  # the step from the last frame before
             n += 1
             shared += abs(float(ts[0]) - prev[0]) < tol
@@ -106,10 +107,11 @@ class StampWatch:
     def _note_receiver(self, ts: np.ndarray, counter: np.ndarray, *, final: bool) -> None:
         """Poll slips and lattices, on frames gathered to ``tuning.detect_frames`` (a check
         per live batch would cost more than the rest of the clock's update)."""
-        self._detect.append((ts, np.asarray(counter, np.int64)))
         self._detect_n += ts.size
         if self._detect_n < self.tuning.detect_frames and not final:
+            self._detect.append((ts.copy(), np.array(counter, np.int64)))  # (kept past this call: copies)
             return
+        self._detect.append((ts, np.asarray(counter, np.int64)))
         if len(self._detect) == 1:  # (one batch gathered, as in a replay: its arrays as they are)
             ts, counter = self._detect[0]
         else:
@@ -153,7 +155,7 @@ class StampWatch:
         r = (ts - self._grid_t0) * self.fs
         self._grid_seen += ts.size
         off = np.abs(r - np.rint(r)) * self.period > self.tuning.grid_tol_s
-        self._grid_off += int(np.count_nonzero(off))
+        self._grid_off += count(off)
         if self._off_grid():
             if self.stats.grid_stamped:
                 self.stats.grid_stamped = 0

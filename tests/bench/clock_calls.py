@@ -1,8 +1,8 @@
 """The node clocks alone, on recorded input: what a replay feeds them, fed again to fresh ones.
 
 Usage:
-    .venv/bin/python -m tests.bench.bench_clock_replay record LOG CALLS.pkl
-    .venv/bin/python -m tests.bench.bench_clock_replay play CALLS.pkl [--load] [--digest] [--profile]
+    .venv/bin/python -m tests.bench.clock_calls record LOG CALLS.pkl
+    .venv/bin/python -m tests.bench.clock_calls play CALLS.pkl [--load] [--digest] [--profile]
 
 ``record`` replays LOG through the pipeline (reader, decoder and ingest as ``dampwatch
 replay`` has them) with a clock source that records, in order, every call the clocks get:
@@ -15,7 +15,7 @@ after loading (the baseline), ``--profile`` prints cProfile's top functions.
 The clocks' instruction count is the difference of two cachegrind runs of ``play``::
 
     valgrind --tool=cachegrind --cache-sim=no --cachegrind-out-file=/dev/null \
-        .venv/bin/python -m tests.bench.bench_clock_replay play CALLS.pkl [--load]
+        .venv/bin/python -m tests.bench.clock_calls play CALLS.pkl [--load]
 
 (with ``OPENBLAS_NUM_THREADS=1``: OpenBLAS's idle threads spin for tens of millions of
 instructions that vary from run to run, and the clocks make no BLAS call).

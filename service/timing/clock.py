@@ -48,6 +48,7 @@ from service.timing.events import (
     classify,
     consistency_bounds,
     first_long_gap,
+    index_bounds,
     restart_index,
     segment_start,
 )
@@ -311,10 +312,7 @@ class NodeClock:
         res = ts - self._sc.time(idx)
         lattice = 0.0 if fit is None or fit.edge_mode == POLLED_MODE else self.profile().lattice_s
         increasing = every(idx[1:] > idx[:-1])  # (in order, the usual case: the ends are the extremes)
-        if increasing:
-            kmin, kmax = int(idx[0]), int(idx[-1])
-        else:
-            kmin, kmax = int(np.minimum.reduce(idx)), int(np.maximum.reduce(idx))  # (idx.min(): a wrapper of this)
+        kmin, kmax = index_bounds(idx, increasing=increasing)
         lo, hi = consistency_bounds(fit, kmin, kmax, max_jitter_s=w, max_ppm=self.max_ppm,
                                     drift=self._cfg.drift, period_nominal=self.period_nominal,
                                     ref_index=self._sc.ref_index, lattice_s=lattice)
@@ -346,9 +344,8 @@ class NodeClock:
         sus = self._suspect.judge_clean(res, early, clean, fit=self._sc.fit,
                                         settle_bins=self.tuning.settle_bins, bin_samples=self._bin,
                                         step_floor_s=self._step_floor(), max_jitter_s=self.max_jitter_s)
-        # (a part of an increasing index increases: its ends are its extremes)
         if self._last_emitted is not None and k.size and (
-                int(k[0]) if pl.increasing else np.minimum.reduce(k)) <= self._last_emitted:
+                index_bounds(k, increasing=pl.increasing)[0] <= self._last_emitted):
             old = k <= self._last_emitted
             dup = old & np.isin(k, self._recent)
             self.stats.duplicates += int(dup.sum())
@@ -358,7 +355,7 @@ class NodeClock:
             return
         fitted, duplicates = self._held.add(HeldPart(k, v, st, ts, sus), fitted)
         self.stats.duplicates += duplicates
-        top = int(k[-1]) if pl.increasing else int(np.maximum.reduce(k))
+        top = index_bounds(k, increasing=pl.increasing)[1]
         self._last_index = top if self._last_index is None else max(self._last_index, top)
         if every(fitted):  # (the usual case: every frame is fitted, as it is)
             self._add_fit_points(k, ts)

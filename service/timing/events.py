@@ -74,12 +74,16 @@ class Placement:
     increasing: bool = False  # index strictly increasing (reception order is index order, the usual case)
 
     def bounds(self, cut: int) -> tuple[int, int]:
-        """(lowest, highest) index of the first ``cut`` (>= 1) frames: their ends when the
-        index increases, without a pass over them."""
-        k = self.index[:cut]
-        if self.increasing:
-            return int(k[0]), int(k[-1])
-        return int(np.minimum.reduce(k)), int(np.maximum.reduce(k))
+        """(lowest, highest) index of the first ``cut`` (>= 1) frames."""
+        return index_bounds(self.index[:cut], increasing=self.increasing)
+
+
+def index_bounds(index: np.ndarray, *, increasing: bool) -> tuple[int, int]:
+    """(lowest, highest) of a non-empty ``index``: its ends when it is strictly increasing (or
+    a selection from such an index), without a pass over it; else its reductions."""
+    if increasing:
+        return int(index[0]), int(index[-1])
+    return int(np.minimum.reduce(index)), int(np.maximum.reduce(index))
 
 
 def classify(index: np.ndarray, residual: np.ndarray, *, lo_s: float, hi_s: float, last_index: int | None,
@@ -327,7 +331,7 @@ def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int, *,
     the lowest and highest index, if the caller knows them."""
     if index.shape[0] < 2:
         return None
-    lo, hi = (int(np.minimum.reduce(index)), int(np.maximum.reduce(index))) if bounds is None else bounds
+    lo, hi = index_bounds(index, increasing=False) if bounds is None else bounds
     if hi - lo <= gap:
         return None  # (no frame can jump further than the stretch spans: the usual batch)
     k = np.where(usable, index, _NEVER)
@@ -445,6 +449,7 @@ __all__ = [
     "envelope_step",
     "first_long_gap",
     "fresh_clock_start",
+    "index_bounds",
     "reset_candidates",
     "restart_index",
     "segment_start",

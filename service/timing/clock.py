@@ -16,7 +16,8 @@ the receiver's time base, its standard error and whether it is ``settled``. Cont
   the line together (an envelope step), a new segment starts: ``resets`` and ``segment``
   say where; the numbering continues from the elapsed time.
 * **Fit.** Per segment (:mod:`service.timing.segment_clock`): one envelope value per bin,
-  a robust line over the bins of the last ``fit_span_s``, refitted once per closed bin;
+  a robust line over the bins of the last ``fit_span_s``, refitted once per call that closes
+  bins, each closed bin then tested once for an envelope step (``steps.first_bins_step``);
   the strategy is chosen from the receiver's profile (:mod:`service.timing.estimators`,
   :mod:`service.timing.receiver`), which the stamp detectors
   (:mod:`service.timing.stamp_watch`) and the receiver's shared evidence decide.
@@ -261,7 +262,7 @@ class NodeClock:
                 outs.append(self._emit(everything=True))  # before a gap slides the fit away
             if cut > 0:
                 self._commit(fr, pl, cut)
-            if self._sc.step_sign:
+            if self._sc.step is not None:
                 # The envelope stepped: frames after the step that are still held go
                 # back to be placed again, under a fresh clock.
                 redo = self._take_back_after_step()
@@ -286,13 +287,12 @@ class NodeClock:
 
     def _take_back_after_step(self) -> RawFrames:
         """Held frames from the change point on, as raw frames in reception order."""
-        sign, self._sc.step_sign = self._sc.step_sign, 0
-        size = self._sc.step_size
+        step, self._sc.step = self._sc.step, None
         fit = self._sc.fit
-        if fit is None or len(self._held) == 0:
+        if step is None or fit is None or len(self._held) == 0:
             return EMPTY_FRAMES
         res = self._held.stamp - fit.time(self._held.index)
-        change = change_point(res, sign=sign, size_s=size, top_s=fit.residual_p99,
+        change = change_point(res, sign=step.sign, size_s=step.size_s, top_s=fit.residual_p99,
                               noise_s=max(fit.reject_limit_s, self._step_floor()))
         back = self._held.take(slice(change, None))
         order = np.argsort(back.stamp, kind="stable")

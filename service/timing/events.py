@@ -340,20 +340,6 @@ def first_long_gap(index: np.ndarray, usable: np.ndarray, gap: int, *,
     return int(jump[0]) + 1 if jump.size and run[jump[0]] > _NEVER else None
 
 
-def envelope_step(envelope: np.ndarray, predicted: np.ndarray, *, up_s: float, down_s: float) -> tuple[int, float]:
-    """(+1 / −1 / 0, smallest |deviation|): have all the given (newest) bins left the
-    line by more than ``up_s`` above or ``down_s`` below it?"""
-    d = envelope - predicted
-    if not d.size:
-        return 0, 0.0
-    size = float(np.minimum.reduce(np.abs(d)))
-    if every(d > up_s):
-        return 1, size
-    if every(d < -down_s):
-        return -1, size
-    return 0, size
-
-
 def change_point(residual: np.ndarray, *, sign: int, size_s: float, top_s: float, noise_s: float) -> int:
     """Position (frames in index order) where an envelope step of ``sign``·``size_s``
     happened: frames that clearly say "before" or "after" vote, the position that
@@ -446,7 +432,6 @@ __all__ = [
     "classify",
     "consistency_bounds",
     "envelope_moved",
-    "envelope_step",
     "first_long_gap",
     "fresh_clock_start",
     "index_bounds",

@@ -6,7 +6,7 @@ reset. :class:`SegmentClock` turns the points of consistent frames into bins
 receiver's profile picks (:func:`~service.timing.estimators.choose_estimator`) each time a
 refit is due, judges whether a coarse quantum is too weakly dithered for the bin means
 (then the whole receiver is timed as a poll), and says when its newest bins left the line
-together (``step_sign``). Before the first fit, instants follow the nominal period from the
+together (``step``). Before the first fit, instants follow the nominal period from the
 reference frame.
 """
 
@@ -28,7 +28,7 @@ from service.timing.samples import ClockStats
 from service.timing.segment_bins import SegmentBins
 from service.timing.settings import ClockSettings
 from service.timing.stamp_watch import StampWatch
-from service.timing.steps import newest_bins_step
+from service.timing.steps import EnvelopeStep, first_bins_step
 from service.timing.tuning import ClockTuning
 
 
@@ -46,8 +46,8 @@ class SegmentClock:
         self.bins = SegmentBins(ref_index, ref_t, bin_samples=cfg.bin_samples, edge_fraction=cfg.edge_fraction,
                                 min_fit_bins=tuning.min_fit_bins)
         self.failed_refits = 0
-        self.step_sign = 0  # +1/-1 when the newest bins left the fitted line
-        self.step_size = 0.0
+        self.step: EnvelopeStep | None = None  # the newest bins left the fitted line (until taken)
+        self._tested_centre = -math.inf  # centre of the newest bin a step test has ended on
 
     def time(self, k: np.ndarray) -> np.ndarray:
         if self.fit is not None:
@@ -108,9 +108,12 @@ class SegmentClock:
         sb.since_fit = 0
         self.stats.refits += 1
         if est.envelope is not None and len(sb.bins) >= self.tuning.settle_bins:
-            self.step_sign, self.step_size = newest_bins_step(
-                sb.bins, fit, est.envelope.value, step_bins=self.tuning.step_bins,
-                step_floor_s=self._profile().step_floor_s(self.tuning.step_floor_s))
+            # every bin closed since the last test ends a run of its own (from the first
+            # one a fit of settle_bins could have tested), however many this batch closed
+            first = max(int(sb.bins.centre.searchsorted(self._tested_centre, "right")), self.tuning.settle_bins - 1)
+            self.step = first_bins_step(sb.bins, fit, est.envelope.value, first=first, step_bins=self.tuning.step_bins,
+                                        step_floor_s=self._profile().step_floor_s(self.tuning.step_floor_s))
+            self._tested_centre = float(sb.bins.centre[-1])
         return True
 
     def _note_weak_dither(self, fit: ClockFit | None) -> None:

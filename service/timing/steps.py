@@ -5,7 +5,7 @@ jitter bound, shows only as the envelope leaving the fitted line. Two tests, bot
 the current fit: :class:`SuspectWatch` flags each frame whose last ``window`` frames were
 all later than their minimum plausibly is, or any of them impossibly early (such samples
 are emitted unsettled until the step is confirmed or turns out to have been congestion);
-:func:`newest_bins_step` says whether the newest closed bins all left the line together
+:func:`first_bins_step` says whether the newest closed bins all left the line together
 (then the clock starts a new segment at the change point).
 """
 
@@ -14,9 +14,10 @@ from __future__ import annotations
 import numpy as np
 
 from service.timing.bins import BinEdges
-from service.timing.events import envelope_moved, envelope_step
+from service.timing.events import envelope_moved
 from service.timing.fit import ClockFit
 from service.timing.masks import count, every, some
+from service.timing.value import value
 
 
 class SuspectWatch:
@@ -74,18 +75,42 @@ class SuspectWatch:
         return envelope_moved(all_r, all_e, history=history, window=self.window, lifted_s=lifted)
 
 
-def newest_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, step_bins: int,
-                     step_floor_s: float) -> tuple[int, float]:
-    """(+1 / −1 / 0, smallest deviation, s): have the newest ``step_bins`` bins (envelope
-    values ``env``) all left ``fit``'s line? The robust fit rejects such bins and would keep
-    extrapolating the old line for half a fit span."""
-    centre = bins.centre[max(0, len(bins) - step_bins):]
+@value
+class EnvelopeStep:
+    """A run of bins that all left the fitted line: its direction and its smallest deviation, s."""
+
+    sign: int  # +1 later than the line, -1 earlier
+    size_s: float
+
+
+def first_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, first: int, step_bins: int,
+                    step_floor_s: float) -> EnvelopeStep | None:
+    """For each bin from position ``first`` on, in order: have it and the ``step_bins`` − 1
+    before it (envelope values ``env``) all left ``fit``'s line? The first such run is the
+    step (None: no run did). Each bin ends one run, once, whatever the batch that closed it:
+    a clock fed a second at a time and one fed ten seconds test the same runs. The robust fit
+    rejects such bins and would keep extrapolating the old line for half a fit span."""
+    if first >= len(bins):  # (no bin closed since the last test)
+        return None
+    lo = max(0, first - step_bins + 1)
+    centre = bins.centre[lo:]
     pred = fit.offset - bins.t_origin + fit.period * (centre - fit.index_ref)
     lim = max(1.25 * fit.reject_limit_s, step_floor_s)  # 5 robust sigmas
     # A bin minimum's excess over the edge has an exponential upper tail (mean
     # min_excess): all the newest bins above 8 means is practically impossible.
     up = max(lim, 8.0 * max(fit.min_excess_s, 0.0))
-    return envelope_step(env[-step_bins:], pred, up_s=up, down_s=lim)
+    d = env[lo:] - pred
+    up_bins, down_bins = d > up, d < -lim
+    n = d.shape[0] - step_bins + 1  # runs: d[i : i + step_bins], i < n
+    up_runs, down_runs = up_bins[:n].copy(), down_bins[:n].copy()
+    for j in range(1, step_bins):
+        up_runs &= up_bins[j:j + n]
+        down_runs &= down_bins[j:j + n]
+    hit = np.flatnonzero(up_runs | down_runs)
+    if hit.size == 0:
+        return None
+    at = int(hit[0])
+    return EnvelopeStep(1 if up_runs[at] else -1, float(np.abs(d[at:at + step_bins]).min()))
 
 
-__all__ = ["SuspectWatch", "newest_bins_step"]
+__all__ = ["EnvelopeStep", "SuspectWatch", "first_bins_step"]

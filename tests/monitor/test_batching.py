@@ -30,9 +30,9 @@ def test_an_independent_log_gives_the_same_windows_whole_and_in_live_parts(tmp_p
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known: on a loaded bus a clock tests for an envelope step once per "
-                   "call that closes a bin (live every second, replay every 10 s) and live restarts more "
-                   "segments (docs/timing.md, serial-bus queueing)")
+@pytest.mark.xfail(strict=True, reason="known: on a loaded bus a clock refits once per call that closes a bin "
+                   "(live every second, replay every 10 s); each bin's step test then meets a different fit "
+                   "and decisions near the threshold differ (docs/timing.md, serial-bus queueing)")
 def test_a_loaded_bus_gives_the_same_windows_whole_and_in_live_parts(tmp_path: Path) -> None:
     replayed, live = _both(LogSpec(positions=4, bitrate=500_000.0, duration_s=120.0, seed=6), tmp_path)
     assert_same_windows(replayed, live)

@@ -13,15 +13,16 @@ then computed with that channel flagged ``silent``. Windows of all positions are
 in order of their end time. The first window of a position starts at its first settled
 sample (at most ``START_SLACK_S`` before it: no half-empty start-up windows); if the whole
 bus falls silent over a window, the window is skipped (counted in
-``health().windows_skipped``) and the position restarts after the gap. Large batches (a
-log chunk may hold minutes) are cut into slices of reception time so that no ring overruns
-before its windows are computed.
+``health().windows_skipped``) and the position restarts after the gap. Input is cut into
+slices at instants of the stream, just past each window end (``service.monitor.cuts``), not
+where its batches happened to end: a replay's chunks of minutes and the live loop's
+fractions of a second make the same calls to the clocks and give the same windows, and no
+ring overruns before its windows are computed.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import time
 from collections import Counter, deque
@@ -37,6 +38,7 @@ from service.ingest import ClockSource, DecoderLike, Ingest, TimedBatch
 from service.input_health import ComputeTime, InputHealth, NodeInputHealth
 from service.monitor.alarms import AlarmMachine
 from service.monitor.blocks import BlockMemo
+from service.monitor.cuts import StreamCuts
 from service.monitor.evaluate import EvaluatedWindow, WindowEvaluator
 from service.monitor.ring import ChannelRing, ring_capacity
 from service.records import RestoredAlarm, WindowResult
@@ -59,6 +61,7 @@ class _PositionState:
     memo: BlockMemo | None  # aligned blocks of the last windows
     next_end: float | None = None
     resume_after: float = -math.inf
+    partial_since: float | None = None  # bus time when some of its nodes, not all, first had settled samples
     windows: int = 0
     compute_ms: list[float] = field(default_factory=list)
 
@@ -85,7 +88,7 @@ class Pipeline:
         w = config.window
         self._hold_s = 2.0 * w.hop_s + 5.0
         cap = ring_capacity(self.fs, w.buffer_s, hold_s=self._hold_s, max_ppm=config.clock.max_ppm)
-        self._slice_s = max(0.5, min(w.hop_s, self._hold_s / 2.0))
+        self._cuts = StreamCuts(w.hop_s)
         # Windows are forced a hop after their end, so none still to come starts more than a
         # window and a hop before the newest stamp; a frame stamped further back than that and
         # the rings' hold can reach no window, and is skipped before its clock has to place it
@@ -121,22 +124,16 @@ class Pipeline:
 
     def feed_screened(self, batch: FrameBatch) -> None:
         """Process frames that came out of ``self.ingest.screen`` (a caller that paces on
-        them screens first, so that each frame is screened once)."""
-        n = len(batch)
-        if n == 0:
-            return
-        ts = batch.timestamp
-        # Cut by reception time so rings never overrun between window computations.
-        edges = [0]
-        if ts[-1] - ts[0] > self._slice_s or not np.all(np.diff(ts) >= 0):
-            k = np.floor((np.maximum.accumulate(ts) - ts[0]) / self._slice_s).astype(np.int64)
-            edges = [0, *(np.nonzero(np.diff(k))[0] + 1).tolist()]
-        edges.append(n)
-        for a, b in itertools.pairwise(edges):
-            part = self._note_bus_time(batch if (a == 0 and b == n) else batch.take(slice(a, b)))
-            if len(part):
-                self._store(self.ingest.feed_screened(part))
-            self._process(final=False)
+        them screens first, so that each frame is screened once). They are queued until the
+        next cut of the stream passes them (``StreamCuts``)."""
+        for part in self._cuts.slices(batch, self.window_pending):
+            self._feed_slice(part)
+
+    def _feed_slice(self, part: FrameBatch) -> None:
+        part = self._note_bus_time(part)
+        if len(part):
+            self._store(self.ingest.feed_screened(part))
+        self._process(final=False)
 
     def _note_bus_time(self, part: FrameBatch) -> FrameBatch:
         """Advance the bus time over ``part``, note bus gaps and frames out of time order;
@@ -181,6 +178,9 @@ class Pipeline:
     def flush(self) -> None:
         """End of input: the samples the clocks held back go to the rings, then every
         window whose end the data has reached is computed."""
+        rest = self._cuts.rest()
+        if len(rest):
+            self._feed_slice(rest)
         self._store(self.ingest.flush())
         self._process(final=True)
         self.sink.health(self.health())
@@ -198,8 +198,14 @@ class Pipeline:
             if not raw_present or self._bus_time - min(raw_present) < length + hop:
                 return None
             firsts, present = raw, raw_present
-        if len(present) < len(firsts) and self._bus_time - min(present) <= hop:
-            return None  # give the other nodes a hop to show up
+        if len(present) < len(firsts):
+            # give the other nodes a hop of input to show up (counted from when the first
+            # ones were seen settled: a clock may settle its first seconds once it has a fit)
+            if st.partial_since is None:
+                st.partial_since = self._bus_time
+            if self._bus_time - st.partial_since <= hop:
+                return None
+        st.partial_since = None
         # A window may begin a little before the first sample (reception latency puts the
         # first sample just after a whole second): the uncovered sliver is masked.
         t0 = max(present) - min(START_SLACK_S, 0.02 * length)

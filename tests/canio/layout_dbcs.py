@@ -219,3 +219,15 @@ def simulate_and_replay(folder: Path, config: Path | None, replay_config: Path |
     replay_with = with_cfg if replay_config is None else ["--config", str(replay_config)]
     rep = cli("replay", str(log), *replay_with, *extra)
     return check, sim, rep
+
+
+def assert_reads_like_contract(windows: list[dict[str, object]], contract: dict[float, float],
+                               why: object = "") -> None:
+    """Every window ok, without a fault; each of the contract's windows there, reading its ζ2
+    within ``ZETA2_TOLERANCE``. A layout whose clocks settle sooner (samples numbered from
+    their stamps) may start one hop earlier: that window must be ok too."""
+    assert windows and all(w["status"] == "ok" and not w["faults"] for w in windows), why
+    got = {float(w["window_end"]): float(w["zeta2"]) for w in windows}  # type: ignore[arg-type]
+    first = min(contract)
+    assert set(contract) <= set(got) and all(first - 10.0 - 1e-6 <= end for end in got), (sorted(got), why)
+    assert max(abs(got[end] - z) for end, z in contract.items()) < ZETA2_TOLERANCE, why

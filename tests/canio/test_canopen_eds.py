@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 pytest.importorskip("canopen")
@@ -12,7 +11,7 @@ pytest.importorskip("canopen")
 from service.canio.canopen_eds import main as eds_main
 from service.canio.canopen_eds import read_tpdos
 from tests.canio.canopen_device import write_eds
-from tests.canio.layout_dbcs import ZETA2_TOLERANCE, simulate_and_replay
+from tests.canio.layout_dbcs import assert_reads_like_contract, simulate_and_replay
 
 SCALES = {"Acceleration_axle": 0.004, "Acceleration_bogie": 0.001, "Acceleration_body": 0.0005}
 
@@ -27,7 +26,7 @@ def test_the_tpdo_mapping_becomes_messages_and_signals(tmp_path: Path) -> None:
     assert notes == ["TPDO4 skipped: COB-ID marked invalid"]
 
 
-def test_an_eds_gives_a_working_config(tmp_path: Path, contract_zeta2: list[float]) -> None:
+def test_an_eds_gives_a_working_config(tmp_path: Path, contract_zeta2: dict[float, float]) -> None:
     eds = write_eds(tmp_path)
     scale_args = [a for name, f in SCALES.items() for a in ("--scale", f"{name}={f}")]
     assert eds_main([str(eds), "--node-id", "5", *scale_args, "--out", str(tmp_path / "nodes.dbc")]) == 0
@@ -38,10 +37,7 @@ def test_an_eds_gives_a_working_config(tmp_path: Path, contract_zeta2: list[floa
     cfg.write_text(f"can:\n  dbc: nodes.dbc\n  speed_message: null\n  positions:\n    - name: \"1\"\n{roles}")
     check, sim, rep = simulate_and_replay(tmp_path / "run", cfg)
     assert check.code == 0 and sim.code == 0 and rep.code == 0, (check.err, sim.err, rep.err)
-    windows = rep.windows()
-    assert [w["status"] for w in windows] == ["ok"] * len(contract_zeta2)
-    got = np.array([float(w["zeta2"]) for w in windows])  # type: ignore[arg-type]
-    assert np.max(np.abs(got - np.array(contract_zeta2))) < ZETA2_TOLERANCE
+    assert_reads_like_contract(rep.windows(), contract_zeta2)
 
 
 def test_bad_arguments_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

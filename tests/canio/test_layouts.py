@@ -23,7 +23,16 @@ from service.canio.frames import FrameBatch, InputStats
 from service.canio.logs import iter_log
 from service.config import load_config
 from service.errors import ConfigError
-from tests.canio.layout_dbcs import DURATION_S, LAYOUTS, REFUSED, SIM, ZETA2_TOLERANCE, Layout, cli, simulate_and_replay
+from tests.canio.layout_dbcs import (
+    DURATION_S,
+    LAYOUTS,
+    REFUSED,
+    SIM,
+    Layout,
+    assert_reads_like_contract,
+    cli,
+    simulate_and_replay,
+)
 from tests.sim.wide_layouts import WIDE_FD_LAYOUTS
 
 END_TO_END = LAYOUTS + WIDE_FD_LAYOUTS
@@ -31,17 +40,15 @@ END_TO_END = LAYOUTS + WIDE_FD_LAYOUTS
 
 @pytest.mark.parametrize("layout", END_TO_END, ids=[lay.name for lay in END_TO_END])
 def test_a_layout_checks_simulates_and_replays_like_the_contract(
-        layout: Layout, contract_zeta2: list[float], tmp_path: Path) -> None:
+        layout: Layout, contract_zeta2: dict[float, float], tmp_path: Path) -> None:
     cfg = layout.write(tmp_path / "layout")
     check, sim, rep = simulate_and_replay(tmp_path, cfg, None, "--health")
     assert check.code == 0 and check.out.startswith("OK: "), check.err
     assert sim.code == 0, sim.err
     assert rep.code == 0, rep.err
     windows = rep.windows()
-    assert [w["status"] for w in windows] == ["ok"] * len(contract_zeta2), rep.err
-    got = np.array([float(w["zeta2"]) for w in windows])  # type: ignore[arg-type]
-    assert np.max(np.abs(got - np.array(contract_zeta2))) < ZETA2_TOLERANCE
-    assert not any(w["faults"] for w in windows) and not rep.alarms()
+    assert_reads_like_contract(windows, contract_zeta2, rep.err)
+    assert not rep.alarms()
     health = [r for r in rep.records() if "nodes" in r][-1]
     nodes = health["nodes"]
     assert isinstance(nodes, dict) and len(nodes) == 3
@@ -214,7 +221,8 @@ def test_packed_samples_under_a_bare_role_are_refused_naming_the_signals_to_list
             "AccelZ_0, AccelZ_1, AccelZ_2, AccelZ_3 in its role's mapping)") in run.err
 
 
-def test_lost_frames_of_packed_samples_are_bridged_not_masked(contract_zeta2: list[float], tmp_path: Path) -> None:
+def test_lost_frames_of_packed_samples_are_bridged_not_masked(contract_zeta2: dict[float, float],
+                                                             tmp_path: Path) -> None:
     """A lost frame of a node packing four samples is a gap of four samples: bridged (one lost
     frame at least, whatever ``window.max_gap_samples``) instead of masked with the band-pass's
     settling time around it. At 2 % frame loss every window stays ok and reads what the
@@ -226,6 +234,4 @@ def test_lost_frames_of_packed_samples_are_bridged_not_masked(contract_zeta2: li
     assert sim.code == 0, sim.err
     rep = cli("replay", str(log), "--config", str(cfg))
     windows = rep.windows()
-    assert [w["status"] for w in windows] == ["ok"] * len(contract_zeta2), [w["reasons"] for w in windows]
-    got = np.array([float(w["zeta2"]) for w in windows])  # type: ignore[arg-type]
-    assert np.max(np.abs(got - np.array(contract_zeta2))) < ZETA2_TOLERANCE
+    assert_reads_like_contract(windows, contract_zeta2, [w["reasons"] for w in windows])

@@ -1,0 +1,88 @@
+"""Where the monitor cuts its input: at instants of the stream, whatever batches it came in.
+
+A node clock refits, and a receiver's detectors judge, once per call, so what a window gets
+from them depends on where the input was cut. A replay reads a log in chunks of many
+seconds; the live loop hands over a fraction of a second at a time. Cut both at the same
+frames and they make the same calls, hold the same state and give the same windows.
+
+The cuts follow the window grid (ends T at multiples of ``hop_s``, on the receiver's time
+base): a slice ends before the first frame whose stamp, or that of any frame before it,
+reaches ``T + CUT_AFTER_END_S``. A window is usually complete then: its clocks have seen
+frames a reorder hold-back (a few samples) and a reception delay past its end. While a
+window ending at or before T is still pending after that slice, the next slice ends at
+``T + LATE_CUT_AFTER_END_S`` (past the longest adaptive hold-back, 0.25 s); then the grid
+moves on to T + hop. Across a gap in the input the grid jumps to the hop of the next frame.
+Frames wait here until a cut passes them: at most a hop and a late cut of input.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+
+import numpy as np
+
+from service.canio.frames import FrameBatch
+
+CUT_AFTER_END_S = 0.05  # guard (2 samples) + hold-back (3 samples) + 5 ms of delay, rounded up
+LATE_CUT_AFTER_END_S = 0.3  # past the longest adaptive hold-back (0.25 s) and its delay
+
+
+class StreamCuts:
+    """Frames queued until the next cut passes them (see the module docstring). Mutable."""
+
+    def __init__(self, hop_s: float) -> None:
+        self._hop = float(hop_s)
+        self._queued: list[FrameBatch] = []
+        self._queued_max = -math.inf  # newest stamp queued or cut
+        self._end = math.nan  # the window end the next cut follows (nan: no frame yet)
+        self._late = False  # the next cut is that end's late one
+
+    def _cut_at(self) -> float:
+        return self._end + (LATE_CUT_AFTER_END_S if self._late else CUT_AFTER_END_S)
+
+    def slices(self, batch: FrameBatch, pending: Callable[[float], bool]) -> Iterator[FrameBatch]:
+        """Queue ``batch`` (screened: finite stamps, reception order) and yield the slices
+        whose cut it passed, in order. ``pending(T)`` (is a window ending at or before T
+        still to come?) is asked after the caller has processed the slice yielded before."""
+        if len(batch) == 0:
+            return
+        newest = max(self._queued_max, float(np.maximum.reduce(batch.timestamp)))
+        if math.isnan(self._end):
+            self._end = (math.floor(float(batch.timestamp[0]) / self._hop) + 1) * self._hop
+        self._queued.append(batch)
+        if newest < self._cut_at():  # (the usual live call: nothing to cut yet)
+            self._queued_max = newest
+            return
+        frames = FrameBatch.concat(self._queued)
+        self._queued = []
+        run = np.maximum.accumulate(frames.timestamp)
+        np.maximum(run, self._queued_max, out=run)  # the newest stamp up to each frame
+        self._queued_max = newest
+        n, start = len(frames), 0
+        while True:
+            i = int(run.searchsorted(self._cut_at(), "left"))
+            if i >= n:
+                break
+            if i > start:
+                yield frames.take(slice(start, i))
+                start = i
+            if not self._late and pending(self._end):
+                self._late = True
+                continue
+            self._late = False
+            end = self._end + self._hop
+            if run[i] >= end + self._hop:  # a gap: on to the hop the next frame is in
+                end = math.floor(float(run[i]) / self._hop) * self._hop
+            self._end = end
+        if start < n:
+            self._queued = [frames if start == 0 else frames.take(slice(start, n))]
+
+    def rest(self) -> FrameBatch:
+        """The frames still queued (end of input), as one batch; the queue is then empty."""
+        frames = FrameBatch.concat(self._queued)
+        self._queued = []
+        return frames
+
+
+__all__ = ["CUT_AFTER_END_S", "LATE_CUT_AFTER_END_S", "StreamCuts"]

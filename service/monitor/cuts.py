@@ -7,12 +7,15 @@ frames and they make the same calls, hold the same state and give the same windo
 
 The cuts follow the window grid (ends T at multiples of ``hop_s``, on the receiver's time
 base): a slice ends before the first frame whose stamp, or that of any frame before it,
-reaches ``T + CUT_AFTER_END_S``. A window is usually complete then: its clocks have seen
-frames a reorder hold-back (a few samples) and a reception delay past its end. While a
-window ending at or before T is still pending after that slice, the next slice ends at
-``T + LATE_CUT_AFTER_END_S`` (past the longest adaptive hold-back, 0.25 s); then the grid
-moves on to T + hop. Across a gap in the input the grid jumps to the hop of the next frame.
-Frames wait here until a cut passes them: at most a hop and a late cut of input.
+reaches ``T + offset`` for each offset of ``CUT_OFFSETS_S`` in turn. The first, half a second
+before the end, takes most of the hop's frames through the clocks before the windows are
+due, so that what a live window waits for at its end is small. The others follow the end:
+a window is usually complete 30-50 ms after it (its clocks have seen frames a reorder
+hold-back of a few samples and a reception delay past it); each later cut is made only while
+a window ending at or before T is still pending, the last past the longest adaptive
+hold-back (0.25 s). Then the grid moves on to T + hop. Across a gap in the input the grid
+jumps to the hop of the next frame. Frames wait here until a cut passes them: at most a hop
+of input.
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ import numpy as np
 
 from service.canio.frames import FrameBatch
 
-CUT_AFTER_END_S = 0.05  # guard (2 samples) + hold-back (3 samples) + 5 ms of delay, rounded up
-LATE_CUT_AFTER_END_S = 0.3  # past the longest adaptive hold-back (0.25 s) and its delay
+# before the end; then guard (2 samples) + hold-back (3 samples) + delay; the longest adaptive hold-back
+CUT_OFFSETS_S = (-0.5, 0.03, 0.05, 0.3)
 
 
 class StreamCuts:
@@ -36,10 +39,10 @@ class StreamCuts:
         self._queued: list[FrameBatch] = []
         self._queued_max = -math.inf  # newest stamp queued or cut
         self._end = math.nan  # the window end the next cut follows (nan: no frame yet)
-        self._late = False  # the next cut is that end's late one
+        self._stage = 0  # the next cut is at that end + CUT_OFFSETS_S[stage]
 
     def _cut_at(self) -> float:
-        return self._end + (LATE_CUT_AFTER_END_S if self._late else CUT_AFTER_END_S)
+        return self._end + CUT_OFFSETS_S[self._stage]
 
     def slices(self, batch: FrameBatch, pending: Callable[[float], bool]) -> Iterator[FrameBatch]:
         """Queue ``batch`` (screened: finite stamps, reception order) and yield the slices
@@ -50,6 +53,7 @@ class StreamCuts:
         newest = max(self._queued_max, float(np.maximum.reduce(batch.timestamp)))
         if math.isnan(self._end):
             self._end = (math.floor(float(batch.timestamp[0]) / self._hop) + 1) * self._hop
+            self._stage = 1
         self._queued.append(batch)
         if newest < self._cut_at():  # (the usual live call: nothing to cut yet)
             self._queued_max = newest
@@ -67,10 +71,10 @@ class StreamCuts:
             if i > start:
                 yield frames.take(slice(start, i))
                 start = i
-            if not self._late and pending(self._end):
-                self._late = True
+            if self._stage == 0 or (self._stage + 1 < len(CUT_OFFSETS_S) and pending(self._end)):
+                self._stage += 1
                 continue
-            self._late = False
+            self._stage = 0
             end = self._end + self._hop
             if run[i] >= end + self._hop:  # a gap: on to the hop the next frame is in
                 end = math.floor(float(run[i]) / self._hop) * self._hop
@@ -85,4 +89,4 @@ class StreamCuts:
         return frames
 
 
-__all__ = ["CUT_AFTER_END_S", "LATE_CUT_AFTER_END_S", "StreamCuts"]
+__all__ = ["CUT_OFFSETS_S", "StreamCuts"]

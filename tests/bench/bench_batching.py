@@ -8,7 +8,7 @@ Usage: .venv/bin/python -m tests.bench.bench_batching [--part-s 0.5] [--logs DIR
 Without ``--logs``: independent logs (``tests/bench/independent_log.py``) in a temporary folder,
 the loaded-bus case (four positions at 500 kbit/s, 300 s) among them. With ``--logs`` the
 ``*.log`` files of DIR (``tests.bench.reference_logs write DIR`` makes the ten reference logs).
-docs/timing.md says why a loaded bus differs (a clock refits once per call that closes a bin).
+docs/timing.md says why they are equal (the monitor cuts its input at instants of the stream).
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ hold-back of a few samples and a reception delay past it); each later cut is mad
 a window ending at or before T is still pending, the last past the longest adaptive
 hold-back (0.25 s). Then the grid moves on to T + hop. Across a gap in the input the grid
 jumps to the hop of the next frame. Frames wait here until a cut passes them: at most a hop
-of input.
+of input, and never more than ``max_frames`` (stamps that stop advancing, a receiver clock set
+back by a day, would otherwise hold everything after them): that many frames since the last
+cut make a slice of their own, the same in every mode.
 """
 
 from __future__ import annotations
@@ -29,14 +31,17 @@ from service.canio.frames import FrameBatch
 
 # before the end; then guard (2 samples) + hold-back (3 samples) + delay; the longest adaptive hold-back
 CUT_OFFSETS_S = (-0.5, 0.03, 0.05, 0.3)
+MAX_QUEUED_FRAMES = 200_000  # ~10 s of a saturated CAN FD bus; a hop of a classic one holds a tenth of it
 
 
 class StreamCuts:
     """Frames queued until the next cut passes them (see the module docstring). Mutable."""
 
-    def __init__(self, hop_s: float) -> None:
+    def __init__(self, hop_s: float, *, max_frames: int = MAX_QUEUED_FRAMES) -> None:
         self._hop = float(hop_s)
+        self._max = int(max_frames)
         self._queued: list[FrameBatch] = []
+        self._queued_n = 0
         self._queued_max = -math.inf  # newest stamp queued or cut
         self._end = math.nan  # the window end the next cut follows (nan: no frame yet)
         self._stage = 0  # the next cut is at that end + CUT_OFFSETS_S[stage]
@@ -55,19 +60,24 @@ class StreamCuts:
             self._end = (math.floor(float(batch.timestamp[0]) / self._hop) + 1) * self._hop
             self._stage = 1
         self._queued.append(batch)
-        if newest < self._cut_at():  # (the usual live call: nothing to cut yet)
+        self._queued_n += len(batch)
+        if newest < self._cut_at() and self._queued_n < self._max:  # (the usual live call: nothing to cut)
             self._queued_max = newest
             return
         frames = FrameBatch.concat(self._queued)
-        self._queued = []
+        self._queued, self._queued_n = [], 0
         run = np.maximum.accumulate(frames.timestamp)
         np.maximum(run, self._queued_max, out=run)  # the newest stamp up to each frame
         self._queued_max = newest
         n, start = len(frames), 0
         while True:
-            i = int(run.searchsorted(self._cut_at(), "left"))
+            i = min(int(run.searchsorted(self._cut_at(), "left")), start + self._max)
             if i >= n:
                 break
+            if i == start + self._max:  # (a slice of max_frames: the grid stays where it was)
+                yield frames.take(slice(start, i))
+                start = i
+                continue
             if i > start:
                 yield frames.take(slice(start, i))
                 start = i
@@ -81,12 +91,13 @@ class StreamCuts:
             self._end = end
         if start < n:
             self._queued = [frames if start == 0 else frames.take(slice(start, n))]
+            self._queued_n = n - start
 
     def rest(self) -> FrameBatch:
         """The frames still queued (end of input), as one batch; the queue is then empty."""
         frames = FrameBatch.concat(self._queued)
-        self._queued = []
+        self._queued, self._queued_n = [], 0
         return frames
 
 
-__all__ = ["CUT_OFFSETS_S", "StreamCuts"]
+__all__ = ["CUT_OFFSETS_S", "MAX_QUEUED_FRAMES", "StreamCuts"]

@@ -10,7 +10,7 @@ base): a slice ends before the first frame whose stamp, or that of any frame bef
 reaches ``T + offset`` for each offset of ``CUT_OFFSETS_S`` in turn. The first, half a second
 before the end, takes most of the hop's frames through the clocks before the windows are
 due, so that what a live window waits for at its end is small. The others follow the end:
-a window is usually complete 30-50 ms after it (its clocks have seen frames a reorder
+a window is usually complete 40 ms after it (its clocks have seen frames a reorder
 hold-back of a few samples and a reception delay past it); each later cut is made only while
 a window ending at or before T is still pending, the last past the longest adaptive
 hold-back (0.25 s). Then the grid moves on to T + hop. Across a gap in the input the grid
@@ -30,7 +30,7 @@ import numpy as np
 from service.canio.frames import FrameBatch
 
 # before the end; then guard (2 samples) + hold-back (3 samples) + delay; the longest adaptive hold-back
-CUT_OFFSETS_S = (-0.5, 0.03, 0.05, 0.3)
+CUT_OFFSETS_S = (-0.5, 0.04, 0.06, 0.3)
 MAX_QUEUED_FRAMES = 200_000  # ~10 s of a saturated CAN FD bus; a hop of a classic one holds a tenth of it
 
 

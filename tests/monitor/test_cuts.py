@@ -42,13 +42,14 @@ def test_one_batch_and_many_small_ones_are_cut_at_the_same_frames() -> None:
 def test_a_pending_window_adds_the_later_cuts() -> None:
     ts = T0 + 5.0 + np.arange(1_000) / 100.0
     starts = [round(s - T0, 2) for s, _ in _cuts(ts, 50, pending=True)]
-    assert starts == [5.0, 10.03, 10.05, 10.3]
+    assert starts == [5.0, *(round(10.0 + off, 2) for off in CUT_OFFSETS_S[1:])]
 
 
 def test_a_gap_moves_the_grid_to_the_frames_after_it() -> None:
     ts = T0 + np.concatenate([np.arange(0.0, 4.0, 0.01), 3_600.0 + np.arange(0.0, 12.0, 0.01)])
     starts = [round(s - T0, 2) for s, _ in _cuts(ts, 64)]
-    assert starts == [0.0, 3_600.0, 3_600.03, 3_609.5, 3_610.03]  # (3,600 is itself a window end)
+    pre, after = CUT_OFFSETS_S[0], CUT_OFFSETS_S[1]
+    assert starts == [0.0, 3_600.0, 3_600 + after, 3_610 + pre, 3_610 + after]  # (3,600 is itself a window end)
 
 
 def test_stamps_that_stop_advancing_are_cut_by_count() -> None:

@@ -12,7 +12,7 @@ the receiver's time base, its standard error and whether it is ``settled``. Cont
 * **Segments.** Frames inconsistent with the fit (later than the delay tolerance or
   earlier than the floor of the bin minima) are kept if they can be numbered but not
   fitted. When they agree among themselves as a fresh clock (a few early frames, which
-  one-sided delays cannot produce, or a long run of late ones), or the newest bins leave
+  one-sided delays cannot produce, or a long run of late ones), or consecutive bins leave
   the line together (an envelope step), a new segment starts: ``resets`` and ``segment``
   say where; the numbering continues from the elapsed time.
 * **Fit.** Per segment (:mod:`service.timing.segment_clock`): one envelope value per bin,

@@ -5,7 +5,7 @@ reset. :class:`SegmentClock` turns the points of consistent frames into bins
 (:class:`~service.timing.segment_bins.SegmentBins`), refits the clock with the strategy the
 receiver's profile picks (:func:`~service.timing.estimators.choose_estimator`) each time a
 refit is due, judges whether a coarse quantum is too weakly dithered for the bin means
-(then the whole receiver is timed as a poll), and says when its newest bins left the line
+(then the whole receiver is timed as a poll), and says when consecutive bins left the line
 together (``step``). Before the first fit, instants follow the nominal period from the
 reference frame.
 """
@@ -46,7 +46,7 @@ class SegmentClock:
         self.bins = SegmentBins(ref_index, ref_t, bin_samples=cfg.bin_samples, edge_fraction=cfg.edge_fraction,
                                 min_fit_bins=tuning.min_fit_bins)
         self.failed_refits = 0
-        self.step: EnvelopeStep | None = None  # the newest bins left the fitted line (until taken)
+        self.step: EnvelopeStep | None = None  # consecutive bins left the fitted line (until taken)
         self._tested_centre = -math.inf  # centre of the newest bin a step test has ended on
 
     def time(self, k: np.ndarray) -> np.ndarray:

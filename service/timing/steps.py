@@ -5,8 +5,9 @@ jitter bound, shows only as the envelope leaving the fitted line. Two tests, bot
 the current fit: :class:`SuspectWatch` flags each frame whose last ``window`` frames were
 all later than their minimum plausibly is, or any of them impossibly early (such samples
 are emitted unsettled until the step is confirmed or turns out to have been congestion);
-:func:`first_bins_step` says whether the newest closed bins all left the line together
-(then the clock starts a new segment at the change point).
+:func:`first_bins_step` says whether a run of consecutive closed bins all left the line
+together, each bin ending one run once (then the clock starts a new segment at the change
+point).
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def first_bins_step(bins: BinEdges, fit: ClockFit, env: np.ndarray, *, first: in
     pred = fit.offset - bins.t_origin + fit.period * (centre - fit.index_ref)
     lim = max(1.25 * fit.reject_limit_s, step_floor_s)  # 5 robust sigmas
     # A bin minimum's excess over the edge has an exponential upper tail (mean
-    # min_excess): all the newest bins above 8 means is practically impossible.
+    # min_excess): a run of bins all above 8 means is practically impossible.
     up = max(lim, 8.0 * max(fit.min_excess_s, 0.0))
     d = env[lo:] - pred
     up_bins, down_bins = d > up, d < -lim

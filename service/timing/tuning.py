@@ -26,7 +26,7 @@ class ClockTuning:
     stale_refits: int = 3  # refits failed in a row: the fit no longer follows the stamps
     min_clean_bin_frames: int = 5  # on a serial bus a bin closes on this many frames that found it idle
     # -- envelope steps --------------------------------------------------------------------
-    step_bins: int = 3  # newest closed bins that must agree on an envelope step
+    step_bins: int = 3  # consecutive closed bins that must agree on an envelope step
     step_floor_s: float = 50e-6  # envelope steps smaller than this are left to the sliding fit
     suspect_frames: int = 40  # window of the "envelope moved" flag
     # -- timestamp resolution --------------------------------------------------------------

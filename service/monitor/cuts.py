@@ -71,16 +71,15 @@ class StreamCuts:
         self._queued_max = newest
         n, start = len(frames), 0
         while True:
-            i = min(int(run.searchsorted(self._cut_at(), "left")), start + self._max)
+            cut = int(run.searchsorted(self._cut_at(), "left"))
+            i = min(cut, start + self._max)
             if i >= n:
                 break
-            if i == start + self._max:  # (a slice of max_frames: the grid stays where it was)
-                yield frames.take(slice(start, i))
-                start = i
-                continue
             if i > start:
                 yield frames.take(slice(start, i))
                 start = i
+            if i < cut:  # (a slice of max_frames: the grid stays where it was)
+                continue
             if self._stage == 0 or (self._stage + 1 < len(CUT_OFFSETS_S) and pending(self._end)):
                 self._stage += 1
                 continue
